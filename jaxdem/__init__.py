@@ -1,0 +1,26 @@
+"""jaxdem: a JAX-native, differentiable DEM simulator for granular matter.
+
+Functional design: a static, hashable :class:`SceneSpec`; a :class:`Params` pytree of
+everything a sweep may vary or differentiate; a :class:`State` pytree of fixed-capacity
+arrays with an ``active`` mask; pure steps run by ``lax.scan`` in jitted chunks.
+
+Float64 is enabled on import (physics runs in float64 by default; a scene may ask for
+float32 through ``SceneSpec.dtype``).
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from .spec import Motion, Params, SceneSpec, WallParams, WallSpec, gravity_incline, make_params  # noqa: E402
+from .state import State, make_state  # noqa: E402
+from . import step  # noqa: E402  (module: step.step, step.batched_step, step.energy)
+from .run import SimulationError, TimeStepError, check_dt, simulate  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Motion", "Params", "SceneSpec", "WallParams", "WallSpec", "gravity_incline", "make_params",
+    "State", "make_state", "step",
+    "SimulationError", "TimeStepError", "check_dt", "simulate",
+]

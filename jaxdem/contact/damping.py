@@ -1,0 +1,55 @@
+"""Normal dissipative forces (thesis Sec. 3.4.1.2).  Each returns the force along n
+(positive = repulsive); with xi_dot = -vn it opposes the relative normal motion."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def none(c, k):
+    """No normal dissipation."""
+    return jnp.zeros_like(c.vn)
+
+
+def dashpot(c, k):
+    """Linear dashpot: F = -gamma_n m_eff (v_ij . n) (eq. 3.11)."""
+    return jnp.where(c.mask, -k.gamma_n * c.m_eff * c.vn, 0.0)
+
+
+def linear_beta(e):
+    """beta = -ln e / sqrt(pi^2 + ln^2 e) (eq. 3.13, Ristow 1994)."""
+    le = jnp.log(e)
+    return -le / jnp.sqrt(jnp.pi**2 + le * le)
+
+
+def dashpot_e(c, k):
+    """Dashpot calibrated from a restitution coefficient e for the linear spring (3.6):
+    F = -gamma_n m_eff v_n with gamma_n = 2 beta sqrt(k_n / m_eff) and beta from eq. 3.13.
+    This is exact for the unclamped linear spring-dashpot: e_out = e for every pair,
+    whatever its m_eff."""
+    gamma_n = 2.0 * linear_beta(k.e) * jnp.sqrt(k.k_n / c.m_eff)
+    return jnp.where(c.mask, -gamma_n * c.m_eff * c.vn, 0.0)
+
+
+def tsuji_alpha(e):
+    """Tsuji et al. (1992) damping factor alpha(e), the polynomial fit used by LAMMPS
+    ``damping tsuji``."""
+    return 1.2728 + e * (-4.2783 + e * (11.087 + e * (-22.348 + e * (27.467 + e * (-18.022 + e * 4.8218)))))
+
+
+def tsuji(c, k):
+    """Hertz damping of Tsuji type: F = -alpha(e) sqrt(m_eff K) xi^{1/4} v_n.
+
+    With F_el = K xi^{3/2} the contact equation is scale-free, so the restitution does
+    not depend on the impact velocity (Tsuji, Tanaka & Ishida 1992)."""
+    xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
+    eta = tsuji_alpha(k.e) * jnp.sqrt(c.m_eff * k.K) * jnp.sqrt(jnp.sqrt(xi))
+    return jnp.where(c.mask, -eta * c.vn, 0.0)
+
+
+def brilliantov(c, k):
+    """Brilliantov viscoelastic damping: F = K A sqrt(xi) xi_dot (eqs. 3.14/3.15), K the
+    Hertz prefactor of eq. 3.7/3.9 and A the dissipative constant (A = (A_i + A_j)/2 for
+    unlike materials: give the pair matrix A_visc)."""
+    xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
+    return jnp.where(c.mask, -k.K * k.A_visc * jnp.sqrt(xi) * c.vn, 0.0)

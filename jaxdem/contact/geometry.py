@@ -1,0 +1,73 @@
+"""What a contact law sees: the contact geometry and the pair constants."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+
+
+class Contact(NamedTuple):
+    """Geometry and kinematics of a batch of contacts (any leading shape S).
+
+    xi: overlap (3.4), R_i + R_j - r for pairs, R - distance for walls.
+    r: centre distance (distance to the foot point for walls).
+    sigma: contact distance R_i + R_j (R for walls); WCA uses it as sigma_ij.
+    R_eff: 1/R_eff = 1/R_i + 1/R_j (3.8); R for walls.
+    m_eff: m_i m_j / (m_i + m_j); m for walls.
+    n: (S, 3) unit normal from j (or the wall's foot point) to i.
+    vn: v_ij . n (negative while approaching); xi_dot = -vn.
+    mask: the pair is in contact (inside the law's range, both grains active).
+    """
+
+    xi: Any
+    r: Any
+    sigma: Any
+    R_eff: Any
+    m_eff: Any
+    n: Any
+    vn: Any
+    mask: Any
+
+
+def _pair_value(a, mi, mj):
+    """A pair constant: scalar, or a symmetric (M, M) matrix indexed by material."""
+    if a.ndim == 0:
+        return a
+    return a[mi, mj]
+
+
+class Constants:
+    """Lazily gathered pair constants.
+
+    Only the constants a law reads are computed, so an unused material property adds
+    nothing to the traced step.
+    """
+
+    def __init__(self, params, mat_i, mat_j, R_eff):
+        self._p = params
+        self._mi = mat_i
+        self._mj = mat_j
+        self._R_eff = R_eff
+        self._cache = {}
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        cache = self.__dict__["_cache"]
+        if name not in cache:
+            if name == "K":
+                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff)
+            else:
+                cache[name] = _pair_value(getattr(self._p, name), self._mi, self._mj)
+        return cache[name]
+
+
+def hertz_prefactor(params, mi, mj, R_eff):
+    """K in F = K xi^{3/2}: K = (4/3) sqrt(R_eff) [(1-nu_i^2)/Y_i + (1-nu_j^2)/Y_j]^{-1}.
+
+    Eq. 3.9; for like materials it reduces to 2 Y sqrt(R_eff) / (3 (1 - nu^2)), eq. 3.7.
+    """
+    Y, nu = params.Y, params.poisson
+    inv = (1.0 - nu[mi] ** 2) / Y[mi] + (1.0 - nu[mj] ** 2) / Y[mj]
+    return (4.0 / 3.0) * jnp.sqrt(R_eff) / inv

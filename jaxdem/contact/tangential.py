@@ -1,0 +1,68 @@
+"""Tangential forces (thesis Sec. 3.4.2).
+
+Each law has the signature ``law(v_t, Fn, n, k, mask, hist, dt) -> (F_t, hist)`` where
+v_t is the tangential relative velocity at the contact point (eq. 3.16), Fn the normal
+force magnitude, n the contact normal and hist the contact's history (None for
+history-free laws).  A law with ``requires_history`` in the table carries one.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+_TINY = 1e-30
+
+
+def safe_norm(v, axis=-1):
+    """|v| with a finite gradient at v = 0 (double where, cf. jax-md util.safe_mask)."""
+    sq = jnp.sum(v * v, axis=axis)
+    nz = sq > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
+
+
+def none(v_t, Fn, n, k, mask, hist, dt):
+    """No tangential force."""
+    return jnp.zeros_like(v_t), hist
+
+
+def viscous(v_t, Fn, n, k, mask, hist, dt):
+    """Viscous friction capped by Coulomb: F_t = -min(mu |F_n|, gamma_t |v_t|) v_t/|v_t|
+    (eq. 3.17, the thesis's law).  Written as -min(mu|F_n|/|v_t|, gamma_t) v_t so that it
+    is smooth at v_t = 0."""
+    vt = safe_norm(v_t)
+    cap = jnp.abs(Fn) * k.mu
+    coef = jnp.where(vt > 0, jnp.minimum(cap / jnp.where(vt > 0, vt, 1.0), k.gamma_t), k.gamma_t)
+    return jnp.where(mask[..., None], -coef[..., None] * v_t, 0.0), hist
+
+
+def history(v_t, Fn, n, k, mask, hist, dt):
+    """Cundall-Strack history spring capped by Coulomb (eqs. 3.18-3.19).
+
+    The spring zeta = int v_t dt (3.18) is carried per contact, kept in the tangent plane
+    (rotated with the contact, magnitude preserved) and reset when the contact opens.
+    F_t = -k_t zeta - gamma_t v_t; where |F_t| > mu |F_n| the force is scaled back onto
+    the Coulomb cone and zeta is reset to match it (Cundall & Strack 1979; as LAMMPS
+    ``tangential linear_history``).  Eq. 3.19 writes the capped force along -v_t; we keep
+    the spring's direction, which lets the spring reverse the tangential velocity - the
+    reason the model exists (Sec. 3.4.2).
+    """
+    # rotate the old spring into the current tangent plane, keeping its length
+    z_old = jnp.where(mask[..., None], hist, 0.0)
+    zn = jnp.sum(z_old * n, axis=-1, keepdims=True)
+    z_proj = z_old - zn * n
+    l_old = safe_norm(z_old)
+    l_proj = safe_norm(z_proj)
+    scale = jnp.where(l_proj > 0, l_old / jnp.where(l_proj > 0, l_proj, 1.0), 1.0)
+    z = z_proj * scale[..., None] + v_t * dt
+    f_trial = -k.k_t * z - k.gamma_t * v_t
+    f_mag = safe_norm(f_trial)
+    cap = k.mu * jnp.abs(Fn)
+    slip = f_mag > cap
+    ratio = jnp.where(slip, cap / jnp.where(slip, f_mag, 1.0), 1.0)
+    f_t = f_trial * ratio[..., None]
+    k_t_safe = jnp.where(k.k_t > 0, k.k_t, 1.0)
+    z_slip = jnp.where(k.k_t > 0, -(f_t + k.gamma_t * v_t) / k_t_safe, 0.0)
+    z = jnp.where(slip[..., None], z_slip, z)
+    f_t = jnp.where(mask[..., None], f_t, 0.0)
+    z = jnp.where(mask[..., None], z, 0.0)
+    return f_t, z

@@ -1,0 +1,273 @@
+"""The chunked host loop: jitted ``lax.scan`` chunks, with checks between them.
+
+Between chunks, and only there, the host
+
+* checks the neighbour list's overflow bits; on overflow it reallocates with more room
+  and reruns the chunk from its saved start state, so no step is lost and the result is
+  the one a run with that capacity from the start gives;
+* checks the runtime guard (NaN/Inf, overlap past ``spec.max_overlap``, a grain outside
+  the domain) and stops with :class:`SimulationError`, which carries the last good
+  state and every record made before the failing chunk;
+* hands the chunk's records to a callback (I/O, progress, checkpoints).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from . import neighbors as nb
+from . import step as stp
+from .contact.geometry import hertz_prefactor
+from .state import ERR_NAMES, ERR_NONE, replace
+
+TRACE_COUNT = {"chunk": 0}  # incremented at trace time; tests use it to detect retracing
+
+
+class SimulationError(RuntimeError):
+    """The runtime guard stopped the run.  ``.state`` is the last good state (start of
+    the failing chunk); ``.records`` holds everything recorded before it."""
+
+    def __init__(self, msg, state=None, records=None, code=None, step=None, particle=None, value=None):
+        super().__init__(msg)
+        self.state = state
+        self.records = records
+        self.code, self.step, self.particle, self.value = code, step, particle, value
+
+
+class TimeStepError(ValueError):
+    """dt is too large for the fastest expected contact."""
+
+
+# ----------------------------------------------------------------------------------
+# observables recorded during a run
+# ----------------------------------------------------------------------------------
+
+
+def _observe(spec, params, st, names):
+    out = {}
+    for n in names:
+        if n == "t":
+            out[n] = st.t
+        elif n in ("pos", "vel", "omega", "force", "torque", "active"):
+            out[n] = getattr(st, n)
+        elif n == "wall_force":
+            out[n] = st.wall_force
+        elif n == "energy":
+            out[n] = stp.energy(spec, params, st)["total"]
+        elif n == "energies":
+            out[n] = stp.energy(spec, params, st)
+        elif n == "momentum":
+            out[n] = jnp.sum(jnp.where(st.active[:, None], st.mass[:, None] * st.vel, 0.0), axis=0)
+        else:
+            raise ValueError(f"unknown observable {n!r}; choose from {OBSERVABLES}")
+    return out
+
+
+OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies", "momentum")
+
+
+def _scan_steps(spec, params, st, n):
+    body = jax.checkpoint(lambda s, _: (stp.step(spec, params, s), None))
+    st, _ = lax.scan(body, st, None, length=n)
+    return st
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3, 4, 5))
+def run_chunk(spec, params, st, n_records, every, observables):
+    """``n_records * every`` steps; records the observables every ``every`` steps."""
+    TRACE_COUNT["chunk"] += 1
+
+    def outer(s, _):
+        s = _scan_steps(spec, params, s, every)
+        return s, _observe(spec, params, s, observables)
+
+    return lax.scan(outer, st, None, length=n_records)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def advance(spec, params, st, n_steps):
+    """``n_steps`` steps with no records (the neighbour list must not overflow: use
+    :func:`simulate` for checked runs)."""
+    return _scan_steps(spec, params, st, n_steps)
+
+
+# ----------------------------------------------------------------------------------
+# time-step check
+# ----------------------------------------------------------------------------------
+
+
+def contact_time(spec, params, st, v_impact) -> float:
+    """Shortest contact duration in the scene at relative impact speed v_impact.
+
+    Hertz: t_c = 3.2181 (m_eff^2 / (K^2 v))^{1/5}; linear: pi sqrt(m_eff / k_n); WCA:
+    pi sqrt(m_eff / k) with k the WCA stiffness at the mean overlap of the impact.
+    Takes the stiffest, lightest pair of active grains and the grain-wall contacts."""
+    act = np.asarray(st.active)
+    if not act.any():
+        return math.inf
+    R = np.asarray(st.radius)[act]
+    m = np.asarray(st.mass)[act]
+    mat = np.asarray(st.material)[act]
+    cases = []  # (m_eff, R_eff, mat_i, mat_j)
+    i = int(np.argmin(m))
+    j = int(np.argmin(R))
+    for a in {i, j}:
+        if spec.has_pairs:
+            cases.append((m[a] / 2.0, R[a] / 2.0, mat[a], mat[a]))
+        for w in spec.walls:
+            cases.append((m[a], R[a], mat[a], w.material))
+    v = max(float(v_impact), 1e-12)
+    best = math.inf
+    for m_eff, R_eff, mi, mj in cases:
+        if spec.normal == "hertz":
+            K = float(hertz_prefactor(params, mi, mj, R_eff))
+            tc = 3.2181 * (m_eff**2 / (K**2 * v)) ** 0.2
+        elif spec.normal == "linear":
+            k = float(params.k_n if np.ndim(params.k_n) == 0 else params.k_n[mi, mj])
+            tc = math.pi * math.sqrt(m_eff / k)
+        else:  # wca: harmonic estimate at the turning point of a head-on impact
+            eps = float(params.epsilon if np.ndim(params.epsilon) == 0 else params.epsilon[mi, mj])
+            sigma = 2 * R_eff * 2  # ~ R_i + R_j
+            kk = 57.15 * eps / sigma**2 * max(1.0, (m_eff * v * v / eps) ** (7.0 / 6.0))
+            tc = math.pi * math.sqrt(m_eff / kk)
+        best = min(best, tc)
+    return best
+
+
+def expected_impact_speed(spec, params, st) -> float:
+    """A conservative estimate of the fastest impact: twice the fastest grain now, or
+    the free-fall speed across the domain, or the fastest wall/drive speed, plus 1."""
+    v = 2.0 * float(np.max(np.linalg.norm(np.asarray(st.vel), axis=1), initial=0.0))
+    g = float(np.linalg.norm(np.asarray(params.gravity)))
+    if spec.domain_lo is not None:
+        h = float(np.max(np.asarray(spec.domain_hi) - np.asarray(spec.domain_lo)))
+        v = max(v, math.sqrt(2 * g * h))
+    drives = [params.drive] if spec.frame == "drive" else []
+    drives += [wp.motion for ws, wp in zip(spec.walls, params.walls) if ws.moving]
+    for mo in drives:
+        v = max(v, 2.0 * abs(float(mo.A)) * 2 * math.pi * abs(float(mo.nu)))
+    return v + 1.0
+
+
+def check_dt(spec, params, st, v_impact=None, min_steps=20):
+    """Raise TimeStepError if dt resolves the fastest expected contact with fewer than
+    ``min_steps`` steps.  Returns (t_c, steps per contact)."""
+    if v_impact is None:
+        v_impact = expected_impact_speed(spec, params, st)
+    tc = contact_time(spec, params, st, v_impact)
+    dt = float(params.dt)
+    if not dt > 0:
+        raise TimeStepError(f"dt must be > 0, got {dt}")
+    if tc / dt < min_steps:
+        raise TimeStepError(
+            f"dt = {dt:.4g} is too large: the contact time at the fastest expected impact "
+            f"(v = {v_impact:.3g}) is t_c = {tc:.4g}, only {tc / dt:.1f} steps per contact "
+            f"(need >= {min_steps}).  Use dt <= {tc / min_steps:.3g}, or override with "
+            "guard.check_dt = false (scene file) / check_dt=False."
+        )
+    return tc, tc / dt
+
+
+# ----------------------------------------------------------------------------------
+# the host loop
+# ----------------------------------------------------------------------------------
+
+
+def _guard_error(spec, st, dt):
+    g = st.guard
+    code = int(g.code)
+    step = int(g.step)
+    p = int(g.particle)
+    val = float(g.value)
+    what = ERR_NAMES.get(code, str(code))
+    if code == 2:
+        detail = f"overlap {val:.4g} of the diameter exceeds spec.max_overlap = {spec.max_overlap}"
+        hint = "reduce dt, soften or stiffen the contact, or check the initial configuration"
+    elif code == 3:
+        detail = f"coordinate {val:.4g} is outside the domain {spec.domain_lo}..{spec.domain_hi}"
+        hint = "a grain tunnelled through a wall or escaped: reduce dt or close the domain"
+    else:
+        detail = "position or velocity became NaN/Inf"
+        hint = "reduce dt (see check_dt) or check the contact constants"
+    msg = f"simulation stopped at step {step} (t = {step * dt:.6g}): {what} for particle {p}: {detail}; {hint}"
+    return msg, code, step, p, val
+
+
+def simulate(
+    spec,
+    params,
+    st,
+    n_steps: int,
+    *,
+    record_every: int | None = None,
+    observables: Sequence[str] = ("t",),
+    chunk_steps: int = 2000,
+    callback: Callable | None = None,
+    check_dt_first: bool = True,
+    v_impact: float | None = None,
+    extra_capacity: int = 0,
+    prepared: bool = False,
+):
+    """Run ``n_steps`` steps in checked, jitted chunks.
+
+    Records the observables every ``record_every`` steps (default: once per chunk).
+    Returns (final state, records: dict of stacked numpy arrays).  ``callback(state,
+    records_of_chunk, steps_done)`` runs after each chunk.
+    """
+    observables = tuple(observables)
+    every = int(record_every or min(chunk_steps, n_steps))
+    if every <= 0 or n_steps % every:
+        raise ValueError(f"n_steps ({n_steps}) must be a multiple of record_every ({every})")
+    per_chunk = max(1, chunk_steps // every)
+    if check_dt_first:
+        check_dt(spec, params, st, v_impact)
+    if not prepared:
+        st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
+    n_rec_total = n_steps // every
+    done = 0
+    recs = []
+    while done < n_rec_total:
+        n_rec = min(per_chunk, n_rec_total - done)
+        start = st
+        while True:
+            new, out = run_chunk(spec, params, start, n_rec, every, observables)
+            if stp.uses_cell_list(spec) and nb.overflowed(new.nbrs):
+                extra_capacity = max(4, 2 * extra_capacity)
+                start = reallocate(spec, params, start, extra_capacity)
+                continue
+            break
+        if int(new.guard.code) != ERR_NONE:
+            records = _stack(recs)
+            msg, code, step, p, val = _guard_error(spec, new, float(params.dt))
+            raise SimulationError(msg, state=start, records=records, code=code, step=step, particle=p, value=val)
+        st = new
+        out = jax.tree_util.tree_map(np.asarray, out)
+        recs.append(out)
+        done += n_rec
+        if callback is not None:
+            callback(st, out, done * every)
+    return st, _stack(recs)
+
+
+def reallocate(spec, params, st, extra_capacity):
+    """A new, larger neighbour list at st's positions; the history follows its slots."""
+    old_idx = st.nbrs.idx
+    nbrs = nb.allocate(stp.layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
+    hist = st.history
+    if spec.history:
+        hist = jax.jit(nb.remap_history)(old_idx, nbrs.idx, hist)
+    return replace(st, nbrs=nbrs, history=hist)
+
+
+def _stack(recs):
+    if not recs:
+        return {}
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *recs)
