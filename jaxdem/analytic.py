@@ -304,8 +304,8 @@ def integrate_normal_impact(
 ) -> ImpactResult:
     """Integrate the 1D normal contact m_eff xi'' = -F(xi, xi'), xi(0) = 0,
     xi'(0) = v0 > 0, with F = elastic(xi) + dissipative(xi, xi') (repulsive
-    positive), or F = max(F, 0) when ``clamp`` (no attractive contact force, as in
-    LAMMPS and in the engine's ``clamp`` option), by classical RK4.
+    positive), or F = max(F, 0) when ``clamp`` (no attractive contact force, cf.
+    LAMMPS ``limit_damping``), by classical RK4 (float64).
 
     End of contact
       * unclamped: the first return of xi to 0; e = -xi'/v0 there.
@@ -318,7 +318,9 @@ def integrate_normal_impact(
     (tau/t_g)^{3/4}) with tau = xi/|xi'| (the time from the last/next xi = 0) and
     t_g = t_est/16, so the steps shrink near xi = 0 where power-law forces
     (xi^{3/2}, xi^{1/4} xi', ...) are not smooth; this keeps RK4's fourth order
-    (about 1e-10 relative on e and t_c at the default n_steps; see the tests).  Both
+    (about 3000 steps in all; measured errors ~1e-13 relative on e, t_c and xi_max
+    against the exact linear and Hertz results at the default n_steps, and the same
+    size change on doubling n_steps for the Tsuji and Brilliantov laws).  Both
     the end of contact and the peak overlap (xi' = 0) are located by solving for a
     partial RK4 step from the step before the event (Illinois root finding), so they
     carry the integration accuracy, not the step size.  F_max is the largest grid
@@ -555,18 +557,21 @@ def restitution_linear_dashpot(v0, m_eff, k, gamma_n, clamp, **kw) -> ImpactResu
     return integrate_normal_impact(v0, m_eff, lambda xi: k * xi, lambda xi, xd: g * xd, clamp, **kw)
 
 
-def restitution_hertz_tsuji(v0, m_eff, K, e_target, clamp, **kw) -> ImpactResult:
-    """Hertz spring with Tsuji damping (Tsuji, Tanaka & Ishida 1992; LAMMPS ``damping
-    tsuji``):
+def restitution_hertz_tsuji(v0, m_eff, K, e_target, clamp, mass_factor=2.0, **kw) -> ImpactResult:
+    """Hertz spring with Tsuji damping (Tsuji, Tanaka & Ishida 1992), as the engine's
+    ``tsuji`` law:
 
-        m_eff xi'' = -K xi^{3/2} - alpha(e_target) sqrt(m_eff K) xi^{1/4} xi'
+        m_eff xi'' = -K xi^{3/2} - alpha(e_target) sqrt(mass_factor m_eff K) xi^{1/4} xi'
+
+    mass_factor = 2 (the engine's choice) makes the polynomial hit e_target to ~5e-4;
+    mass_factor = 1 is LAMMPS's ``damping tsuji`` and overshoots (0.7 -> 0.778).
 
     with alpha from :func:`tsuji_alpha`.  Unclamped the equation is scale-free, so e
     does not depend on v0 (nor on m_eff, K); it equals e_target only as well as the
     polynomial fit allows.
     """
     K = np.asarray(K, dtype=float)
-    c = tsuji_alpha(e_target) * np.sqrt(np.asarray(m_eff, dtype=float) * K)
+    c = tsuji_alpha(e_target) * np.sqrt(mass_factor * np.asarray(m_eff, dtype=float) * K)
     return integrate_normal_impact(
         v0, m_eff, _hertz_elastic(K), lambda xi, xd: c * np.maximum(xi, 0.0) ** 0.25 * xd, clamp, **kw
     )

@@ -17,6 +17,7 @@ Both give a Dense ``(N, M)`` index array whose padding value is N.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -78,10 +79,21 @@ def box_positions(layout: Layout, pos, active):
     return jnp.where(active[:, None], p, jnp.asarray(layout.park, pos.dtype))
 
 
+_CELL_FNS = {}
+
+
 def allocate(layout: Layout, pos, active, extra_capacity=0):
-    """Allocate a neighbour list on the host (not jittable: it sizes the buffers)."""
+    """Allocate a neighbour list on the host (not jittable: it sizes the buffers).
+
+    jax-md makes a new cell-list closure at every allocation; the closure is a static
+    field of the list, so a fresh one would recompile every jitted chunk.  It depends
+    only on the (static) box, cell size and multiplier, so we keep the first one."""
     fns = _fns(layout.key)
-    return fns.allocate(box_positions(layout, pos, active), extra_capacity=extra_capacity)
+    nbrs = fns.allocate(box_positions(layout, pos, active), extra_capacity=extra_capacity)
+    if nbrs.cell_list_fn is not None:
+        key = (layout.key, nbrs.cell_size)
+        nbrs = dataclasses.replace(nbrs, cell_list_fn=_CELL_FNS.setdefault(key, nbrs.cell_list_fn))
+    return nbrs
 
 
 def rebuild(layout: Layout, pos, active, nbrs):

@@ -215,6 +215,7 @@ def simulate(
     v_impact: float | None = None,
     extra_capacity: int = 0,
     prepared: bool = False,
+    info: dict | None = None,
 ):
     """Run ``n_steps`` steps in checked, jitted chunks.
 
@@ -232,6 +233,7 @@ def simulate(
     if not prepared:
         st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
     n_rec_total = n_steps // every
+    n_realloc = 0
     done = 0
     recs = []
     while done < n_rec_total:
@@ -242,6 +244,7 @@ def simulate(
             if stp.uses_cell_list(spec) and nb.overflowed(new.nbrs):
                 extra_capacity = max(4, 2 * extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
+                n_realloc += 1
                 continue
             break
         if int(new.guard.code) != ERR_NONE:
@@ -254,6 +257,8 @@ def simulate(
         done += n_rec
         if callback is not None:
             callback(st, out, done * every)
+    if info is not None:
+        info.update(reallocations=n_realloc, extra_capacity=extra_capacity)
     return st, _stack(recs)
 
 

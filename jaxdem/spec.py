@@ -24,6 +24,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 NORMAL_LAWS = ("hertz", "linear", "wca")
 DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
@@ -196,8 +197,23 @@ def _pytree_dataclass(cls):
         return cls(*children)
 
     jax.tree_util.register_pytree_node(cls, flatten, unflatten)
-    cls.replace = lambda self, **kw: dataclasses.replace(self, **kw)
+    cls.replace = _replace_cast
     return cls
+
+
+def _replace_cast(self, **kw):
+    """dataclasses.replace that casts new array values to the old leaf's dtype.
+
+    A Python float passed as ``jnp.asarray(0.3)`` is *weakly typed*; putting it in the
+    pytree would change the jit signature and recompile (MuJoCo MJX issue 2306).  Casting
+    to the existing leaf's dtype keeps the signature, so sweeps never retrace."""
+    for name, new in kw.items():
+        old = getattr(self, name)
+        if isinstance(old, (jax.Array, np.ndarray)) and not isinstance(new, jax.core.Tracer):
+            kw[name] = jnp.asarray(new, dtype=old.dtype)
+        elif isinstance(old, (jax.Array, np.ndarray)) and isinstance(new, jax.core.Tracer):
+            kw[name] = new.astype(old.dtype)
+    return dataclasses.replace(self, **kw)
 
 
 @_pytree_dataclass

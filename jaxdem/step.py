@@ -95,7 +95,7 @@ def pair_pass(spec, params, st, pos, vel, omega, idx, hist):
             arm = -(Ri / c.sigma)[..., None] * dr
             torque = jnp.sum(jnp.cross(arm, f_t), axis=1)
     rel = jnp.where(c.mask, c.xi / (2.0 * jnp.minimum(st.radius[:, None], st.radius[j])), 0.0)
-    return jnp.sum(f, axis=1), torque, hist, jnp.max(rel, axis=1)
+    return jnp.sum(f, axis=1), torque, hist, jnp.max(rel, axis=1, initial=0.0)
 
 
 def _wall_contact(spec, params, st, k_wall, pos, vel, t):

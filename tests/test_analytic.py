@@ -139,8 +139,8 @@ def test_tsuji_velocity_independent():
 
 def test_tsuji_achieved_restitution():
     targets = np.array([0.5, 0.7, 0.9])
-    ru = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=False)
-    rc = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=True)
+    ru = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=False, mass_factor=1.0)
+    rc = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=True, mass_factor=1.0)
     for et, eu, ec in zip(targets, ru.e, rc.e):
         print(f"tsuji target {et}: e unclamped = {eu:.6f}, clamped = {ec:.6f}")
     assert (rc.e > ru.e).all() and rc.ended_by_force.all()
@@ -154,6 +154,8 @@ def test_tsuji_achieved_restitution():
         1.0, m, lambda x: K * np.maximum(x, 0) ** 1.5, lambda x, xd: c * np.maximum(x, 0) ** 0.25 * xd, False
     )
     np.testing.assert_allclose(r2.e, targets, atol=1e-3)
+    r3 = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=False)  # engine's factor 2
+    np.testing.assert_allclose(r3.e, r2.e, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- others

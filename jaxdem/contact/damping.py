@@ -38,12 +38,16 @@ def tsuji_alpha(e):
 
 
 def tsuji(c, k):
-    """Hertz damping of Tsuji type: F = -alpha(e) sqrt(m_eff K) xi^{1/4} v_n.
+    """Hertz damping of Tsuji type: F = -alpha(e) sqrt(2 m_eff K) xi^{1/4} v_n.
 
     With F_el = K xi^{3/2} the contact equation is scale-free, so the restitution does
-    not depend on the impact velocity (Tsuji, Tanaka & Ishida 1992)."""
+    not depend on the impact velocity (Tsuji, Tanaka & Ishida 1992).  The polynomial
+    alpha(e) fits this equation with the factor sqrt(2 m_eff K) (the mass of one of two
+    equal spheres, 2 m_eff): measured against a fine RK4 integral it returns the target e
+    to 5e-4 for e in [0.1, 0.99].  LAMMPS writes sqrt(m_eff K), which returns e = 0.778
+    for a target of 0.7 (jaxdem.analytic, tests/test_analytic.py)."""
     xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
-    eta = tsuji_alpha(k.e) * jnp.sqrt(c.m_eff * k.K) * jnp.sqrt(jnp.sqrt(xi))
+    eta = tsuji_alpha(k.e) * jnp.sqrt(2.0 * c.m_eff * k.K) * jnp.sqrt(jnp.sqrt(xi))
     return jnp.where(c.mask, -eta * c.vn, 0.0)
 
 

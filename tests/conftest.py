@@ -1,0 +1,20 @@
+"""Test configuration: float64 physics, nothing written to the repository.
+
+Strict dtype promotion is not switched on: jax-md itself fails to import under it.
+Dtype discipline is tested instead (tests/test_implementation.py: a float32 scene
+stays float32 end to end)."""
+
+import os
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(autouse=True)
+def _no_repo_writes(tmp_path, monkeypatch):
+    """Run every test from a temporary directory, so nothing lands in the repository."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("JAXDEM_CACHE_DIR", str(tmp_path / "cache"))
+    yield

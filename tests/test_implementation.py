@@ -1,0 +1,206 @@
+"""Implementation checks: neighbour list vs all pairs, overflow and rerun, no retracing,
+trace-time skipping of unused physics, dtype discipline."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdem as jd
+from jaxdem import run, walls as wl
+from jaxdem import step as stp
+
+LO, HI = (0.0, 0.0, 0.0), (9.0, 9.0, 9.0)
+
+
+def _bed(n_side=6, layers=4, spacing=0.995, seed=0):
+    """A slightly compressed lattice of unit grains (many contacts) with random motion."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(n_side), np.arange(n_side), np.arange(layers), indexing="ij"), -1)
+    pos = g.reshape(-1, 3) * spacing + 0.8 + rng.normal(0, 0.01, (g.size // 3, 3))
+    vel = rng.normal(0, 0.3, pos.shape)
+    om = rng.normal(0, 1.0, pos.shape)
+    return pos, vel, om
+
+
+def _scene(mode, tangential="viscous", pos=None, vel=None, om=None, **kw):
+    walls = wl.box_walls(LO, HI)
+    spec = jd.SceneSpec(
+        n=len(pos), normal="hertz", damping="dashpot", tangential=tangential, neighbor=mode,
+        domain_lo=LO, domain_hi=HI, walls=tuple(w[0] for w in walls), max_overlap=0.2, **kw,
+    )
+    p = jd.make_params(spec, dt=2e-4, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
+                       walls=tuple(w[1] for w in walls))
+    st = jd.make_state(spec, pos=pos, vel=vel, omega=om)
+    return spec, p, st
+
+
+@pytest.mark.parametrize("tangential", ["none", "viscous", "history"])
+def test_cell_list_matches_all_pairs(tangential):
+    """Same forces to 1e-12 (float64), at the start and after 400 steps of a dense bed."""
+    pos, vel, om = _bed()
+    out = {}
+    for mode in ("all_pairs", "cell"):
+        spec, p, st = _scene(mode, tangential, pos, vel, om)
+        st = stp.prepare(spec, p, st)
+        f0 = np.asarray(st.force)
+        st, _ = run.simulate(spec, p, st, 400, chunk_steps=200, check_dt_first=False, prepared=True)
+        out[mode] = (f0, np.asarray(st.force), np.asarray(st.pos), np.asarray(st.omega))
+    scale = np.max(np.abs(out["all_pairs"][0]))
+    assert scale > 10.0  # there are real contacts
+    np.testing.assert_allclose(out["cell"][0], out["all_pairs"][0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(out["cell"][1], out["all_pairs"][1], rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(out["cell"][2], out["all_pairs"][2], rtol=0, atol=1e-12)
+
+
+def test_auto_mode_picks_cell_list_for_large_scenes():
+    small = jd.SceneSpec(n=10, domain_lo=LO, domain_hi=HI)
+    big = jd.SceneSpec(n=500, domain_lo=LO, domain_hi=HI)
+    nodomain = jd.SceneSpec(n=500)
+    assert small.resolved_neighbor == "all_pairs"
+    assert big.resolved_neighbor == "cell"
+    assert nodomain.resolved_neighbor == "all_pairs"
+    assert jd.SceneSpec(n=500, neighbor="all_pairs", domain_lo=LO, domain_hi=HI).resolved_neighbor == "all_pairs"
+
+
+def _falling_cloud(seed=1):
+    """A dilute cloud that falls onto a base: the neighbour count grows and overflows."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+    pos = g * 1.6 + 1.0 + rng.normal(0, 0.05, g.shape)
+    walls = wl.box_walls(LO, (9.0, 9.0, 12.0))
+    spec = jd.SceneSpec(
+        n=len(pos), normal="hertz", damping="dashpot", tangential="history", neighbor="cell",
+        domain_lo=LO, domain_hi=(9.0, 9.0, 12.0), walls=tuple(w[0] for w in walls), capacity_multiplier=1.0,
+    )
+    p = jd.make_params(spec, dt=5e-4, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
+                       walls=tuple(w[1] for w in walls))
+    return spec, p, jd.make_state(spec, pos=pos)
+
+
+def test_overflow_rerun_equals_run_that_never_overflowed():
+    spec, p, st0 = _falling_cloud()
+    info = {}
+    # one chunk: the overflow is found after it and the chunk is rerun from its start
+    st_a, rec_a = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
+                               observables=("t", "pos"), info=info)
+    assert info["reallocations"] >= 1, "the scene was meant to overflow"
+    assert not run.nb.overflowed(st_a.nbrs)
+    # a run given that capacity from the start never overflows and gives the same result
+    info_b = {}
+    st_b, rec_b = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
+                               observables=("t", "pos"), extra_capacity=info["extra_capacity"], info=info_b)
+    assert info_b["reallocations"] == 0
+    np.testing.assert_array_equal(np.asarray(st_a.pos), np.asarray(st_b.pos))
+    np.testing.assert_array_equal(np.asarray(st_a.history), np.asarray(st_b.history))
+    np.testing.assert_array_equal(rec_a["pos"], rec_b["pos"])
+    # and it agrees with the all-pairs path (no neighbour ever missed)
+    spec_ap = spec.replace(neighbor="all_pairs")
+    st_c, _ = run.simulate(spec_ap, p, jd.make_state(spec_ap, pos=np.asarray(st0.pos)), 4000, chunk_steps=4000)
+    np.testing.assert_allclose(np.asarray(st_a.pos), np.asarray(st_c.pos), atol=1e-9)
+
+
+def test_overflow_in_a_later_chunk_loses_no_step():
+    spec, p, st0 = _falling_cloud()
+    info = {}
+    st_a, rec = run.simulate(spec, p, st0, 4000, chunk_steps=500, record_every=500, observables=("t",), info=info)
+    assert info["reallocations"] >= 1
+    assert int(st_a.step) == 4000
+    np.testing.assert_allclose(rec["t"], 5e-4 * 500 * np.arange(1, 9), rtol=1e-12)
+    spec_ap = spec.replace(neighbor="all_pairs")
+    st_c, _ = run.simulate(spec_ap, p, jd.make_state(spec_ap, pos=np.asarray(st0.pos)), 4000, chunk_steps=4000)
+    np.testing.assert_allclose(np.asarray(st_a.pos), np.asarray(st_c.pos), atol=1e-9)
+
+
+def test_changing_parameter_values_does_not_retrace():
+    pos, vel, om = _bed(4, 2)
+    spec, p, st = _scene("cell", "viscous", pos, vel, om)
+    run.simulate(spec, p, st, 200, chunk_steps=100, check_dt_first=False, extra_capacity=8)
+    n0 = run.TRACE_COUNT["chunk"]
+    for mu, dt, gn in [(0.3, 1e-4, 10.0), (0.9, 3e-4, 30.0)]:
+        p2 = p.replace(mu=jnp.asarray(mu), dt=jnp.asarray(dt), gamma_n=jnp.asarray(gn),
+                       gravity=jnp.asarray([0.1, 0.0, -1.0]))
+        info = {}
+        s2, _ = run.simulate(spec, p2, st, 200, chunk_steps=100, check_dt_first=False, extra_capacity=8, info=info)
+        assert np.isfinite(np.asarray(s2.pos)).all()
+        assert info["reallocations"] == 0  # a capacity change would recompile legitimately
+    assert run.TRACE_COUNT["chunk"] == n0, "a parameter value change recompiled the chunk"
+
+
+def _lowered_text(spec, p, st):
+    st = stp.prepare(spec, p, st)
+    return jax.jit(stp.step, static_argnums=0).lower(spec, p, st).as_text(debug_info=True), st
+
+
+def test_frictionless_step_does_no_tangential_work():
+    pos, vel, om = _bed(4, 2)
+    spec_f, p_f, st_f = _scene("all_pairs", "viscous", pos, vel, om)
+    spec_0, p_0, st_0 = _scene("all_pairs", "none", pos, vel, om)
+    txt_f, _ = _lowered_text(spec_f, p_f, st_f)
+    txt_0, st0p = _lowered_text(spec_0, p_0, st_0)
+    assert "pair_tangential" in txt_f
+    assert "pair_tangential" not in txt_0
+    # the frictionless jaxpr is smaller, and omega/torque pass through untouched
+    jx_f = jax.make_jaxpr(lambda s: stp.step(spec_f, p_f, s))(stp.prepare(spec_f, p_f, st_f))
+    jx_0 = jax.make_jaxpr(lambda s: stp.step(spec_0, p_0, s))(st0p)
+    assert len(jx_0.jaxpr.eqns) < 0.75 * len(jx_f.jaxpr.eqns)
+    out = stp.step(spec_0, p_0, st0p)
+    np.testing.assert_array_equal(np.asarray(out.omega), np.asarray(st0p.omega))
+    np.testing.assert_array_equal(np.asarray(out.torque), 0.0)
+
+
+def test_single_grain_has_no_pair_pass_and_no_walls_no_wall_pass():
+    spec1 = jd.SceneSpec(n=1, tangential="none")
+    p1 = jd.make_params(spec1)
+    st1 = stp.prepare(spec1, p1, jd.make_state(spec1, pos=[[0.0, 0.0, 0.0]]))
+    jx1 = jax.make_jaxpr(lambda s: stp.step(spec1, p1, s))(st1)
+    # free fall only: a handful of equations
+    assert len(jx1.jaxpr.eqns) < 80
+    s = st1
+    for _ in range(10):
+        s = stp.step(spec1, p1, s)
+    np.testing.assert_allclose(float(s.pos[0, 2]), -0.5 * (10 * 1e-4) ** 2, rtol=1e-12)
+
+
+def test_history_free_laws_carry_no_history():
+    pos, vel, om = _bed(3, 2)
+    for tang, has in [("none", False), ("viscous", False), ("history", True)]:
+        spec, p, st = _scene("cell", tang, pos, vel, om)
+        st = stp.prepare(spec, p, st)
+        assert (st.history is not None) == has
+        assert (st.wall_history is not None) == has
+
+
+def test_float32_scene_stays_float32():
+    pos, vel, om = _bed(3, 2)
+    spec, p, st = _scene("cell", "history", pos, vel, om, dtype="float32")
+    assert p.dt.dtype == jnp.float32 and st.pos.dtype == jnp.float32
+    st, rec = run.simulate(spec, p, st, 300, chunk_steps=100, record_every=100,
+                           observables=("t", "energy"), check_dt_first=False)
+    for leaf in (st.pos, st.vel, st.omega, st.force, st.history, st.t):
+        assert leaf.dtype == jnp.float32, leaf.dtype
+    assert np.isfinite(np.asarray(st.pos)).all()
+    # and agrees with float64 to float32 precision over this short run
+    spec64, p64, st64 = _scene("cell", "history", pos, vel, om)
+    st64, _ = run.simulate(spec64, p64, st64, 300, chunk_steps=100, check_dt_first=False)
+    np.testing.assert_allclose(np.asarray(st.pos), np.asarray(st64.pos), atol=2e-4)
+
+
+def test_batched_step_equals_single_steps():
+    """vmapped copies with one neighbour decision give each copy's own trajectory."""
+    pos, vel, om = _bed(4, 2)
+    spec, p, st = _scene("cell", "history", pos, vel, om)
+    st = stp.prepare(spec, p, st)
+    mus = [0.2, 0.8]
+    ps = [p.replace(mu=jnp.asarray(m)) for m in mus]
+    pb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *ps)
+    sb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), st, st)
+
+    @jax.jit
+    def run_b(pb, sb):
+        return jax.lax.scan(lambda s, _: (stp.batched_step(spec, pb, s), None), sb, None, length=300)[0]
+
+    sb = run_b(pb, sb)
+    for b, pk in enumerate(ps):
+        s1, _ = run.simulate(spec, pk, st, 300, chunk_steps=300, check_dt_first=False, prepared=True)
+        np.testing.assert_allclose(np.asarray(sb.pos[b]), np.asarray(s1.pos), atol=1e-12)
