@@ -64,6 +64,14 @@ def _observe(spec, params, st, names):
             out[n] = stp.energy(spec, params, st)["total"]
         elif n == "energies":
             out[n] = stp.energy(spec, params, st)
+        elif n == "flow":
+            f = st.flow
+            out[n] = jnp.stack([f.up, f.down, f.inserted])
+        elif n == "n_active":
+            out[n] = jnp.sum(st.active, dtype=jnp.int32)
+        elif n == "mean_vx":
+            na = jnp.maximum(jnp.sum(st.active), 1)
+            out[n] = jnp.sum(jnp.where(st.active, st.vel[:, 0], 0.0)) / na
         elif n == "momentum":
             out[n] = jnp.sum(jnp.where(st.active[:, None], st.mass[:, None] * st.vel, 0.0), axis=0)
         else:
@@ -71,7 +79,8 @@ def _observe(spec, params, st, names):
     return out
 
 
-OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies", "momentum")
+OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies",
+               "momentum", "flow", "n_active", "mean_vx")
 
 
 def _scan_steps(spec, params, st, n):

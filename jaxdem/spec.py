@@ -58,6 +58,36 @@ class WallSpec:
 
 
 @dataclass(frozen=True)
+class ExitSpec:
+    """Open ends along one axis, with masked re-insertion (static).
+
+    A grain whose centre crosses coordinate ``axis`` below ``lo`` exits "down", above
+    ``hi`` "up".  It is counted, masked out, and re-inserted at a random free spot in the
+    lab-frame block ``insert_lo..insert_hi`` (at rest in the lab frame), drawing
+    ``n_candidates`` candidate points; at most ``max_insert`` grains are placed per step
+    (the rest wait, masked out, and try again next step).
+    """
+
+    axis: int = 0
+    lo: float = 0.0
+    hi: float = 1.0
+    insert_lo: tuple = (0.0, 0.0, 0.0)
+    insert_hi: tuple = (1.0, 1.0, 1.0)
+    n_candidates: int = 16
+    max_insert: int = 4
+
+    def __post_init__(self):
+        if self.axis not in (0, 1, 2):
+            raise ValueError(f"exits.axis must be 0, 1 or 2, got {self.axis}")
+        if not self.hi > self.lo:
+            raise ValueError(f"exits.hi ({self.hi}) must exceed exits.lo ({self.lo})")
+        if any(h <= l for l, h in zip(self.insert_lo, self.insert_hi)):
+            raise ValueError(f"exits.insert_hi {self.insert_hi} must exceed exits.insert_lo {self.insert_lo}")
+        if self.n_candidates < 1 or self.max_insert < 1:
+            raise ValueError("exits.n_candidates and exits.max_insert must be >= 1")
+
+
+@dataclass(frozen=True)
 class SceneSpec:
     """Static, hashable description of a scene: the jit static argument.
 
@@ -77,6 +107,7 @@ class SceneSpec:
     max_overlap: runtime guard: stop when an overlap exceeds this fraction of the
       smaller diameter (None: off).
     check_domain: runtime guard: stop when an active grain leaves the domain box.
+    exits: open ends with masked re-insertion (:class:`ExitSpec`), or None.
     """
 
     n: int
@@ -96,6 +127,7 @@ class SceneSpec:
     dtype: str = "float64"
     max_overlap: float | None = 0.05
     check_domain: bool = True
+    exits: ExitSpec | None = None
 
     def __post_init__(self):
         _check_choice("spec.normal", self.normal, NORMAL_LAWS)
@@ -353,7 +385,12 @@ def make_params(
 
 
 def _cast_tree(tree, dtype):
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
+    """Cast every field of a Motion / WallParams to an array of dtype (tuples become
+    vectors, not pytrees of scalars)."""
+    if isinstance(tree, (Motion, WallParams)):
+        vals = {f.name: _cast_tree(getattr(tree, f.name), dtype) for f in dataclasses.fields(tree)}
+        return type(tree)(**vals)
+    return jnp.asarray(tree, dtype)
 
 
 def gravity_incline(theta, g=1.0, axis="x"):

@@ -35,6 +35,16 @@ class Guard:
 
 
 @_pytree_dataclass
+class Flow:
+    """Cumulative exit counters: grains out of the top ("up"), the bottom ("down"), and
+    grains re-inserted."""
+
+    up: Any
+    down: Any
+    inserted: Any
+
+
+@_pytree_dataclass
 class State:
     """Dynamic state of one scene.
 
@@ -48,6 +58,7 @@ class State:
     nbrs: the jax-md NeighborList (None in all-pairs mode).
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
+    flow: :class:`Flow` exit and insertion counters (None without exits).
     """
 
     pos: Any
@@ -67,6 +78,7 @@ class State:
     nbrs: Any
     key: Any
     guard: Any
+    flow: Any = None
 
 
 def inertia(state) -> jnp.ndarray:
@@ -155,6 +167,7 @@ def make_state(
             particle=jnp.asarray(-1, jnp.int32),
             value=jnp.asarray(0.0, dtype),
         ),
+        flow=Flow(*(jnp.asarray(0, jnp.int32) for _ in range(3))) if spec.exits is not None else None,
     )
 
 

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from . import exits as ex
 from . import neighbors as nb
 from . import walls as wl
 from .contact.geometry import Constants, Contact
@@ -283,7 +284,11 @@ def step(spec, params, st):
     st = predict(spec, params, st)
     if uses_cell_list(spec):
         st = lax.cond(needs_rebuild(spec, st), lambda s: rebuild(spec, s), lambda s: s, st)
-    return correct(spec, params, st)
+    st = correct(spec, params, st)
+    if spec.exits is not None:
+        with jax.named_scope("exits"):
+            st = ex.exits_stage(spec, params, st)
+    return st
 
 
 def batched_step(spec, params, st):
@@ -295,7 +300,10 @@ def batched_step(spec, params, st):
     if uses_cell_list(spec):
         need = jnp.any(jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st))
         st = lax.cond(need, lambda s: jax.vmap(rebuild, in_axes=(None, 0))(spec, s), lambda s: s, st)
-    return jax.vmap(correct, in_axes=(None, 0, 0))(spec, params, st)
+    st = jax.vmap(correct, in_axes=(None, 0, 0))(spec, params, st)
+    if spec.exits is not None:
+        st = ex.batched_exits_stage(spec, params, st)
+    return st
 
 
 # ----------------------------------------------------------------------------------

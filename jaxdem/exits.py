@@ -1,0 +1,129 @@
+"""Open ends: exit detection, counting, and masked re-insertion.
+
+Capacity is fixed and arrays are never resized.  Each step:
+
+1. grains past an end are counted (up / down) and masked out (``active = False``);
+2. up to ``max_insert`` waiting grains (lowest index first) are re-inserted: each draws
+   ``n_candidates`` points in the lab-frame insertion block and takes the first that
+   overlaps no active grain and no wall; grains placed earlier in the same step count as
+   obstacles, so two grains never take overlapping spots.  A grain with no free
+   candidate waits, masked out, and tries again next step.
+3. Re-inserted grains are at rest in the lab frame, as grains fed from a hopper are.  In
+   the driven (channel) frame the block is shifted by -x_drive(t) and the grain arrives
+   with velocity -x_drive'(t).  (A prototype that inserted at rest in the channel frame
+   had R_up 2.3x too high at 10 Hz and the wrong sign of R_net at 8 Hz.)
+
+Grains are conserved: N_active + N_waiting = N at every step, and
+exits_up + exits_down = inserted + waiting (for a start with every grain active).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from . import walls as wl
+from .contact.table import NORMAL
+from .state import Flow, replace
+
+
+def count_exits(spec, st):
+    """Mask out and count the grains that crossed an end."""
+    ex = spec.exits
+    x = st.pos[:, ex.axis]
+    down = st.active & (x < ex.lo)
+    up = st.active & (x > ex.hi)
+    gone = up | down
+    f = st.flow
+    flow = Flow(up=f.up + jnp.sum(up, dtype=jnp.int32), down=f.down + jnp.sum(down, dtype=jnp.int32), inserted=f.inserted)
+    z = jnp.zeros_like(st.vel)
+    st = replace(
+        st,
+        active=st.active & ~gone,
+        vel=jnp.where(gone[:, None], z, st.vel),
+        omega=jnp.where(gone[:, None], z, st.omega),
+        force=jnp.where(gone[:, None], z, st.force),
+        torque=jnp.where(gone[:, None], z, st.torque),
+        flow=flow,
+    )
+    return st
+
+
+def _frame_shift(spec, params, t):
+    """Lab -> solver frame: position shift and velocity of a grain at rest in the lab."""
+    if spec.frame == "drive":
+        return -params.drive.displacement(t), -params.drive.velocity(t)
+    z = jnp.zeros(3, params.dt.dtype)
+    return z, z
+
+
+def _free(spec, params, st, cand, R):
+    """Which candidate points (K, 3) overlap no active grain and no wall."""
+    rf = NORMAL[spec.normal].range_factor
+    d2 = jnp.sum((cand[:, None, :] - st.pos[None, :, :]) ** 2, axis=-1)  # (K, N)
+    reach = (R + st.radius)[None, :] * rf
+    ok = jnp.all(~st.active[None, :] | (d2 >= reach * reach), axis=1)
+    for kw, (ws, wp) in enumerate(zip(spec.walls, params.walls)):
+        shift, _ = wl.offset(ws, wp, st.t)
+        _, _, d = wl.foot_point(ws, wp, cand, shift)
+        ok = ok & (d >= R * rf)
+    return ok
+
+
+def insert(spec, params, st):
+    """Re-insert up to ``max_insert`` waiting grains (see module docstring)."""
+    ex = spec.exits
+    N, K, S = spec.n, ex.n_candidates, ex.max_insert
+    dtype = st.pos.dtype
+    key, sub = jax.random.split(st.key)
+    slots = jnp.nonzero(~st.active, size=S, fill_value=N)[0]
+    lo = jnp.asarray(ex.insert_lo, dtype)
+    hi = jnp.asarray(ex.insert_hi, dtype)
+    u = jax.random.uniform(sub, (S, K, 3), dtype=dtype)
+    shift, v_in = _frame_shift(spec, params, st.t)
+    cands = lo + u * (hi - lo) + shift
+    from .step import body_acceleration  # local: step imports this module
+
+    a_body = body_acceleration(spec, params, st.t)
+    placed = jnp.asarray(0, jnp.int32)
+    for s in range(S):
+        i = slots[s]
+        valid = i < N
+        ii = jnp.where(valid, i, 0)
+        R = st.radius[ii]
+        ok = _free(spec, params, st, cands[s], R)
+        k = jnp.argmax(ok)
+        place = valid & ok[k]
+        p_new = jnp.where(place, cands[s, k], st.pos[ii])
+        upd = lambda a, v: a.at[ii].set(jnp.where(place, v, a[ii]))
+        zero3 = jnp.zeros(3, dtype)
+        st = replace(
+            st,
+            pos=st.pos.at[ii].set(p_new),
+            vel=upd(st.vel, v_in),
+            omega=upd(st.omega, zero3),
+            force=upd(st.force, st.mass[ii] * a_body),
+            torque=upd(st.torque, zero3),
+            active=st.active.at[ii].set(st.active[ii] | place),
+        )
+        if st.history is not None:
+            st = replace(st, history=st.history.at[ii].set(jnp.where(place, 0.0, st.history[ii])))
+        if st.wall_history is not None:
+            st = replace(st, wall_history=st.wall_history.at[ii].set(jnp.where(place, 0.0, st.wall_history[ii])))
+        placed = placed + place.astype(jnp.int32)
+    f = st.flow
+    return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
+
+
+def exits_stage(spec, params, st):
+    """Count exits, then (only if some grain waits) re-insert - one scene."""
+    st = count_exits(spec, st)
+    return lax.cond(jnp.any(~st.active), lambda s: insert(spec, params, s), lambda s: s, st)
+
+
+def batched_exits_stage(spec, params, st):
+    """The same for a batch, with one insertion decision for the whole batch."""
+    st = jax.vmap(count_exits, in_axes=(None, 0))(spec, st)
+    need = jnp.any(~st.active)
+    return lax.cond(need, lambda s: jax.vmap(insert, in_axes=(None, 0, 0))(spec, params, s), lambda s: s, st)
