@@ -158,7 +158,11 @@ def expected_impact_speed(spec, params, st) -> float:
     g = float(np.linalg.norm(np.asarray(params.gravity)))
     if spec.domain_lo is not None:
         h = float(np.max(np.asarray(spec.domain_hi) - np.asarray(spec.domain_lo)))
-        v = max(v, math.sqrt(2 * g * h))
+    else:  # the extent of the grains and the walls' reference points
+        pts = [np.asarray(st.pos)] + [np.asarray(wp.origin)[None] for wp in params.walls]
+        pts = np.concatenate(pts)
+        h = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+    v = max(v, math.sqrt(2 * g * h))
     drives = [params.drive] if spec.frame == "drive" else []
     drives += [wp.motion for ws, wp in zip(spec.walls, params.walls) if ws.moving]
     for mo in drives:

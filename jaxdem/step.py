@@ -5,8 +5,12 @@ One step, for translation and rotation alike:
 1. half kick and drift:  v' = v + dt/2 F/m,  x(t+dt) = x + dt v'          (3.27)
 2. neighbour list: rebuilt only if a grain moved more than skin/2
 3. forces at t+dt.  Velocity-dependent forces (damping, friction) use the predicted
-   velocity v* = v' + dt/2 F(t)/m = v(t+dt) + O(dt^2), which keeps their error
-   second order (using v' alone would make the restitution error first order).
+   velocity v* = v' + dt/2 F(t)/m = v(t+dt) + O(dt^2) (v' alone lags by dt/2).  For
+   laws that vanish at first touch (Tsuji, Brilliantov) the restitution error is then
+   second order; a linear dashpot jumps from 0 to gamma m v0 at first touch, and a
+   fixed step misplaces that impulse by up to dt/2, so its restitution error is first
+   order in dt and depends on the touch phase (3e-3 at 100 steps per contact,
+   measured in tests/test_validation_restitution.py; resolve contacts finely).
 4. second half kick: v(t+dt) = v' + dt/2 F(t+dt)/m                          (3.28)
 
 Everything a scene does not need is dropped at trace time by Python ``if`` on the
