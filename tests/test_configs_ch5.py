@@ -1,0 +1,21 @@
+"""Every shipped channel scene file (baseline and the Ch. 5 study points) resolves and builds."""
+
+from pathlib import Path
+
+import pytest
+import tomllib
+
+from jaxdem import geometry as geo, sorter
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = sorted((ROOT / "configs" / "ch5").glob("*.toml")) + [ROOT / "configs" / "baseline.toml"]
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_channel_config_builds(path):
+    cfg = sorter.resolve(tomllib.loads(path.read_text()))
+    spec, params, ch, N, nu = sorter.build(cfg)
+    assert spec.n == N == cfg["channel"]["N"]
+    assert ch.H == pytest.approx(19.05, abs=0.01)
+    eta = geo.area_fraction(N, ch.U, ch.L, ch.phi, H=ch.H)
+    assert 0.3 < eta < 0.56
