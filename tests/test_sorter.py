@@ -189,3 +189,38 @@ def test_baseline_at_2hz_flows_downward(tmp_path):
     f = _flow(250, 2.0, 1.0, 100.0, 30.0, tmp=tmp_path)
     assert f["R_net"] < 0, f
     assert f["R_down"] > f["R_up"], f
+
+
+def test_default_insertion_block_stays_inside_the_walls_at_every_phase():
+    """Baseline: the lab-fixed block, shifted by -y_w(t) into the channel frame, keeps a
+    grain radius clear of both side walls for every phase of A = 2 (and of A = 2.5)."""
+    for A in (2.0, 2.5):
+        ch = geo.micro_sorter()
+        lo, hi = np.array(ch.exits.insert_lo), np.array(ch.exits.insert_hi)
+        for y_w in np.linspace(-A, A, 41):
+            for x in (lo[0], hi[0]):
+                half = geo.half_width(x, ch.L, ch.phi)
+                ymax = max(abs(lo[1] - y_w), abs(hi[1] - y_w))
+                # perpendicular distance to the slanted wall exceeds R = 0.5
+                assert (half - ymax) * math.cos(ch.phi) > 0.5
+        assert lo[2] > 0.5 and hi[2] < ch.wall_height - 0.5
+
+
+def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
+    monkeypatch.setenv("JAXDEM_CACHE_DIR", str(tmp_path / "c"))
+    cfg = sorter.resolve({"channel": {"N": 40, "frequency_hz": 5.0}, "run": {"pour_max_time": 6.0}})
+    spec, params, ch, N, nu = sorter.build(cfg)
+    logs = []
+    p1 = sorter.pour(cfg, spec, params, ch, N, log=logs.append)
+    p2 = sorter.pour(cfg, spec, params, ch, N, log=logs.append)
+    assert "reusing" in logs[-1] and "reusing" not in logs[0]
+    np.testing.assert_array_equal(p1[0], p2[0])
+    assert len(list((tmp_path / "c").glob("pour_*.npz"))) == 1
+    # a different scene content gets its own entry; the frequency does not matter
+    cfg2 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 9.0}, "run": {"pour_max_time": 6.0}})
+    assert sorter._pour_key(cfg2, N) == sorter._pour_key(cfg, N)
+    cfg3 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 5.0, "theta_deg": 2.0}, "run": {"pour_max_time": 6.0}})
+    assert sorter._pour_key(cfg3, N) != sorter._pour_key(cfg, N)
+    # settled: grains rest on the base inside the chamber
+    pos = p1[0]
+    assert (pos[:, 2] < 1.6).all() and (pos[:, 0] > 0).all() and (pos[:, 0] < ch.H).all()
