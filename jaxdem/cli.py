@@ -469,7 +469,47 @@ def build_parser() -> argparse.ArgumentParser:
 
     k = sub.add_parser("keys", help="print the reference of every scene-file key")
     k.set_defaults(func=cmd_keys)
+
+    w = sub.add_parser("sweep", help="run a parameter study as one vectorised computation",
+                       description="Run every point of a sweep file's [sweep] grid as one jitted, vmapped computation "
+                       "(grouped by static shape), sharded over all devices; writes DIR/sweep.csv, sweep.json and figures.")
+    w.add_argument("config", metavar="CONFIG", help="sweep file (.toml): a channel scene file plus a [sweep] section")
+    w.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>)")
+    w.add_argument("--resume", action="store_true", help="carry on from DIR/checkpoint.npz after a kill")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key, e.g. --set scene.duration=100 --set sweep.frequency_hz=[2,5]")
+    w.set_defaults(func=cmd_sweep)
     return p
+
+
+def cmd_sweep(args) -> int:
+    from .config import ConfigError, apply_overrides, read_toml
+    from .run import SimulationError, TimeStepError
+
+    try:
+        from . import sorter, sweep
+
+        cfg = apply_overrides(read_toml(args.config), args.set)
+    except (ConfigError, OSError) as err:
+        _err(err)
+        return 2
+    out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    try:
+        rows = sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress)
+    except (sweep.SweepError, sorter.ConfigError, TimeStepError, ConfigError) as err:
+        _err(err)
+        return 2
+    except SimulationError as err:
+        _err(err)
+        print(f"jaxdem: failed; rerun with --resume to carry on from the last checkpoint in {out_dir}/", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        _err("interrupted by the user (Ctrl-C)")
+        print(f"jaxdem: interrupted; `jaxdem sweep {args.config} --out {out_dir} --resume` carries on", file=sys.stderr)
+        return 130
+    print(f"jaxdem: sweep completed: {len(rows)} points; outputs in {out_dir}/")
+    return 0
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,149 @@
+"""jaxdem sweep: the grid, batched runs, device-count independence, kill and resume."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdem as jd
+from jaxdem import geometry as geo, run, sorter, sweep
+from jaxdem import step as stp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = """
+[channel]
+N = 40
+A = 2.0
+frequency_hz = 5.0
+[scene]
+duration = 6.0
+[run]
+warmup = 1.0
+record_interval = 0.5
+chunk_time = 1.0
+pour_max_time = 4.0
+n_blocks = 4
+[sweep]
+frequency_hz = [4.0, 9.0]
+seed = [0, 1, 2]
+"""
+
+
+def test_grid_and_point_configs():
+    base, axes = sweep.split_config({"channel": {"N": 10}, "sweep": {"frequency_hz": [1, 2], "A": [1.0, 2.0, 3.0]}})
+    pts = sweep.grid(axes)
+    assert len(pts) == 6 and pts[0] == {"frequency_hz": 1, "A": 1.0} and pts[-1] == {"frequency_hz": 2, "A": 3.0}
+    c = sweep.point_config({"channel": {"nu": 0.1, "N": 10}}, {"frequency_hz": 7.0, "eta": 0.4, "mu": 0.3})
+    assert c["channel"]["frequency_hz"] == 7.0 and "nu" not in c["channel"] and "N" not in c["channel"]
+    assert c["contact"]["mu"] == 0.3
+
+
+@pytest.mark.parametrize("bad,match", [
+    ({"channel": {"N": 10}}, "needs a \\[sweep\\]"),
+    ({"channel": {"N": 10}, "sweep": {"frequncy_hz": [1]}}, "sweep.frequncy_hz.*frequency_hz"),
+    ({"channel": {"N": 10}, "sweep": {"A": 2.0}}, "non-empty list"),
+    ({"channel": {"N": 10}, "sweep": {"N": [10], "eta": [0.3]}}, "alternatives"),
+])
+def test_bad_sweep_files_name_the_field(bad, match):
+    with pytest.raises(sweep.SweepError, match=match):
+        sweep.split_config(bad)
+
+
+def _batch(hz_list, N=60, seed=0):
+    cfgs = [sorter.resolve({"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed}}) for hz in hz_list]
+    built = [sorter.build(c) for c in cfgs]
+    spec = built[0][0]
+    assert all(b[0] == spec for b in built)
+    ch = built[0][2]
+    pos = geo.pour_lattice(ch, N, z0=0.6, seed=seed)
+    states = [jd.make_state(spec, pos=pos, seed=seed) for _ in hz_list]
+    return spec, [b[1] for b in built], states
+
+
+def test_batch_of_one_equals_the_single_run():
+    spec, plist, states = _batch([8.0])
+    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000)
+    s1, r1 = run.simulate(spec, plist[0], states[0], 2000, record_every=500, chunk_steps=1000,
+                          observables=("t", "flow"), check_dt_first=False)
+    np.testing.assert_allclose(np.asarray(st_b.pos[0]), np.asarray(s1.pos), atol=1e-10)
+    np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
+
+
+def test_batched_copies_follow_their_own_parameters_without_retracing():
+    """A batch over frequencies: copy k matches a batch-of-one run of point k over a short
+    horizon (one shared rebuild decision changes only round-off), and new parameter
+    values reuse the compiled chunk."""
+    spec, plist, states = _batch([3.0, 9.0])
+    pb, sb = sweep._stack(plist), sweep._stack(states)
+    st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
+    n0 = sweep.TRACE_COUNT["batch_chunk"]
+    for k in range(2):
+        one, _, _ = sweep.run_batch(spec, sweep._stack([plist[k]]), sweep._stack([states[k]]), 1000, 500, 1000,
+                                    extra_capacity=8)
+        np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(one.pos[0]), atol=1e-8)
+    n1 = sweep.TRACE_COUNT["batch_chunk"]
+    pb2 = pb.replace(drive=pb.drive.replace(nu=jnp.asarray([0.05, 0.15]), A=jnp.asarray([1.0, 2.5])))
+    sweep.run_batch(spec, pb2, sb, 1000, 500, 1000, extra_capacity=8)
+    assert sweep.TRACE_COUNT["batch_chunk"] == n1  # same shapes, new values: no retrace
+    assert not np.allclose(np.asarray(st_b.pos[0]), np.asarray(st_b.pos[1]))
+
+
+def _sweep_cmd(cfg_path, out, *extra, env_extra=None):
+    env = dict(os.environ)
+    env.update(env_extra or {})
+    return subprocess.Popen([sys.executable, "-m", "jaxdem", "sweep", str(cfg_path), "--out", str(out), "--no-progress", *extra],
+                            cwd=str(cfg_path.parent), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow
+def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill(tmp_path):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    # 1 device, uninterrupted
+    p = _sweep_cmd(cfg, tmp_path / "one")
+    out, _ = p.communicate(timeout=900)
+    assert p.returncode == 0, out
+    ref = _rows(tmp_path / "one" / "sweep.csv")
+    assert len(ref) == 6 and (tmp_path / "one" / "R_net.png").exists()
+    assert (tmp_path / "one" / "sweep_seeds_combined.csv").exists()
+    # 2 host devices: the batch of 6 is sharded 3 + 3; identical numbers
+    p = _sweep_cmd(cfg, tmp_path / "two", env_extra={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    out, _ = p.communicate(timeout=900)
+    assert p.returncode == 0, out
+    assert _rows(tmp_path / "two" / "sweep.csv") == ref
+    import json
+
+    meta = json.loads((tmp_path / "two" / "sweep.json").read_text())
+    assert len(meta["devices"]) == 2
+    # a real kill (SIGKILL) after the first checkpoints, then --resume
+    p = _sweep_cmd(cfg, tmp_path / "killed")
+    meta_path = tmp_path / "killed" / "checkpoint.json"
+    t0 = time.time()
+    while time.time() - t0 < 600:
+        if meta_path.exists() and json.loads(meta_path.read_text())["chunk"] >= 2:
+            break
+        if p.poll() is not None:
+            pytest.fail("the sweep finished before it could be killed:\n" + p.stdout.read())
+        time.sleep(0.2)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not (tmp_path / "killed" / "sweep.csv").exists()
+    p = _sweep_cmd(cfg, tmp_path / "killed", "--resume")
+    out, _ = p.communicate(timeout=900)
+    assert p.returncode == 0, out
+    assert "resume:" in out
+    assert _rows(tmp_path / "killed" / "sweep.csv") == ref
