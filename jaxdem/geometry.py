@@ -80,9 +80,38 @@ def upper_width_for_length(H, L, phi):
     return L + 2.0 * H * math.tan(phi)
 
 
-def default_insertion(H):
-    """The default lab-frame insertion block over the middle of the base."""
-    return (H / 2 - 3.5, -4.0, 1.5), (H / 2 + 3.5, 4.0, 4.5)
+def default_insertion(H, L=8.0, phi=0.0, A=2.0, R=0.5):
+    """The default lab-frame insertion block over the middle of the base:
+    x in [H/2 - 3.5, H/2 + 3.5], y in [-4, 4], z in [1.5, 4.5].
+
+    The block is fixed in the lab while the channel moves by +-A across it, so in a
+    channel narrower than the block plus the amplitude (the parallel channel, L = 8 at
+    A = 2) y is narrowed to keep a grain radius clear of the walls at every phase."""
+    x_lo = max(H / 2 - 3.5, 0.0)
+    clear = (half_width(x_lo, L, phi) - R / max(math.cos(phi), 1e-9)) - abs(A) - 1e-6
+    half = min(4.0, clear)
+    if half <= 0:
+        raise ValueError(
+            f"channel: no insertion block fits: at x = {x_lo:.3g} the half width {half_width(x_lo, L, phi):.3g} "
+            f"minus the amplitude A = {A} leaves no room; give channel.insert_lo/insert_hi or reduce A"
+        )
+    return (H / 2 - 3.5, -half, 1.5), (H / 2 + 3.5, half, 4.5)
+
+
+def check_insertion(lo, hi, L, phi, A, H, wall_height, R=0.5):
+    """Raise if the lab-fixed block leaves the chamber at some phase of the vibration."""
+    for x in (lo[0], hi[0]):
+        if x < 0 or x > H:
+            raise ValueError(f"channel.insert_lo/insert_hi: x = {x} lies outside the chamber [0, {H:.4g}]")
+        room = half_width(x, L, phi) - R / max(math.cos(phi), 1e-9)
+        ymax = max(abs(lo[1]), abs(hi[1])) + abs(A)
+        if ymax > room + 1e-9:
+            raise ValueError(
+                f"channel.insert_lo/insert_hi: the block reaches |y| = {ymax:.3g} (with the amplitude A = {A}) at "
+                f"x = {x:.3g}, but grains fit only up to |y| = {room:.3g}; narrow the block in y"
+            )
+    if lo[2] < R or hi[2] > wall_height - R:
+        raise ValueError(f"channel.insert_lo/insert_hi: z must stay within [{R}, {wall_height - R}]")
 
 
 def micro_sorter(
@@ -98,6 +127,7 @@ def micro_sorter(
     n_candidates=16,
     max_insert=4,
     g=1.0,
+    A=2.0,
 ):
     """One trapezoidal chamber of the zigzag channel (Fig. 5.1).
 
@@ -107,7 +137,8 @@ def micro_sorter(
     height ``wall_height``) and, if ``lid``, a lid plane at z = wall_height (the thesis
     does not say; a lid keeps grains thrown high at large amplitude inside).
     Exits at x < 0 (down) and x > H (up); re-insertion into the lab-frame block
-    ``insert_lo..insert_hi`` (default: :func:`default_insertion`).
+    ``insert_lo..insert_hi`` (default: :func:`default_insertion`, which needs the
+    vibration amplitude ``A`` the block must stay clear of).
     """
     phi = math.radians(phi_deg)
     theta = math.radians(theta_deg)
@@ -132,9 +163,10 @@ def micro_sorter(
     if lid:
         walls.append(wl.plane((0.0, 0.0, h), (0.0, 0.0, -1.0), name="lid"))
     if insert_lo is None or insert_hi is None:
-        d_lo, d_hi = default_insertion(H)
+        d_lo, d_hi = default_insertion(H, L, phi, A)
         insert_lo = insert_lo or d_lo
         insert_hi = insert_hi or d_hi
+    check_insertion(insert_lo, insert_hi, L, phi, A, H, h)
     exits = ExitSpec(axis=0, lo=0.0, hi=float(H), insert_lo=tuple(map(float, insert_lo)),
                      insert_hi=tuple(map(float, insert_hi)), n_candidates=n_candidates, max_insert=max_insert)
     W = U / 2 + 1.0

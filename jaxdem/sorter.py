@@ -99,13 +99,11 @@ def build(cfg: dict):
 
     ch, sc, co = cfg["channel"], cfg["scene"], cfg["contact"]
     kw = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"], insert_hi=ch["insert_hi"],
-              n_candidates=ch["n_candidates"], max_insert=ch["max_insert"])
-    if ch["kind"] == "micro_sorter":
-        channel = geo.micro_sorter(U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"], theta_deg=ch["theta_deg"], H=ch["H"], **kw)
-    elif ch["kind"] == "parallel":
-        channel = geo.parallel_channel(L=ch["L"], H=ch["H"] or 19.05, theta_deg=ch["theta_deg"], **kw)
-    else:
-        channel = geo.inclined_channel(L=ch["L"], H=ch["H"] or 19.05, theta_deg=ch["theta_deg"], **kw)
+              n_candidates=ch["n_candidates"], max_insert=ch["max_insert"], A=ch["A"])
+    try:
+        channel = _channel(geo, ch, kw)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     if ch["N"] is not None:
         N = int(ch["N"])
     else:
@@ -134,6 +132,15 @@ def build(cfg: dict):
         mu=co["mu"], k_t=co["k_t"], walls=tuple(wparams), drive=drive, seed=sc["seed"],
     )
     return spec, params, channel, N, nu
+
+
+def _channel(geo, ch, kw):
+    if ch["kind"] == "micro_sorter":
+        return geo.micro_sorter(U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"], theta_deg=ch["theta_deg"], H=ch["H"], **kw)
+    if ch["kind"] == "parallel":
+        return geo.parallel_channel(L=ch["L"], H=ch["H"] or 19.05, theta_deg=ch["theta_deg"], **kw)
+    # vibrated along the incline: the block need not clear the side walls by A
+    return geo.inclined_channel(L=ch["L"], H=ch["H"] or 19.05, theta_deg=ch["theta_deg"], **{**kw, "A": 0.0})
 
 
 # ----------------------------------------------------------------------------------

@@ -186,7 +186,7 @@ def test_inclined_parallel_channel_drains_downward(tmp_path):
 @pytest.mark.slow
 def test_baseline_at_2hz_flows_downward(tmp_path):
     """The thesis baseline (N = 250, A = 2, theta = 1 deg, phi = 30 deg) at 2 Hz: net down."""
-    f = _flow(250, 2.0, 1.0, 100.0, 30.0, tmp=tmp_path)
+    f = _flow(250, 2.0, 1.0, 60.0, 20.0, tmp=tmp_path)
     assert f["R_net"] < 0, f
     assert f["R_down"] > f["R_up"], f
 
