@@ -1,0 +1,39 @@
+"""Shared driver for the thesis-study scripts: run one sweep, write its figures.
+
+Every study script defines the base channel config and the sweep axes, then calls
+``main``.  ``--quick`` (the default) uses a coarse grid and shorter runs that finish in
+well under an hour on 2 CPU cores; ``--full`` is the thesis's grid (1-10 Hz, 300 time
+units, 100 of warm-up), meant for a GPU.
+"""
+
+import argparse
+import copy
+import json
+import sys
+from pathlib import Path
+
+from jaxdem import sweep
+
+FULL_FREQS = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
+QUICK_FREQS = [2.0, 4.0, 6.0, 8.0, 10.0]
+
+
+def main(name, base, axes, quick_axes=None, argv=None):
+    ap = argparse.ArgumentParser(description=f"thesis study: {name}")
+    ap.add_argument("--full", action="store_true", help="the thesis's grid and run length")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "out" / name))
+    ap.add_argument("--resume", action="store_true")
+    a = ap.parse_args(argv)
+    cfg = copy.deepcopy(base)
+    if a.full:
+        cfg.setdefault("scene", {}).update(duration=300.0)
+        cfg.setdefault("run", {}).update(warmup=100.0)
+        sw = dict(axes, frequency_hz=FULL_FREQS)
+    else:
+        cfg.setdefault("scene", {}).update(duration=150.0)
+        cfg.setdefault("run", {}).update(warmup=50.0)
+        sw = dict(quick_axes or axes, frequency_hz=QUICK_FREQS)
+    cfg["sweep"] = sw
+    rows = sweep.run_sweep(cfg, a.out, resume=a.resume)
+    print(json.dumps(rows, indent=1, default=str))
+    return rows
