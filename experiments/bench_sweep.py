@@ -6,8 +6,10 @@ another, each with its own decisions.  Both from the same poured state, the same
 of steps, compile excluded (a warm-up call first), block_until_ready; the two are
 alternated ``--repeats`` times so machine noise hits both.
 
-Writes experiments/out/bench_sweep.json and .png.
-    python experiments/bench_sweep.py [--steps 10000] [--repeats 2]
+Writes experiments/out/bench_sweep_<device>_b<batch>.json and .png.
+    python experiments/bench_sweep.py [--steps 10000] [--repeats 2] [--batch 10]
+On a GPU: bash experiments/gpu_sweep_bench.sh (a batch of 64; compare its vmapped
+particle-steps/s with the CPU figure of the same script).
 """
 
 import argparse
@@ -27,9 +29,12 @@ def main():
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--n", type=int, default=250)
+    ap.add_argument("--batch", type=int, default=10, help="copies: frequencies evenly spread over 1..10 Hz")
+    ap.add_argument("--sequential-runs", type=int, default=None,
+                    help="how many of the copies to time one after another (default: all; the ratio is per copy)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
     a = ap.parse_args()
-    freqs = [float(f) for f in range(1, 11)]
+    freqs = [float(f) for f in np.linspace(1.0, 10.0, a.batch)]
     cfgs = [sorter.resolve({"channel": {"N": a.n, "frequency_hz": f}}) for f in freqs]
     built = [sorter.build(c) for c in cfgs]
     spec = built[0][0]
@@ -39,9 +44,11 @@ def main():
     every = 1000
     extra = 8
 
+    n_seq = a.sequential_runs or len(plist)
+
     def sequential():
         t = 0.0
-        for p in plist:
+        for p in plist[:n_seq]:
             s = jd.step.prepare(spec, p, st0, extra_capacity=extra)
             t0 = time.perf_counter()
             s, _ = run.simulate(spec, p, s, a.steps, record_every=every, chunk_steps=a.steps, observables=("t", "flow"),
@@ -70,27 +77,29 @@ def main():
         ts.append(sequential())
         tb.append(batched())
     work = a.n * len(freqs) * a.steps
+    work_seq = a.n * n_seq * a.steps
     rec = {
         "device": str(jax.devices()[0]), "dtype": spec.dtype, "N": a.n, "batch": len(freqs), "steps": a.steps,
         "first_call_s": {"sequential": compile_seq, "vmapped": compile_b},
         "steady_s": {"sequential": ts, "vmapped": tb},
-        "particle_steps_per_s": {"sequential": work / min(ts), "vmapped": work / min(tb)},
-        "ratio_vmapped_over_sequential": min(ts) / min(tb),
+        "particle_steps_per_s": {"sequential": work_seq / min(ts), "vmapped": work / min(tb)},
+        "ratio_vmapped_over_sequential": (work / min(tb)) / (work_seq / min(ts)),
     }
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bench_sweep.json").write_text(json.dumps(rec, indent=2))
+    tag = f"bench_sweep_{rec['device'].split(':')[0]}_b{len(freqs)}"
+    (out / f"{tag}.json").write_text(json.dumps(rec, indent=2))
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.bar(["10 runs in sequence", "one vmapped batch"], [rec["particle_steps_per_s"]["sequential"], rec["particle_steps_per_s"]["vmapped"]])
+    ax.bar([f"{n_seq} runs in sequence", f"one vmapped batch of {len(freqs)}"], [rec["particle_steps_per_s"]["sequential"], rec["particle_steps_per_s"]["vmapped"]])
     ax.set_ylabel("particle-steps / s")
     ax.set_title(f"N={a.n}, 10 frequencies, {rec['device']}: ratio {rec['ratio_vmapped_over_sequential']:.2f}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "bench_sweep.png", dpi=110)
+    fig.savefig(out / f"{tag}.png", dpi=110)
     print(json.dumps(rec, indent=1))
 
 
