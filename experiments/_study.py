@@ -1,8 +1,8 @@
 """Shared driver for the thesis-study scripts: run one sweep, write its figures.
 
 Every study script defines the base channel config and the sweep axes, then calls
-``main``.  ``--quick`` (the default) uses a coarse grid and shorter runs that finish in
-well under an hour on 2 CPU cores; ``--full`` is the thesis's grid (1-10 Hz, 300 time
+``main``.  The default is a coarse grid (2-10 Hz in steps of 2) and 100 time units with 30 of
+warm-up, about half an hour per study on 2 CPU cores; ``--full`` is the thesis's grid (1-10 Hz, 300 time
 units, 100 of warm-up), meant for a GPU.
 """
 
@@ -30,8 +30,8 @@ def main(name, base, axes, quick_axes=None, argv=None):
         cfg.setdefault("run", {}).update(warmup=100.0)
         sw = dict(axes, frequency_hz=FULL_FREQS)
     else:
-        cfg.setdefault("scene", {}).update(duration=150.0)
-        cfg.setdefault("run", {}).update(warmup=50.0)
+        cfg.setdefault("scene", {}).update(duration=100.0)
+        cfg.setdefault("run", {}).update(warmup=30.0)
         sw = dict(quick_axes or axes, frequency_hz=QUICK_FREQS)
     cfg["sweep"] = sw
     rows = sweep.run_sweep(cfg, a.out, resume=a.resume)

@@ -7,7 +7,7 @@ from _study import main
 
 BASE = {'channel': {'N': 250, 'theta_deg': 1.0}}
 AXES = {'A': [1.0, 1.5, 2.0, 2.25, 2.5]}
-QUICK_AXES = {'A': [1.0, 2.0, 2.5]}
+QUICK_AXES = {'A': [1.0, 2.5]}
 
 if __name__ == "__main__":
     main("fig5_2_amplitude", BASE, AXES, QUICK_AXES)
