@@ -37,3 +37,24 @@ def main(name, base, axes, quick_axes=None, argv=None):
     rows = sweep.run_sweep(cfg, a.out, resume=a.resume)
     print(json.dumps(rows, indent=1, default=str))
     return rows
+
+
+# Table 5.2: H and the area fraction fixed as the taper varies (U = L + 2 H tan(phi), N by eq. 5.4)
+TABLE_5_2 = [(0.0, 105), (15.0, 168), (30.0, 250), (45.0, 360), (60.0, 540)]
+
+
+def taper_study(name, theta_deg, argv=None):
+    """Sec. 5.4: one sweep per (phi, N) of Table 5.2 (each changes static shapes: its own
+    group), then one figure set across phi.  phi = 0 is the parallel channel."""
+    from jaxdem import sweep as sw
+
+    rows = []
+    for phi, N in TABLE_5_2:
+        base = {"channel": {"theta_deg": theta_deg, "A": 2.0, "L": 8.0, "H": 19.0526, "phi_deg": phi, "N": N}}
+        if phi == 0.0:
+            base["channel"]["kind"] = "parallel"
+        for r in main(f"{name}/phi{phi:g}", base, {"seed": [0]}, argv=argv):
+            rows.append(dict(r, phi_deg=phi))
+    out = Path(__file__).parent / "out" / name
+    sw.plot_sweep(rows, {"frequency_hz": None, "phi_deg": [p for p, _ in TABLE_5_2]}, out)
+    return rows

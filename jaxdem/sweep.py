@@ -327,6 +327,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
     import jaxdem as jd
     from . import observe
     from . import sorter
+    from .sorter import _jsonable
 
     if os.environ.get("JAXDEM_DISTRIBUTED") == "1":  # pragma: no cover - needs a cluster
         jax.distributed.initialize()
@@ -450,14 +451,6 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
     return rows
 
 
-def _jsonable(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
-
-
 def combined_over_seeds(rows, axes):
     """Rows averaged over the seed axis, with the standard error across seeds."""
     from . import observe
@@ -477,7 +470,7 @@ def combined_over_seeds(rows, axes):
 
 
 def _write_outputs(out, rows, axes, base, group_info, wall):
-    from .sorter import _versions
+    from .sorter import _jsonable, _versions
 
     with open(out / "sweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
