@@ -4,11 +4,17 @@ Functional design: a static, hashable :class:`SceneSpec`; a :class:`Params` pytr
 everything a sweep may vary or differentiate; a :class:`State` pytree of fixed-capacity
 arrays with an ``active`` mask; pure steps run by ``lax.scan`` in jitted chunks.
 
+On import (jax 0.10 only, before any jax computation) jaxdem also turns off XLA:CPU's
+YNNPACK reduce fusion, which made the DEM step 1.3x slower (``jaxdem/_xla.py``; set
+``JAXDEM_NO_XLA_FLAGS=1`` to keep the XLA defaults).
+
 Float64 is enabled on import (physics runs in float64 by default; a scene may ask for
 float32 through ``SceneSpec.dtype``).
 """
 
-import jax
+from ._xla import CPU_XLA_FLAGS_SET  # noqa: F401  (must run before the jax backend starts)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
