@@ -9,7 +9,6 @@ units, 100 of warm-up), meant for a GPU.
 import argparse
 import copy
 import json
-import sys
 from pathlib import Path
 
 from jaxdem import sweep

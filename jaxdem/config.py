@@ -1038,7 +1038,7 @@ def _initial_checks(spec, params, st, max_overlap, domain):
         from . import walls as wl
         import jax.numpy as jnp
 
-        for k, (ws, wp) in enumerate(zip(spec.walls, params.walls)):
+        for ws, wp in zip(spec.walls, params.walls):
             shift, _ = wl.offset(ws, wp, st.t)
             _, _, d = wl.foot_point(ws, wp, jnp.asarray(pos), shift)
             rel = (R - np.asarray(d)) / (2 * R)

@@ -64,7 +64,7 @@ def _free(spec, params, st, cand, R):
     d2 = jnp.sum((cand[:, None, :] - st.pos[None, :, :]) ** 2, axis=-1)  # (K, N)
     reach = (R + st.radius)[None, :] * rf
     ok = jnp.all(~st.active[None, :] | (d2 >= reach * reach), axis=1)
-    for kw, (ws, wp) in enumerate(zip(spec.walls, params.walls)):
+    for ws, wp in zip(spec.walls, params.walls):
         shift, _ = wl.offset(ws, wp, st.t)
         _, _, d = wl.foot_point(ws, wp, cand, shift)
         ok = ok & (d >= R * rf)

@@ -21,7 +21,6 @@ import dataclasses
 import functools
 
 import numpy as np
-import jax
 import jax.numpy as jnp
 
 from .contact.table import NORMAL

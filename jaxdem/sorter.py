@@ -15,11 +15,9 @@ with 40 steps; at 1 d/time unit the restitution is ~0.6.
 
 from __future__ import annotations
 
-import copy
 import csv
 import hashlib
 import json
-import math
 import os
 import sys
 import time
@@ -244,10 +242,8 @@ def _progress(done, total, t0, stream=sys.stderr):
 
 def run_sorter(cfg: dict, out_dir=None, log=print):
     """Run a micro-sorter scene file and write its outputs; returns the summary dict."""
-    import jax
 
     import jaxdem as jd
-    from . import observe
     from . import run as rn
 
     cfg = resolve(cfg)

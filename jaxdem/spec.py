@@ -19,7 +19,7 @@ unit is sqrt(d/g) (about 0.018 s for the thesis's 3.2 mm grains; see
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import jax

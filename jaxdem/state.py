@@ -147,7 +147,7 @@ def make_state(
     return State(
         pos=f(pos),
         vel=f(vec3(vel, "vel")),
-        omega=f(vec3(omega, "omega")) if spec.rotation else f(vec3(omega, "omega")),
+        omega=f(vec3(omega, "omega")),
         force=zeros3,
         torque=zeros3,
         radius=f(radius),

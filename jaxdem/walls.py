@@ -47,8 +47,7 @@ def polygon(vertices, move: Motion | None = None, material=0, name=""):
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
         raise ValueError(f"wall '{name}': vertices must have shape (V>=3, 3), got {v.shape}")
-    n = np.cross(v[1] - v[0], v[2] - v[0])
-    # use the best-conditioned triple for the normal
+    # the polygon's area vector (Newell): well conditioned for any convex polygon
     c = v.mean(axis=0)
     n = np.sum(np.cross(v - c, np.roll(v, -1, axis=0) - c), axis=0)
     nrm = np.linalg.norm(n)

@@ -4,7 +4,6 @@ Strict dtype promotion is not switched on: jax-md itself fails to import under i
 Dtype discipline is tested instead (tests/test_implementation.py: a float32 scene
 stays float32 end to end)."""
 
-import os
 
 import jax
 import pytest

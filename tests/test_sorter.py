@@ -71,7 +71,7 @@ def test_exits_conserve_grains_and_insertions_never_overlap():
     prev_active, prev_pos = np.asarray(st.active), np.asarray(st.pos)
     n_checked_inserts = 0
     walls = list(zip(spec.walls, params.walls))
-    for k in range(1500):
+    for _k in range(1500):
         st = step(spec, params, st)
         act = np.asarray(st.active)
         pos = np.asarray(st.pos)

@@ -8,14 +8,12 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxdem as jd
 from jaxdem import geometry as geo, run, sorter, sweep
-from jaxdem import step as stp
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,7 +83,6 @@ def test_batched_copies_follow_their_own_parameters_without_retracing():
     spec, plist, states = _batch([3.0, 9.0])
     pb, sb = sweep._stack(plist), sweep._stack(states)
     st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
-    n0 = sweep.TRACE_COUNT["batch_chunk"]
     for k in range(2):
         one, _, _ = sweep.run_batch(spec, sweep._stack([plist[k]]), sweep._stack([states[k]]), 1000, 500, 1000,
                                     extra_capacity=8)

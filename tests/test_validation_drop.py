@@ -30,7 +30,6 @@ the ratio of rebound to impact speeds, both taken at the first-touch height.
 """
 
 import numpy as np
-import pytest
 
 import jaxdem as jd
 from jaxdem import analytic as an
