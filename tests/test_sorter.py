@@ -224,3 +224,30 @@ def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
     # settled: grains rest on the base inside the chamber
     pos = p1[0]
     assert (pos[:, 2] < 1.6).all() and (pos[:, 0] > 0).all() and (pos[:, 0] < ch.H).all()
+
+
+def test_ctrl_c_keeps_what_was_computed(tmp_path, monkeypatch):
+    """An interrupt after the second chunk: flow.csv holds every record so far and
+    summary.json says 'interrupted', with the counts and the time reached."""
+    calls = {"n": 0}
+
+    def boom(done, total, t0, stream=None):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sorter, "_progress", boom)
+    cfg = {"channel": {"N": 40, "frequency_hz": 8.0}, "scene": {"duration": 6.0},
+           "run": {"warmup": 1.0, "chunk_time": 1.0, "record_interval": 0.5, "pour_max_time": 4.0}}
+    with pytest.raises(KeyboardInterrupt):
+        sorter.run_sorter(cfg, out_dir=tmp_path, log=lambda *a: None)
+    import csv
+    import json
+
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "interrupted"
+    assert s["simulated_time"] == pytest.approx(2.0)
+    rows = list(csv.reader(open(tmp_path / "flow.csv")))
+    assert len(rows) == 1 + 4  # header + 2 chunks of 2 records
+    assert float(rows[-1][0]) == pytest.approx(2.0)
+    assert (tmp_path / "flow.png").exists()
