@@ -86,21 +86,24 @@ def insert(spec, params, st):
     from .step import body_acceleration  # local: step imports this module
 
     a_body = body_acceleration(spec, params, st.t)
-    placed = jnp.asarray(0, jnp.int32)
-    for s in range(S):
+    zero3 = jnp.zeros(3, dtype)
+
+    def place_one(s, carry):
+        # one slot at a time (a loop, not unrolled: the body compiles once), so a grain
+        # placed earlier in this step is an obstacle for the next
+        st, placed = carry
         i = slots[s]
         valid = i < N
         ii = jnp.where(valid, i, 0)
         R = st.radius[ii]
-        ok = _free(spec, params, st, cands[s], R)
+        cand = cands[s]
+        ok = _free(spec, params, st, cand, R)
         k = jnp.argmax(ok)
         place = valid & ok[k]
-        p_new = jnp.where(place, cands[s, k], st.pos[ii])
         upd = lambda a, v: a.at[ii].set(jnp.where(place, v, a[ii]))
-        zero3 = jnp.zeros(3, dtype)
         st = replace(
             st,
-            pos=st.pos.at[ii].set(p_new),
+            pos=upd(st.pos, cand[k]),
             vel=upd(st.vel, v_in),
             omega=upd(st.omega, zero3),
             force=upd(st.force, st.mass[ii] * a_body),
@@ -111,7 +114,9 @@ def insert(spec, params, st):
             st = replace(st, history=st.history.at[ii].set(jnp.where(place, 0.0, st.history[ii])))
         if st.wall_history is not None:
             st = replace(st, wall_history=st.wall_history.at[ii].set(jnp.where(place, 0.0, st.wall_history[ii])))
-        placed = placed + place.astype(jnp.int32)
+        return st, placed + place.astype(jnp.int32)
+
+    st, placed = lax.fori_loop(0, S, place_one, (st, jnp.asarray(0, jnp.int32)))
     f = st.flow
     return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
 

@@ -69,9 +69,10 @@ def _batch(hz_list, N=60, seed=0):
 
 def test_batch_of_one_equals_the_single_run():
     spec, plist, states = _batch([8.0])
-    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000)
+    # extra_capacity=8 as in the next test, so the compiled batch-of-one chunk is shared
+    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000, extra_capacity=8)
     s1, r1 = run.simulate(spec, plist[0], states[0], 2000, record_every=500, chunk_steps=1000,
-                          observables=("t", "flow"), check_dt_first=False)
+                          observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
     np.testing.assert_allclose(np.asarray(st_b.pos[0]), np.asarray(s1.pos), atol=1e-10)
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
 

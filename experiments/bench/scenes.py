@@ -67,8 +67,11 @@ def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", pkg=None,
     side = int(np.ceil(np.sqrt(N / layers)))
     g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(layers + 1), indexing="ij"), -1).reshape(-1, 3)[:N]
     rng = np.random.default_rng(seed)
-    pos = g * 1.0 + 0.7 + rng.normal(0, 0.02, g.shape)
-    hi = (side + 1.5, side + 1.5, layers + 4.0)
+    # lattice spacing 1.1: with 0.02 noise per coordinate a spacing of 1.0 started pairs
+    # at up to ~10 % overlap, past spec.max_overlap (the guard tripped at step 1)
+    a = 1.1
+    pos = g * a + 0.7 + rng.normal(0, 0.02, g.shape)
+    hi = (a * side + 1.5, a * side + 1.5, a * layers + 4.0)
     walls = wl.box_walls((0, 0, 0), hi)
     spec = pkg.SceneSpec(n=N, normal="hertz", damping="dashpot", tangential=tangential, neighbor=neighbor,
                          domain_lo=(0, 0, 0), domain_hi=hi, walls=tuple(w[0] for w in walls), dtype=dtype,
