@@ -117,6 +117,9 @@ def insert(spec, params, st):
         return st, placed + place.astype(jnp.int32)
 
     st, placed = lax.fori_loop(0, S, place_one, (st, jnp.asarray(0, jnp.int32)))
+    # a copy with nothing waiting keeps its key: in a batch, one copy's insertion must not
+    # change another copy's random stream (a grid point then follows its own run)
+    key = jnp.where(jnp.any(slots < N), key, st.key)
     f = st.flow
     return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
 

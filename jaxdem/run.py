@@ -204,7 +204,11 @@ def _guard_error(spec, st, dt):
         detail = f"overlap {val:.4g} of the diameter exceeds spec.max_overlap = {spec.max_overlap}"
         hint = "reduce dt, soften or stiffen the contact, or check the initial configuration"
     elif code == 3:
-        detail = f"coordinate {val:.4g} is outside the domain {spec.domain_lo}..{spec.domain_hi}"
+        ax = int(g.axis) if g.axis is not None else -1
+        name = "xyz"[ax] if 0 <= ax < 3 else "?"
+        lim = f"domain_lo[{ax}] = {spec.domain_lo[ax]}" if ax >= 0 and val < spec.domain_lo[ax] else (
+            f"domain_hi[{ax}] = {spec.domain_hi[ax]}" if ax >= 0 else f"{spec.domain_lo}..{spec.domain_hi}")
+        detail = f"pos[{name}] = {val:.4g} is outside the domain ({lim})"
         hint = "a grain tunnelled through a wall or escaped: reduce dt or close the domain"
     else:
         detail = "position or velocity became NaN/Inf"
@@ -280,7 +284,7 @@ def reallocate(spec, params, st, extra_capacity):
     nbrs = nb.allocate(stp.layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
     hist = st.history
     if spec.history:
-        hist = jax.jit(nb.remap_history)(old_idx, nbrs.idx, hist)
+        hist = stp._remap(old_idx, nbrs.idx, hist)
     return replace(st, nbrs=nbrs, history=hist)
 
 

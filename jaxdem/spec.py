@@ -367,7 +367,7 @@ def make_params(
     drive = _cast_tree(drive, dtype)
     return Params(
         dt=jnp.asarray(dt, dtype),
-        gravity=jnp.asarray(gravity, dtype).reshape(3),
+        gravity=_vec3_param(gravity, dtype, "gravity"),
         Y=Y,
         poisson=poisson,
         k_n=pair(k_n, "k_n"),
@@ -382,6 +382,13 @@ def make_params(
         drive=drive,
         seed=jnp.asarray(seed, jnp.uint32),
     )
+
+
+def _vec3_param(v, dtype, name):
+    a = jnp.asarray(v, dtype)
+    if a.shape != (3,):
+        raise ValueError(f"params.{name} must be a 3-vector, got shape {a.shape}")
+    return a
 
 
 def _cast_tree(tree, dtype):

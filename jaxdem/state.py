@@ -32,6 +32,7 @@ class Guard:
     step: Any  # int32, global step index of the failure
     particle: Any  # int32
     value: Any  # float: the offending overlap / coordinate
+    axis: Any = None  # int32: the axis of an out-of-domain coordinate (-1 otherwise)
 
 
 @_pytree_dataclass
@@ -116,11 +117,18 @@ def make_state(
     def vec3(v, name):
         if v is None:
             return np.zeros((N, 3))
-        a = np.broadcast_to(np.asarray(v, dtype=np.float64), (N, 3))
-        return a
+        a = np.asarray(v, dtype=np.float64)
+        try:
+            return np.broadcast_to(a, (N, 3))
+        except ValueError:
+            raise ValueError(f"particles.{name} must broadcast to ({N}, 3), got shape {a.shape}") from None
 
     def per(v, name):
-        return np.broadcast_to(np.asarray(v, dtype=np.float64), (N,)).copy()
+        a = np.asarray(v, dtype=np.float64)
+        try:
+            return np.broadcast_to(a, (N,)).copy()
+        except ValueError:
+            raise ValueError(f"particles.{name} must be a scalar or have {N} entries, got shape {a.shape}") from None
 
     radius = per(radius, "radius")
     if np.any(~np.isfinite(radius)) or np.any(radius <= 0):
@@ -166,6 +174,7 @@ def make_state(
             step=jnp.asarray(-1, jnp.int32),
             particle=jnp.asarray(-1, jnp.int32),
             value=jnp.asarray(0.0, dtype),
+            axis=jnp.asarray(-1, jnp.int32),
         ),
         flow=Flow(*(jnp.asarray(0, jnp.int32) for _ in range(3))) if spec.exits is not None else None,
     )

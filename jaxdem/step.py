@@ -258,6 +258,7 @@ def _guard(spec, st, rel):
     code = jnp.where(jnp.any(bad_f), ERR_NONFINITE, ERR_NONE)
     part = jnp.argmax(bad_f)
     val = jnp.asarray(jnp.nan, st.pos.dtype)
+    axis = jnp.asarray(-1, jnp.int32)
     if spec.max_overlap is not None:
         ov = jnp.where(act, rel, 0.0)
         worst = jnp.argmax(ov)
@@ -268,18 +269,23 @@ def _guard(spec, st, rel):
     if spec.check_domain and spec.domain_lo is not None and spec.domain_hi is not None:
         lo = jnp.asarray(spec.domain_lo, st.pos.dtype)
         hi = jnp.asarray(spec.domain_hi, st.pos.dtype)
-        out = jnp.any((st.pos < lo) | (st.pos > hi), axis=1) & act
+        bad = ((st.pos < lo) | (st.pos > hi)) & act[:, None]
+        out = jnp.any(bad, axis=1)
         is_out = (code == ERR_NONE) & jnp.any(out)
         code = jnp.where(is_out, ERR_DOMAIN, code)
         po = jnp.argmax(out)
+        ax = jnp.argmax(bad[po])
         part = jnp.where(is_out, po, part)
-        val = jnp.where(is_out, jnp.max(jnp.abs(st.pos[po])), val)
+        # encode the axis with the signed coordinate: value = coordinate, axis in guard.axis
+        val = jnp.where(is_out, st.pos[po, ax], val)
+        axis = jnp.where(is_out, ax, axis)
     first = (g.code == ERR_NONE) & (code != ERR_NONE)
     return Guard(
         code=jnp.where(first, code, g.code).astype(jnp.int32),
         step=jnp.where(first, st.step, g.step).astype(jnp.int32),
         particle=jnp.where(first, part, g.particle).astype(jnp.int32),
         value=jnp.where(first, val, g.value),
+        axis=jnp.where(first, axis, g.axis).astype(jnp.int32),
     )
 
 
@@ -320,13 +326,27 @@ def prepare(spec, params, st, extra_capacity=0):
 
     Not jittable (allocation sizes buffers from the data)."""
     if uses_cell_list(spec):
+        r_max = float(jnp.max(jnp.where(st.active, st.radius, 0.0)))
+        if r_max > spec.max_radius * (1 + 1e-12):
+            i = int(jnp.argmax(jnp.where(st.active, st.radius, 0.0)))
+            raise ValueError(
+                f"particle {i} has radius {r_max:.4g} > spec.max_radius = {spec.max_radius:.4g}, which sets "
+                "the neighbour cutoff: contacts would be missed; raise spec.max_radius (scene.max_radius)"
+            )
+        old = st.nbrs
         nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
-        st = replace(st, nbrs=nbrs)
+        hist = st.history
+        if spec.history and old is not None and hist is not None:
+            hist = _remap(old.idx, nbrs.idx, hist)  # a continued run keeps its springs
+        st = replace(st, nbrs=nbrs, history=hist)
     if spec.history and spec.has_pairs:
         M = pair_idx(spec, st).shape[1]
         if st.history is None or st.history.shape[1] != M:
             st = replace(st, history=jnp.zeros((spec.n, M, 3), st.pos.dtype))
     return _init_forces(spec, params, st)
+
+
+_remap = jax.jit(nb.remap_history)
 
 
 @functools.partial(jax.jit, static_argnums=0)

@@ -150,6 +150,21 @@ def allocate_batch(spec, st_b, extra_capacity=0):
         extra_capacity = max(4, 2 * extra_capacity)
 
 
+def reallocate_batch(spec, st_b, extra_capacity):
+    """A larger shared neighbour list at st_b's positions; the history follows its slots.
+    Forces are left as they are, so a rerun chunk starts exactly where the first try did."""
+    import jax
+
+    from . import neighbors as nb
+    from .state import replace
+
+    new = allocate_batch(spec, st_b, extra_capacity)
+    hist = st_b.history
+    if spec.history and hist is not None:
+        hist = jax.vmap(nb.remap_history)(st_b.nbrs.idx, new.idx, hist)
+    return replace(st_b, nbrs=new, history=hist)
+
+
 def prepare_batch(spec, params_b, st_b, extra_capacity=0):
     """Allocate the shared neighbour list and the history, and fill the forces."""
     import jax
@@ -246,7 +261,7 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             new, out = fn(spec, params_b, start, n_rec, every)
             if new.nbrs is not None and batch_overflowed(new.nbrs):
                 extra_capacity = max(4, 2 * extra_capacity)
-                start = shard(prepare_batch(spec, params_b, start, extra_capacity), B)
+                start = shard(reallocate_batch(spec, start, extra_capacity), B)
                 n_realloc += 1
                 continue
             break
@@ -355,8 +370,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
     ndev = len(jax.devices())
     fingerprint = json.dumps({"points": points, "base": base, "ndev_independent": True}, sort_keys=True, default=str)
     done_groups, saved = {}, None
-    if resume and ckpt_path.exists() and meta_path.exists():
-        meta = json.loads(meta_path.read_text())
+    if resume and ckpt_path.exists():
+        meta = json.loads(str(np.load(ckpt_path)["meta"]))
         if meta["fingerprint"] != fingerprint:
             raise SweepError(f"--resume: {out} holds a checkpoint of a different sweep; use another --out or drop --resume")
         done_groups = {int(k): v for k, v in meta["done_groups"].items()}
@@ -394,6 +409,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
             start_chunk = int(saved["chunk"])
             lens = arrays["rec_len"]
             recs = [{k[4:]: arrays[k][j][: lens[j]] for k in arrays if k.startswith("rec.")} for j in range(len(lens))]
+            arrays.pop("meta", None)
         else:
             st_b = prepare_batch(spec, params_b, st_b, extra)
         st_b = shard(st_b, Bp)
@@ -415,10 +431,13 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
             for k in rec_list[0]:
                 arrays["rec." + k] = np.stack([np.concatenate([r[k], np.repeat(r[k][-1:], L - len(r[k]), 0)]) for r in rec_list])
             arrays["rec_len"] = np.array([len(r["t"]) for r in rec_list])
+            meta = json.dumps({"fingerprint": fingerprint, "group": gi, "chunk": chunk_i, "n_chunks_rec": len(rec_list),
+                               "extra_capacity": extra_capacity, "done_groups": done_groups}, default=_jsonable)
+            arrays["meta"] = np.array(meta)  # state, records and progress replaced together, atomically
             _save_npz(ckpt_path, **arrays)
-            meta_path.write_text(json.dumps({"fingerprint": fingerprint, "group": gi, "chunk": chunk_i,
-                                             "n_chunks_rec": len(rec_list), "extra_capacity": extra_capacity,
-                                             "done_groups": done_groups}, default=_jsonable))
+            tmp = meta_path.with_suffix(".tmp")
+            tmp.write_text(meta)  # a copy for people to read
+            os.replace(tmp, meta_path)
 
         st_b, recs, info = run_batch(spec, params_b, st_b, n_steps, every, chunk, callback=cb, start_chunk=start_chunk,
                                      records=recs, extra_capacity=extra, prepared=True, on_checkpoint=ckpt)

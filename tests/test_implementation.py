@@ -204,3 +204,30 @@ def test_batched_step_equals_single_steps():
     for b, pk in enumerate(ps):
         s1, _ = run.simulate(spec, pk, st, 300, chunk_steps=300, check_dt_first=False, prepared=True)
         np.testing.assert_allclose(np.asarray(sb.pos[b]), np.asarray(s1.pos), atol=1e-12)
+
+
+def test_continuing_a_run_keeps_the_contact_springs():
+    """prepare() on a running state reallocates the list and carries each spring to its
+    pair's new slot (it used to zero or misalign them)."""
+    pos, vel, om = _bed()
+    spec, p, st = _scene("cell", "history", pos, vel, om)
+    st, _ = run.simulate(spec, p, st, 300, chunk_steps=300, check_dt_first=False)
+    st2 = stp.prepare(spec, p, st, extra_capacity=7)
+    idx1, idx2 = np.asarray(st.nbrs.idx), np.asarray(st2.nbrs.idx)
+    h1, h2 = np.asarray(st.history), np.asarray(st2.history)
+    live = np.linalg.norm(h1, axis=-1) > 0
+    assert live.sum() > 20
+    for i, k in zip(*np.nonzero(live)):
+        j = idx1[i, k]
+        k2 = int(np.nonzero(idx2[i] == j)[0][0])
+        np.testing.assert_array_equal(h2[i, k2], h1[i, k])
+
+
+def test_grain_larger_than_max_radius_is_refused_with_the_cell_list():
+    pos, vel, om = _bed(3, 2, spacing=1.3)
+    walls = wl.box_walls(LO, HI)
+    spec = jd.SceneSpec(n=len(pos), neighbor="cell", domain_lo=LO, domain_hi=HI, walls=tuple(w[0] for w in walls))
+    p = jd.make_params(spec, walls=tuple(w[1] for w in walls))
+    st = jd.make_state(spec, pos=pos, radius=np.where(np.arange(len(pos)) == 3, 0.6, 0.5))
+    with pytest.raises(ValueError, match="particle 3 has radius 0.6 > spec.max_radius"):
+        stp.prepare(spec, p, st)

@@ -49,7 +49,6 @@ def main():
     from jax import lax
 
     import jaxdem  # noqa: F401
-    from jaxdem import neighbors as nb
     from jaxdem import step as stp
 
     cpu = jax.default_backend() == "cpu" or a.cpu_sizes
