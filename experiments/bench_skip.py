@@ -32,7 +32,7 @@ def scene(tangential, N, seed=0):
     p = jd.make_params(spec, dt=5e-4, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
                        walls=tuple(w[1] for w in walls))
     st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 0.3, pos.shape))
-    st = stp.prepare(spec, p, st, extra_capacity=8)
+    st = stp.prepare(spec, p, st, extra_capacity=2)
     return spec, p, st
 
 

@@ -42,7 +42,7 @@ def main():
     st0 = jd.make_state(spec, pos=pos, vel=vel, omega=om)
     plist = [b[1] for b in built]
     every = 1000
-    extra = 8
+    extra = 2
 
     n_seq = a.sequential_runs or len(plist)
 

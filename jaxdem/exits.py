@@ -83,7 +83,7 @@ def insert(spec, params, st):
     u = jax.random.uniform(sub, (S, K, 3), dtype=dtype)
     shift, v_in = _frame_shift(spec, params, st.t)
     cands = lo + u * (hi - lo) + shift
-    from .step import body_acceleration  # local: step imports this module
+    from .step import body_acceleration, pair_list  # local: step imports this module
 
     a_body = body_acceleration(spec, params, st.t)
     zero3 = jnp.zeros(3, dtype)
@@ -111,7 +111,10 @@ def insert(spec, params, st):
             active=st.active.at[ii].set(st.active[ii] | place),
         )
         if st.history is not None:
-            st = replace(st, history=st.history.at[ii].set(jnp.where(place, 0.0, st.history[ii])))
+            # a grain can leave and come back within one step: clear its springs
+            pl = pair_list(spec, st)
+            mine = place & ((pl.i == ii) | (pl.j == ii))
+            st = replace(st, history=jnp.where(mine[:, None], 0.0, st.history))
         if st.wall_history is not None:
             st = replace(st, wall_history=st.wall_history.at[ii].set(jnp.where(place, 0.0, st.wall_history[ii])))
         return st, placed + place.astype(jnp.int32)
@@ -124,14 +127,31 @@ def insert(spec, params, st):
     return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
 
 
+# what an insertion writes; the cond carries only these (see _maybe_insert)
+_WRITES = ("pos", "vel", "omega", "force", "torque", "active", "key", "flow", "history", "wall_history")
+
+
+def _maybe_insert(spec, params, st, need, batched):
+    """Insert if ``need``.  The ``lax.cond`` returns only the fields an insertion writes:
+    a cond over the whole state made XLA:CPU copy it every step (as for the rebuild,
+    step.maybe_rebuild)."""
+
+    def do(w):
+        s = replace(st, **w)
+        s = jax.vmap(insert, in_axes=(None, 0, 0))(spec, params, s) if batched else insert(spec, params, s)
+        return {k: getattr(s, k) for k in _WRITES}
+
+    out = lax.cond(need, do, lambda w: w, {k: getattr(st, k) for k in _WRITES})
+    return replace(st, **out)
+
+
 def exits_stage(spec, params, st):
     """Count exits, then (only if some grain waits) re-insert - one scene."""
     st = count_exits(spec, st)
-    return lax.cond(jnp.any(~st.active), lambda s: insert(spec, params, s), lambda s: s, st)
+    return _maybe_insert(spec, params, st, jnp.any(~st.active), False)
 
 
 def batched_exits_stage(spec, params, st):
     """The same for a batch, with one insertion decision for the whole batch."""
     st = jax.vmap(count_exits, in_axes=(None, 0))(spec, st)
-    need = jnp.any(~st.active)
-    return lax.cond(need, lambda s: jax.vmap(insert, in_axes=(None, 0, 0))(spec, params, s), lambda s: s, st)
+    return _maybe_insert(spec, params, st, jnp.any(~st.active), True)

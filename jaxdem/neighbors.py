@@ -1,6 +1,16 @@
 """Neighbour search: jax-md's cell-list ``partition.neighbor_list`` or all pairs.
 
-Both give a Dense ``(N, M)`` index array whose padding value is N.
+The contact pass runs over a *half list* (:class:`Pairs`): each pair i < j once, padded
+with N to a fixed capacity C, so every contact is evaluated once and its force is added
+to i and subtracted from j (Newton's third law, as LAMMPS's ``newton on``).
+
+* The cell-list path asks jax-md for a Dense ``(N, M)`` list (padding N), which jax-md
+  prunes to the cutoff; at each rebuild we compact its i < j entries into the half list.
+  jax-md's own ``OrderedSparse`` format is not used because with a cell list it keeps
+  every candidate of the 27 neighbouring cells, unpruned - several times more pairs.
+  In the micro-sorter (N = 250) the Dense list had 4500 slots for 577 pairs, and the
+  half list (C = 1.5 x 577) made the pair pass 3.2x faster (experiments/bench/README.md).
+* All-pairs mode uses the static list of all N(N-1)/2 pairs.
 
 * The rebuild decision is ours, not jax-md's: the list is built with
   ``dr_threshold=0`` (so jax-md's ``update`` always rebuilds) and a cutoff that already
@@ -19,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any, NamedTuple
 
 import numpy as np
 import jax.numpy as jnp
@@ -113,25 +124,81 @@ def overflowed(nbrs) -> bool:
     return bool(np.asarray(nbrs.did_buffer_overflow) != 0)
 
 
+class Pairs(NamedTuple):
+    """A half neighbour list: pairs (i[c], j[c]) with i < j, padded with i = j = N.
+
+    overflow: sticky flag, set when a rebuild found more pairs than the capacity."""
+
+    i: Any
+    j: Any
+    overflow: Any
+
+
+def count_pairs(idx):
+    """Number of i < j pairs in a Dense (N, M) list (jittable)."""
+    n = idx.shape[0]
+    return jnp.sum((idx < n) & (jnp.arange(n)[:, None] < idx), dtype=jnp.int32)
+
+
+def pairs_from_dense(idx, capacity, overflow=False):
+    """Compact the i < j entries of a Dense (N, M) list into a half list of ``capacity``
+    slots, in row-major order (so i is sorted).  Jittable; sets ``overflow`` if they do
+    not fit."""
+    n, m = idx.shape
+    if m == 0:  # nobody has a neighbour yet
+        pad = jnp.full((capacity,), n, jnp.int32)
+        return Pairs(pad, pad, jnp.asarray(overflow))
+    sel = (idx < n) & (jnp.arange(n)[:, None] < idx)
+    flat = jnp.nonzero(sel.ravel(), size=capacity, fill_value=n * m)[0]
+    ok = flat < n * m
+    f = jnp.where(ok, flat, 0)
+    pi = jnp.where(ok, f // m, n).astype(jnp.int32)
+    pj = jnp.where(ok, idx.ravel()[f], n).astype(jnp.int32)
+    return Pairs(pi, pj, jnp.asarray(overflow) | (jnp.sum(sel) > capacity))
+
+
+def pair_capacity(n_pairs: int, multiplier: float, extra_capacity: int, n: int) -> int:
+    """Half-list capacity: the pair count times the multiplier, plus N/2 slots per unit
+    of ``extra_capacity`` (what one more Dense column would hold), at most N(N-1)/2."""
+    c = int(n_pairs * multiplier) + (extra_capacity * n) // 2
+    return max(1, min(c, n * (n - 1) // 2))
+
+
+def allocate_pairs(idx, multiplier: float, extra_capacity: int = 0) -> Pairs:
+    """Host side: a half list sized from the Dense list ``idx``."""
+    n = idx.shape[0]
+    cap = pair_capacity(int(count_pairs(idx)), multiplier, extra_capacity, n)
+    return pairs_from_dense(idx, cap)
+
+
+def overflowed_pairs(pairs) -> bool:
+    """Host-side check of the half list's sticky overflow flag (any copy of a batch)."""
+    return pairs is not None and bool(np.any(np.asarray(pairs.overflow)))
+
+
 @functools.lru_cache(maxsize=64)
 def _all_pairs_np(n):
-    """All j != i, as a Dense (N, N-1) index array."""
-    i = np.arange(n)[:, None]
-    k = np.arange(n - 1)[None, :]
-    return (k + (k >= i)).astype(np.int32)
+    i, j = np.triu_indices(n, k=1)
+    return i.astype(np.int32), j.astype(np.int32)
 
 
-def all_pairs_idx(n):
-    return jnp.asarray(_all_pairs_np(n))
+def all_pairs(n) -> Pairs:
+    """The static half list of all N(N-1)/2 pairs (all-pairs mode)."""
+    i, j = _all_pairs_np(n)
+    return Pairs(jnp.asarray(i), jnp.asarray(j), jnp.asarray(False))
 
 
-def remap_history(old_idx, new_idx, hist):
-    """Carry each contact's history from the old list's slots to the new list's.
+def remap_history(old, new, hist, n):
+    """Carry each contact's history from the old half list's slots to the new one's.
 
-    hist: (N, M_old, 3) aligned with old_idx (N, M_old); returns (N, M_new, 3).  A pair
-    absent from the old list starts from zero.  O(N M^2), paid only on a rebuild.
-    """
-    n = old_idx.shape[0]
-    valid_new = new_idx < n
-    match = (new_idx[:, :, None] == old_idx[:, None, :]) & valid_new[:, :, None]
-    return jnp.einsum("nab,nbk->nak", match.astype(hist.dtype), hist)
+    hist: (C_old, 3) aligned with ``old``; returns (C_new, 3).  A pair absent from the
+    old list starts from zero.  Sort and binary search, O(C log C), paid only on a
+    rebuild."""
+    wide = jnp.int64 if (n + 1) ** 2 >= 2**31 else jnp.int32
+    key = lambda p: p.i.astype(wide) * (n + 1) + p.j.astype(wide)
+    k_old, k_new = key(old), key(new)
+    order = jnp.argsort(k_old)
+    srt = k_old[order]
+    at = jnp.clip(jnp.searchsorted(srt, k_new), 0, srt.shape[0] - 1)
+    hit = (srt[at] == k_new) & (new.i < n)
+    return jnp.where(hit[:, None], hist[order[at]], 0.0)

@@ -25,7 +25,7 @@ from jax import lax
 from . import neighbors as nb
 from . import step as stp
 from .contact.geometry import hertz_prefactor
-from .state import ERR_NAMES, ERR_NONE, replace
+from .state import ERR_NAMES, ERR_NONE
 
 TRACE_COUNT = {"chunk": 0}  # incremented at trace time; tests use it to detect retracing
 
@@ -257,7 +257,7 @@ def simulate(
         start = st
         while True:
             new, out = run_chunk(spec, params, start, n_rec, every, observables)
-            if stp.uses_cell_list(spec) and nb.overflowed(new.nbrs):
+            if stp.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)):
                 extra_capacity = max(4, 2 * extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
                 n_realloc += 1
@@ -280,12 +280,7 @@ def simulate(
 
 def reallocate(spec, params, st, extra_capacity):
     """A new, larger neighbour list at st's positions; the history follows its slots."""
-    old_idx = st.nbrs.idx
-    nbrs = nb.allocate(stp.layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
-    hist = st.history
-    if spec.history:
-        hist = stp._remap(old_idx, nbrs.idx, hist)
-    return replace(st, nbrs=nbrs, history=hist)
+    return stp.allocate(spec, st, extra_capacity)
 
 
 def _stack(recs):

@@ -31,7 +31,7 @@ CHANNEL_KEYS = {
     "insert_lo": None, "insert_hi": None, "n_candidates": 16, "max_insert": 4,
 }
 SCENE_KEYS = {"name": "micro_sorter", "dt": 5e-4, "duration": 300.0, "time_unit_s": 0.018, "seed": 0,
-              "neighbor": "auto", "dtype": "float64", "skin": 0.3, "frame": "drive"}
+              "neighbor": "auto", "dtype": "float64", "skin": 0.3, "frame": "drive", "max_overlap": 0.05}
 CONTACT_KEYS = {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True,
                 "hertz_k": 1e5, "poisson": 0.3, "k_n": 1e5, "gamma_n": 15.0, "e": 0.7, "A_visc": 0.0,
                 "epsilon": 1.0, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4}
@@ -74,6 +74,11 @@ def resolve(cfg: dict) -> dict:
         raise ConfigError(f"scene.dt must be > 0, got {sc['dt']}")
     if not sc["duration"] > 0:
         raise ConfigError(f"scene.duration must be > 0, got {sc['duration']}")
+    mo = sc["max_overlap"]
+    if mo is False:
+        sc["max_overlap"] = None
+    elif isinstance(mo, bool) or not isinstance(mo, (int, float)) or not mo > 0:
+        raise ConfigError(f"scene.max_overlap must be a fraction of the diameter > 0 (e.g. 0.05) or false (no check), got {mo!r}")
     if ch["frequency_hz"] is not None and ch["nu"] is not None:
         raise ConfigError("give channel.frequency_hz or channel.nu, not both")
     if ch["frequency_hz"] is None and ch["nu"] is None:
@@ -113,7 +118,7 @@ def build(cfg: dict):
         n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
         walls=tuple(w[0] for w in channel.walls), frame=sc["frame"], neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
-        exits=channel.exits,
+        exits=channel.exits, max_overlap=sc["max_overlap"],
     )
     drive = jd.Motion(A=ch["A"], nu=nu, phase=0.0, direction=channel.vib_direction)
     wparams = [w[1] for w in channel.walls]

@@ -53,10 +53,12 @@ class State:
     time, kept for the first half-kick of velocity Verlet.
     radius, mass: (N,).  material: (N,) int32.  active: (N,) bool.
     t: time; step: step counter (int32).
-    history: Cundall-Strack spring per pair slot (N, M, 3), or None.
+    history: Cundall-Strack spring per slot of the half pair list (C, 3), or None.
     wall_history: (N, W, 3) or None.
     wall_force: (W, 3) total force the grains exert on each wall (None without walls).
     nbrs: the jax-md NeighborList (None in all-pairs mode).
+    pairs: the half list (:class:`jaxdem.neighbors.Pairs`) compacted from ``nbrs`` (None
+    in all-pairs mode, where it is static).
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
     flow: :class:`Flow` exit and insertion counters (None without exits).
@@ -80,6 +82,7 @@ class State:
     key: Any
     guard: Any
     flow: Any = None
+    pairs: Any = None
 
 
 def inertia(state) -> jnp.ndarray:

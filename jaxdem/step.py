@@ -22,6 +22,7 @@ without history carry none.
 from __future__ import annotations
 
 import functools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +31,7 @@ from jax import lax
 from . import exits as ex
 from . import neighbors as nb
 from . import walls as wl
-from .contact.geometry import Constants, Contact
+from .contact.geometry import BatchConstants, Constants, Contact, cross, dot
 from .contact.table import DAMPING, NORMAL, TANGENTIAL
 from .state import ERR_DOMAIN, ERR_NONE, ERR_NONFINITE, ERR_OVERLAP, Guard, inertia, replace
 
@@ -48,72 +49,147 @@ def _normal_force(spec, c, k):
     return jnp.where(c.mask, fn, 0.0)
 
 
-def pair_idx(spec, st):
+def pair_list(spec, st):
+    """The half list the pair pass runs over: static in all-pairs mode, else the state's."""
     if spec.resolved_neighbor == "all_pairs":
-        return nb.all_pairs_idx(spec.n)
-    return st.nbrs.idx
+        return nb.all_pairs(spec.n)
+    return st.pairs
 
 
-def _pair_contacts(spec, params, st, pos, vel, idx):
-    N = spec.n
-    valid = idx < N
-    j = jnp.where(valid, idx, 0)
-    dr = pos[:, None, :] - pos[j]  # r_ij = r_i - r_j
-    r2 = jnp.sum(dr * dr, axis=-1)
-    Ri = st.radius[:, None]
-    Rj = st.radius[j]
+# The contact passes work component-first: a vector over contacts of shape S is an array
+# (3, *S), so the innermost axis is the contact axis and a scalar field of shape S
+# broadcasts against it with no added axis.  pos, vel and omega enter as (3, N)
+# (``x.T``), and the passes return (3, N) forces and torques.
+
+
+class Grains(NamedTuple):
+    """The per-grain fields the pair pass reads (one scene, or a batch flattened)."""
+
+    radius: Any
+    mass: Any
+    active: Any
+    material: Any
+
+    @classmethod
+    def of(cls, st):
+        return cls(st.radius, st.mass, st.active, st.material)
+
+
+def _pair_contacts(spec, consts, g, pos, vel, pairs, N):
+    """Contacts over a half list (C,) of N grains; pos, vel component-first (3, N).
+    ``consts(mat_i, mat_j, R_eff)`` gives the pair constants."""
+    valid = pairs.i < N
+    i = jnp.where(valid, pairs.i, 0)
+    j = jnp.where(valid, pairs.j, 0)
+    dr = pos[:, i] - pos[:, j]  # r_ij = r_i - r_j, (3, C)
+    r2 = dot(dr, dr)
+    Ri = g.radius[i]
+    Rj = g.radius[j]
     sigma = Ri + Rj
     rng = sigma * NORMAL[spec.normal].range_factor
-    mask = valid & st.active[:, None] & st.active[j] & (r2 < rng * rng) & (r2 > 0)
+    mask = valid & g.active[i] & g.active[j] & (r2 < rng * rng) & (r2 > 0)
     r = jnp.sqrt(jnp.where(mask, r2, 1.0))
-    n = jnp.where(mask[..., None], dr / r[..., None], 0.0)
+    n = jnp.where(mask, dr / r, 0.0)
     R_eff = Ri * Rj / sigma
-    mi = st.mass[:, None]
-    mj = st.mass[j]
+    mi = g.mass[i]
+    mj = g.mass[j]
     m_eff = mi * mj / (mi + mj)
-    vij = vel[:, None, :] - vel[j]
-    vn = jnp.sum(vij * n, axis=-1)
+    vij = vel[:, i] - vel[:, j]
+    vn = dot(vij, n)
     c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
-    k = Constants(params, st.material[:, None], st.material[j], R_eff)
-    return c, k, j, dr, vij
+    k = consts(g.material[i], g.material[j], R_eff)
+    return c, k, (i, j, Ri, Rj), dr, vij
 
 
-def pair_pass(spec, params, st, pos, vel, omega, idx, hist):
-    """Forces and torques from grain-grain contacts over a Dense neighbour list.
+def _scatter_pairs(pairs, on_i, on_j, N, i_sorted):
+    """Sum per-pair values onto their grains: on_i to i, on_j to j (padding dropped)."""
+    out = jnp.zeros(on_i.shape[:-1] + (N,), on_i.dtype)
+    out = out.at[..., pairs.i].add(on_i, mode="drop", indices_are_sorted=i_sorted)
+    return out.at[..., pairs.j].add(on_j, mode="drop")
 
-    Returns (force (N,3), torque (N,3) or None, history, max relative overlap (N,))."""
-    c, k, j, dr, vij = _pair_contacts(spec, params, st, pos, vel, idx)
+
+def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
+    """Forces and torques from grain-grain contacts over the half list: each contact is
+    evaluated once, F_ij goes to i and -F_ij to j.
+
+    pos, vel, omega are component-first (3, N); hist is stored (C, 3).  Returns
+    (force (3,N), torque (3,N) or None, history, max relative overlap (N,))."""
+    consts = lambda mi, mj, R: Constants(params, mi, mj, R)
+    return _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True)
+
+
+def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
+    """The pair pass of a batch (leading axis B) run as ONE half list over B N grains.
+
+    Under ``vmap`` the pair gathers and scatters become batched gathers and scatters;
+    with the copies flattened they are plain ones (a 10-copy sweep on one CPU core: 0.75x
+    the sequential runs' speed vmapped, 0.85x flattened; experiments/bench_sweep.py).  Pair c of copy b reads its constants
+    from ``params_b[b]``.  Inputs (B, N, 3); returns (force (B,N,3), torque (B,N,3) or
+    None, history (B,C,3) or None, max relative overlap (B,N))."""
+    B, N = st_b.pos.shape[:2]
+    pairs = st_b.pairs if spec.resolved_neighbor != "all_pairs" else None
+    if pairs is None:
+        p1 = nb.all_pairs(N)
+        pairs = nb.Pairs(*(jnp.broadcast_to(x, (B,) + x.shape) for x in p1))
+    C = pairs.i.shape[1]
+    off = (jnp.arange(B, dtype=jnp.int32) * N)[:, None]
+    flat = nb.Pairs(jnp.where(pairs.i < N, pairs.i + off, B * N).reshape(-1),
+                    jnp.where(pairs.j < N, pairs.j + off, B * N).reshape(-1), None)
+    copy = jnp.repeat(jnp.arange(B, dtype=jnp.int32), C)
+    g = Grains(*(a.reshape(-1) for a in Grains.of(st_b)))
+    to_t = lambda x: x.reshape(B * N, 3).T
+    consts = lambda mi, mj, R: BatchConstants(params_b, mi, mj, R, copy)
+    hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
+    dt = params_b.dt[copy]
+    F, T, hist, rel = _pair_forces(spec, consts, dt, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), flat, hist,
+                                   B * N, False)
+    back = lambda x: x.T.reshape(B, N, 3)
+    return (back(F), None if T is None else back(T), None if hist is None else hist.reshape(B, C, 3),
+            rel.reshape(B, N))
+
+
+def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted):
+    c, k, (i, j, Ri, Rj), dr, vij = _pair_contacts(spec, consts, g, pos, vel, pairs, N)
     with jax.named_scope("pair_normal"):
         fn = _normal_force(spec, c, k)
-        f = fn[..., None] * c.n
+        f = fn * c.n
     torque = None
     if spec.friction:
         with jax.named_scope("pair_tangential"):
-            Ri = st.radius[:, None]
-            Rj = st.radius[j]
             # eq. 3.16: v_t = v_ij - (n.v_ij) n - ((s_i w_i + s_j w_j)/(s_i + s_j)) x r_ij
-            w_avg = (Ri[..., None] * omega[:, None, :] + Rj[..., None] * omega[j]) / c.sigma[..., None]
-            v_t = vij - c.vn[..., None] * c.n - jnp.cross(w_avg, dr)
-            f_t, hist = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, hist, params.dt)
+            w_avg = (Ri * omega[:, i] + Rj * omega[:, j]) / c.sigma
+            v_t = vij - c.vn * c.n - cross(w_avg, dr)
+            h = None if hist is None else hist.T
+            f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt)
+            hist = None if h is None else h.T
             f = f + f_t
-            # lever arm from the centre of i to the contact point: -(R_i/(R_i+R_j)) r_ij
-            arm = -(Ri / c.sigma)[..., None] * dr
-            torque = jnp.sum(jnp.cross(arm, f_t), axis=1)
-    rel = jnp.where(c.mask, c.xi / (2.0 * jnp.minimum(st.radius[:, None], st.radius[j])), 0.0)
-    return jnp.sum(f, axis=1), torque, hist, jnp.max(rel, axis=1, initial=0.0)
+            # the contact point is -(R_i/sigma) r_ij from i and +(R_j/sigma) r_ij from j;
+            # with -F_t on j both torques are -R (r_ij x F_t)/sigma
+            x = cross(dr, f_t) / c.sigma
+            torque = _scatter_pairs(pairs, -Ri * x, -Rj * x, N, i_sorted)
+    with jax.named_scope("pair_scatter"):
+        force = _scatter_pairs(pairs, f, -f, N, i_sorted)
+        rel = jnp.where(c.mask, c.xi / (2.0 * jnp.minimum(Ri, Rj)), 0.0)
+        zero = jnp.zeros(N, rel.dtype)
+        rel = zero.at[pairs.i].max(rel, mode="drop").at[pairs.j].max(rel, mode="drop")
+    return force, torque, hist, rel
 
 
 def _wall_contact(spec, params, st, k_wall, pos, vel, t):
+    """Contacts of every grain with one wall; pos, vel component-first (3, N).
+
+    One wall at a time: computing the geometry of all walls as one batch was measured
+    1.6x slower (XLA:CPU recomputed the batched geometry in each consumer fusion)."""
     wspec = spec.walls[k_wall]
     wp = params.walls[k_wall]
     shift, vw = wl.offset(wspec, wp, t)
-    foot, n, d = wl.foot_point(wspec, wp, pos, shift)
+    _, n, d = wl.foot_point_t(wspec, wp, pos, shift)
     R = st.radius
     rng = R * NORMAL[spec.normal].range_factor
     mask = st.active & (d < rng)
     r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
-    v_rel = vel - vw
-    vn = jnp.sum(v_rel * n, axis=-1)
+    v_rel = vel - vw[:, None]
+    vn = dot(v_rel, n)
     c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=st.mass, n=n, vn=vn, mask=mask)
     k = Constants(params, st.material, wspec.material, R)
     return c, k, d, v_rel
@@ -122,29 +198,30 @@ def _wall_contact(spec, params, st, k_wall, pos, vel, t):
 def wall_pass(spec, params, st, pos, vel, omega, t, whist):
     """Forces and torques from all walls (a virtual grain at the foot point, Fig. 3.7).
 
-    Returns (force (N,3), torque (N,3) or None, wall history, force on each wall (W,3),
-    max relative overlap (N,))."""
+    pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
+    (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), max
+    relative overlap (N,))."""
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
     on_wall = []
-    rel = jnp.zeros(pos.shape[0], pos.dtype)
+    rel = jnp.zeros(pos.shape[1], pos.dtype)
     new_hist = []
     for kw in range(len(spec.walls)):
         with jax.named_scope(f"wall_{kw}"):
             c, k, d, v_rel = _wall_contact(spec, params, st, kw, pos, vel, t)
             fn = _normal_force(spec, c, k)
-            f = fn[:, None] * c.n
+            f = fn * c.n
             if spec.friction:
-                lever = d[:, None] * c.n  # x - foot
-                v_t = v_rel - c.vn[:, None] * c.n - jnp.cross(omega, lever)
-                h = whist[:, kw, :] if spec.history else None
+                lever = d * c.n  # x - foot
+                v_t = v_rel - c.vn * c.n - cross(omega, lever)
+                h = whist[:, kw, :].T if spec.history else None
                 f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt)
                 if spec.history:
-                    new_hist.append(h)
+                    new_hist.append(h.T)
                 f = f + f_t
-                T = T + jnp.cross(-lever, f_t)
+                T = T - cross(lever, f_t)
             F = F + f
-            on_wall.append(-jnp.sum(f, axis=0))
+            on_wall.append(-jnp.sum(f, axis=1))
             rel = jnp.maximum(rel, jnp.where(c.mask, c.xi / (2.0 * st.radius), 0.0))
     if spec.history:
         whist = jnp.stack(new_hist, axis=1)
@@ -159,17 +236,24 @@ def body_acceleration(spec, params, t):
     return a
 
 
-def forces(spec, params, st, pos, vel, omega, t):
-    """All forces and torques at (pos, vel, omega, t).
+def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
+    """All forces and torques at (pos, vel, omega, t), each (N, 3).
 
+    ``pair_out``: the pair pass's result (force (N,3), torque, history, overlap), when it
+    was computed outside (for a whole batch at once, :func:`batched_pair_pass`).
     Returns (force, torque, history, wall_history, wall_force, max_rel_overlap)."""
-    F = st.mass[:, None] * body_acceleration(spec, params, t)[None, :]
-    T = jnp.zeros_like(pos) if spec.friction else None
+    F = st.mass[None, :] * body_acceleration(spec, params, t)[:, None]  # component-first
+    T = jnp.zeros_like(F) if spec.friction else None
     hist, whist, wforce = st.history, st.wall_history, st.wall_force
     rel = jnp.zeros(pos.shape[0], pos.dtype)
+    pos, vel, omega = pos.T, vel.T, omega.T
     if spec.has_pairs:
-        with jax.named_scope("pairs"):
-            fp, tp, hist, rp = pair_pass(spec, params, st, pos, vel, omega, pair_idx(spec, st), hist)
+        if pair_out is None:
+            with jax.named_scope("pairs"):
+                fp, tp, hist, rp = pair_pass(spec, params, st, pos, vel, omega, pair_list(spec, st), hist)
+        else:
+            fp, tp, hist, rp = pair_out
+            fp, tp = fp.T, (None if tp is None else tp.T)
         F = F + fp
         if spec.friction:
             T = T + tp
@@ -182,9 +266,9 @@ def forces(spec, params, st, pos, vel, omega, t):
             T = T + tw
         rel = jnp.maximum(rel, rw)
     act = st.active[:, None]
-    F = jnp.where(act, F, 0.0)
+    F = jnp.where(act, F.T, 0.0)
     if spec.friction:
-        T = jnp.where(act, T, 0.0)
+        T = jnp.where(act, T.T, 0.0)
     return F, T, hist, whist, wforce, rel
 
 
@@ -222,25 +306,55 @@ def needs_rebuild(spec, st):
 
 def rebuild(spec, st):
     """Rebuild the neighbour list and carry the contact history over to its slots."""
+    nbrs, pairs, hist = _rebuild_lists(spec, (st.pos, st.active, st.nbrs, st.pairs, st.history))
+    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+
+
+def _rebuild_lists(spec, ops):
+    pos, active, nbrs, old_pairs, hist = ops
     with jax.named_scope("neighbors"):
-        new = nb.rebuild(layout(spec), st.pos, st.active, st.nbrs)
-        hist = st.history
+        new = nb.rebuild(layout(spec), pos, active, nbrs)
+        pairs = nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow)
         if spec.history:
-            hist = nb.remap_history(st.nbrs.idx, new.idx, hist)
-    return replace(st, nbrs=new, history=hist)
+            hist = nb.remap_history(old_pairs, pairs, hist, spec.n)
+    return new, pairs, hist
 
 
-def correct(spec, params, st):
-    """Forces at t+dt and the second half kick (3.28), then the runtime guard."""
+def maybe_rebuild(spec, st, need, batched=False):
+    """Rebuild the lists if ``need`` (one scalar, for a batch too).
+
+    The ``lax.cond`` carries only what a rebuild reads and writes: with the whole state as
+    its operand XLA:CPU copied the state through the cond every step, which cost more
+    than the rest of the step for a batch of 10 (1.77e6 against 2.32e6 p-steps/s)."""
+    ops = (st.pos, st.active, st.nbrs, st.pairs, st.history)
+    fn = functools.partial(_rebuild_lists, spec)
+    if batched:
+        fn = jax.vmap(fn)
+    nbrs, pairs, hist = lax.cond(need, fn, lambda o: o[2:], ops)
+    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+
+
+def predicted_velocities(spec, params, st):
+    """v* = v' + dt/2 F(t)/m and the same for omega (see the module docstring)."""
     dt = params.dt
-    inv_m = 1.0 / st.mass[:, None]
-    v_pred = st.vel + 0.5 * dt * st.force * inv_m
+    v_pred = st.vel + 0.5 * dt * st.force / st.mass[:, None]
     w_pred = st.omega
     if spec.rotation:
+        w_pred = st.omega + 0.5 * dt * st.torque / inertia(st)[:, None]
+    return v_pred, w_pred
+
+
+def correct(spec, params, st, pair_out=None):
+    """Forces at t+dt and the second half kick (3.28), then the runtime guard.
+
+    ``pair_out``: the pair forces, if computed for the whole batch (see batched_step)."""
+    dt = params.dt
+    inv_m = 1.0 / st.mass[:, None]
+    v_pred, w_pred = predicted_velocities(spec, params, st)
+    if spec.rotation:
         I = inertia(st)[:, None]
-        w_pred = st.omega + 0.5 * dt * st.torque / I
     with jax.named_scope("forces"):
-        F, T, hist, whist, wforce, rel = forces(spec, params, st, st.pos, v_pred, w_pred, st.t)
+        F, T, hist, whist, wforce, rel = forces(spec, params, st, st.pos, v_pred, w_pred, st.t, pair_out)
     with jax.named_scope("correct"):
         vel = st.vel + 0.5 * dt * F * inv_m
         st = replace(st, vel=vel, force=F, history=hist, wall_history=whist, wall_force=wforce, step=st.step + 1)
@@ -293,7 +407,7 @@ def step(spec, params, st):
     """One velocity-Verlet step of a single scene (pure)."""
     st = predict(spec, params, st)
     if uses_cell_list(spec):
-        st = lax.cond(needs_rebuild(spec, st), lambda s: rebuild(spec, s), lambda s: s, st)
+        st = maybe_rebuild(spec, st, needs_rebuild(spec, st))
     st = correct(spec, params, st)
     if spec.exits is not None:
         with jax.named_scope("exits"):
@@ -309,8 +423,14 @@ def batched_step(spec, params, st):
     st = jax.vmap(predict, in_axes=(None, 0, 0))(spec, params, st)
     if uses_cell_list(spec):
         need = jnp.any(jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st))
-        st = lax.cond(need, lambda s: jax.vmap(rebuild, in_axes=(None, 0))(spec, s), lambda s: s, st)
-    st = jax.vmap(correct, in_axes=(None, 0, 0))(spec, params, st)
+        st = maybe_rebuild(spec, st, need, batched=True)
+    pair_out = None
+    if spec.has_pairs:
+        # the pair pass of all copies as one flattened half list (not vmapped)
+        with jax.named_scope("pairs"):
+            v_pred, w_pred = jax.vmap(predicted_velocities, in_axes=(None, 0, 0))(spec, params, st)
+            pair_out = batched_pair_pass(spec, params, st, st.pos, v_pred, w_pred)
+    st = jax.vmap(correct, in_axes=(None, 0, 0, 0))(spec, params, st, pair_out)
     if spec.exits is not None:
         st = ex.batched_exits_stage(spec, params, st)
     return st
@@ -333,20 +453,26 @@ def prepare(spec, params, st, extra_capacity=0):
                 f"particle {i} has radius {r_max:.4g} > spec.max_radius = {spec.max_radius:.4g}, which sets "
                 "the neighbour cutoff: contacts would be missed; raise spec.max_radius (scene.max_radius)"
             )
-        old = st.nbrs
-        nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
-        hist = st.history
-        if spec.history and old is not None and hist is not None:
-            hist = _remap(old.idx, nbrs.idx, hist)  # a continued run keeps its springs
-        st = replace(st, nbrs=nbrs, history=hist)
+        st = allocate(spec, st, extra_capacity)  # a continued run keeps its springs
     if spec.history and spec.has_pairs:
-        M = pair_idx(spec, st).shape[1]
-        if st.history is None or st.history.shape[1] != M:
-            st = replace(st, history=jnp.zeros((spec.n, M, 3), st.pos.dtype))
+        C = pair_list(spec, st).i.shape[0]
+        if st.history is None or st.history.shape != (C, 3):
+            st = replace(st, history=jnp.zeros((C, 3), st.pos.dtype))
     return _init_forces(spec, params, st)
 
 
-_remap = jax.jit(nb.remap_history)
+def allocate(spec, st, extra_capacity=0):
+    """Host side: a new neighbour list and half list sized for st (the springs follow
+    their pairs to the new slots)."""
+    nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
+    pairs = nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity)
+    hist = st.history
+    if spec.history and st.pairs is not None and hist is not None:
+        hist = _remap(st.pairs, pairs, hist, spec.n)
+    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+
+
+_remap = jax.jit(nb.remap_history, static_argnums=3)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -371,9 +497,10 @@ def energy(spec, params, st):
     law = NORMAL[spec.normal]
     el = jnp.zeros_like(ke)
     if spec.has_pairs:
-        c, k, *_ = _pair_contacts(spec, params, st, st.pos, st.vel, pair_idx(spec, st))
-        el = el + 0.5 * jnp.sum(law.energy(c, k))  # each pair appears twice
+        consts = lambda mi, mj, R: Constants(params, mi, mj, R)
+        c, k, *_ = _pair_contacts(spec, consts, Grains.of(st), st.pos.T, st.vel.T, pair_list(spec, st), spec.n)
+        el = el + jnp.sum(law.energy(c, k))  # each pair once (half list)
     for kw in range(len(spec.walls)):
-        c, k, *_ = _wall_contact(spec, params, st, kw, st.pos, st.vel, st.t)
+        c, k, *_ = _wall_contact(spec, params, st, kw, st.pos.T, st.vel.T, st.t)
         el = el + jnp.sum(law.energy(c, k))
     return {"kinetic": ke, "rotational": rot, "gravity": pe_g, "elastic": el, "total": ke + rot + pe_g + el}

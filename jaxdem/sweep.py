@@ -120,15 +120,21 @@ def _stack(trees):
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
 
 
-def batch_overflowed(nbrs) -> bool:
-    return bool(np.any(np.asarray(nbrs.did_buffer_overflow) != 0))
+def batch_overflowed(st_b) -> bool:
+    """Host side: did any copy overflow its neighbour list or its half list?"""
+    from . import neighbors as nb
+
+    if st_b.nbrs is None:
+        return False
+    return bool(np.any(np.asarray(st_b.nbrs.did_buffer_overflow) != 0)) or nb.overflowed_pairs(st_b.pairs)
 
 
 def allocate_batch(spec, st_b, extra_capacity=0):
-    """One neighbour list per copy, all with one shared capacity (host side).
+    """One neighbour list and half list per copy, all with one shared capacity (host side).
 
-    Allocates each copy, takes the largest neighbour and cell capacities, and rebuilds
-    every copy with them (so the static fields agree and the lists stack)."""
+    Allocates each copy, takes the largest neighbour, cell and pair capacities, and
+    rebuilds every copy with them (so the static fields agree and the lists stack).
+    Returns (nbrs_b, pairs_b)."""
     import jax
 
     from . import neighbors as nb
@@ -145,28 +151,36 @@ def allocate_batch(spec, st_b, extra_capacity=0):
         if tmpl.cell_list_capacity is not None:
             tmpl = dataclasses.replace(tmpl, cell_list_capacity=cap)
         nbrs_b = jax.vmap(lambda p, a: nb.rebuild(lay, p, a, tmpl))(st_b.pos, st_b.active)
-        if not batch_overflowed(nbrs_b):
-            return nbrs_b
+        n_pairs = int(np.max(np.asarray(jax.vmap(nb.count_pairs)(nbrs_b.idx))))
+        C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
+        pairs_b = jax.vmap(lambda idx: nb.pairs_from_dense(idx, C))(nbrs_b.idx)
+        if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
+            return nbrs_b, pairs_b
         extra_capacity = max(4, 2 * extra_capacity)
 
 
-def reallocate_batch(spec, st_b, extra_capacity):
-    """A larger shared neighbour list at st_b's positions; the history follows its slots.
-    Forces are left as they are, so a rerun chunk starts exactly where the first try did."""
+def _with_lists(spec, st_b, extra_capacity):
+    """st_b with new shared lists; the springs follow their pairs to the new slots."""
     import jax
 
     from . import neighbors as nb
     from .state import replace
 
-    new = allocate_batch(spec, st_b, extra_capacity)
+    nbrs_b, pairs_b = allocate_batch(spec, st_b, extra_capacity)
     hist = st_b.history
-    if spec.history and hist is not None:
-        hist = jax.vmap(nb.remap_history)(st_b.nbrs.idx, new.idx, hist)
-    return replace(st_b, nbrs=new, history=hist)
+    if spec.history and hist is not None and st_b.pairs is not None:
+        hist = jax.vmap(lambda o, p, h: nb.remap_history(o, p, h, spec.n))(st_b.pairs, pairs_b, hist)
+    return replace(st_b, nbrs=nbrs_b, pairs=pairs_b, history=hist)
+
+
+def reallocate_batch(spec, st_b, extra_capacity):
+    """Larger shared lists at st_b's positions; the history follows its slots.  Forces
+    are left as they are, so a rerun chunk starts exactly where the first try did."""
+    return _with_lists(spec, st_b, extra_capacity)
 
 
 def prepare_batch(spec, params_b, st_b, extra_capacity=0):
-    """Allocate the shared neighbour list and the history, and fill the forces."""
+    """Allocate the shared neighbour lists and the history, and fill the forces."""
     import jax
     import jax.numpy as jnp
 
@@ -174,19 +188,12 @@ def prepare_batch(spec, params_b, st_b, extra_capacity=0):
     from .state import replace
 
     if stp.uses_cell_list(spec):
-        old = st_b.nbrs
-        new = allocate_batch(spec, st_b, extra_capacity)
-        hist = st_b.history
-        if spec.history and old is not None and hist is not None:
-            from . import neighbors as nb
-
-            hist = jax.vmap(nb.remap_history)(old.idx, new.idx, hist)
-        st_b = replace(st_b, nbrs=new, history=hist)
+        st_b = _with_lists(spec, st_b, extra_capacity)
     if spec.history and spec.has_pairs:
-        M = stp.pair_idx(spec, jax.tree_util.tree_map(lambda x: x[0], st_b)).shape[1]
-        if st_b.history is None or st_b.history.shape[2] != M:
-            B = st_b.pos.shape[0]
-            st_b = replace(st_b, history=jnp.zeros((B, spec.n, M, 3), st_b.pos.dtype))
+        C = stp.pair_list(spec, jax.tree_util.tree_map(lambda x: x[0], st_b)).i.shape[0]
+        B = st_b.pos.shape[0]
+        if st_b.history is None or st_b.history.shape != (B, C, 3):
+            st_b = replace(st_b, history=jnp.zeros((B, C, 3), st_b.pos.dtype))
     return jax.vmap(lambda p, s: stp._init_forces(spec, p, s))(params_b, st_b)
 
 
@@ -259,7 +266,7 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
         start = st_b
         while True:
             new, out = fn(spec, params_b, start, n_rec, every)
-            if new.nbrs is not None and batch_overflowed(new.nbrs):
+            if batch_overflowed(new):
                 extra_capacity = max(4, 2 * extra_capacity)
                 start = shard(reallocate_batch(spec, start, extra_capacity), B)
                 n_realloc += 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import jax.numpy as jnp
 
+from .contact.geometry import cross, dot
 from .spec import Motion, WallParams, WallSpec
 
 
@@ -109,34 +110,55 @@ def foot_point(wspec: WallSpec, wp: WallParams, x, shift):
     Plane: the foot of the perpendicular.  Polygon: the projection if it falls inside,
     else the closest point on the boundary edges.  Returns (foot (N,3), normal (N,3),
     signed distance (N,)) with the normal from the foot to the grain (for planes, the
-    plane's normal, so the distance is negative behind the plane).
+    plane's normal, so the distance is negative behind the plane).  The step uses the
+    component-first form :func:`foot_point_t`.
     """
-    n = wp.normal
-    o = wp.origin + shift
-    if wspec.kind == "plane":
-        d = (x - o) @ n
-        return x - d[:, None] * n, jnp.broadcast_to(n, x.shape), d
-    verts = wp.vertices + shift  # (V, 3)
-    h = (x - o) @ n  # height above the plane (N,)
-    q = x - h[:, None] * n  # projection (N, 3)
-    a = verts
-    b = jnp.roll(verts, -1, axis=0)
-    e = b - a  # (V, 3)
+    foot, nrm, dist = foot_point_t(wspec, wp, x.T, shift)
+    return foot.T, nrm.T, dist
+
+
+def foot_point_t(wspec: WallSpec, wp: WallParams, x, shift):
+    """:func:`foot_point` for component-first positions x (3, N): returns (3, N) foot
+    and normal and the (N,) distance."""
+    nrm, d = foot_points_t((wspec,), (wp,), x, (shift,))
+    nrm, d = nrm[..., 0], d[..., 0]
+    return x - d * nrm, nrm, d
+
+
+def foot_points_t(wspecs, wps, x, shifts):
+    """Normals and distances from a group of G walls of one kind (and vertex count) to
+    grains x (3, N), all at once: returns normal (3, N, G) and distance (N, G).
+
+    The normal points from the wall's closest point to the grain, so x - d n is that
+    point.  Plane: the perpendicular, d signed (negative behind the plane).  Convex
+    polygon: the projection if it falls inside, else the closest point of the boundary
+    edges; d >= 0, and a grain in the plane of the polygon gets the plane's normal."""
+    kind = wspecs[0].kind
+    if any(w.kind != kind or w.n_vertices != wspecs[0].n_vertices for w in wspecs):
+        raise ValueError("foot_points_t: a group must share one wall kind and vertex count")
+    n = jnp.stack([wp.normal for wp in wps], axis=-1)[:, None, :]  # (3, 1, G)
+    o = jnp.stack([wp.origin + s for wp, s in zip(wps, shifts)], axis=-1)[:, None, :]
+    xg = x[:, :, None]  # (3, N, 1)
+    h = dot(xg - o, n)  # height above each plane (N, G)
+    if kind == "plane":
+        return jnp.broadcast_to(n, (3, x.shape[1], len(wps))), h
+    a = jnp.stack([(wp.vertices + s).T for wp, s in zip(wps, shifts)], axis=1)[:, None]  # (3, 1, G, V)
+    e = jnp.roll(a, -1, axis=3) - a  # edges
+    inward = -cross(e, n[..., None])  # in-plane normal of each edge, pointing inside
+    q = xg - h * n  # projection onto each plane (3, N, G)
     # inside test: q on the inner side of every edge
-    side = jnp.einsum("vk,nvk->nv", jnp.cross(e, n[None, :]) * -1.0, q[:, None, :] - a[None, :, :])
-    inside = jnp.all(side >= 0, axis=1)
+    inside = jnp.all(dot(inward, q[..., None] - a) >= 0, axis=-1)  # (N, G)
     # closest point on each edge segment
-    ee = jnp.sum(e * e, axis=1)
-    s = jnp.clip(jnp.einsum("nvk,vk->nv", x[:, None, :] - a[None], e) / ee, 0.0, 1.0)
-    pts = a[None] + s[..., None] * e[None]  # (N, V, 3)
-    d2 = jnp.sum((x[:, None, :] - pts) ** 2, axis=-1)
-    kmin = jnp.argmin(d2, axis=1)
-    edge_pt = jnp.take_along_axis(pts, kmin[:, None, None], axis=1)[:, 0, :]
-    foot = jnp.where(inside[:, None], q, edge_pt)
-    dvec = x - foot
-    d2f = jnp.sum(dvec * dvec, axis=1)
+    rel = xg[..., None] - a  # (3, N, G, V)
+    s = jnp.clip(dot(rel, e) / dot(e, e), 0.0, 1.0)
+    off = rel - s * e  # grain minus the closest point of each edge
+    d2 = dot(off, off)  # (N, G, V)
+    pick = jnp.arange(d2.shape[-1]) == jnp.argmin(d2, axis=-1)[..., None]
+    edge_off = jnp.sum(jnp.where(pick, off, 0.0), axis=-1)
+    dvec = jnp.where(inside, h * n, edge_off)  # grain minus its closest point of the wall
+    d2f = dot(dvec, dvec)
     nz = d2f > 0
     dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)
     sign = jnp.where(h >= 0, 1.0, -1.0)
-    nrm = jnp.where(nz[:, None], dvec / jnp.where(nz, dist, 1.0)[:, None], sign[:, None] * n[None, :])
-    return foot, nrm, dist
+    nrm = jnp.where(nz, dvec / jnp.where(nz, dist, 1.0), sign * n)
+    return nrm, dist

@@ -85,7 +85,7 @@ def test_overflow_rerun_equals_run_that_never_overflowed():
     st_a, rec_a = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
                                observables=("t", "pos"), info=info)
     assert info["reallocations"] >= 1, "the scene was meant to overflow"
-    assert not run.nb.overflowed(st_a.nbrs)
+    assert not run.nb.overflowed(st_a.nbrs) and not run.nb.overflowed_pairs(st_a.pairs)
     # a run given that capacity from the start never overflows and gives the same result
     info_b = {}
     st_b, rec_b = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
@@ -213,14 +213,19 @@ def test_continuing_a_run_keeps_the_contact_springs():
     spec, p, st = _scene("cell", "history", pos, vel, om)
     st, _ = run.simulate(spec, p, st, 300, chunk_steps=300, check_dt_first=False)
     st2 = stp.prepare(spec, p, st, extra_capacity=7)
-    idx1, idx2 = np.asarray(st.nbrs.idx), np.asarray(st2.nbrs.idx)
+    assert st2.pairs.i.shape[0] > st.pairs.i.shape[0]  # the new list is larger
+    p1 = list(zip(np.asarray(st.pairs.i), np.asarray(st.pairs.j)))
+    p2 = {pq: c for c, pq in enumerate(zip(np.asarray(st2.pairs.i), np.asarray(st2.pairs.j)))}
     h1, h2 = np.asarray(st.history), np.asarray(st2.history)
     live = np.linalg.norm(h1, axis=-1) > 0
     assert live.sum() > 20
-    for i, k in zip(*np.nonzero(live)):
-        j = idx1[i, k]
-        k2 = int(np.nonzero(idx2[i] == j)[0][0])
-        np.testing.assert_array_equal(h2[i, k2], h1[i, k])
+    for c in np.nonzero(live)[0]:
+        np.testing.assert_array_equal(h2[p2[p1[c]]], h1[c])
+    # and every slot of the new list that has no old pair starts from zero
+    old = set(p1)
+    for pq, c in p2.items():
+        if pq not in old:
+            assert not np.any(h2[c])
 
 
 def test_grain_larger_than_max_radius_is_refused_with_the_cell_list():
@@ -231,3 +236,54 @@ def test_grain_larger_than_max_radius_is_refused_with_the_cell_list():
     st = jd.make_state(spec, pos=pos, radius=np.where(np.arange(len(pos)) == 3, 0.6, 0.5))
     with pytest.raises(ValueError, match="particle 3 has radius 0.6 > spec.max_radius"):
         stp.prepare(spec, p, st)
+
+
+def test_half_list_holds_every_pair_within_the_cutoff_once():
+    """The half list compacted from jax-md's Dense list is exactly the set of pairs i < j
+    closer than cutoff + skin (brute force), and it flags an overflow when short."""
+    from jaxdem import neighbors as nb
+
+    pos, vel, om = _bed(5, 3)
+    spec, p, st = _scene("cell", "viscous", pos, vel, om)
+    st = stp.prepare(spec, p, st)
+    lay = stp.layout(spec)
+    x = np.asarray(st.pos)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    i, j = np.nonzero(np.triu(d < lay.rc + lay.skin, k=1))
+    want = set(zip(i.tolist(), j.tolist()))
+    pi, pj = np.asarray(st.pairs.i), np.asarray(st.pairs.j)
+    valid = pi < spec.n
+    got = list(zip(pi[valid].tolist(), pj[valid].tolist()))
+    assert len(got) == len(set(got)) == len(want) > 100
+    assert set(got) == want
+    assert np.all(pi[valid] < pj[valid]) and np.all(np.diff(pi[valid]) >= 0)
+    assert np.all(pj[~valid] == spec.n)
+    count = int(nb.count_pairs(st.nbrs.idx))
+    assert count == len(want)
+    assert not bool(nb.pairs_from_dense(st.nbrs.idx, count).overflow)
+    assert bool(nb.pairs_from_dense(st.nbrs.idx, count - 1).overflow)
+    # Newton's third law: the pair forces sum to zero (walls excluded)
+    F, T, _, _ = stp.pair_pass(spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.pairs, None)
+    scale = float(np.max(np.abs(np.asarray(F))))
+    assert scale > 1.0
+    np.testing.assert_allclose(np.asarray(F).sum(axis=1), 0.0, atol=1e-12 * scale * spec.n)
+
+
+@pytest.mark.parametrize("mode", ["all_pairs", "cell"])
+def test_gradient_through_the_half_list_matches_finite_differences(mode):
+    """d/dmu of a rollout (200 steps of a frictional bed) through the scatter of the half
+    list: jax.grad against a central difference."""
+    pos, vel, om = _bed(4, 2)
+    spec, p, st = _scene(mode, "viscous", pos, vel, om)
+    st = stp.prepare(spec, p, st)
+
+    def f(mu):
+        pp = p.replace(mu=mu)
+        s = jax.lax.scan(lambda s, _: (stp.step(spec, pp, s), None), st, None, length=200)[0]
+        return jnp.sum(s.pos[:, 0] ** 2)
+
+    g = float(jax.grad(f)(jnp.asarray(0.5)))
+    h = 1e-5
+    fd = float((f(jnp.asarray(0.5 + h)) - f(jnp.asarray(0.5 - h))) / (2 * h))
+    assert abs(g) > 1e-4
+    assert abs(g - fd) < 1e-5 * abs(g)

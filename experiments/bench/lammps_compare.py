@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+PIN_CORE = int(os.environ.get("JAXDEM_PIN_CORE", "0"))  # the core the one-core jaxdem run is pinned to
 sys.path.insert(0, str(HERE))
 
 DT = 5e-4
@@ -103,7 +104,7 @@ def chamber(N=250):
     cparams = dataclasses.replace(params, walls=tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype)
                                                                             for e in ends))
     st = jd.make_state(cspec, pos=pos, vel=np.zeros_like(pos), omega=np.zeros_like(pos))
-    st = stp.prepare(cspec, cparams, st, extra_capacity=8)
+    st = stp.prepare(cspec, cparams, st, extra_capacity=scenes.EXTRA)
     geo = dict(U=ch.U, L=ch.L, H=ch.H, phi=ch.phi, theta=ch.theta, h=cfg["channel"]["wall_height"], A=cfg["channel"]["A"],
                nu=nu, N=N)
     return cspec, cparams, st, np.asarray(pos), geo
@@ -200,7 +201,7 @@ def run_jaxdem(steps, chunk, pin):
     if pin:
         if not shutil.which("taskset"):
             return None
-        cmd = ["taskset", "-c", "0"] + cmd
+        cmd = ["taskset", "-c", str(PIN_CORE)] + cmd
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     m = re.search(r"JAXDEM_RESULT (.*)", p.stdout)
     if not m:

@@ -17,6 +17,12 @@ import time
 import numpy as np
 
 
+# Slack given to the neighbour lists of the unchecked benchmark runs (run.advance does not
+# reallocate): 2 Dense columns, and N pair slots in the half list.  Each benchmark records
+# whether a list overflowed anyway.
+EXTRA = 2
+
+
 def enable_x64():
     import jax
 
@@ -50,7 +56,7 @@ def sorter(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", p
         poured = so_main.pour(c0, s0, p0, ch0, N, log=log)
     pos, vel, om = poured
     st = pkg.make_state(spec, pos=pos, vel=vel, omega=om, seed=0)
-    st = stp.prepare(spec, params, st, extra_capacity=8)
+    st = stp.prepare(spec, params, st, extra_capacity=EXTRA)
     return spec, params, st
 
 
@@ -79,7 +85,7 @@ def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", pkg=None,
     p = pkg.make_params(spec, dt=dt, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
                         walls=tuple(w[1] for w in walls))
     st = pkg.make_state(spec, pos=pos, vel=rng.normal(0, 0.3, pos.shape))
-    st = stp.prepare(spec, p, st, extra_capacity=8)
+    st = stp.prepare(spec, p, st, extra_capacity=EXTRA)
     return spec, p, st
 
 

@@ -65,7 +65,8 @@ def main():
         g = run.advance(spec, p, st, S)
         rec = dict(info, kind="N", scene="bed", N=N, batch=1, dtype=a.dtype, steps=S, compile_plus_first_s=first,
                    steady_s=best, all_s=ts, particle_steps_per_s=N * S / best, us_per_step=1e6 * best / S,
-                   neighbor_capacity=int(st.nbrs.idx.shape[1]), guard=int(g.guard.code))
+                   neighbor_capacity=int(st.nbrs.idx.shape[1]), pair_capacity=int(st.pairs.i.shape[0]), guard=int(g.guard.code),
+                   list_overflowed=run.nb.overflowed(g.nbrs) or run.nb.overflowed_pairs(g.pairs))
         recs.append(rec)
         print(f"bed N={N:6d} {a.dtype}: {rec['particle_steps_per_s']:.3g} p-steps/s  compile {first:.1f}s", flush=True)
     spec, p, st = scenes.sorter(250, dtype=a.dtype, log=lambda *x: None)

@@ -243,7 +243,7 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0):
     spec, p, st = scenes.sorter(250, dt=dt, dtype=dtype, neighbor=neighbor, poured=(pos, warm["vel"], warm["omega"]),
                                 log=lambda *a: None)
     st = replace(st, active=jax.numpy.asarray(warm["active"]), key=jax.numpy.asarray(warm["key"]))
-    st = stp.prepare(spec, p, st, extra_capacity=8)
+    st = stp.prepare(spec, p, st, extra_capacity=scenes.EXTRA)
     tc, steps = run.check_dt(spec, p, st, min_steps=0)
     every = int(round(RECORD / dt))
     assert abs(every * dt - RECORD) < 1e-9, (dt, RECORD)

@@ -7,6 +7,16 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 
+def dot(a, b):
+    """a . b for component-first vectors (3, *S) -> S."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a, b):
+    """a x b for component-first vectors (3, *S), either may broadcast."""
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 class Contact(NamedTuple):
     """Geometry and kinematics of a batch of contacts (any leading shape S).
 
@@ -15,7 +25,7 @@ class Contact(NamedTuple):
     sigma: contact distance R_i + R_j (R for walls); WCA uses it as sigma_ij.
     R_eff: 1/R_eff = 1/R_i + 1/R_j (3.8); R for walls.
     m_eff: m_i m_j / (m_i + m_j); m for walls.
-    n: (S, 3) unit normal from j (or the wall's foot point) to i.
+    n: (3, *S) unit normal from j (or the wall's foot point) to i (component-first).
     vn: v_ij . n (negative while approaching); xi_dot = -vn.
     mask: the pair is in contact (inside the law's range, both grains active).
     """
@@ -60,6 +70,30 @@ class Constants:
                 cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff)
             else:
                 cache[name] = _pair_value(getattr(self._p, name), self._mi, self._mj)
+        return cache[name]
+
+
+class BatchConstants(Constants):
+    """Pair constants for the contacts of a whole batch flattened into one list: pair c
+    belongs to copy ``copy[c]``, and every params leaf has a leading batch axis."""
+
+    def __init__(self, params, mat_i, mat_j, R_eff, copy):
+        super().__init__(params, mat_i, mat_j, R_eff)
+        self._b = copy
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        cache = self.__dict__["_cache"]
+        if name not in cache:
+            p, b, mi, mj = self._p, self._b, self._mi, self._mj
+            if name == "K":
+                Y, nu = p.Y, p.poisson
+                inv = (1.0 - nu[b, mi] ** 2) / Y[b, mi] + (1.0 - nu[b, mj] ** 2) / Y[b, mj]
+                cache[name] = (4.0 / 3.0) * jnp.sqrt(self._R_eff) / inv  # eq. 3.9, as hertz_prefactor
+            else:
+                a = getattr(p, name)
+                cache[name] = a[b] if a.ndim == 1 else a[b, mi, mj]
         return cache[name]
 
 

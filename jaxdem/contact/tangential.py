@@ -4,6 +4,12 @@ Each law has the signature ``law(v_t, Fn, n, k, mask, hist, dt) -> (F_t, hist)``
 v_t is the tangential relative velocity at the contact point (eq. 3.16), Fn the normal
 force magnitude, n the contact normal and hist the contact's history (None for
 history-free laws).  A law with ``requires_history`` in the table carries one.
+
+Vectors are component-first: v_t, n, F_t and hist have shape (3, *S) for a batch of
+contacts of shape S, and scalars have shape S (so a scalar broadcasts against a vector
+with no added axis).  The contact passes lay their arrays out this way because the
+innermost axis is then the contact axis, which the CPU vectorises; with (S, 3) it was the
+axis of length 3.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import jax.numpy as jnp
 _TINY = 1e-30
 
 
-def safe_norm(v, axis=-1):
+def safe_norm(v, axis=0):
     """|v| with a finite gradient at v = 0 (double where, cf. jax-md util.safe_mask)."""
     sq = jnp.sum(v * v, axis=axis)
     nz = sq > 0
@@ -32,7 +38,7 @@ def viscous(v_t, Fn, n, k, mask, hist, dt):
     vt = safe_norm(v_t)
     cap = jnp.abs(Fn) * k.mu
     coef = jnp.where(vt > 0, jnp.minimum(cap / jnp.where(vt > 0, vt, 1.0), k.gamma_t), k.gamma_t)
-    return jnp.where(mask[..., None], -coef[..., None] * v_t, 0.0), hist
+    return jnp.where(mask, -coef * v_t, 0.0), hist
 
 
 def history(v_t, Fn, n, k, mask, hist, dt):
@@ -47,22 +53,22 @@ def history(v_t, Fn, n, k, mask, hist, dt):
     reason the model exists (Sec. 3.4.2).
     """
     # rotate the old spring into the current tangent plane, keeping its length
-    z_old = jnp.where(mask[..., None], hist, 0.0)
-    zn = jnp.sum(z_old * n, axis=-1, keepdims=True)
+    z_old = jnp.where(mask, hist, 0.0)
+    zn = jnp.sum(z_old * n, axis=0)
     z_proj = z_old - zn * n
     l_old = safe_norm(z_old)
     l_proj = safe_norm(z_proj)
     scale = jnp.where(l_proj > 0, l_old / jnp.where(l_proj > 0, l_proj, 1.0), 1.0)
-    z = z_proj * scale[..., None] + v_t * dt
+    z = z_proj * scale + v_t * dt
     f_trial = -k.k_t * z - k.gamma_t * v_t
     f_mag = safe_norm(f_trial)
     cap = k.mu * jnp.abs(Fn)
     slip = f_mag > cap
     ratio = jnp.where(slip, cap / jnp.where(slip, f_mag, 1.0), 1.0)
-    f_t = f_trial * ratio[..., None]
+    f_t = f_trial * ratio
     k_t_safe = jnp.where(k.k_t > 0, k.k_t, 1.0)
     z_slip = jnp.where(k.k_t > 0, -(f_t + k.gamma_t * v_t) / k_t_safe, 0.0)
-    z = jnp.where(slip[..., None], z_slip, z)
-    f_t = jnp.where(mask[..., None], f_t, 0.0)
-    z = jnp.where(mask[..., None], z, 0.0)
+    z = jnp.where(slip, z_slip, z)
+    f_t = jnp.where(mask, f_t, 0.0)
+    z = jnp.where(mask, z, 0.0)
     return f_t, z

@@ -1,0 +1,110 @@
+"""Where the step's time goes: the micro-sorter step with stages removed, in one process.
+
+    python experiments/bench/ablate_step.py [--steps 4000] [--repeats 3] [--batch 10]
+
+Variants (interleaved, best of ``--repeats``, compile excluded, block_until_ready):
+full step; without the neighbour-rebuild check and its cond; without the exits stage;
+without both; the pair pass alone; the wall pass alone.  With ``--batch B`` the same for
+a batch of B copies (frequencies 1..10 Hz) through batched_step's stages.  The stripped
+variants are not physics (no rebuild, no exits): timing only.  Writes
+out/ablate_step.json.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import scenes  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=0)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
+    a = ap.parse_args()
+    scenes.enable_x64()
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from jax import lax
+
+    from jaxdem import exits as ex
+    from jaxdem import step as stp
+    from jaxdem import sweep
+    from jaxdem.state import replace
+
+    spec, params, st = scenes.sorter(250, log=lambda *x: None)
+    n = a.steps
+
+    def single(rebuild, exits):
+        def body(s, _):
+            s = stp.predict(spec, params, s)
+            if rebuild:
+                s = stp.maybe_rebuild(spec, s, stp.needs_rebuild(spec, s))
+            s = stp.correct(spec, params, s)
+            if exits:
+                s = ex.exits_stage(spec, params, s)
+            return s, None
+        return body
+
+    def pairs_only(s, _):
+        F, T, _, _ = stp.pair_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.pairs, None)
+        return replace(s, pos=s.pos + 1e-12 * F.T, omega=s.omega + 1e-12 * T.T), None
+
+    def walls_only(s, _):
+        F, T, *_ = stp.wall_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, None)
+        return replace(s, pos=s.pos + 1e-12 * F.T, omega=s.omega + 1e-12 * T.T), None
+
+    B = a.batch
+    if B:
+        ps = [params.replace(drive=params.drive.replace(nu=jnp.asarray(0.018 * f))) for f in np.linspace(1, 10, B)]
+        pb = sweep._stack(ps)
+        st = sweep.prepare_batch(spec, pb, sweep._stack([st] * B), scenes.EXTRA)
+
+        def batched(rebuild, exits):
+            def body(s, _):
+                s = jax.vmap(stp.predict, in_axes=(None, 0, 0))(spec, pb, s)
+                if rebuild:
+                    need = jnp.any(jax.vmap(stp.needs_rebuild, in_axes=(None, 0))(spec, s))
+                    s = stp.maybe_rebuild(spec, s, need, batched=True)
+                v, w = jax.vmap(stp.predicted_velocities, in_axes=(None, 0, 0))(spec, pb, s)
+                po = stp.batched_pair_pass(spec, pb, s, s.pos, v, w)
+                s = jax.vmap(stp.correct, in_axes=(None, 0, 0, 0))(spec, pb, s, po)
+                if exits:
+                    s = ex.batched_exits_stage(spec, pb, s)
+                return s, None
+            return body
+
+        bodies = {"full": batched(1, 1), "no_rebuild_check": batched(0, 1), "no_exits": batched(1, 0),
+                  "neither": batched(0, 0)}
+    else:
+        bodies = {"full": single(1, 1), "no_rebuild_check": single(0, 1), "no_exits": single(1, 0),
+                  "neither": single(0, 0), "pair_pass_only": pairs_only, "wall_pass_only": walls_only}
+    fns = {k: jax.jit(lambda s, b=b: lax.scan(b, s, None, length=n)[0]) for k, b in bodies.items()}
+    for f in fns.values():
+        jax.block_until_ready(f(st).pos)
+    ts = {k: [] for k in fns}
+    for _ in range(a.repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(st).pos)
+            ts[k].append(time.perf_counter() - t0)
+    work = 250 * max(B, 1) * n
+    rec = dict(scenes.device_info(), N=250, batch=max(B, 1), steps=n, dtype=spec.dtype,
+               us_per_step={k: 1e6 * min(v) / n for k, v in ts.items()},
+               particle_steps_per_s={k: work / min(v) for k, v in ts.items()}, all_s=ts)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"ablate_step_b{max(B, 1)}.json").write_text(json.dumps(rec, indent=2))
+    for k in fns:
+        print(f"{k:18s} {rec['us_per_step'][k]:8.1f} us/step  {rec['particle_steps_per_s'][k]:.3g} p-steps/s")
+
+
+if __name__ == "__main__":
+    main()
