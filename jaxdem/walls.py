@@ -119,46 +119,28 @@ def foot_point(wspec: WallSpec, wp: WallParams, x, shift):
 
 def foot_point_t(wspec: WallSpec, wp: WallParams, x, shift):
     """:func:`foot_point` for component-first positions x (3, N): returns (3, N) foot
-    and normal and the (N,) distance."""
-    nrm, d = foot_points_t((wspec,), (wp,), x, (shift,))
-    nrm, d = nrm[..., 0], d[..., 0]
-    return x - d * nrm, nrm, d
-
-
-def foot_points_t(wspecs, wps, x, shifts):
-    """Normals and distances from a group of G walls of one kind (and vertex count) to
-    grains x (3, N), all at once: returns normal (3, N, G) and distance (N, G).
-
-    The normal points from the wall's closest point to the grain, so x - d n is that
-    point.  Plane: the perpendicular, d signed (negative behind the plane).  Convex
-    polygon: the projection if it falls inside, else the closest point of the boundary
-    edges; d >= 0, and a grain in the plane of the polygon gets the plane's normal."""
-    kind = wspecs[0].kind
-    if any(w.kind != kind or w.n_vertices != wspecs[0].n_vertices for w in wspecs):
-        raise ValueError("foot_points_t: a group must share one wall kind and vertex count")
-    n = jnp.stack([wp.normal for wp in wps], axis=-1)[:, None, :]  # (3, 1, G)
-    o = jnp.stack([wp.origin + s for wp, s in zip(wps, shifts)], axis=-1)[:, None, :]
-    xg = x[:, :, None]  # (3, N, 1)
-    h = dot(xg - o, n)  # height above each plane (N, G)
-    if kind == "plane":
-        return jnp.broadcast_to(n, (3, x.shape[1], len(wps))), h
-    a = jnp.stack([(wp.vertices + s).T for wp, s in zip(wps, shifts)], axis=1)[:, None]  # (3, 1, G, V)
-    e = jnp.roll(a, -1, axis=3) - a  # edges
-    inward = -cross(e, n[..., None])  # in-plane normal of each edge, pointing inside
-    q = xg - h * n  # projection onto each plane (3, N, G)
+    and normal and the (N,) distance (the layout the contact passes use)."""
+    n = wp.normal[:, None]  # (3, 1)
+    o = (wp.origin + shift)[:, None]
+    h = dot(x - o, n)  # height above the plane (N,)
+    if wspec.kind == "plane":
+        return x - h * n, jnp.broadcast_to(n, x.shape), h
+    q = x - h * n  # projection (3, N)
+    a = (wp.vertices + shift).T[:, None, :]  # (3, 1, V)
+    e = jnp.roll(a, -1, axis=2) - a  # edges
+    inward = -cross(e, n[:, :, None])  # in-plane normal of each edge, pointing inside
     # inside test: q on the inner side of every edge
-    inside = jnp.all(dot(inward, q[..., None] - a) >= 0, axis=-1)  # (N, G)
+    inside = jnp.all(dot(inward, q[:, :, None] - a) >= 0, axis=1)
     # closest point on each edge segment
-    rel = xg[..., None] - a  # (3, N, G, V)
+    rel = x[:, :, None] - a  # (3, N, V)
     s = jnp.clip(dot(rel, e) / dot(e, e), 0.0, 1.0)
     off = rel - s * e  # grain minus the closest point of each edge
-    d2 = dot(off, off)  # (N, G, V)
-    pick = jnp.arange(d2.shape[-1]) == jnp.argmin(d2, axis=-1)[..., None]
-    edge_off = jnp.sum(jnp.where(pick, off, 0.0), axis=-1)
-    dvec = jnp.where(inside, h * n, edge_off)  # grain minus its closest point of the wall
+    d2 = dot(off, off)  # (N, V)
+    pick = jnp.arange(d2.shape[1]) == jnp.argmin(d2, axis=1)[:, None]
+    dvec = jnp.where(inside, h * n, jnp.sum(jnp.where(pick, off, 0.0), axis=2))  # grain minus foot
     d2f = dot(dvec, dvec)
     nz = d2f > 0
     dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)
     sign = jnp.where(h >= 0, 1.0, -1.0)
     nrm = jnp.where(nz, dvec / jnp.where(nz, dist, 1.0), sign * n)
-    return nrm, dist
+    return x - dvec, nrm, dist
