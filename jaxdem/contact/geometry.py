@@ -67,10 +67,17 @@ class Constants:
         cache = self.__dict__["_cache"]
         if name not in cache:
             if name == "K":
-                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff)
+                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff, self._material)
             else:
-                cache[name] = _pair_value(getattr(self._p, name), self._mi, self._mj)
+                cache[name] = self._pair(getattr(self._p, name))
         return cache[name]
+
+    def _material(self, a, m):
+        """A per-material property (M,) at material indices m."""
+        return a[m]
+
+    def _pair(self, a):
+        return _pair_value(a, self._mi, self._mj)
 
 
 class BatchConstants(Constants):
@@ -81,27 +88,20 @@ class BatchConstants(Constants):
         super().__init__(params, mat_i, mat_j, R_eff)
         self._b = copy
 
-    def __getattr__(self, name):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        cache = self.__dict__["_cache"]
-        if name not in cache:
-            p, b, mi, mj = self._p, self._b, self._mi, self._mj
-            if name == "K":
-                Y, nu = p.Y, p.poisson
-                inv = (1.0 - nu[b, mi] ** 2) / Y[b, mi] + (1.0 - nu[b, mj] ** 2) / Y[b, mj]
-                cache[name] = (4.0 / 3.0) * jnp.sqrt(self._R_eff) / inv  # eq. 3.9, as hertz_prefactor
-            else:
-                a = getattr(p, name)
-                cache[name] = a[b] if a.ndim == 1 else a[b, mi, mj]
-        return cache[name]
+    def _material(self, a, m):
+        return a[self._b, m]
+
+    def _pair(self, a):
+        return a[self._b] if a.ndim == 1 else a[self._b, self._mi, self._mj]
 
 
-def hertz_prefactor(params, mi, mj, R_eff):
+def hertz_prefactor(params, mi, mj, R_eff, material=lambda a, m: a[m]):
     """K in F = K xi^{3/2}: K = (4/3) sqrt(R_eff) [(1-nu_i^2)/Y_i + (1-nu_j^2)/Y_j]^{-1}.
 
     Eq. 3.9; for like materials it reduces to 2 Y sqrt(R_eff) / (3 (1 - nu^2)), eq. 3.7.
+    ``material(a, m)`` reads a per-material property at indices m (a batch reads its copy's).
     """
     Y, nu = params.Y, params.poisson
-    inv = (1.0 - nu[mi] ** 2) / Y[mi] + (1.0 - nu[mj] ** 2) / Y[mj]
+    Yi, Yj, ni, nj = material(Y, mi), material(Y, mj), material(nu, mi), material(nu, mj)
+    inv = (1.0 - ni**2) / Yi + (1.0 - nj**2) / Yj
     return (4.0 / 3.0) * jnp.sqrt(R_eff) / inv
