@@ -132,6 +132,7 @@ class Pairs(NamedTuple):
     i: Any
     j: Any
     overflow: Any
+    static: Any = None
 
 
 def count_pairs(idx):

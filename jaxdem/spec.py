@@ -48,6 +48,9 @@ class WallSpec:
     n_vertices: number of polygon vertices (0 for a plane).
     moving: whether the wall follows its own prescribed motion (Params.walls[k]).
     material: material index of the wall (default: the grains' material 0).
+    rectangle: a 4-vertex polygon whose edges meet at right angles (set by
+      :func:`jaxdem.walls.polygon`): its closest point is a clamp in the rectangle's own
+      axes, not a search over edges.  Params that change its vertices must keep it one.
     """
 
     kind: str = "plane"
@@ -55,6 +58,7 @@ class WallSpec:
     moving: bool = False
     material: int = 0
     name: str = ""
+    rectangle: bool = False
 
 
 @dataclass(frozen=True)

@@ -75,37 +75,79 @@ class Grains(NamedTuple):
         return cls(st.radius, st.mass, st.active, st.material)
 
 
+class PairStatic(NamedTuple):
+    """What the pair pass reads of a half-list slot that changes only when the list does:
+    the grains (padding clamped to 0), their radii, R_eff and m_eff.  Computed at each
+    rebuild and carried with the list (:func:`with_static`), so the step does not gather
+    and divide them anew."""
+
+    i: Any
+    j: Any
+    Ri: Any
+    Rj: Any
+    sigma: Any
+    R_eff: Any
+    sqrt_R_eff: Any
+    m_eff: Any
+
+    @classmethod
+    def of(cls, pairs, radius, mass, N):
+        # padding clamped to grain N-1, which keeps a sorted i sorted; its forces are
+        # masked to zero, so the scatters need no bounds check
+        # unsigned indices: jnp indexing then adds no negative-index wrap to each gather
+        # and scatter of the step
+        valid = pairs.i < N
+        i = jnp.where(valid, pairs.i, N - 1).astype(jnp.uint32)
+        j = jnp.where(valid, pairs.j, N - 1).astype(jnp.uint32)
+        Ri, Rj, mi, mj = radius[i], radius[j], mass[i], mass[j]
+        sigma = Ri + Rj
+        R_eff = Ri * Rj / sigma
+        return cls(i, j, Ri, Rj, sigma, R_eff, jnp.sqrt(R_eff), mi * mj / (mi + mj))
+
+
+def with_static(pairs, radius, mass):
+    return pairs._replace(static=PairStatic.of(pairs, radius, mass, radius.shape[0]))
+
+
+def _take(a, idx):
+    """Columns idx of a component-first (3, N) array, as one 1-D gather per component."""
+    return jnp.stack([a[k][idx] for k in range(a.shape[0])])
+
+
 def _pair_contacts(spec, consts, g, pos, vel, pairs, N):
     """Contacts over a half list (C,) of N grains; pos, vel component-first (3, N).
     ``consts(mat_i, mat_j, R_eff)`` gives the pair constants."""
-    valid = pairs.i < N
-    i = jnp.where(valid, pairs.i, 0)
-    j = jnp.where(valid, pairs.j, 0)
-    dr = pos[:, i] - pos[:, j]  # r_ij = r_i - r_j, (3, C)
+    ps = pairs.static if pairs.static is not None else PairStatic.of(pairs, g.radius, g.mass, N)
+    i, j, sigma, R_eff, m_eff = ps.i, ps.j, ps.sigma, ps.R_eff, ps.m_eff
+    dr = _take(pos, i) - _take(pos, j)  # r_ij = r_i - r_j, (3, C)
     r2 = dot(dr, dr)
-    Ri = g.radius[i]
-    Rj = g.radius[j]
-    sigma = Ri + Rj
     rng = sigma * NORMAL[spec.normal].range_factor
-    mask = valid & g.active[i] & g.active[j] & (r2 < rng * rng) & (r2 > 0)
+    # a padding slot is the pair (N-1, N-1): r2 = 0 masks it
+    mask = g.active[i] & g.active[j] & (r2 < rng * rng) & (r2 > 0)
     r = jnp.sqrt(jnp.where(mask, r2, 1.0))
     n = jnp.where(mask, dr / r, 0.0)
-    R_eff = Ri * Rj / sigma
-    mi = g.mass[i]
-    mj = g.mass[j]
-    m_eff = mi * mj / (mi + mj)
-    vij = vel[:, i] - vel[:, j]
+    vij = _take(vel, i) - _take(vel, j)
     vn = dot(vij, n)
     c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
-    k = consts(g.material[i], g.material[j], R_eff)
-    return c, k, (i, j, Ri, Rj), dr, vij
+    k = consts(g.material[i], g.material[j], R_eff, ps.sqrt_R_eff)
+    return c, k, ps, dr, vij
 
 
-def _scatter_pairs(pairs, on_i, on_j, N, i_sorted):
-    """Sum per-pair values onto their grains: on_i to i, on_j to j (padding dropped)."""
+def _scatter_pairs(ps, on_i, on_j, N, i_sorted):
+    """Sum per-pair values (3, C) onto their grains, (3, N): on_i to i, on_j to j.  ps is
+    the :class:`PairStatic` (padding clamped in range, its values zero)."""
     out = jnp.zeros(on_i.shape[:-1] + (N,), on_i.dtype)
-    out = out.at[..., pairs.i].add(on_i, mode="drop", indices_are_sorted=i_sorted)
-    return out.at[..., pairs.j].add(on_j, mode="drop")
+    out = out.at[..., ps.i].add(on_i, mode="drop", indices_are_sorted=i_sorted)
+    return out.at[..., ps.j].add(on_j, mode="drop")
+
+
+def _worst(rel, who):
+    """The largest relative overlap over the last axis and the grain it belongs to (the
+    lowest such index; two plain reductions, cheaper on CPU than an argmax)."""
+    top = jnp.max(rel, axis=-1)
+    n_big = jnp.iinfo(jnp.int32).max
+    pick = jnp.min(jnp.where(rel == top[..., None], who.astype(jnp.int32), n_big), axis=-1)
+    return top, pick
 
 
 def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
@@ -113,9 +155,11 @@ def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
     evaluated once, F_ij goes to i and -F_ij to j.
 
     pos, vel, omega are component-first (3, N); hist is stored (C, 3).  Returns
-    (force (3,N), torque (3,N) or None, history, max relative overlap (N,))."""
-    consts = lambda mi, mj, R: Constants(params, mi, mj, R)
-    return _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True)
+    (force (3,N), torque (3,N) or None, history, worst overlap), the worst overlap being
+    (largest xi / (2 min(R_i, R_j)), its grain)."""
+    consts = functools.partial(Constants, params)
+    F, T, hist, rel = _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True)
+    return F, T, hist, _worst(rel, pairs.i)
 
 
 def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
@@ -125,39 +169,45 @@ def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
     with the copies flattened they are plain ones (a 10-copy sweep on one CPU core: 0.75x
     the sequential runs' speed vmapped, 0.85x flattened; experiments/bench_sweep.py).  Pair c of copy b reads its constants
     from ``params_b[b]``.  Inputs (B, N, 3); returns (force (B,N,3), torque (B,N,3) or
-    None, history (B,C,3) or None, max relative overlap (B,N))."""
+    None, history (B,C,3) or None, worst overlap per copy ((B,), (B,)))."""
     B, N = st_b.pos.shape[:2]
     pairs = st_b.pairs if spec.resolved_neighbor != "all_pairs" else None
     if pairs is None:
         p1 = nb.all_pairs(N)
-        pairs = nb.Pairs(*(jnp.broadcast_to(x, (B,) + x.shape) for x in p1))
+        pairs = nb.Pairs(*(jnp.broadcast_to(x, (B,) + x.shape) for x in p1[:3]))
     C = pairs.i.shape[1]
     off = (jnp.arange(B, dtype=jnp.int32) * N)[:, None]
     flat = nb.Pairs(jnp.where(pairs.i < N, pairs.i + off, B * N).reshape(-1),
                     jnp.where(pairs.j < N, pairs.j + off, B * N).reshape(-1), None)
+    if pairs.static is not None:  # each copy's static part, shifted to the flat numbering
+        ps = pairs.static
+        uoff = off.astype(ps.i.dtype)
+        flat = flat._replace(static=PairStatic(*((a + uoff).reshape(-1) if k < 2 else a.reshape(-1)
+                                                  for k, a in enumerate(ps))))
     copy = jnp.repeat(jnp.arange(B, dtype=jnp.int32), C)
     g = Grains(*(a.reshape(-1) for a in Grains.of(st_b)))
     to_t = lambda x: x.reshape(B * N, 3).T
-    consts = lambda mi, mj, R: BatchConstants(params_b, mi, mj, R, copy)
+    consts = lambda mi, mj, R, sR: BatchConstants(params_b, mi, mj, R, copy, sR)
     hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
     dt = params_b.dt[copy]
     F, T, hist, rel = _pair_forces(spec, consts, dt, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), flat, hist,
                                    B * N, False)
     back = lambda x: x.T.reshape(B, N, 3)
     return (back(F), None if T is None else back(T), None if hist is None else hist.reshape(B, C, 3),
-            rel.reshape(B, N))
+            _worst(rel.reshape(B, C), pairs.i))
 
 
 def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted):
-    c, k, (i, j, Ri, Rj), dr, vij = _pair_contacts(spec, consts, g, pos, vel, pairs, N)
+    c, k, ps, dr, vij = _pair_contacts(spec, consts, g, pos, vel, pairs, N)
+    i, j, Ri, Rj = ps.i, ps.j, ps.Ri, ps.Rj
     with jax.named_scope("pair_normal"):
         fn = _normal_force(spec, c, k)
         f = fn * c.n
-    torque = None
+    x = None
     if spec.friction:
         with jax.named_scope("pair_tangential"):
             # eq. 3.16: v_t = v_ij - (n.v_ij) n - ((s_i w_i + s_j w_j)/(s_i + s_j)) x r_ij
-            w_avg = (Ri * omega[:, i] + Rj * omega[:, j]) / c.sigma
+            w_avg = (Ri * _take(omega, i) + Rj * _take(omega, j)) / c.sigma
             v_t = vij - c.vn * c.n - cross(w_avg, dr)
             h = None if hist is None else hist.T
             f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt)
@@ -166,12 +216,10 @@ def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted)
             # the contact point is -(R_i/sigma) r_ij from i and +(R_j/sigma) r_ij from j;
             # with -F_t on j both torques are -R (r_ij x F_t)/sigma
             x = cross(dr, f_t) / c.sigma
-            torque = _scatter_pairs(pairs, -Ri * x, -Rj * x, N, i_sorted)
     with jax.named_scope("pair_scatter"):
-        force = _scatter_pairs(pairs, f, -f, N, i_sorted)
-        rel = jnp.where(c.mask, c.xi / (2.0 * jnp.minimum(Ri, Rj)), 0.0)
-        zero = jnp.zeros(N, rel.dtype)
-        rel = zero.at[pairs.i].max(rel, mode="drop").at[pairs.j].max(rel, mode="drop")
+        force = _scatter_pairs(ps, f, -f, N, i_sorted)
+        torque = None if x is None else _scatter_pairs(ps, -Ri * x, -Rj * x, N, i_sorted)
+    rel = jnp.where(c.mask, c.xi / (2.0 * jnp.minimum(Ri, Rj)), 0.0)
     return force, torque, hist, rel
 
 
@@ -199,8 +247,8 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist):
     """Forces and torques from all walls (a virtual grain at the foot point, Fig. 3.7).
 
     pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
-    (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), max
-    relative overlap (N,))."""
+    (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), worst
+    overlap (largest xi / (2R), its grain))."""
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
     on_wall = []
@@ -225,7 +273,12 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist):
             rel = jnp.maximum(rel, jnp.where(c.mask, c.xi / (2.0 * st.radius), 0.0))
     if spec.history:
         whist = jnp.stack(new_hist, axis=1)
-    return F, T, whist, jnp.stack(on_wall), rel
+    return F, T, whist, jnp.stack(on_wall), _worst(rel, jnp.arange(rel.shape[0]))
+
+
+def _merge_worst(a, b):
+    take_b = b[0] > a[0]
+    return jnp.where(take_b, b[0], a[0]), jnp.where(take_b, b[1], a[1])
 
 
 def body_acceleration(spec, params, t):
@@ -241,11 +294,12 @@ def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
 
     ``pair_out``: the pair pass's result (force (N,3), torque, history, overlap), when it
     was computed outside (for a whole batch at once, :func:`batched_pair_pass`).
-    Returns (force, torque, history, wall_history, wall_force, max_rel_overlap)."""
+    Returns (force, torque, history, wall_history, wall_force, worst overlap); the worst
+    overlap is (value, grain): the largest overlap relative to the smaller diameter."""
     F = st.mass[None, :] * body_acceleration(spec, params, t)[:, None]  # component-first
     T = jnp.zeros_like(F) if spec.friction else None
     hist, whist, wforce = st.history, st.wall_history, st.wall_force
-    rel = jnp.zeros(pos.shape[0], pos.dtype)
+    rel = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
     pos, vel, omega = pos.T, vel.T, omega.T
     if spec.has_pairs:
         if pair_out is None:
@@ -257,14 +311,14 @@ def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
         F = F + fp
         if spec.friction:
             T = T + tp
-        rel = jnp.maximum(rel, rp)
+        rel = _merge_worst(rel, rp)
     if spec.walls:
         with jax.named_scope("walls"):
             fw, tw, whist, wforce, rw = wall_pass(spec, params, st, pos, vel, omega, t, whist)
         F = F + fw
         if spec.friction:
             T = T + tw
-        rel = jnp.maximum(rel, rw)
+        rel = _merge_worst(rel, rw)
     act = st.active[:, None]
     F = jnp.where(act, F.T, 0.0)
     if spec.friction:
@@ -306,15 +360,15 @@ def needs_rebuild(spec, st):
 
 def rebuild(spec, st):
     """Rebuild the neighbour list and carry the contact history over to its slots."""
-    nbrs, pairs, hist = _rebuild_lists(spec, (st.pos, st.active, st.nbrs, st.pairs, st.history))
+    nbrs, pairs, hist = _rebuild_lists(spec, (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history))
     return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
 
 
 def _rebuild_lists(spec, ops):
-    pos, active, nbrs, old_pairs, hist = ops
+    pos, active, radius, mass, nbrs, old_pairs, hist = ops
     with jax.named_scope("neighbors"):
         new = nb.rebuild(layout(spec), pos, active, nbrs)
-        pairs = nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow)
+        pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow), radius, mass)
         if spec.history:
             hist = nb.remap_history(old_pairs, pairs, hist, spec.n)
     return new, pairs, hist
@@ -326,11 +380,11 @@ def maybe_rebuild(spec, st, need, batched=False):
     The ``lax.cond`` carries only what a rebuild reads and writes: with the whole state as
     its operand XLA:CPU copied the state through the cond every step, which cost more
     than the rest of the step for a batch of 10 (1.77e6 against 2.32e6 p-steps/s)."""
-    ops = (st.pos, st.active, st.nbrs, st.pairs, st.history)
+    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history)
     fn = functools.partial(_rebuild_lists, spec)
     if batched:
         fn = jax.vmap(fn)
-    nbrs, pairs, hist = lax.cond(need, fn, lambda o: o[2:], ops)
+    nbrs, pairs, hist = lax.cond(need, fn, lambda o: o[4:], ops)
     return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
 
 
@@ -374,12 +428,11 @@ def _guard(spec, st, rel):
     val = jnp.asarray(jnp.nan, st.pos.dtype)
     axis = jnp.asarray(-1, jnp.int32)
     if spec.max_overlap is not None:
-        ov = jnp.where(act, rel, 0.0)
-        worst = jnp.argmax(ov)
-        is_ov = (code == ERR_NONE) & (ov[worst] > spec.max_overlap)
+        ov, worst = rel  # contacts of inactive grains are masked out
+        is_ov = (code == ERR_NONE) & (ov > spec.max_overlap)
         code = jnp.where(is_ov, ERR_OVERLAP, code)
         part = jnp.where(is_ov, worst, part)
-        val = jnp.where(is_ov, ov[worst], val)
+        val = jnp.where(is_ov, ov, val)
     if spec.check_domain and spec.domain_lo is not None and spec.domain_hi is not None:
         lo = jnp.asarray(spec.domain_lo, st.pos.dtype)
         hi = jnp.asarray(spec.domain_hi, st.pos.dtype)
@@ -465,7 +518,7 @@ def allocate(spec, st, extra_capacity=0):
     """Host side: a new neighbour list and half list sized for st (the springs follow
     their pairs to the new slots)."""
     nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
-    pairs = nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity)
+    pairs = with_static(nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity), st.radius, st.mass)
     hist = st.history
     if spec.history and st.pairs is not None and hist is not None:
         hist = _remap(st.pairs, pairs, hist, spec.n)
@@ -497,7 +550,7 @@ def energy(spec, params, st):
     law = NORMAL[spec.normal]
     el = jnp.zeros_like(ke)
     if spec.has_pairs:
-        consts = lambda mi, mj, R: Constants(params, mi, mj, R)
+        consts = functools.partial(Constants, params)
         c, k, *_ = _pair_contacts(spec, consts, Grains.of(st), st.pos.T, st.vel.T, pair_list(spec, st), spec.n)
         el = el + jnp.sum(law.energy(c, k))  # each pair once (half list)
     for kw in range(len(spec.walls)):

@@ -153,7 +153,8 @@ def allocate_batch(spec, st_b, extra_capacity=0):
         nbrs_b = jax.vmap(lambda p, a: nb.rebuild(lay, p, a, tmpl))(st_b.pos, st_b.active)
         n_pairs = int(np.max(np.asarray(jax.vmap(nb.count_pairs)(nbrs_b.idx))))
         C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
-        pairs_b = jax.vmap(lambda idx: nb.pairs_from_dense(idx, C))(nbrs_b.idx)
+        pairs_b = jax.vmap(lambda idx, r, m: stp.with_static(nb.pairs_from_dense(idx, C), r, m))(
+            nbrs_b.idx, st_b.radius, st_b.mass)
         if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
             return nbrs_b, pairs_b
         extra_capacity = max(4, 2 * extra_capacity)

@@ -64,7 +64,9 @@ def polygon(vertices, move: Motion | None = None, material=0, name=""):
     turn = np.cross(e, np.roll(e, -1, axis=0)) @ n
     if np.any(turn < -1e-12 * scale**2):
         raise ValueError(f"wall '{name}': polygon must be convex with vertices in order")
-    spec = WallSpec(kind="polygon", n_vertices=v.shape[0], moving=move is not None, material=material, name=name)
+    rect = v.shape[0] == 4 and bool(np.all(np.abs(np.sum(e * np.roll(e, -1, axis=0), axis=1)) <= 1e-12 * scale**2))
+    spec = WallSpec(kind="polygon", n_vertices=v.shape[0], moving=move is not None, material=material, name=name,
+                    rectangle=rect)
     prm = WallParams(origin=v[0], normal=n, vertices=v, motion=move or motion())
     return spec, prm
 
@@ -125,6 +127,8 @@ def foot_point_t(wspec: WallSpec, wp: WallParams, x, shift):
     h = dot(x - o, n)  # height above the plane (N,)
     if wspec.kind == "plane":
         return x - h * n, jnp.broadcast_to(n, x.shape), h
+    if wspec.rectangle:
+        return _rectangle_foot(wp, x, shift, h, n)
     q = x - h * n  # projection (3, N)
     a = (wp.vertices + shift).T[:, None, :]  # (3, 1, V)
     e = jnp.roll(a, -1, axis=2) - a  # edges
@@ -138,6 +142,26 @@ def foot_point_t(wspec: WallSpec, wp: WallParams, x, shift):
     d2 = dot(off, off)  # (N, V)
     pick = jnp.arange(d2.shape[1]) == jnp.argmin(d2, axis=1)[:, None]
     dvec = jnp.where(inside, h * n, jnp.sum(jnp.where(pick, off, 0.0), axis=2))  # grain minus foot
+    d2f = dot(dvec, dvec)
+    nz = d2f > 0
+    dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)
+    sign = jnp.where(h >= 0, 1.0, -1.0)
+    nrm = jnp.where(nz, dvec / jnp.where(nz, dist, 1.0), sign * n)
+    return x - dvec, nrm, dist
+
+
+def _rectangle_foot(wp: WallParams, x, shift, h, n):
+    """:func:`foot_point_t` for a rectangle: clamp the grain's coordinates along the two
+    edge directions from vertex 0 (same result as the edge search, at a fraction of the
+    cost)."""
+    v = wp.vertices + shift  # (4, 3)
+    eu, ev = v[1] - v[0], v[3] - v[0]
+    lu, lv = jnp.sqrt(jnp.sum(eu * eu)), jnp.sqrt(jnp.sum(ev * ev))
+    u, w = (eu / lu)[:, None], (ev / lv)[:, None]
+    rel = x - v[0][:, None]  # (3, N)
+    s = jnp.clip(dot(rel, u), 0.0, lu)
+    t = jnp.clip(dot(rel, w), 0.0, lv)
+    dvec = rel - s * u - t * w  # grain minus foot
     d2f = dot(dvec, dvec)
     nz = d2f > 0
     dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)

@@ -44,6 +44,8 @@ def _pair_value(a, mi, mj):
     """A pair constant: scalar, or a symmetric (M, M) matrix indexed by material."""
     if a.ndim == 0:
         return a
+    if a.shape[-1] == 1:  # one material: a constant, no per-pair gather
+        return a[0, 0]
     return a[mi, mj]
 
 
@@ -54,11 +56,12 @@ class Constants:
     nothing to the traced step.
     """
 
-    def __init__(self, params, mat_i, mat_j, R_eff):
+    def __init__(self, params, mat_i, mat_j, R_eff, sqrt_R_eff=None):
         self._p = params
         self._mi = mat_i
         self._mj = mat_j
         self._R_eff = R_eff
+        self._sqrt_R_eff = sqrt_R_eff
         self._cache = {}
 
     def __getattr__(self, name):
@@ -67,14 +70,14 @@ class Constants:
         cache = self.__dict__["_cache"]
         if name not in cache:
             if name == "K":
-                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff, self._material)
+                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff, self._material, self._sqrt_R_eff)
             else:
                 cache[name] = self._pair(getattr(self._p, name))
         return cache[name]
 
     def _material(self, a, m):
-        """A per-material property (M,) at material indices m."""
-        return a[m]
+        """A per-material property (M,) at material indices m (a scalar for M = 1)."""
+        return a[0] if a.shape[-1] == 1 else a[m]
 
     def _pair(self, a):
         return _pair_value(a, self._mi, self._mj)
@@ -84,24 +87,27 @@ class BatchConstants(Constants):
     """Pair constants for the contacts of a whole batch flattened into one list: pair c
     belongs to copy ``copy[c]``, and every params leaf has a leading batch axis."""
 
-    def __init__(self, params, mat_i, mat_j, R_eff, copy):
-        super().__init__(params, mat_i, mat_j, R_eff)
+    def __init__(self, params, mat_i, mat_j, R_eff, copy, sqrt_R_eff=None):
+        super().__init__(params, mat_i, mat_j, R_eff, sqrt_R_eff)
         self._b = copy
 
     def _material(self, a, m):
-        return a[self._b, m]
+        return a[self._b, 0] if a.shape[-1] == 1 else a[self._b, m]
 
     def _pair(self, a):
-        return a[self._b] if a.ndim == 1 else a[self._b, self._mi, self._mj]
+        if a.ndim == 1:
+            return a[self._b]
+        return a[self._b, 0, 0] if a.shape[-1] == 1 else a[self._b, self._mi, self._mj]
 
 
-def hertz_prefactor(params, mi, mj, R_eff, material=lambda a, m: a[m]):
+def hertz_prefactor(params, mi, mj, R_eff, material=lambda a, m: a[m], sqrt_R_eff=None):
     """K in F = K xi^{3/2}: K = (4/3) sqrt(R_eff) [(1-nu_i^2)/Y_i + (1-nu_j^2)/Y_j]^{-1}.
 
     Eq. 3.9; for like materials it reduces to 2 Y sqrt(R_eff) / (3 (1 - nu^2)), eq. 3.7.
-    ``material(a, m)`` reads a per-material property at indices m (a batch reads its copy's).
+    ``material(a, m)`` reads a per-material property at indices m (a batch reads its copy's);
+    ``sqrt_R_eff``, if given, is sqrt(R_eff) computed beforehand (the half list carries it).
     """
     Y, nu = params.Y, params.poisson
     Yi, Yj, ni, nj = material(Y, mi), material(Y, mj), material(nu, mi), material(nu, mj)
     inv = (1.0 - ni**2) / Yi + (1.0 - nj**2) / Yj
-    return (4.0 / 3.0) * jnp.sqrt(R_eff) / inv
+    return (4.0 / 3.0) * (jnp.sqrt(R_eff) if sqrt_R_eff is None else sqrt_R_eff) / inv
