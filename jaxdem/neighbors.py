@@ -127,7 +127,9 @@ def overflowed(nbrs) -> bool:
 class Pairs(NamedTuple):
     """A half neighbour list: pairs (i[c], j[c]) with i < j, padded with i = j = N.
 
-    overflow: sticky flag, set when a rebuild found more pairs than the capacity."""
+    overflow: sticky flag, set when a rebuild found more pairs than the capacity.
+    static: what the pair pass reads of each slot that changes only with the list
+    (:class:`jaxdem.step.PairStatic`), or None (then computed each step)."""
 
     i: Any
     j: Any

@@ -58,7 +58,9 @@ class State:
     wall_force: (W, 3) total force the grains exert on each wall (None without walls).
     nbrs: the jax-md NeighborList (None in all-pairs mode).
     pairs: the half list (:class:`jaxdem.neighbors.Pairs`) compacted from ``nbrs`` (None
-    in all-pairs mode, where it is static).
+    in all-pairs mode, where it is static).  It carries its slots' radii and masses
+    (``pairs.static``, :class:`jaxdem.step.PairStatic`), refreshed at each rebuild: after
+    changing ``radius`` or ``mass`` by hand, call :func:`jaxdem.step.prepare` again.
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
     flow: :class:`Flow` exit and insertion counters (None without exits).

@@ -380,7 +380,10 @@ def maybe_rebuild(spec, st, need, batched=False):
     The ``lax.cond`` carries only what a rebuild reads and writes: with the whole state as
     its operand XLA:CPU copied the state through the cond every step, which cost more
     than the rest of the step for a batch of 10 (1.77e6 against 2.32e6 p-steps/s)."""
-    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history)
+    pairs = st.pairs
+    if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one
+        pairs = (jax.vmap(with_static) if batched else with_static)(pairs, st.radius, st.mass)
+    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, pairs, st.history)
     fn = functools.partial(_rebuild_lists, spec)
     if batched:
         fn = jax.vmap(fn)

@@ -287,3 +287,50 @@ def test_gradient_through_the_half_list_matches_finite_differences(mode):
     fd = float((f(jnp.asarray(0.5 + h)) - f(jnp.asarray(0.5 - h))) / (2 * h))
     assert abs(g) > 1e-4
     assert abs(g - fd) < 1e-5 * abs(g)
+
+
+def test_rectangle_wall_clamp_equals_the_polygon_edge_search():
+    """A rectangle's closest point by clamping in its own axes (the fast path) agrees with
+    the general convex-polygon search over edges, inside, outside, behind and off the
+    corners; a quadrilateral that is not a rectangle keeps the edge search."""
+    import dataclasses
+
+    sp, pp = wl.polygon([(0.0, 0.5, 0.0), (10.0, 3.2, 0.0), (10.0, 3.2, 4.0), (0.0, 0.5, 4.0)])
+    assert sp.rectangle
+    rng = np.random.default_rng(3)
+    x = jnp.asarray(rng.uniform([-3, -2, -3], [13, 6, 7], (4000, 3)))
+    shift = jnp.asarray([0.1, -0.2, 0.05])
+    fast = wl.foot_point(sp, pp, x, shift)
+    slow = wl.foot_point(dataclasses.replace(sp, rectangle=False), pp, x, shift)
+    for a, b in zip(fast, slow):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-11)
+    assert not wl.polygon([(0, 0, 0), (1, 0, 0), (1.2, 1, 0), (0, 1, 0)])[0].rectangle
+
+
+def test_half_list_static_part_matches_the_grains_and_the_step():
+    """The per-slot data carried with the half list (radii, sigma, R_eff, sqrt R_eff,
+    m_eff, clamped indices) equals what the grains give, after allocation and after a
+    rebuild inside a run; a step with it equals a step that computes it afresh."""
+    pos, vel, om = _bed(5, 3)
+    rng = np.random.default_rng(1)
+    spec, p, st = _scene("cell", "viscous", pos, vel, om)
+    st = jd.make_state(spec, pos=pos, vel=vel, omega=om, radius=rng.uniform(0.45, 0.5, len(pos)))
+    st = stp.prepare(spec, p, st)
+    # a rebuild through the step's cond, at the positions 300 steps on
+    st2 = jax.jit(lambda s: stp.maybe_rebuild(spec, s, jnp.asarray(True)))(run.advance(spec, p, st, 300))
+    assert not np.array_equal(np.asarray(st2.nbrs.reference_position), np.asarray(st.nbrs.reference_position))
+    for s in (st, st2):
+        ps = s.pairs.static
+        ok = np.asarray(s.pairs.i) < spec.n
+        i, j = np.asarray(s.pairs.i)[ok], np.asarray(s.pairs.j)[ok]
+        R, m = np.asarray(s.radius), np.asarray(s.mass)
+        np.testing.assert_array_equal(np.asarray(ps.i)[ok], i)
+        np.testing.assert_array_equal(np.asarray(ps.i)[~ok], spec.n - 1)
+        np.testing.assert_allclose(np.asarray(ps.sigma)[ok], R[i] + R[j], rtol=1e-15)
+        np.testing.assert_allclose(np.asarray(ps.R_eff)[ok], R[i] * R[j] / (R[i] + R[j]), rtol=1e-15)
+        np.testing.assert_allclose(np.asarray(ps.sqrt_R_eff)[ok], np.sqrt(R[i] * R[j] / (R[i] + R[j])), rtol=1e-15)
+        np.testing.assert_allclose(np.asarray(ps.m_eff)[ok], m[i] * m[j] / (m[i] + m[j]), rtol=1e-15)
+    a = stp.step(spec, p, st2)
+    b = stp.step(spec, p, jd.state.replace(st2, pairs=st2.pairs._replace(static=None)))
+    np.testing.assert_allclose(np.asarray(a.force), np.asarray(b.force), rtol=0, atol=1e-13)
+    assert float(np.max(np.abs(np.asarray(a.force)))) > 1.0
