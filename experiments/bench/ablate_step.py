@@ -3,11 +3,17 @@
     python experiments/bench/ablate_step.py [--steps 4000] [--repeats 3] [--batch 10]
 
 Variants (interleaved, best of ``--repeats``, compile excluded, block_until_ready):
-full step; without the neighbour-rebuild check and its cond; without the exits stage;
-without both; the pair pass alone; the wall pass alone.  With ``--batch B`` the same for
-a batch of B copies (frequencies 1..10 Hz) through batched_step's stages.  The stripped
-variants are not physics (no rebuild, no exits): timing only.  Writes
-out/ablate_step.json.
+the full step; the full step with the pair pass, or the wall pass, replaced by zeros
+(so ``full - no_pairs`` is what the pair pass costs in place); without the exits stage;
+without the neighbour-rebuild check and its cond; the pair pass alone and the wall pass
+alone.  With ``--batch B`` the same for a batch of B copies (frequencies 1..10 Hz)
+through batched_step's stages.  The stripped variants are not physics: timing only.
+
+Caution: with no rebuild in the loop the half list is loop-invariant, and XLA hoists the
+per-slot work that depends only on the list out of the loop, so ``no_rebuild_check``
+and ``pair_pass_only`` (whose list is invariant too) understate what the pair pass
+costs inside the real step; ``full - no_pairs`` does not have that bias.  Writes
+out/ablate_step_b<B>.json.
 """
 
 import argparse
@@ -42,20 +48,34 @@ def main():
     spec, params, st = scenes.sorter(250, log=lambda *x: None)
     n = a.steps
 
-    def single(rebuild, exits):
+    zero_report = lambda: (jnp.zeros((), st.pos.dtype), jnp.zeros((), jnp.int32))
+    no_pairs = lambda spec, params, st, pos, vel, omega, pairs, hist: (
+        jnp.zeros_like(pos), jnp.zeros_like(pos), hist, zero_report())
+    no_walls = lambda spec, params, st, pos, vel, omega, t, whist: (
+        jnp.zeros_like(pos), jnp.zeros_like(pos), whist, st.wall_force, zero_report())
+
+    def single(rebuild, exits, drop=None):
         def body(s, _):
-            s = stp.predict(spec, params, s)
-            if rebuild:
-                s = stp.maybe_rebuild(spec, s, stp.needs_rebuild(spec, s))
-            s = stp.correct(spec, params, s)
-            if exits:
-                s = ex.exits_stage(spec, params, s)
+            saved = stp.pair_pass, stp.wall_pass
+            if drop == "pairs":  # swapped in at trace time only
+                stp.pair_pass = no_pairs
+            if drop == "walls":
+                stp.wall_pass = no_walls
+            try:
+                s = stp.predict(spec, params, s)
+                if rebuild:
+                    s = stp.maybe_rebuild(spec, s, stp.needs_rebuild(spec, s))
+                s = stp.correct(spec, params, s)
+                if exits:
+                    s = ex.exits_stage(spec, params, s)
+            finally:
+                stp.pair_pass, stp.wall_pass = saved
             return s, None
         return body
 
     def pairs_only(s, _):
-        F, T, _, _ = stp.pair_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.pairs, None)
-        return replace(s, pos=s.pos + 1e-12 * F.T, omega=s.omega + 1e-12 * T.T), None
+        F, T, _, rel = stp.pair_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.pairs, None)
+        return replace(s, pos=s.pos + 1e-12 * (F.T + rel[0]), omega=s.omega + 1e-12 * T.T), None
 
     def walls_only(s, _):
         F, T, *_ = stp.wall_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, None)
@@ -84,8 +104,9 @@ def main():
         bodies = {"full": batched(1, 1), "no_rebuild_check": batched(0, 1), "no_exits": batched(1, 0),
                   "neither": batched(0, 0)}
     else:
-        bodies = {"full": single(1, 1), "no_rebuild_check": single(0, 1), "no_exits": single(1, 0),
-                  "neither": single(0, 0), "pair_pass_only": pairs_only, "wall_pass_only": walls_only}
+        bodies = {"full": single(1, 1), "no_pairs": single(1, 1, "pairs"), "no_walls": single(1, 1, "walls"),
+                  "no_exits": single(1, 0), "no_rebuild_check": single(0, 1), "pair_pass_only": pairs_only,
+                  "wall_pass_only": walls_only}
     fns = {k: jax.jit(lambda s, b=b: lax.scan(b, s, None, length=n)[0]) for k, b in bodies.items()}
     for f in fns.values():
         jax.block_until_ready(f(st).pos)

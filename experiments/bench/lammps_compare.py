@@ -33,9 +33,13 @@ re-insertion, so both codes run the CLOSED chamber, with end walls at x = 0 and 
 
 Timing: LAMMPS on one core (one MPI rank, OMP_NUM_THREADS=1, ``Loop time`` from its log,
 setup excluded); jaxdem in a subprocess, once pinned to one core (taskset -c 0) and once
-unpinned (all cores), steady state (compile and the first chunk excluded).  The runs
-are interleaved (jaxdem 1 core, LAMMPS, jaxdem all cores, repeated) and the ratio is
-taken from the best of each.  As a sanity check both print the translational kinetic
+unpinned (all cores), and as one independent run pinned to each core at once (the
+machine's throughput for this scene when, say, the points of a sweep are split over the
+cores); steady state (compile and the first chunk excluded).  jaxdem runs as
+``run.simulate`` does by default: checked chunks, lists with no extra slack
+(``--extra``), reallocated and the chunk rerun on overflow, which is counted.  The runs
+are interleaved (jaxdem 1 core, LAMMPS, jaxdem all cores, one per core, repeated) and
+the ratio is taken from the best of each.  As a sanity check both print the translational kinetic
 energy per grain at the end.  Writes out/lammps_compare.json (and out/lammps/ inputs).
 """
 
@@ -82,8 +86,9 @@ def lammps_env(lmp):
 # ---------------------------------------------------------------------------------
 
 
-def chamber(N=250):
-    """jaxdem (spec, params, state) of the closed chamber and the geometry numbers."""
+def chamber(N=250, extra=0):
+    """jaxdem (spec, params, state) of the closed chamber and the geometry numbers; the
+    lists get ``extra`` capacity (0: run.simulate's default)."""
     import dataclasses
 
     import scenes
@@ -104,7 +109,7 @@ def chamber(N=250):
     cparams = dataclasses.replace(params, walls=tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype)
                                                                             for e in ends))
     st = jd.make_state(cspec, pos=pos, vel=np.zeros_like(pos), omega=np.zeros_like(pos))
-    st = stp.prepare(cspec, cparams, st, extra_capacity=scenes.EXTRA)
+    st = stp.prepare(cspec, cparams, st, extra_capacity=extra)
     geo = dict(U=ch.U, L=ch.L, H=ch.H, phi=ch.phi, theta=ch.theta, h=cfg["channel"]["wall_height"], A=cfg["channel"]["A"],
                nu=nu, N=N)
     return cspec, cparams, st, np.asarray(pos), geo
@@ -178,35 +183,57 @@ def run_lammps(lmp, d, env):
 # ---------------------------------------------------------------------------------
 
 
-def jaxdem_child(steps, chunk):
+def jaxdem_child(steps, chunk, extra):
     import jax
 
     from jaxdem import run
 
-    spec, p, st, _, geo = chamber()
+    spec, p, st, _, geo = chamber(extra=extra)
     stamps = []
+    info = {}
     s, _ = run.simulate(spec, p, st, steps, record_every=chunk, chunk_steps=chunk, check_dt_first=False, prepared=True,
-                        callback=lambda s, r, done: stamps.append((time.perf_counter(), done)))
+                        callback=lambda s, r, done: stamps.append((time.perf_counter(), done)), info=info,
+                        extra_capacity=extra)
     jax.block_until_ready(s.pos)
     (t1, d1), (t2, d2) = stamps[0], stamps[-1]
     act = np.asarray(s.active)
     ke = float(0.5 * np.sum(np.asarray(s.mass)[act, None] * np.asarray(s.vel)[act] ** 2) / act.sum())
     print("JAXDEM_RESULT " + json.dumps(dict(us_per_step=1e6 * (t2 - t1) / (d2 - d1), timed_steps=d2 - d1,
                                              ke_trans_per_grain_end=ke, affinity=sorted(os.sched_getaffinity(0)),
+                                             pair_capacity=int(s.pairs.i.shape[0]), **info,
                                              neighbor=spec.resolved_neighbor, jax=jax.__version__)))
 
 
-def run_jaxdem(steps, chunk, pin):
-    cmd = [sys.executable, __file__, "--child", "--steps", str(steps), "--chunk", str(chunk)]
-    if pin:
-        if not shutil.which("taskset"):
-            return None
-        cmd = ["taskset", "-c", str(PIN_CORE)] + cmd
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-    m = re.search(r"JAXDEM_RESULT (.*)", p.stdout)
+def _child_cmd(steps, chunk, extra, core=None):
+    cmd = [sys.executable, __file__, "--child", "--steps", str(steps), "--chunk", str(chunk), "--extra", str(extra)]
+    return cmd if core is None else ["taskset", "-c", str(core)] + cmd
+
+
+def _child_result(stdout, stderr):
+    m = re.search(r"JAXDEM_RESULT (.*)", stdout)
     if not m:
-        raise RuntimeError(f"jaxdem child failed:\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}")
+        raise RuntimeError(f"jaxdem child failed:\n{stdout[-2000:]}\n{stderr[-3000:]}")
     return json.loads(m.group(1))
+
+
+def run_jaxdem(steps, chunk, pin, extra):
+    if pin and not shutil.which("taskset"):
+        return None
+    p = subprocess.run(_child_cmd(steps, chunk, extra, PIN_CORE if pin else None), capture_output=True, text=True,
+                       timeout=1800)
+    return _child_result(p.stdout, p.stderr)
+
+
+def run_jaxdem_per_core(steps, chunk, extra):
+    """One independent run pinned to each core, all at once (as the points of a sweep
+    split over the cores would run); None without taskset or with one core."""
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2 or not shutil.which("taskset"):
+        return None
+    procs = [subprocess.Popen(_child_cmd(steps, chunk, extra, c), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for c in cores]
+    outs = [_child_result(*p.communicate(timeout=1800)) for p in procs]
+    return dict(runs=outs, cores=len(cores), particle_steps_per_s=sum(250e6 / o["us_per_step"] for o in outs))
 
 
 def main():
@@ -214,11 +241,14 @@ def main():
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--chunk", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--extra", type=int, default=0,
+                    help="jaxdem list slack (run.simulate's extra_capacity; it reallocates and reruns a chunk "
+                         "if a list overflows); 0, the default, is what a run gets")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=str(HERE / "out"))
     a = ap.parse_args()
     if a.child:
-        return jaxdem_child(a.steps, a.chunk)
+        return jaxdem_child(a.steps, a.chunk, a.extra)
     lmp = find_lammps()
     if lmp is None:
         print("LAMMPS not found ($LAMMPS_BIN, /tmp/lmpvenv/bin/lmp, lmp on PATH): install it with\n"
@@ -232,9 +262,10 @@ def main():
     write_lammps(d, pos, geo, a.steps)
     print(f"LAMMPS: {lmp}; input {d / 'in.sorter'}; {a.steps} steps of dt = {DT}", flush=True)
     res = {"lammps": [], "jaxdem_1core": [], "jaxdem_all": [], "steps": a.steps, "dt": DT, "geometry": geo,
+           "jaxdem_extra_capacity": a.extra,
            "lammps_bin": lmp, "cpu_count": os.cpu_count()}
     for k in range(a.repeats):
-        j1 = run_jaxdem(a.steps, a.chunk, pin=True)
+        j1 = run_jaxdem(a.steps, a.chunk, True, a.extra)
         if j1:
             res["jaxdem_1core"].append(j1)
             print(f"[{k}] jaxdem 1 core: {j1['us_per_step']:.0f} us/step  KE/grain end {j1['ke_trans_per_grain_end']:.4g}",
@@ -249,14 +280,24 @@ def main():
         res["lammps"].append(lm)
         print(f"[{k}] LAMMPS 1 core: {lm['us_per_step']:.1f} us/step  KE/grain end {lm['ke_trans_per_grain_end']:.4g}",
               flush=True)
-        ja = run_jaxdem(a.steps, a.chunk, pin=False)
+        ja = run_jaxdem(a.steps, a.chunk, False, a.extra)
         res["jaxdem_all"].append(ja)
         print(f"[{k}] jaxdem all cores: {ja['us_per_step']:.0f} us/step", flush=True)
+        jp = run_jaxdem_per_core(a.steps, a.chunk, a.extra)
+        if jp:
+            res.setdefault("jaxdem_one_run_per_core", []).append(jp)
+            print(f"[{k}] jaxdem, one run per core on {jp['cores']} cores: {jp['particle_steps_per_s']:.3g} "
+                  "particle-steps/s in all", flush=True)
     best = lambda xs: min(x["us_per_step"] for x in xs) if xs else float("nan")  # noqa: E731
     lm, j1, ja = best(res["lammps"]), best(res["jaxdem_1core"]), best(res["jaxdem_all"])
     res["summary"] = dict(lammps_us_per_step=lm, jaxdem_1core_us_per_step=j1, jaxdem_all_us_per_step=ja,
                           ratio_jaxdem_1core_over_lammps=j1 / lm, ratio_jaxdem_all_over_lammps=ja / lm,
                           lammps_particle_steps_per_s=250e6 / lm, jaxdem_1core_particle_steps_per_s=250e6 / j1)
+    per_core = res.get("jaxdem_one_run_per_core")
+    if per_core:
+        best_pc = max(x["particle_steps_per_s"] for x in per_core)
+        res["summary"].update(jaxdem_one_run_per_core_particle_steps_per_s=best_pc, cores=per_core[0]["cores"],
+                              ratio_lammps_1core_over_jaxdem_all_cores_runs=(250e6 / lm) / best_pc)
     print(json.dumps(res["summary"], indent=2))
     (out / "lammps_compare.json").write_text(json.dumps(res, indent=2, default=float))
     return 0
