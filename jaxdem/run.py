@@ -257,7 +257,8 @@ def simulate(
         start = st
         while True:
             new, out = run_chunk(spec, params, start, n_rec, every, observables)
-            if stp.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)):
+            if stp.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
+                                             or stp.overflowed_walls(new.wall_lists)):
                 extra_capacity = max(4, 2 * extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
                 n_realloc += 1
@@ -280,7 +281,7 @@ def simulate(
 
 def reallocate(spec, params, st, extra_capacity):
     """A new, larger neighbour list at st's positions; the history follows its slots."""
-    return stp.allocate(spec, st, extra_capacity)
+    return stp.allocate(spec, st, extra_capacity, params)
 
 
 def _stack(recs):

@@ -61,6 +61,8 @@ class State:
     in all-pairs mode, where it is static).  It carries its slots' radii and masses
     (``pairs.static``, :class:`jaxdem.step.PairStatic`), refreshed at each rebuild: after
     changing ``radius`` or ``mass`` by hand, call :func:`jaxdem.step.prepare` again.
+    wall_lists: the grains near each static wall (:class:`jaxdem.step.WallLists`), built
+    with the neighbour list; None in all-pairs mode.
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
     flow: :class:`Flow` exit and insertion counters (None without exits).
@@ -85,6 +87,7 @@ class State:
     guard: Any
     flow: Any = None
     pairs: Any = None
+    wall_lists: Any = None
 
 
 def inertia(state) -> jnp.ndarray:

@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from . import exits as ex
@@ -223,8 +224,9 @@ def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted)
     return force, torque, hist, rel
 
 
-def _wall_contact(spec, params, st, k_wall, pos, vel, t):
-    """Contacts of every grain with one wall; pos, vel component-first (3, N).
+def _wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
+    """Contacts of every grain with one wall; pos, vel component-first (3, N).  With
+    ``g`` (K,), the grains g only: pos and vel are then theirs, (3, K).
 
     One wall at a time: computing the geometry of all walls as one batch was measured
     1.6x slower (XLA:CPU recomputed the batched geometry in each consumer fusion)."""
@@ -232,14 +234,15 @@ def _wall_contact(spec, params, st, k_wall, pos, vel, t):
     wp = params.walls[k_wall]
     shift, vw = wl.offset(wspec, wp, t)
     _, n, d = wl.foot_point_t(wspec, wp, pos, shift)
-    R = st.radius
+    sub = (lambda a: a) if g is None else (lambda a: a[g])
+    R = sub(st.radius)
     rng = R * NORMAL[spec.normal].range_factor
-    mask = st.active & (d < rng)
+    mask = sub(st.active) & (d < rng)
     r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
     v_rel = vel - vw[:, None]
     vn = dot(v_rel, n)
-    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=st.mass, n=n, vn=vn, mask=mask)
-    k = Constants(params, st.material, wspec.material, R)
+    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=mask)
+    k = Constants(params, sub(st.material), wspec.material, R)
     return c, k, d, v_rel
 
 
@@ -249,31 +252,129 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist):
     pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
     (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), worst
     overlap (largest xi / (2R), its grain))."""
+    N = pos.shape[1]
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
     on_wall = []
-    rel = jnp.zeros(pos.shape[1], pos.dtype)
+    rel = jnp.zeros(N, pos.dtype)
+    worst_listed = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
     new_hist = []
+    lists = None if st.wall_lists is None else st.wall_lists.idx
     for kw in range(len(spec.walls)):
         with jax.named_scope(f"wall_{kw}"):
-            c, k, d, v_rel = _wall_contact(spec, params, st, kw, pos, vel, t)
+            idx = None if lists is None else lists[kw]
+            listed = idx is not None and idx.shape[0] < N
+            if listed:  # the grains near the wall only (padding: grain N-1, masked out)
+                ok = idx < N
+                g = jnp.where(ok, idx, N - 1).astype(jnp.uint32)
+                x, v, w = _take(pos, g), _take(vel, g), _take(omega, g)
+                c, k, d, v_rel = _wall_contact(spec, params, st, kw, x, v, t, g)
+                c = c._replace(mask=c.mask & ok)
+                put = lambda a, g=g: jnp.zeros((a.shape[0], N), a.dtype).at[:, g].add(a)
+            else:
+                w = omega
+                c, k, d, v_rel = _wall_contact(spec, params, st, kw, pos, vel, t)
+                put = lambda a: a
             fn = _normal_force(spec, c, k)
             f = fn * c.n
             if spec.friction:
                 lever = d * c.n  # x - foot
-                v_t = v_rel - c.vn * c.n - cross(omega, lever)
+                v_t = v_rel - c.vn * c.n - cross(w, lever)
                 h = whist[:, kw, :].T if spec.history else None
                 f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt)
                 if spec.history:
                     new_hist.append(h.T)
                 f = f + f_t
-                T = T - cross(lever, f_t)
-            F = F + f
+                T = T - put(cross(lever, f_t))
+            F = F + put(f)
             on_wall.append(-jnp.sum(f, axis=1))
-            rel = jnp.maximum(rel, jnp.where(c.mask, c.xi / (2.0 * st.radius), 0.0))
+            r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+            if listed:
+                worst_listed = _merge_worst(worst_listed, _worst(r_k, g))
+            else:
+                rel = jnp.maximum(rel, r_k)
     if spec.history:
         whist = jnp.stack(new_hist, axis=1)
-    return F, T, whist, jnp.stack(on_wall), _worst(rel, jnp.arange(rel.shape[0]))
+    return F, T, whist, jnp.stack(on_wall), _merge_worst(_worst(rel, jnp.arange(N)), worst_listed)
+
+
+class WallLists(NamedTuple):
+    """The grains near each static wall, rebuilt with the neighbour list.
+
+    idx: one entry per wall: (K,) grain indices padded with N, for a wall that does not
+    move and a law without history; None otherwise (that wall always sees every grain).
+    A wall with K = N is handled as if it had no list (every grain is near it).
+    overflow: sticky flag, set when a rebuild found more grains near a wall than its K.
+
+    A grain farther than R range_factor + skin from a static wall at the build cannot
+    reach it before it has moved skin/2, which triggers the next rebuild (the same
+    argument as for the pair list), so the wall pass skips it exactly."""
+
+    idx: Any
+    overflow: Any
+
+
+def _listable(spec, kw):
+    return uses_cell_list(spec) and not spec.walls[kw].moving and not spec.history
+
+
+def _near_wall(spec, params, kw, pos, radius, active):
+    """Grains within reach of static wall kw for as long as the current lists hold."""
+    wspec, wp = spec.walls[kw], params.walls[kw]
+    _, _, d = wl.foot_point_t(wspec, wp, pos.T, jnp.zeros(3, pos.dtype))
+    return active & (d < radius * NORMAL[spec.normal].range_factor + spec.skin)
+
+
+def _build_wall_lists(spec, params, pos, radius, active, old):
+    """New wall lists with the capacities of ``old`` (jittable)."""
+    N = pos.shape[0]
+    idx, ovf = [], old.overflow
+    for kw, o in enumerate(old.idx):
+        if o is None or o.shape[0] >= N:
+            idx.append(o)
+            continue
+        sel = _near_wall(spec, params, kw, pos, radius, active)
+        idx.append(jnp.nonzero(sel, size=o.shape[0], fill_value=N)[0].astype(jnp.int32))
+        ovf = ovf | (jnp.sum(sel) > o.shape[0])
+    return WallLists(tuple(idx), jnp.asarray(ovf))
+
+
+_WALL_SLACK = 8  # list slots added per wall, per unit of extra capacity (and once more)
+
+
+def wall_capacity(count: int, multiplier: float, extra_capacity: int, n: int) -> int:
+    """Slots of one wall's list: the count times the multiplier plus slack; a list of
+    more than N/2 slots is not worth its gathers, so the wall takes every grain (K = N)."""
+    k = int(count * multiplier) + _WALL_SLACK * (1 + extra_capacity)
+    return n if k > n // 2 else k
+
+
+def allocate_wall_lists(spec, params, pos, radius, active, extra_capacity=0, counts=None):
+    """Host side: wall lists sized for these positions (``counts``: per-wall counts to size
+    from instead, e.g. the largest over a batch)."""
+    if not spec.walls or not uses_cell_list(spec):
+        return None
+    N = spec.n
+    caps = []
+    for kw in range(len(spec.walls)):
+        if not _listable(spec, kw):
+            caps.append(None)
+            continue
+        c = counts[kw] if counts is not None else int(jnp.sum(_near_wall(spec, params, kw, pos, radius, active)))
+        caps.append(wall_capacity(c, spec.capacity_multiplier, extra_capacity, N))
+    template = WallLists(tuple(None if k is None else jnp.full((k,), N, jnp.int32) for k in caps), jnp.asarray(False))
+    return _build_wall_lists(spec, params, pos, radius, active, template)
+
+
+def wall_counts(spec, params, pos, radius, active):
+    """Host side: how many grains are near each listable wall (None for the others)."""
+    return [int(jnp.sum(_near_wall(spec, params, kw, pos, radius, active))) if _listable(spec, kw) else None
+            for kw in range(len(spec.walls))]
+
+
+def overflowed_walls(wall_lists) -> bool:
+    """Host-side check of the wall lists' sticky overflow flag (any copy of a batch)."""
+    return wall_lists is not None and bool(np.any(np.asarray(wall_lists.overflow)))
 
 
 def _merge_worst(a, b):
@@ -358,23 +459,34 @@ def needs_rebuild(spec, st):
     return nb.needs_rebuild(layout(spec), st.pos, st.active, st.nbrs)
 
 
-def rebuild(spec, st):
-    """Rebuild the neighbour list and carry the contact history over to its slots."""
-    nbrs, pairs, hist = _rebuild_lists(spec, (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history))
-    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+def rebuild(spec, st, params=None):
+    """Rebuild the neighbour list (and the wall lists: they need ``params``) and carry
+    the contact history over to its slots."""
+    _check_params_for_walls(st, params)
+    out = _rebuild_lists(spec, params, (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history,
+                                        st.wall_lists))
+    return replace(st, nbrs=out[0], pairs=out[1], history=out[2], wall_lists=out[3])
 
 
-def _rebuild_lists(spec, ops):
-    pos, active, radius, mass, nbrs, old_pairs, hist = ops
+def _check_params_for_walls(st, params):
+    if st.wall_lists is not None and params is None:
+        raise ValueError("rebuilding the neighbour lists of a scene with wall lists needs the params (the walls' "
+                         "geometry): pass params= to maybe_rebuild / rebuild")
+
+
+def _rebuild_lists(spec, params, ops):
+    pos, active, radius, mass, nbrs, old_pairs, hist, wlists = ops
     with jax.named_scope("neighbors"):
         new = nb.rebuild(layout(spec), pos, active, nbrs)
         pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow), radius, mass)
         if spec.history:
             hist = nb.remap_history(old_pairs, pairs, hist, spec.n)
-    return new, pairs, hist
+        if wlists is not None:
+            wlists = _build_wall_lists(spec, params, pos, radius, active, wlists)
+    return new, pairs, hist, wlists
 
 
-def maybe_rebuild(spec, st, need, batched=False):
+def maybe_rebuild(spec, st, need, batched=False, params=None):
     """Rebuild the lists if ``need`` (one scalar, for a batch too).
 
     The ``lax.cond`` carries only what a rebuild reads and writes: with the whole state as
@@ -383,12 +495,14 @@ def maybe_rebuild(spec, st, need, batched=False):
     pairs = st.pairs
     if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one
         pairs = (jax.vmap(with_static) if batched else with_static)(pairs, st.radius, st.mass)
-    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, pairs, st.history)
-    fn = functools.partial(_rebuild_lists, spec)
+    _check_params_for_walls(st, params)
+    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, pairs, st.history, st.wall_lists)
     if batched:
-        fn = jax.vmap(fn)
-    nbrs, pairs, hist = lax.cond(need, fn, lambda o: o[4:], ops)
-    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+        fn = lambda o: jax.vmap(functools.partial(_rebuild_lists, spec))(params, o)  # noqa: E731
+    else:
+        fn = functools.partial(_rebuild_lists, spec, params)
+    nbrs, pairs, hist, wlists = lax.cond(need, fn, lambda o: o[4:], ops)
+    return replace(st, nbrs=nbrs, pairs=pairs, history=hist, wall_lists=wlists)
 
 
 def predicted_velocities(spec, params, st):
@@ -463,7 +577,7 @@ def step(spec, params, st):
     """One velocity-Verlet step of a single scene (pure)."""
     st = predict(spec, params, st)
     if uses_cell_list(spec):
-        st = maybe_rebuild(spec, st, needs_rebuild(spec, st))
+        st = maybe_rebuild(spec, st, needs_rebuild(spec, st), params=params)
     st = correct(spec, params, st)
     if spec.exits is not None:
         with jax.named_scope("exits"):
@@ -479,7 +593,7 @@ def batched_step(spec, params, st):
     st = jax.vmap(predict, in_axes=(None, 0, 0))(spec, params, st)
     if uses_cell_list(spec):
         need = jnp.any(jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st))
-        st = maybe_rebuild(spec, st, need, batched=True)
+        st = maybe_rebuild(spec, st, need, batched=True, params=params)
     pair_out = None
     if spec.has_pairs:
         # the pair pass of all copies as one flattened half list (not vmapped)
@@ -509,7 +623,7 @@ def prepare(spec, params, st, extra_capacity=0):
                 f"particle {i} has radius {r_max:.4g} > spec.max_radius = {spec.max_radius:.4g}, which sets "
                 "the neighbour cutoff: contacts would be missed; raise spec.max_radius (scene.max_radius)"
             )
-        st = allocate(spec, st, extra_capacity)  # a continued run keeps its springs
+        st = allocate(spec, st, extra_capacity, params)  # a continued run keeps its springs
     if spec.history and spec.has_pairs:
         C = pair_list(spec, st).i.shape[0]
         if st.history is None or st.history.shape != (C, 3):
@@ -517,15 +631,17 @@ def prepare(spec, params, st, extra_capacity=0):
     return _init_forces(spec, params, st)
 
 
-def allocate(spec, st, extra_capacity=0):
-    """Host side: a new neighbour list and half list sized for st (the springs follow
-    their pairs to the new slots)."""
+def allocate(spec, st, extra_capacity=0, params=None):
+    """Host side: a new neighbour list, half list and (with ``params``) wall lists sized
+    for st (the springs follow their pairs to the new slots)."""
     nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
     pairs = with_static(nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity), st.radius, st.mass)
     hist = st.history
     if spec.history and st.pairs is not None and hist is not None:
         hist = _remap(st.pairs, pairs, hist, spec.n)
-    return replace(st, nbrs=nbrs, pairs=pairs, history=hist)
+    wlists = None if params is None else allocate_wall_lists(spec, params, st.pos, st.radius, st.active,
+                                                             extra_capacity)
+    return replace(st, nbrs=nbrs, pairs=pairs, history=hist, wall_lists=wlists)
 
 
 _remap = jax.jit(nb.remap_history, static_argnums=3)

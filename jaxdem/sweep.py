@@ -121,20 +121,23 @@ def _stack(trees):
 
 
 def batch_overflowed(st_b) -> bool:
-    """Host side: did any copy overflow its neighbour list or its half list?"""
+    """Host side: did any copy overflow its neighbour list, half list or wall lists?"""
     from . import neighbors as nb
+    from . import step as stp
 
     if st_b.nbrs is None:
         return False
-    return bool(np.any(np.asarray(st_b.nbrs.did_buffer_overflow) != 0)) or nb.overflowed_pairs(st_b.pairs)
+    return (bool(np.any(np.asarray(st_b.nbrs.did_buffer_overflow) != 0)) or nb.overflowed_pairs(st_b.pairs)
+            or stp.overflowed_walls(st_b.wall_lists))
 
 
-def allocate_batch(spec, st_b, extra_capacity=0):
-    """One neighbour list and half list per copy, all with one shared capacity (host side).
+def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
+    """One neighbour list, half list and (with ``params_b``) set of wall lists per copy,
+    all with shared capacities (host side).
 
-    Allocates each copy, takes the largest neighbour, cell and pair capacities, and
+    Allocates each copy, takes the largest neighbour, cell, pair and wall capacities, and
     rebuilds every copy with them (so the static fields agree and the lists stack).
-    Returns (nbrs_b, pairs_b)."""
+    Returns (nbrs_b, pairs_b, wall_lists_b)."""
     import jax
 
     from . import neighbors as nb
@@ -156,28 +159,45 @@ def allocate_batch(spec, st_b, extra_capacity=0):
         pairs_b = jax.vmap(lambda idx, r, m: stp.with_static(nb.pairs_from_dense(idx, C), r, m))(
             nbrs_b.idx, st_b.radius, st_b.mass)
         if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
-            return nbrs_b, pairs_b
+            return nbrs_b, pairs_b, _wall_lists_batch(spec, st_b, extra_capacity, params_b)
         extra_capacity = max(4, 2 * extra_capacity)
 
 
-def _with_lists(spec, st_b, extra_capacity):
+def _wall_lists_batch(spec, st_b, extra_capacity, params_b):
+    import jax
+
+    from . import step as stp
+
+    if params_b is None or not spec.walls or not stp.uses_cell_list(spec):
+        return None
+    B = st_b.pos.shape[0]
+    one = lambda tree, b: jax.tree_util.tree_map(lambda x: x[b], tree)  # noqa: E731
+    counts = [stp.wall_counts(spec, one(params_b, b), st_b.pos[b], st_b.radius[b], st_b.active[b]) for b in range(B)]
+    most = [None if counts[0][k] is None else max(c[k] for c in counts) for k in range(len(spec.walls))]
+    tmpl = stp.allocate_wall_lists(spec, one(params_b, 0), st_b.pos[0], st_b.radius[0], st_b.active[0],
+                                   extra_capacity, counts=most)
+    return jax.vmap(lambda p, x, r, a: stp._build_wall_lists(spec, p, x, r, a, tmpl))(
+        params_b, st_b.pos, st_b.radius, st_b.active)
+
+
+def _with_lists(spec, st_b, extra_capacity, params_b=None):
     """st_b with new shared lists; the springs follow their pairs to the new slots."""
     import jax
 
     from . import neighbors as nb
     from .state import replace
 
-    nbrs_b, pairs_b = allocate_batch(spec, st_b, extra_capacity)
+    nbrs_b, pairs_b, wl_b = allocate_batch(spec, st_b, extra_capacity, params_b)
     hist = st_b.history
     if spec.history and hist is not None and st_b.pairs is not None:
         hist = jax.vmap(lambda o, p, h: nb.remap_history(o, p, h, spec.n))(st_b.pairs, pairs_b, hist)
-    return replace(st_b, nbrs=nbrs_b, pairs=pairs_b, history=hist)
+    return replace(st_b, nbrs=nbrs_b, pairs=pairs_b, history=hist, wall_lists=wl_b)
 
 
-def reallocate_batch(spec, st_b, extra_capacity):
+def reallocate_batch(spec, st_b, extra_capacity, params_b=None):
     """Larger shared lists at st_b's positions; the history follows its slots.  Forces
     are left as they are, so a rerun chunk starts exactly where the first try did."""
-    return _with_lists(spec, st_b, extra_capacity)
+    return _with_lists(spec, st_b, extra_capacity, params_b)
 
 
 def prepare_batch(spec, params_b, st_b, extra_capacity=0):
@@ -189,7 +209,7 @@ def prepare_batch(spec, params_b, st_b, extra_capacity=0):
     from .state import replace
 
     if stp.uses_cell_list(spec):
-        st_b = _with_lists(spec, st_b, extra_capacity)
+        st_b = _with_lists(spec, st_b, extra_capacity, params_b)
     if spec.history and spec.has_pairs:
         C = stp.pair_list(spec, jax.tree_util.tree_map(lambda x: x[0], st_b)).i.shape[0]
         B = st_b.pos.shape[0]
@@ -269,7 +289,7 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             new, out = fn(spec, params_b, start, n_rec, every)
             if batch_overflowed(new):
                 extra_capacity = max(4, 2 * extra_capacity)
-                start = shard(reallocate_batch(spec, start, extra_capacity), B)
+                start = shard(reallocate_batch(spec, start, extra_capacity, params_b), B)
                 n_realloc += 1
                 continue
             break

@@ -317,7 +317,7 @@ def test_half_list_static_part_matches_the_grains_and_the_step():
     st = jd.make_state(spec, pos=pos, vel=vel, omega=om, radius=rng.uniform(0.45, 0.5, len(pos)))
     st = stp.prepare(spec, p, st)
     # a rebuild through the step's cond, at the positions 300 steps on
-    st2 = jax.jit(lambda s: stp.maybe_rebuild(spec, s, jnp.asarray(True)))(run.advance(spec, p, st, 300))
+    st2 = jax.jit(lambda s: stp.maybe_rebuild(spec, s, jnp.asarray(True), params=p))(run.advance(spec, p, st, 300))
     assert not np.array_equal(np.asarray(st2.nbrs.reference_position), np.asarray(st.nbrs.reference_position))
     for s in (st, st2):
         ps = s.pairs.static
@@ -334,3 +334,50 @@ def test_half_list_static_part_matches_the_grains_and_the_step():
     b = stp.step(spec, p, jd.state.replace(st2, pairs=st2.pairs._replace(static=None)))
     np.testing.assert_allclose(np.asarray(a.force), np.asarray(b.force), rtol=0, atol=1e-13)
     assert float(np.max(np.abs(np.asarray(a.force)))) > 1.0
+
+
+def test_wall_lists_give_the_forces_of_every_grain_against_every_wall():
+    """Static walls see only the grains listed near them at the last rebuild: the wall
+    pass with the lists equals the pass over every grain (forces, torques, the force on
+    each wall, the worst overlap); a list one slot short flags an overflow."""
+    pos, vel, om = _bed(5, 3)
+    pos[:, 0] -= 0.33  # the first layers press on the walls x = 0 and z = 0
+    pos[:, 2] -= 0.33
+    spec, p, st = _scene("cell", "viscous", pos, vel, om)
+    st = stp.prepare(spec, p, st)
+    st = run.advance(spec, p, st, 200)
+    lists = st.wall_lists.idx
+    n_listed = [int(np.sum(np.asarray(i) < spec.n)) for i in lists]
+    assert any(0 < k for k in n_listed) and any(i.shape[0] < spec.n for i in lists)
+    args = (spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, st.wall_history)
+    a = stp.wall_pass(*args)
+    b = stp.wall_pass(spec, p, jd.state.replace(st, wall_lists=None), *args[3:])
+    scale = float(np.max(np.abs(np.asarray(b[0]))))
+    assert scale > 1.0
+    for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=0, atol=1e-12 * scale)
+    assert float(a[4][0]) == float(b[4][0]) and int(a[4][1]) == int(b[4][1])
+    kw = int(np.argmax([k if i.shape[0] < spec.n else -1 for k, i in zip(n_listed, lists)]))
+    short = stp.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw] - 1,), spec.n, jnp.int32)
+                                for k, i in enumerate(lists)), jnp.asarray(False))
+    full = stp.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw],), spec.n, jnp.int32)
+                               for k, i in enumerate(lists)), jnp.asarray(False))
+    assert bool(stp._build_wall_lists(spec, p, st.pos, st.radius, st.active, short).overflow)
+    assert not bool(stp._build_wall_lists(spec, p, st.pos, st.radius, st.active, full).overflow)
+
+
+def test_grain_thrown_from_afar_at_a_listed_wall_bounces():
+    """A grain far from a static wall (not in its list) thrown at it at speed 20 joins the
+    list at a rebuild before it touches: it bounces off and never crosses the wall."""
+    pos = np.array([[4.5, 4.5, 5.0]] + [[1.0 + 1.2 * k, 1.0, 0.6] for k in range(6)])
+    vel = np.zeros_like(pos)
+    vel[0] = (0.0, 0.0, -20.0)
+    spec, p, st = _scene("cell", "viscous", pos, vel, np.zeros_like(pos))
+    p = p.replace(dt=jnp.asarray(5e-5), gravity=jnp.zeros(3))
+    st = stp.prepare(spec, p, st)
+    base = [k for k, w in enumerate(spec.walls) if w.name == "z-"][0]
+    assert int(np.sum(np.asarray(st.wall_lists.idx[base]) == 0)) == 0  # grain 0 is not listed at first
+    st, rec = run.simulate(spec, p, st, 8000, record_every=50, observables=("pos", "vel"), check_dt_first=False)
+    z = rec["pos"][:, 0, 2]
+    assert z.min() > 0.3 and z.min() < 0.5  # it reached the base, and did not pass it
+    assert rec["vel"][-1, 0, 2] > 5.0  # and came back up

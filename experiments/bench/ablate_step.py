@@ -64,7 +64,7 @@ def main():
             try:
                 s = stp.predict(spec, params, s)
                 if rebuild:
-                    s = stp.maybe_rebuild(spec, s, stp.needs_rebuild(spec, s))
+                    s = stp.maybe_rebuild(spec, s, stp.needs_rebuild(spec, s), params=params)
                 s = stp.correct(spec, params, s)
                 if exits:
                     s = ex.exits_stage(spec, params, s)
@@ -92,7 +92,7 @@ def main():
                 s = jax.vmap(stp.predict, in_axes=(None, 0, 0))(spec, pb, s)
                 if rebuild:
                     need = jnp.any(jax.vmap(stp.needs_rebuild, in_axes=(None, 0))(spec, s))
-                    s = stp.maybe_rebuild(spec, s, need, batched=True)
+                    s = stp.maybe_rebuild(spec, s, need, batched=True, params=pb)
                 v, w = jax.vmap(stp.predicted_velocities, in_axes=(None, 0, 0))(spec, pb, s)
                 po = stp.batched_pair_pass(spec, pb, s, s.pos, v, w)
                 s = jax.vmap(stp.correct, in_axes=(None, 0, 0, 0))(spec, pb, s, po)
