@@ -373,11 +373,11 @@ def test_grain_thrown_from_afar_at_a_listed_wall_bounces():
     vel = np.zeros_like(pos)
     vel[0] = (0.0, 0.0, -20.0)
     spec, p, st = _scene("cell", "viscous", pos, vel, np.zeros_like(pos))
-    p = p.replace(dt=jnp.asarray(5e-5), gravity=jnp.zeros(3))
+    p = p.replace(dt=jnp.asarray(1e-4), gravity=jnp.zeros(3))
     st = stp.prepare(spec, p, st)
     base = [k for k, w in enumerate(spec.walls) if w.name == "z-"][0]
     assert int(np.sum(np.asarray(st.wall_lists.idx[base]) == 0)) == 0  # grain 0 is not listed at first
-    st, rec = run.simulate(spec, p, st, 8000, record_every=50, observables=("pos", "vel"), check_dt_first=False)
+    st, rec = run.simulate(spec, p, st, 4000, record_every=20, observables=("pos", "vel"), check_dt_first=False)
     z = rec["pos"][:, 0, 2]
     assert z.min() > 0.3 and z.min() < 0.5  # it reached the base, and did not pass it
     assert rec["vel"][-1, 0, 2] > 5.0  # and came back up
