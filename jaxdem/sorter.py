@@ -160,7 +160,8 @@ def _pour_key(cfg, N):
 
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
     body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": cfg["scene"]["seed"],
-            "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"], "version": __version__}
+            "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
+            "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 

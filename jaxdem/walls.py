@@ -142,12 +142,7 @@ def foot_point_t(wspec: WallSpec, wp: WallParams, x, shift):
     d2 = dot(off, off)  # (N, V)
     pick = jnp.arange(d2.shape[1]) == jnp.argmin(d2, axis=1)[:, None]
     dvec = jnp.where(inside, h * n, jnp.sum(jnp.where(pick, off, 0.0), axis=2))  # grain minus foot
-    d2f = dot(dvec, dvec)
-    nz = d2f > 0
-    dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)
-    sign = jnp.where(h >= 0, 1.0, -1.0)
-    nrm = jnp.where(nz, dvec / jnp.where(nz, dist, 1.0), sign * n)
-    return x - dvec, nrm, dist
+    return _foot_from_offset(x, dvec, h, n)
 
 
 def _rectangle_foot(wp: WallParams, x, shift, h, n):
@@ -162,6 +157,12 @@ def _rectangle_foot(wp: WallParams, x, shift, h, n):
     s = jnp.clip(dot(rel, u), 0.0, lu)
     t = jnp.clip(dot(rel, w), 0.0, lv)
     dvec = rel - s * u - t * w  # grain minus foot
+    return _foot_from_offset(x, dvec, h, n)
+
+
+def _foot_from_offset(x, dvec, h, n):
+    """(foot, unit normal from the foot to the grain, distance) from dvec = grain - foot;
+    a grain on the wall takes the plane normal on its side."""
     d2f = dot(dvec, dvec)
     nz = d2f > 0
     dist = jnp.where(nz, jnp.sqrt(jnp.where(nz, d2f, 1.0)), 0.0)
