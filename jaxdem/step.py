@@ -355,13 +355,9 @@ def allocate_wall_lists(spec, params, pos, radius, active, extra_capacity=0, cou
     if not spec.walls or not uses_cell_list(spec):
         return None
     N = spec.n
-    caps = []
-    for kw in range(len(spec.walls)):
-        if not _listable(spec, kw):
-            caps.append(None)
-            continue
-        c = counts[kw] if counts is not None else int(jnp.sum(_near_wall(spec, params, kw, pos, radius, active)))
-        caps.append(wall_capacity(c, spec.capacity_multiplier, extra_capacity, N))
+    if counts is None:
+        counts = wall_counts(spec, params, pos, radius, active)
+    caps = [None if c is None else wall_capacity(c, spec.capacity_multiplier, extra_capacity, N) for c in counts]
     template = WallLists(tuple(None if k is None else jnp.full((k,), N, jnp.int32) for k in caps), jnp.asarray(False))
     return _build_wall_lists(spec, params, pos, radius, active, template)
 
