@@ -8,11 +8,14 @@ On import (jax 0.10 only, before any jax computation) jaxdem also turns off XLA:
 YNNPACK reduce fusion, which made the DEM step 1.3x slower (``jaxdem/_xla.py``; set
 ``JAXDEM_NO_XLA_FLAGS=1`` to keep the XLA defaults).
 
+``jaxdem.use_cores(1)``, called before the first jax computation, runs a small scene
+(N below a few thousand) on one CPU core, which is faster than two (``jaxdem/_xla.py``).
+
 Float64 is enabled on import (physics runs in float64 by default; a scene may ask for
 float32 through ``SceneSpec.dtype``).
 """
 
-from ._xla import CPU_XLA_FLAGS_SET  # noqa: F401  (must run before the jax backend starts)
+from ._xla import CPU_XLA_FLAGS_SET, use_cores  # noqa: F401  (must run before the jax backend starts)
 
 import jax  # noqa: E402
 
@@ -28,5 +31,5 @@ __version__ = "0.1.0"
 __all__ = [
     "Motion", "Params", "SceneSpec", "WallParams", "WallSpec", "gravity_incline", "make_params",
     "State", "make_state", "step",
-    "SimulationError", "TimeStepError", "check_dt", "simulate",
+    "SimulationError", "TimeStepError", "check_dt", "simulate", "use_cores",
 ]

@@ -35,3 +35,54 @@ def _cpu_xla_flags():
 
 
 CPU_XLA_FLAGS_SET = _cpu_xla_flags()
+
+
+SMALL_SCENE = 5000
+"""Below this many grains one core runs a scene faster than two (measured on the 2-core
+development CPU: N = 250 micro-sorter 74 against 136 us/step, N = 2000 bed 711 against
+954; at N = 20 000 two cores win, 6.9 against 10.6 ms/step; experiments/bench/README.md)."""
+
+
+def _has_accelerator_plugin() -> bool:
+    import importlib.util
+
+    plat = os.environ.get("JAX_PLATFORMS", "")
+    if plat and "cpu" in plat.split(",")[0]:
+        return False
+    return any(importlib.util.find_spec(m) is not None
+               for m in ("jax_cuda13_plugin", "jax_cuda12_plugin", "jax_rocm7_plugin", "jax_rocm60_plugin"))
+
+
+def use_cores(n: int) -> bool:
+    """Run this process, and the XLA:CPU thread pool, on ``n`` of the cores it may use.
+
+    XLA:CPU sizes its thread pool from the process's CPU affinity when the jax backend
+    starts, and at N = 250 its two threads make the step 1.8x slower than one (they hand
+    small kernels back and forth).  So this must be called before the first jax
+    computation; after it, it raises.  Returns False (and does nothing) where the OS has
+    no CPU affinity (macOS) or n is at least the cores available."""
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"cores must be a whole number >= 1, got {n!r}")
+    if not hasattr(os, "sched_setaffinity"):
+        return False
+    cores = sorted(os.sched_getaffinity(0))
+    if n >= len(cores):
+        return False
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("use_cores: the jax backend has already started, so its thread pool is sized; call "
+                           "jaxdem.use_cores(n) before the first jax computation (in a notebook: restart the kernel "
+                           "and call it first), or start Python under `taskset -c 0`")
+    os.sched_setaffinity(0, set(cores[-n:]))
+    return True
+
+
+def auto_cores(n_grains: int) -> bool:
+    """One core for a small scene on a CPU-only machine (see :data:`SMALL_SCENE`)."""
+    if n_grains >= SMALL_SCENE or _has_accelerator_plugin():
+        return False
+    try:
+        return use_cores(1)
+    except RuntimeError:
+        return False

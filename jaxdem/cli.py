@@ -17,6 +17,7 @@ commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -251,6 +252,7 @@ def _validate_channel(args, cfg) -> int:
 def _run_channel(args, cfg) -> int:
     from .run import SimulationError, TimeStepError
 
+    _cores(args, cfg.get("channel", {}).get("N"))
     sorter = _sorter()
     if args.no_progress:
         cfg.setdefault("run", {})["progress"] = False
@@ -458,6 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"scene file (.toml); default: configs/validation/{DEFAULT_CONFIG_NAME}")
     r.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<scene name>)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--cores", type=_cores_arg, default="auto", metavar="auto|all|K",
+                   help="CPU cores to run on (default auto: one for a channel scene of fewer than 5000 grains, "
+                   "which runs faster on one core than on two; all otherwise)")
     common(r)
     r.set_defaults(func=cmd_run)
 
@@ -477,6 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>)")
     w.add_argument("--resume", action="store_true", help="carry on from DIR/checkpoint.npz after a kill")
     w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    w.add_argument("--cores", type=_cores_arg, default="all", metavar="all|K",
+                   help="CPU cores to run on (default all; 1 runs a small batch faster on some CPUs)")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key, e.g. --set scene.duration=100 --set sweep.frequency_hz=[2,5]")
     w.set_defaults(func=cmd_sweep)
@@ -495,6 +502,8 @@ def cmd_sweep(args) -> int:
         _err(err)
         return 2
     out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    if args.cores != "all":
+        _cores(args, None)
     try:
         rows = sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress)
     except (sweep.SweepError, sorter.ConfigError, TimeStepError, ConfigError) as err:
@@ -512,12 +521,57 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _cores(args, n_grains):
+    """Apply --cores before the jax backend starts: a number, 'all', or 'auto' (one core
+    for a scene of fewer than jaxdem._xla.SMALL_SCENE grains on a CPU-only machine)."""
+    from . import _xla
+
+    c = getattr(args, "cores", "auto")
+    if c == "all":
+        return
+    if c == "auto":
+        if isinstance(n_grains, int) and not isinstance(n_grains, bool):
+            _xla.auto_cores(n_grains)
+        return
+    _xla.use_cores(int(c))
+
+
+def _cores_arg(value):
+    if value in ("auto", "all"):
+        return value
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--cores must be auto, all or a whole number >= 1, got {value!r}")
+    return str(n)
+
+
+def _use_compile_cache():
+    """Keep XLA's compiled programs between runs, in JAXDEM_CACHE_DIR/xla (default
+    ~/.cache/jaxdem/xla): a rerun of a scene of the same shapes loads its chunk instead
+    of compiling it again (seconds per function).  A JAX_COMPILATION_CACHE_DIR set by
+    the user wins; JAXDEM_COMPILE_CACHE=0 turns it off."""
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get("JAXDEM_COMPILE_CACHE", "1") == "0":
+        return
+    import jax
+
+    from .sorter import cache_dir
+
+    if jax.config.jax_compilation_cache_dir:
+        return
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 2
+    _use_compile_cache()
     try:
         return args.func(args)
     except KeyboardInterrupt:

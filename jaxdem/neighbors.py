@@ -31,8 +31,9 @@ import dataclasses
 import functools
 from typing import Any, NamedTuple
 
-import numpy as np
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .contact.table import NORMAL
 
@@ -83,27 +84,73 @@ def _fns(key):
 
 def box_positions(layout: Layout, pos, active):
     """Positions in the cell box: shifted, clipped into it, inactive grains parked."""
-    p = pos - jnp.asarray(layout.lo, pos.dtype)
-    box = jnp.asarray(layout.box, pos.dtype)
-    p = jnp.clip(p, 0.0, box * (1.0 - 1e-7))
-    return jnp.where(active[:, None], p, jnp.asarray(layout.park, pos.dtype))
+    return _place(pos, active, jnp.asarray(layout.lo, pos.dtype), jnp.asarray(layout.box, pos.dtype),
+                  jnp.asarray(layout.park, pos.dtype))
 
 
-_CELL_FNS = {}
+def _place(pos, active, lo, box, park):
+    p = jnp.clip(pos - lo, 0.0, box * (1.0 - 1e-7))
+    return jnp.where(active[:, None], p, park)
+
+
+_place_jit = jax.jit(_place)
+
+
+@functools.lru_cache(maxsize=64)
+def _alloc_fns(key):
+    """Jitted pieces of an allocation: the largest cell filling and the fill of a list of
+    given capacities (one compile each, not jax-md's ~100 eager op compiles)."""
+    from jax_md import partition
+
+    box, rc, skin, mult, n = key
+    box = np.asarray(box)
+    cell = rc + skin
+    fns = _fns(key)
+    if not np.all(cell < box / 3.0):  # as jax-md: too few cells, every pair a candidate
+        return None, None, jax.jit(fns.update)
+    cl_fn = partition.cell_list(box, cell, mult)
+    # jax-md sizes cells from the cell size it adjusted to fill the box exactly
+    box2 = box.reshape(1, -1)
+    _, cell_size, _, _ = partition._cell_dimensions(3, box2, cell)
+    fill = jax.jit(lambda p: jnp.max(partition.count_cell_filling(p, box2, cell_size)))
+    return cl_fn, fill, jax.jit(fns.update)
+
+
+@jax.jit
+def _occupancy(idx):
+    """The largest neighbour count of a full-width Dense list from jax-md's ``update``.
+
+    Its last column is left out: jax-md's pruning parks every rejected candidate there
+    (a scatter with duplicate indices), so it may hold any of them; the valid entries,
+    packed first, never reach it (a grain is not its own candidate)."""
+    return jnp.max(jnp.sum(idx[:, :-1] < idx.shape[0], axis=1))
 
 
 def allocate(layout: Layout, pos, active, extra_capacity=0):
-    """Allocate a neighbour list on the host (not jittable: it sizes the buffers).
+    """Allocate a neighbour list on the host (it sizes the buffers): the same list as
+    jax-md's ``allocate``, built by its jittable ``update`` into buffers sized here.
 
-    jax-md makes a new cell-list closure at every allocation; the closure is a static
-    field of the list, so a fresh one would recompile every jitted chunk.  It depends
-    only on the (static) box, cell size and multiplier, so we keep the first one."""
-    fns = _fns(layout.key)
-    nbrs = fns.allocate(box_positions(layout, pos, active), extra_capacity=extra_capacity)
-    if nbrs.cell_list_fn is not None:
-        key = (layout.key, nbrs.cell_size)
-        nbrs = dataclasses.replace(nbrs, cell_list_fn=_CELL_FNS.setdefault(key, nbrs.cell_list_fn))
-    return nbrs
+    jax-md's own ``allocate`` runs eagerly, op by op: ~4 s of small compiles at each new
+    shape.  Here the cell capacity is jax-md's estimate (largest filling x multiplier +
+    extra), the list is filled at full candidate width by one jitted ``update``, and cut
+    to the largest neighbour count x multiplier + extra, as jax-md's allocate does.  The
+    cell-list closure is a static field of the list, so it is made once per layout (a
+    fresh one would recompile every jitted chunk)."""
+    from jax_md import partition
+
+    cl_fn, fill, build = _alloc_fns(layout.key)
+    dt = jnp.asarray(pos).dtype
+    p = _place_jit(pos, active, *(jnp.asarray(a, dt) for a in (layout.lo, layout.box, layout.park)))
+    N = p.shape[0]
+    mult = float(layout.key[3])
+    cap = None if cl_fn is None else int(int(fill(p)) * mult) + extra_capacity
+    err = partition.PartitionError(jnp.zeros((), jnp.uint8))
+    template = partition.NeighborList(jnp.zeros((N, 1), jnp.int32), p, err, cap, N, partition.NeighborListFormat.Dense,
+                                      layout.rc + layout.skin, cl_fn, _fns(layout.key).update)
+    full = build(p, template)
+    width = full.idx.shape[1]
+    m = min(int(int(_occupancy(full.idx)) * mult + extra_capacity), width, N - 1)
+    return dataclasses.replace(full, idx=full.idx[:, :m], max_occupancy=m)
 
 
 def rebuild(layout: Layout, pos, active, nbrs):
@@ -170,8 +217,12 @@ def pair_capacity(n_pairs: int, multiplier: float, extra_capacity: int, n: int) 
 def allocate_pairs(idx, multiplier: float, extra_capacity: int = 0) -> Pairs:
     """Host side: a half list sized from the Dense list ``idx``."""
     n = idx.shape[0]
-    cap = pair_capacity(int(count_pairs(idx)), multiplier, extra_capacity, n)
-    return pairs_from_dense(idx, cap)
+    cap = pair_capacity(int(_count_pairs(idx)), multiplier, extra_capacity, n)
+    return _pairs_from_dense(idx, cap)
+
+
+_count_pairs = jax.jit(count_pairs)
+_pairs_from_dense = jax.jit(pairs_from_dense, static_argnums=1)
 
 
 def overflowed_pairs(pairs) -> bool:

@@ -106,6 +106,7 @@ class PairStatic(NamedTuple):
         return cls(i, j, Ri, Rj, sigma, R_eff, jnp.sqrt(R_eff), mi * mj / (mi + mj))
 
 
+@jax.jit
 def with_static(pairs, radius, mass):
     return pairs._replace(static=PairStatic.of(pairs, radius, mass, radius.shape[0]))
 
@@ -325,6 +326,7 @@ def _near_wall(spec, params, kw, pos, radius, active):
     return active & (d < radius * NORMAL[spec.normal].range_factor + spec.skin)
 
 
+@functools.partial(jax.jit, static_argnums=0)
 def _build_wall_lists(spec, params, pos, radius, active, old):
     """New wall lists with the capacities of ``old`` (jittable)."""
     N = pos.shape[0]
@@ -364,8 +366,13 @@ def allocate_wall_lists(spec, params, pos, radius, active, extra_capacity=0, cou
 
 def wall_counts(spec, params, pos, radius, active):
     """Host side: how many grains are near each listable wall (None for the others)."""
-    return [int(jnp.sum(_near_wall(spec, params, kw, pos, radius, active))) if _listable(spec, kw) else None
-            for kw in range(len(spec.walls))]
+    return [None if c is None else int(c) for c in _wall_counts(spec, params, pos, radius, active)]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _wall_counts(spec, params, pos, radius, active):
+    return tuple(jnp.sum(_near_wall(spec, params, kw, pos, radius, active)) if _listable(spec, kw) else None
+                 for kw in range(len(spec.walls)))
 
 
 def overflowed_walls(wall_lists) -> bool:

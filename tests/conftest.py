@@ -5,10 +5,26 @@ Dtype discipline is tested instead (tests/test_implementation.py: a float32 scen
 stays float32 end to end)."""
 
 
+import atexit
+import shutil
+import tempfile
+
 import jax
 import pytest
 
+import jaxdem  # noqa: F401  (first: its XLA:CPU flags must precede the backend)
+
 jax.config.update("jax_enable_x64", True)
+# one XLA compilation cache for the session, set before the first compile (jax decides
+# once whether to use it): a test that compiles what an earlier one did (the same scene
+# and shapes, other parameter values) loads it instead
+_XLA_CACHE = tempfile.mkdtemp(prefix="jaxdem_test_xla_")
+atexit.register(shutil.rmtree, _XLA_CACHE, True)
+jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+# start the backend now, so that no in-process CLI call pins the test session to one core
+# (jaxdem.use_cores refuses once the backend is up)
+jax.numpy.zeros(1).block_until_ready()
 
 
 @pytest.fixture(scope="session")

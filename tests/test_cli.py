@@ -153,3 +153,31 @@ def test_channel_file_goes_to_the_sorter(tmp_path, capsys):
     assert "channel scene file" in capsys.readouterr().out
     assert cli.main(["validate", str(p), "--set", "channel.Nn=3"]) == 2
     assert "channel.Nn" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_setaffinity"), reason="no CPU affinity on this OS")
+def test_use_cores_pins_before_the_backend_and_refuses_after():
+    import os
+
+    import jax.numpy as jnp
+
+    import jaxdem
+
+    jnp.zeros(1).block_until_ready()  # this process's backend is up (never pin the test session)
+    with pytest.raises(ValueError, match="whole number >= 1"):
+        jaxdem.use_cores(0)
+    if len(os.sched_getaffinity(0)) > 1:  # a clear refusal
+        with pytest.raises(RuntimeError, match="before the first jax computation"):
+            jaxdem.use_cores(1)
+    code = ("import os, jaxdem; n0 = len(os.sched_getaffinity(0)); pinned = jaxdem.use_cores(1); "
+            "import jax.numpy as jnp; jnp.zeros(3).block_until_ready(); "
+            "print(n0, pinned, len(os.sched_getaffinity(0)))")
+    r = _run(["-c", code])
+    assert r.returncode == 0, r.stderr
+    n0, pinned, n1 = r.stdout.split()
+    assert n1 == "1" and pinned == ("True" if int(n0) > 1 else "False")
+
+
+def test_bad_cores_argument_names_the_option():
+    r = _run(["-m", "jaxdem", "run", DROP, "--cores", "0"])
+    assert r.returncode == 2 and "--cores must be auto, all or a whole number" in r.stderr

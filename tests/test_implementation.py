@@ -269,6 +269,32 @@ def test_half_list_holds_every_pair_within_the_cutoff_once():
     np.testing.assert_allclose(np.asarray(F).sum(axis=1), 0.0, atol=1e-12 * scale * spec.n)
 
 
+@pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types")  # jax-md's all-candidates path under x64
+@pytest.mark.parametrize("side, mult, extra", [(8.0, 1.5, 0), (8.0, 1.25, 2), (3.5, 1.5, 0)])
+def test_jitted_allocation_equals_jax_md_allocate(side, mult, extra):
+    """nb.allocate (jitted fill into buffers sized on the host) gives jax-md's own
+    ``allocate``: the same cell capacity, width and Dense list, and so the same rebuilds.
+    side = 3.5 is under 3 cells wide: jax-md then lists every grain as a candidate."""
+    from jaxdem import neighbors as nb
+
+    rng = np.random.default_rng(int(side * 10) + extra)
+    N = 300 if side > 4 else 60
+    pos = jnp.asarray(rng.uniform(0.5, side - 0.5, (N, 3)))
+    act = jnp.asarray(rng.uniform(size=N) > 0.1)  # some parked grains
+    spec = jd.SceneSpec(n=N, neighbor="cell", domain_lo=LO, domain_hi=(side,) * 3, capacity_multiplier=mult)
+    lay = stp.layout(spec)
+    ours = nb.allocate(lay, pos, act, extra)
+    ref = nb._fns(lay.key).allocate(nb.box_positions(lay, pos, act), extra_capacity=extra)
+    assert (ours.cell_list_capacity is None) == (side < 4)
+    assert ours.cell_list_capacity == ref.cell_list_capacity
+    assert ours.max_occupancy == ref.max_occupancy > 5
+    np.testing.assert_array_equal(np.asarray(ours.idx), np.asarray(ref.idx))
+    assert not nb.overflowed(ours)
+    moved = pos + jnp.asarray(rng.normal(0, 0.1, pos.shape))
+    np.testing.assert_array_equal(np.asarray(nb.rebuild(lay, moved, act, ours).idx),
+                                  np.asarray(nb.rebuild(lay, moved, act, ref).idx))
+
+
 @pytest.mark.parametrize("mode", ["all_pairs", "cell"])
 def test_gradient_through_the_half_list_matches_finite_differences(mode):
     """d/dmu of a rollout (200 steps of a frictional bed) through the scatter of the half

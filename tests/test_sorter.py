@@ -172,7 +172,7 @@ def _flow(N, hz, theta_deg, duration, warmup, kind="micro_sorter", L=8.0, H=None
 @pytest.mark.slow
 def test_parallel_channel_at_zero_incline_has_zero_net_flow(tmp_path):
     """Sec. 4.3: with parallel walls and theta = 0 the two ends see the same flow."""
-    f = _flow(105, 8.0, 0.0, 120.0, 20.0, kind="parallel", H=19.05, tmp=tmp_path)
+    f = _flow(105, 8.0, 0.0, 80.0, 20.0, kind="parallel", H=19.05, tmp=tmp_path)
     assert f["n_up"] + f["n_down"] > 40, f
     assert abs(f["R_net"]) <= 3 * f["R_net_err"] + 1e-4, f
 

@@ -111,23 +111,19 @@ def _rows(path):
 def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill(tmp_path):
     cfg = tmp_path / "small.toml"
     cfg.write_text(SMALL)
-    # 1 device, uninterrupted
-    p = _sweep_cmd(cfg, tmp_path / "one")
-    out, _ = p.communicate(timeout=900)
-    assert p.returncode == 0, out
-    ref = _rows(tmp_path / "one" / "sweep.csv")
-    assert len(ref) == 6 and (tmp_path / "one" / "R_net.png").exists()
-    assert (tmp_path / "one" / "sweep_seeds_combined.csv").exists()
-    # 2 host devices: the batch of 6 is sharded 3 + 3; identical numbers
+    import json
+
+    # 2 host devices, uninterrupted: the batch of 6 is sharded 3 + 3
     p = _sweep_cmd(cfg, tmp_path / "two", env_extra={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
     out, _ = p.communicate(timeout=900)
     assert p.returncode == 0, out
-    assert _rows(tmp_path / "two" / "sweep.csv") == ref
-    import json
-
+    ref = _rows(tmp_path / "two" / "sweep.csv")
+    assert len(ref) == 6 and (tmp_path / "two" / "R_net.png").exists()
+    assert (tmp_path / "two" / "sweep_seeds_combined.csv").exists()
     meta = json.loads((tmp_path / "two" / "sweep.json").read_text())
     assert len(meta["devices"]) == 2
-    # a real kill (SIGKILL) after the first checkpoints, then --resume
+    # 1 device, with a real kill (SIGKILL) after the first checkpoints, then --resume:
+    # the same numbers as the uninterrupted 2-device run
     p = _sweep_cmd(cfg, tmp_path / "killed")
     meta_path = tmp_path / "killed" / "checkpoint.json"
     t0 = time.time()
@@ -144,4 +140,5 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     out, _ = p.communicate(timeout=900)
     assert p.returncode == 0, out
     assert "resume:" in out
+    assert len(json.loads((tmp_path / "killed" / "sweep.json").read_text())["devices"]) == 1
     assert _rows(tmp_path / "killed" / "sweep.csv") == ref
