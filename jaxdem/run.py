@@ -259,7 +259,7 @@ def simulate(
             new, out = run_chunk(spec, params, start, n_rec, every, observables)
             if stp.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
                                              or stp.overflowed_walls(new.wall_lists)):
-                extra_capacity = max(4, 2 * extra_capacity)
+                extra_capacity = grow_extra(extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
                 n_realloc += 1
                 continue
@@ -276,7 +276,18 @@ def simulate(
             callback(st, out, done * every)
     if info is not None:
         info.update(reallocations=n_realloc, extra_capacity=extra_capacity)
+        if st.pairs is not None and spec.resolved_neighbor == "cell":
+            info.update(pair_capacity=int(st.pairs.i.shape[-1]), dense_width=int(st.nbrs.idx.shape[-1]),
+                        cell_capacity=st.nbrs.cell_list_capacity)
     return st, _stack(recs)
+
+
+def grow_extra(extra_capacity: int) -> int:
+    """The list slack after an overflow: 4, 8, 16, ... units (a unit: N/2 half-list
+    slots, one Dense column, one cell slot, 16 slots per wall list).  Growing from 1
+    instead was measured worse: a 150-grain cloud falling onto a base needed 4
+    reallocations (each a recompile) instead of 2 and still ended at 8 units."""
+    return max(4, 2 * int(extra_capacity))
 
 
 def reallocate(spec, params, st, extra_capacity):

@@ -290,10 +290,11 @@ def run_sorter(cfg: dict, out_dir=None, log=print):
 
     status = "completed"
     err = None
+    lists = {}
     try:
         st, _ = rn.simulate(spec, params, st, n_steps, record_every=every, chunk_steps=chunk,
                             observables=("t", "flow", "n_active", "mean_vx", "pos", "active"),
-                            callback=cb, check_dt_first=False)
+                            callback=cb, check_dt_first=False, info=lists)
     except KeyboardInterrupt:
         status = "interrupted"
     except rn.SimulationError as e:
@@ -302,7 +303,8 @@ def run_sorter(cfg: dict, out_dir=None, log=print):
     summary.update(_summarise(rows, N, ru, channel))
     steps_done = t_sim["done"]
     summary.update(status=status, error=err, simulated_time=steps_done * dt, steps=steps_done, wall_time_s=wall,
-                   particle_steps_per_s=N * steps_done / wall if wall > 0 else None)
+                   particle_steps_per_s=N * steps_done / wall if wall > 0 else None,
+                   neighbor_lists=lists or None)
     with open(out / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=2, default=_jsonable)
     _plot(rows, out / "flow.png", summary)

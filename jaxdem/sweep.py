@@ -142,6 +142,7 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
 
     from . import neighbors as nb
     from . import step as stp
+    from .run import grow_extra
 
     lay = stp.layout(spec)
     pos = np.asarray(st_b.pos)
@@ -153,14 +154,16 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
         tmpl = lists[k]
         if tmpl.cell_list_capacity is not None:
             tmpl = dataclasses.replace(tmpl, cell_list_capacity=cap)
-        nbrs_b = jax.vmap(lambda p, a: nb.rebuild(lay, p, a, tmpl))(st_b.pos, st_b.active)
-        n_pairs = int(np.max(np.asarray(jax.vmap(nb.count_pairs)(nbrs_b.idx))))
+        # jitted (one compile each, not one per op)
+        nbrs_b = jax.jit(jax.vmap(lambda p, a, t: nb.rebuild(lay, p, a, t), in_axes=(0, 0, None)))(
+            st_b.pos, st_b.active, tmpl)
+        n_pairs = int(np.max(np.asarray(jax.jit(jax.vmap(nb.count_pairs))(nbrs_b.idx))))
         C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
-        pairs_b = jax.vmap(lambda idx, r, m: stp.with_static(nb.pairs_from_dense(idx, C), r, m))(
+        pairs_b = jax.jit(jax.vmap(lambda idx, r, m: stp.with_static(nb.pairs_from_dense(idx, C), r, m)))(
             nbrs_b.idx, st_b.radius, st_b.mass)
         if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
             return nbrs_b, pairs_b, _wall_lists_batch(spec, st_b, extra_capacity, params_b)
-        extra_capacity = max(4, 2 * extra_capacity)
+        extra_capacity = grow_extra(extra_capacity)
 
 
 def _wall_lists_batch(spec, st_b, extra_capacity, params_b):
@@ -288,7 +291,7 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
         while True:
             new, out = fn(spec, params_b, start, n_rec, every)
             if batch_overflowed(new):
-                extra_capacity = max(4, 2 * extra_capacity)
+                extra_capacity = rn.grow_extra(extra_capacity)
                 start = shard(reallocate_batch(spec, start, extra_capacity, params_b), B)
                 n_realloc += 1
                 continue
