@@ -200,7 +200,7 @@ def jaxdem_child(steps, chunk, extra):
     ke = float(0.5 * np.sum(np.asarray(s.mass)[act, None] * np.asarray(s.vel)[act] ** 2) / act.sum())
     print("JAXDEM_RESULT " + json.dumps(dict(us_per_step=1e6 * (t2 - t1) / (d2 - d1), timed_steps=d2 - d1,
                                              ke_trans_per_grain_end=ke, affinity=sorted(os.sched_getaffinity(0)),
-                                             pair_capacity=int(s.pairs.i.shape[0]), **info,
+                                             **info,
                                              neighbor=spec.resolved_neighbor, jax=jax.__version__)))
 
 
