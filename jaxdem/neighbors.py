@@ -83,17 +83,16 @@ def _fns(key):
 
 
 def box_positions(layout: Layout, pos, active):
-    """Positions in the cell box: shifted, clipped into it, inactive grains parked."""
-    return _place(pos, active, jnp.asarray(layout.lo, pos.dtype), jnp.asarray(layout.box, pos.dtype),
-                  jnp.asarray(layout.park, pos.dtype))
+    """Positions in the cell box: shifted, clipped into it, inactive grains parked
+    (jitted, so a host-side allocation does not compile each operation on its own)."""
+    pos = jnp.asarray(pos)
+    return _place(pos, active, *(jnp.asarray(a, pos.dtype) for a in (layout.lo, layout.box, layout.park)))
 
 
+@jax.jit
 def _place(pos, active, lo, box, park):
     p = jnp.clip(pos - lo, 0.0, box * (1.0 - 1e-7))
     return jnp.where(active[:, None], p, park)
-
-
-_place_jit = jax.jit(_place)
 
 
 @functools.lru_cache(maxsize=64)
@@ -139,8 +138,7 @@ def allocate(layout: Layout, pos, active, extra_capacity=0):
     from jax_md import partition
 
     cl_fn, fill, build = _alloc_fns(layout.key)
-    dt = jnp.asarray(pos).dtype
-    p = _place_jit(pos, active, *(jnp.asarray(a, dt) for a in (layout.lo, layout.box, layout.park)))
+    p = box_positions(layout, pos, active)
     N = p.shape[0]
     mult = float(layout.key[3])
     cap = None if cl_fn is None else int(int(fill(p)) * mult) + extra_capacity
