@@ -484,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     w.add_argument("--cores", type=_cores_arg, default="all", metavar="all|K",
                    help="CPU cores to run on (default all; 1 runs a small batch faster on some CPUs)")
+    w.add_argument("--workers", type=_workers_arg, default=None, metavar="K",
+                   help="split the grid over K processes, one CPU core each, every point run alone (on a CPU, "
+                   "the fast way to use several cores below a few thousand grains); the results do not depend on K")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key, e.g. --set scene.duration=100 --set sweep.frequency_hz=[2,5]")
     w.set_defaults(func=cmd_sweep)
@@ -502,20 +505,35 @@ def cmd_sweep(args) -> int:
         _err(err)
         return 2
     out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    workers = getattr(args, "workers", None)
+    if workers is not None and args.cores != "all":
+        _err("--cores and --workers do not combine: each worker runs on one core of its own; drop --cores")
+        return 2
     if args.cores != "all":
         _cores(args, None)
+    if workers is None and args.cores == "all":
+        _sweep_hint(cfg)
+    resume_cmd = f"jaxdem sweep {args.config} --out {out_dir}" + (f" --workers {workers}" if workers else "") + " --resume"
     try:
-        rows = sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress)
+        if workers is not None:
+            rows = sweep.run_workers(cfg, out_dir, workers, resume=args.resume, progress=not args.no_progress)
+        else:
+            rows = sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress)
     except (sweep.SweepError, sorter.ConfigError, TimeStepError, ConfigError) as err:
         _err(err)
         return 2
+    except sweep.WorkerError as err:
+        _err(err)
+        if err.returncode != 2:
+            print(f"jaxdem: `{resume_cmd}` carries on", file=sys.stderr)
+        return err.returncode
     except SimulationError as err:
         _err(err)
         print(f"jaxdem: failed; rerun with --resume to carry on from the last checkpoint in {out_dir}/", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         _err("interrupted by the user (Ctrl-C)")
-        print(f"jaxdem: interrupted; `jaxdem sweep {args.config} --out {out_dir} --resume` carries on", file=sys.stderr)
+        print(f"jaxdem: interrupted; `{resume_cmd}` carries on", file=sys.stderr)
         return 130
     print(f"jaxdem: sweep completed: {len(rows)} points; outputs in {out_dir}/")
     return 0
@@ -534,6 +552,33 @@ def _cores(args, n_grains):
             _xla.auto_cores(n_grains)
         return
     _xla.use_cores(int(c))
+
+
+def _sweep_hint(cfg):
+    """On a CPU-only machine with several cores, a sweep of small scenes runs faster as one
+    process per core (``--workers``) than as one vmapped batch: say so."""
+    from . import _xla, sorter, sweep
+
+    try:
+        base, axes, pts = sweep._checked_points(cfg)
+        ns = [sorter.resolve(sweep.point_config(base, p))["channel"].get("N") for p in pts]
+    except Exception:  # the run reports it
+        return
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if len(pts) < 2 or cores < 2 or None in ns or max(ns) >= _xla.SMALL_SCENE or _xla._has_accelerator_plugin():
+        return
+    print(f"jaxdem: note: on this CPU a sweep of scenes under {_xla.SMALL_SCENE} grains runs faster as one process "
+          f"per core: add --workers {min(cores, len(pts))} (see the README, Sweeps)", file=sys.stderr)
+
+
+def _workers_arg(value):
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--workers must be a whole number >= 1, got {value!r}")
+    return n
 
 
 def _cores_arg(value):

@@ -190,9 +190,15 @@ def count_pairs(idx):
 
 def pairs_from_dense(idx, capacity, overflow=False):
     """Compact the i < j entries of a Dense (N, M) list into a half list of ``capacity``
-    slots, in row-major order (so i is sorted).  Jittable; sets ``overflow`` if they do
-    not fit."""
+    slots, sorted by (i, j).  Jittable; sets ``overflow`` if they do not fit.
+
+    jax-md's cell list orders a row's neighbours by where they sit in the cell buffers,
+    which depends on the cell capacity; sorting the rows makes the half list, and with it
+    the order in which forces are summed, independent of every list capacity.  A run
+    that reallocated (or started with more slack) then gives the same numbers bit for
+    bit, not numbers that drift apart by round-off grown chaotic."""
     n, m = idx.shape
+    idx = jnp.sort(idx, axis=1)  # padding (n) last
     if m == 0:  # nobody has a neighbour yet
         pad = jnp.full((capacity,), n, jnp.int32)
         return Pairs(pad, pad, jnp.asarray(overflow))
@@ -206,9 +212,13 @@ def pairs_from_dense(idx, capacity, overflow=False):
 
 
 def pair_capacity(n_pairs: int, multiplier: float, extra_capacity: int, n: int) -> int:
-    """Half-list capacity: the pair count times the multiplier, plus N/2 slots per unit
-    of ``extra_capacity`` (what one more Dense column would hold), at most N(N-1)/2."""
-    c = int(n_pairs * multiplier) + (extra_capacity * n) // 2
+    """Half-list capacity: the pair count times the multiplier, plus N/8 slots per unit
+    of ``extra_capacity``, at most N(N-1)/2.  The pair count is a bulk quantity (it moves
+    by a few per cent as a bed rearranges), so the multiplier covers it; what overflows
+    as a bed compacts is the Dense width or a cell.  Every slot costs the pair pass each
+    step: with N/2 slots per unit, the 4 units of a first reallocation made the
+    micro-sorter step 1.41x slower (89 against 63 us), with N/8 1.14x (71 against 62)."""
+    c = int(n_pairs * multiplier) + (extra_capacity * n) // 8
     return max(1, min(c, n * (n - 1) // 2))
 
 

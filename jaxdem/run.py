@@ -283,10 +283,10 @@ def simulate(
 
 
 def grow_extra(extra_capacity: int) -> int:
-    """The list slack after an overflow: 4, 8, 16, ... units (a unit: N/2 half-list
-    slots, one Dense column, one cell slot, 16 slots per wall list).  Growing from 1
-    instead was measured worse: a 150-grain cloud falling onto a base needed 4
-    reallocations (each a recompile) instead of 2 and still ended at 8 units."""
+    """The list slack after an overflow: 4, 8, 16, ... units (a unit: one Dense column,
+    one cell slot, N/8 half-list slots, 2 slots per wall list).  Growing from 1 instead
+    was measured worse: a 150-grain cloud falling onto a base needed 4 reallocations
+    (each a recompile) instead of 2 and still ended at 8 units."""
     return max(4, 2 * int(extra_capacity))
 
 

@@ -341,13 +341,15 @@ def _build_wall_lists(spec, params, pos, radius, active, old):
     return WallLists(tuple(idx), jnp.asarray(ovf))
 
 
-_WALL_SLACK = 8  # list slots added per wall, per unit of extra capacity (and once more)
+_WALL_SLACK = 8  # list slots every wall list gets on top of count x multiplier
+_WALL_SLACK_PER_UNIT = 2  # and per unit of extra capacity (a grain count near a wall is a bulk
+# quantity that the multiplier covers; every slot costs the wall pass each step)
 
 
 def wall_capacity(count: int, multiplier: float, extra_capacity: int, n: int) -> int:
     """Slots of one wall's list: the count times the multiplier plus slack; a list of
     more than N/2 slots is not worth its gathers, so the wall takes every grain (K = N)."""
-    k = int(count * multiplier) + _WALL_SLACK * (1 + extra_capacity)
+    k = int(count * multiplier) + _WALL_SLACK + _WALL_SLACK_PER_UNIT * extra_capacity
     return n if k > n // 2 else k
 
 

@@ -366,8 +366,34 @@ def _save_npz(path, **arrays):
 # ----------------------------------------------------------------------------------
 
 
-def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
-    """Run a sweep file; writes sweep.csv, sweep.json, figures; returns the rows."""
+def _checked_points(cfg):
+    """(base, axes, grid points) of a sweep file, every point's config resolved and checked."""
+    from . import sorter
+
+    base, axes = split_config(cfg)
+    if "dt" in axes:
+        raise SweepError("sweep.dt is not supported (it changes the step count); run one sweep per dt")
+    points = grid(axes)
+    cfgs = [sorter.resolve(point_config(base, p)) for p in points]
+    sc, ru = cfgs[0]["scene"], cfgs[0]["run"]
+    for c in cfgs:
+        if c["scene"]["dt"] != sc["dt"] or c["scene"]["duration"] != sc["duration"] or c["run"] != ru:
+            raise SweepError("every grid point must share scene.dt, scene.duration and [run]")
+    return base, axes, points
+
+
+def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points_subset=None, one_by_one=False,
+              write=True, start_extra=0):
+    """Run a sweep file; writes sweep.csv, sweep.json, figures; returns the rows.
+
+    ``points_subset``: run only these grid points (indices into :func:`grid`), as one
+    worker of :func:`run_workers` does.  ``one_by_one``: every point runs alone (a batch
+    of one) instead of vmapped with the others of its group; a point's numbers then do
+    not depend on which other points run.  ``write=False``: write only ``rows.json``
+    (the rows, their grid indices and the group records), not the tables and figures.
+    ``start_extra``: list slack (units of :func:`jaxdem.run.grow_extra`) the first point
+    starts with; one by one, each later point starts with the most an earlier one needed.
+    Slack adds only padding slots, so it changes shapes, not numbers (tested)."""
     import jax
 
     import jaxdem as jd
@@ -377,10 +403,14 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
 
     if os.environ.get("JAXDEM_DISTRIBUTED") == "1":  # pragma: no cover - needs a cluster
         jax.distributed.initialize()
-    base, axes = split_config(cfg)
-    if "dt" in axes:
-        raise SweepError("sweep.dt is not supported (it changes the step count); run one sweep per dt")
-    points = grid(axes)
+    base, axes, all_points = _checked_points(cfg)
+    if points_subset is None:
+        sel = list(range(len(all_points)))
+    else:
+        sel = [int(i) for i in points_subset]
+        if not sel or min(sel) < 0 or max(sel) >= len(all_points) or len(set(sel)) != len(sel):
+            raise SweepError(f"points_subset must be distinct grid indices in 0..{len(all_points) - 1}, got {sel}")
+    points = [all_points[i] for i in sel]
     cfgs = [sorter.resolve(point_config(base, p)) for p in points]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -389,17 +419,17 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
     built = [sorter.build(c) for c in cfgs]
     groups = {}
     for i, b in enumerate(built):
-        groups.setdefault(b[0], []).append(i)
+        groups.setdefault((b[0], i) if one_by_one else b[0], []).append(i)
     sc, ru = cfgs[0]["scene"], cfgs[0]["run"]
-    for c in cfgs:
-        if c["scene"]["dt"] != sc["dt"] or c["scene"]["duration"] != sc["duration"] or c["run"] != ru:
-            raise SweepError("every grid point must share scene.dt, scene.duration and [run]")
     dt = sc["dt"]
     every = max(1, int(round(ru["record_interval"] / dt)))
     n_steps = int(round(sc["duration"] / dt)) // every * every
     chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
     ndev = len(jax.devices())
-    fingerprint = json.dumps({"points": points, "base": base, "ndev_independent": True}, sort_keys=True, default=str)
+    fp = {"points": points, "base": base, "ndev_independent": True}
+    if points_subset is not None or one_by_one:
+        fp.update(subset=sel, one_by_one=bool(one_by_one))
+    fingerprint = json.dumps(fp, sort_keys=True, default=str)
     done_groups, saved = {}, None
     if resume and ckpt_path.exists():
         meta = json.loads(str(np.load(ckpt_path)["meta"]))
@@ -409,10 +439,12 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
         saved = meta
         log(f"resume: {len(done_groups)} group(s) done, group {meta['group']} at chunk {meta['chunk']}")
     total_steps = n_steps * len(groups)
+    slack = max([int(start_extra)] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
     t0 = time.time()
     results = [None] * len(points)
     group_info = []
-    for gi, (spec, idxs) in enumerate(groups.items()):
+    for gi, (key, idxs) in enumerate(groups.items()):
+        spec = key[0] if one_by_one else key
         if gi in done_groups:
             for i, r in zip(idxs, done_groups[gi]["results"]):
                 results[i] = r
@@ -431,7 +463,9 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
         plist += [plist[-1]] * (Bp - B)
         params_b = shard(_stack(plist), Bp)
         st_b = _stack(states)
-        start_chunk, recs, extra = 0, [], 0
+        # one by one, a point starts with the list slack an earlier point of this process
+        # grew to: the points then share one set of shapes, one compiled chunk
+        start_chunk, recs, extra = 0, [], (slack if one_by_one else 0)
         if saved is not None and saved["group"] == gi:
             arrays = dict(np.load(ckpt_path))
             extra = int(saved["extra_capacity"])
@@ -485,6 +519,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
         ginfo = {"n": spec.n, "points": len(idxs), "batch": Bp, "wall_time_s": wall, "steps": n_steps,
                  "particle_steps_per_s": spec.n * len(idxs) * n_steps / wall if wall > 0 else None, **info}
         group_info.append(ginfo)
+        slack = max(slack, int(info["extra_capacity"]))
         done_groups[gi] = {"results": res_g, "info": ginfo}
         saved = None
     if progress:
@@ -493,11 +528,148 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print):
     for p, r in zip(points, results):
         rows.append({**p, **{k: r[k] for k in ("R_up", "R_up_err", "R_down", "R_down_err", "R_net", "R_net_err",
                                               "n_up", "n_down", "counts_up", "counts_down", "simulated_time")}})
-    if jax.process_index() == 0:
+    if jax.process_index() == 0 and not write:
+        done = {"fingerprint": fingerprint, "indices": sel, "rows": rows, "groups": group_info,
+                "wall_time_s": time.time() - t0}
+        tmp = out / "rows.json.tmp"
+        tmp.write_text(json.dumps(done, default=_jsonable))
+        os.replace(tmp, out / "rows.json")
+    elif jax.process_index() == 0:
         _write_outputs(out, rows, axes, base, group_info, time.time() - t0)
+    if jax.process_index() == 0:
         for pth in (ckpt_path, meta_path):
             if pth.exists():
                 pth.unlink()
+    return rows
+
+
+#: How run_workers starts a worker (the job file's path is appended).
+WORKER_CMD = (sys.executable, "-m", "jaxdem._sweep_worker")
+
+
+class WorkerError(RuntimeError):
+    """A worker of :func:`run_workers` failed; ``returncode`` is the command's exit code
+    (2 invalid input, 1 a simulation stopped, 130 interrupted)."""
+
+    def __init__(self, msg, returncode=1):
+        super().__init__(msg)
+        self.returncode = returncode
+
+
+def _worker_progress(wdir, split, n_points, t0):
+    done = 0
+    for k, idx in enumerate(split):
+        d = wdir / f"w{k}"
+        if (d / "rows.json").exists():
+            done += len(idx)
+            continue
+        try:
+            done += len(json.loads((d / "checkpoint.json").read_text())["done_groups"])
+        except (OSError, ValueError, KeyError):
+            pass
+    sys.stderr.write(f"\rsweep: {done}/{n_points} points done on {len(split)} workers, {time.time() - t0:5.0f} s ")
+    sys.stderr.flush()
+
+
+def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, log=print):
+    """The grid split over ``workers`` processes on this host, each pinned to one CPU core
+    (``jaxdem sweep --workers K``); writes the same sweep.csv, sweep.json and figures as
+    :func:`run_sweep` and returns the rows.
+
+    Every point runs alone (``one_by_one``), so its numbers do not depend on ``workers``
+    (they are bit for bit those of ``--workers 1``).  They differ from a vmapped run's by
+    round-off grown chaotic: a vmapped batch shares its neighbour-rebuild steps.  On a
+    CPU below a few thousand grains this is the fast way to use several cores: one scene
+    runs faster on one core than on two, and a vmapped batch is no cheaper per copy than
+    one scene (experiments/bench/README.md).  Point k goes to worker k mod K.  Each worker
+    keeps its own checkpoint in DIR/workers/w<k>/ (its log is log.txt there); a failed or
+    killed worker leaves the others' results, and ``resume`` carries on from them."""
+    import shutil
+    import signal
+    import subprocess
+
+    from .sorter import _jsonable
+
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise SweepError(f"--workers must be a whole number >= 1, got {workers!r}")
+    if os.environ.get("JAXDEM_DISTRIBUTED") == "1":
+        raise SweepError("--workers starts processes on this host and does not combine with JAXDEM_DISTRIBUTED=1; "
+                         "drop one of them")
+    base, axes, points = _checked_points(cfg)
+    K = min(workers, len(points))
+    out = Path(out_dir)
+    wdir = out / "workers"
+    fingerprint = json.dumps({"points": points, "base": base}, sort_keys=True, default=str)
+    plan_path = wdir / "plan.json"
+    if resume and plan_path.exists():
+        plan = json.loads(plan_path.read_text())
+        if plan["fingerprint"] != fingerprint:
+            raise SweepError(f"--resume: {out} holds a checkpoint of a different sweep; use another --out or drop --resume")
+        if plan["workers"] != K:
+            raise SweepError(f"--resume: {out} was started with --workers {plan['workers']}; resume with "
+                             f"--workers {plan['workers']} (or drop --resume to start again)")
+    elif wdir.exists():
+        shutil.rmtree(wdir)
+    wdir.mkdir(parents=True, exist_ok=True)
+    plan_path.write_text(json.dumps({"fingerprint": fingerprint, "workers": K}))
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    split = [list(range(k, len(points), K)) for k in range(K)]
+    procs = []
+    t0 = time.time()
+    for k, idx in enumerate(split):
+        d = wdir / f"w{k}"
+        d.mkdir(exist_ok=True)
+        if resume and (d / "rows.json").exists():
+            log(f"resume: worker {k} had finished its {len(idx)} point(s)")
+            procs.append(None)
+            continue
+        job = {"cfg": cfg, "points": idx, "out": str(d), "resume": bool(resume),
+               "core": None if cores is None else cores[k % len(cores)]}
+        (d / "job.json").write_text(json.dumps(job, default=_jsonable))
+        with open(d / "log.txt", "a") as fh:
+            procs.append(subprocess.Popen([*WORKER_CMD, str(d / "job.json")],
+                                          stdout=fh, stderr=subprocess.STDOUT))
+    try:
+        while any(p is not None and p.poll() is None for p in procs):
+            if progress:
+                _worker_progress(wdir, split, len(points), t0)
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        for p in procs:
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            if p is not None:
+                try:
+                    p.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        raise
+    if progress:
+        _worker_progress(wdir, split, len(points), t0)
+        sys.stderr.write("\n")
+    failed = [(k, p.returncode) for k, p in enumerate(procs) if p is not None and p.returncode != 0]
+    if failed:
+        parts = []
+        for k, rc in failed:
+            tail = (wdir / f"w{k}" / "log.txt").read_text().strip().splitlines()[-12:]
+            parts.append(f"worker {k} (points {split[k]}) exited with code {rc}:\n    " + "\n    ".join(tail))
+        ok = K - len(failed)
+        rcs = {rc for _, rc in failed}
+        raise WorkerError("\n".join(parts) + f"\n{ok} of {K} workers finished; their results are kept in {wdir}/ "
+                          "(rerun with --resume to carry on)", 2 if rcs == {2} else 130 if rcs == {130} else 1)
+    rows = [None] * len(points)
+    group_info = []
+    for k in range(K):
+        done = json.loads((wdir / f"w{k}" / "rows.json").read_text())
+        for i, r in zip(done["indices"], done["rows"]):
+            rows[i] = r
+        group_info += [dict(g, worker=k) for g in done["groups"]]
+    wall = time.time() - t0
+    p_steps = sum(g["n"] * g["points"] * g["steps"] for g in group_info)
+    _write_outputs(out, rows, axes, base, group_info, wall,
+                   extra={"workers": K, "worker_cores": None if cores is None else [cores[k % len(cores)] for k in range(K)],
+                          "one_by_one": True, "particle_steps_per_s": p_steps / wall if wall > 0 else None})
     return rows
 
 
@@ -519,7 +691,7 @@ def combined_over_seeds(rows, axes):
     return out
 
 
-def _write_outputs(out, rows, axes, base, group_info, wall):
+def _write_outputs(out, rows, axes, base, group_info, wall, extra=None):
     from .sorter import _jsonable, _versions
 
     with open(out / "sweep.csv", "w", newline="") as fh:
@@ -535,7 +707,7 @@ def _write_outputs(out, rows, axes, base, group_info, wall):
     import jax
 
     meta = {"axes": axes, "base_config": base, "n_points": len(rows), "groups": group_info, "wall_time_s": wall,
-            "devices": [str(d) for d in jax.devices()], "versions": _versions()}
+            "devices": [str(d) for d in jax.devices()], "versions": _versions(), **(extra or {})}
     (out / "sweep.json").write_text(json.dumps(meta, indent=2, default=_jsonable))
     plot_sweep(comb, axes, out)
 

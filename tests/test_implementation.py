@@ -295,6 +295,31 @@ def test_jitted_allocation_equals_jax_md_allocate(side, mult, extra):
                                   np.asarray(nb.rebuild(lay, moved, act, ref).idx))
 
 
+def test_half_list_does_not_depend_on_list_capacity():
+    """jax-md orders a Dense row by the cell buffers, so a larger cell capacity reorders
+    the neighbours (checked here, or the test would prove nothing); the half list is
+    sorted by (i, j) and comes out the same, so the force sums keep their order."""
+    from jaxdem import neighbors as nb
+
+    rng = np.random.default_rng(7)
+    N = 300
+    pos = jnp.asarray(rng.uniform(0.5, 7.5, (N, 3)))
+    act = jnp.ones(N, bool)
+    spec = jd.SceneSpec(n=N, neighbor="cell", domain_lo=LO, domain_hi=(8.0,) * 3)
+    lay = stp.layout(spec)
+    lists = [nb.allocate(lay, pos, act, extra) for extra in (0, 4)]
+    assert lists[1].cell_list_capacity > lists[0].cell_list_capacity
+    rows = [np.asarray(lst.idx) for lst in lists]
+    assert any(not np.array_equal(a[a < N], b[b < N]) for a, b in zip(*rows))
+    halves = [nb.allocate_pairs(lst.idx, spec.capacity_multiplier, extra) for lst, extra in zip(lists, (0, 4))]
+    (i0, j0), (i4, j4) = [(np.asarray(h.i), np.asarray(h.j)) for h in halves]
+    assert len(i4) > len(i0) and np.all(i4[len(i0):] == N)
+    np.testing.assert_array_equal(i0, i4[:len(i0)])
+    np.testing.assert_array_equal(j0, j4[:len(j0)])
+    key = i0[i0 < N] * N + j0[i0 < N]
+    assert np.all(np.diff(key) > 0)
+
+
 @pytest.mark.parametrize("mode", ["all_pairs", "cell"])
 def test_gradient_through_the_half_list_matches_finite_differences(mode):
     """d/dmu of a rollout (200 steps of a frictional bed) through the scatter of the half

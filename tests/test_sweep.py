@@ -77,6 +77,19 @@ def test_batch_of_one_equals_the_single_run():
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
 
 
+def test_list_slack_changes_shapes_not_numbers():
+    """Extra list capacity adds padding slots only: the same run, bit for bit (what lets
+    --workers start a point with the slack an earlier point grew to)."""
+    spec, plist, states = _batch([8.0])
+    pb, sb = sweep._stack(plist), sweep._stack(states)
+    a, ra, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
+    b, rb, ib = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=1)
+    assert a.pairs.i.shape[-1] > b.pairs.i.shape[-1] and a.nbrs.idx.shape[-1] > b.nbrs.idx.shape[-1]
+    np.testing.assert_array_equal(np.asarray(a.pos), np.asarray(b.pos))
+    np.testing.assert_array_equal(np.asarray(a.omega), np.asarray(b.omega))
+    np.testing.assert_array_equal(ra[-1]["flow"], rb[-1]["flow"])
+
+
 def test_batched_copies_follow_their_own_parameters_without_retracing():
     """A batch over frequencies: copy k matches a batch-of-one run of point k over a short
     horizon (one shared rebuild decision changes only round-off), and new parameter
@@ -142,3 +155,83 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     assert "resume:" in out
     assert len(json.loads((tmp_path / "killed" / "sweep.json").read_text())["devices"]) == 1
     assert _rows(tmp_path / "killed" / "sweep.csv") == ref
+
+
+def _small_cfg():
+    import tomllib
+
+    return tomllib.loads(SMALL)
+
+
+def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, monkeypatch):
+    """--workers 2: two processes, one core each, every point alone; the rows are bit for
+    bit those of every point run alone in one process (what --workers 1 computes)."""
+    import json
+
+    import jax
+
+    cfg = _small_cfg()
+    ref = sweep.run_sweep(cfg, tmp_path / "one", progress=False, one_by_one=True)
+    # the workers load what this process compiled
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", jax.config.jax_compilation_cache_dir)
+    rows = sweep.run_workers(cfg, tmp_path / "two", 2, progress=False)
+    assert rows == ref and len(rows) == 6
+    assert (tmp_path / "two" / "sweep.csv").read_text() == (tmp_path / "one" / "sweep.csv").read_text()
+    assert (tmp_path / "two" / "R_net.png").exists()
+    meta = json.loads((tmp_path / "two" / "sweep.json").read_text())
+    assert meta["workers"] == 2 and meta["one_by_one"] and meta["particle_steps_per_s"] > 0
+    assert sorted({g["worker"] for g in meta["groups"]}) == [0, 1] and len(meta["groups"]) == 6
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) >= 2:
+        assert meta["worker_cores"] == cores[:2]
+    for k in range(2):  # point k goes to worker k mod 2, and no checkpoint is left behind
+        job = json.loads((tmp_path / "two" / "workers" / f"w{k}" / "job.json").read_text())
+        assert job["points"] == [k, k + 2, k + 4]
+        assert not (tmp_path / "two" / "workers" / f"w{k}" / "checkpoint.npz").exists()
+    # a resume with another worker count is refused, naming the one to use
+    with pytest.raises(sweep.SweepError, match="--workers 2"):
+        sweep.run_workers(cfg, tmp_path / "two", 3, resume=True, progress=False)
+    # a finished sweep resumed: nothing is rerun, the outputs come back the same
+    assert sweep.run_workers(cfg, tmp_path / "two", 2, resume=True, progress=False, log=lambda *a: None) == ref
+
+
+def test_a_failed_worker_is_reported_and_the_others_results_are_kept(tmp_path, monkeypatch):
+    import json
+
+    fake = tmp_path / "fake_worker.py"
+    fake.write_text(
+        "import json, sys\n"
+        "job = json.load(open(sys.argv[1]))\n"
+        "if 1 in job['points']:\n"
+        "    print('jaxdem: error: batch copy 0: the largest overlap is 30% of a diameter', file=sys.stderr)\n"
+        "    sys.exit(1)\n"
+        "open(job['out'] + '/rows.json', 'w').write(json.dumps({'indices': job['points'], 'rows': [], 'groups': []}))\n")
+    monkeypatch.setattr(sweep, "WORKER_CMD", (sys.executable, str(fake)))
+    with pytest.raises(sweep.WorkerError, match=r"(?s)worker 1 \(points \[1, 3, 5\]\) exited with code 1.*overlap"
+                                                r".*1 of 2 workers finished.*--resume") as e:
+        sweep.run_workers(_small_cfg(), tmp_path / "out", 2, progress=False)
+    assert e.value.returncode == 1
+    assert (tmp_path / "out" / "workers" / "w0" / "rows.json").exists()
+    assert json.loads((tmp_path / "out" / "workers" / "plan.json").read_text())["workers"] == 2
+
+
+def test_workers_option_errors_name_the_option(tmp_path, capsys):
+    from jaxdem import cli
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL)
+    with pytest.raises(SystemExit):
+        cli.main(["sweep", str(cfg), "--workers", "0"])
+    assert "--workers must be a whole number >= 1" in capsys.readouterr().err
+    assert cli.main(["sweep", str(cfg), "--workers", "2", "--cores", "1"]) == 2
+    assert "--cores and --workers do not combine" in capsys.readouterr().err
+    with pytest.raises(sweep.SweepError, match="--workers must be"):
+        sweep.run_workers(_small_cfg(), tmp_path / "x", 0)
+    # the default run on a CPU with several cores points to --workers, for small scenes only
+    if len(os.sched_getaffinity(0)) >= 2 and not __import__("jaxdem")._xla._has_accelerator_plugin():
+        cli._sweep_hint(_small_cfg())
+        assert "add --workers 2" in capsys.readouterr().err
+        big = _small_cfg()
+        big["channel"]["N"] = 6000
+        cli._sweep_hint(big)
+        assert capsys.readouterr().err == ""
