@@ -571,26 +571,27 @@ def _sweep_hint(cfg):
           f"per core: add --workers {min(cores, len(pts))} (see the README, Sweeps)", file=sys.stderr)
 
 
-def _workers_arg(value):
-    try:
-        n = int(value)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"--workers must be a whole number >= 1, got {value!r}")
-    return n
-
-
-def _cores_arg(value):
-    if value in ("auto", "all"):
+def _count_arg(value, option, words=()):
+    """A whole number >= 1 (or one of ``words``) for ``option``, else a usage error naming it."""
+    if value in words:
         return value
     try:
         n = int(value)
     except ValueError:
         n = 0
     if n < 1:
-        raise argparse.ArgumentTypeError(f"--cores must be auto, all or a whole number >= 1, got {value!r}")
-    return str(n)
+        raise argparse.ArgumentTypeError(f"{option} must be {''.join(w + ', ' for w in words[:-1])}"
+                                         f"{words[-1] + ' or ' if words else ''}a whole number >= 1, got {value!r}")
+    return n
+
+
+def _workers_arg(value):
+    return _count_arg(value, "--workers")
+
+
+def _cores_arg(value):
+    v = _count_arg(value, "--cores", ("auto", "all"))
+    return v if isinstance(v, str) else str(v)
 
 
 def _use_compile_cache():
