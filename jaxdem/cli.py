@@ -557,11 +557,11 @@ def _cores(args, n_grains):
 def _sweep_hint(cfg):
     """On a CPU-only machine with several cores, a sweep of small scenes runs faster as one
     process per core (``--workers``) than as one vmapped batch: say so."""
-    from . import _xla, sorter, sweep
+    from . import _xla, sweep
 
     try:
-        base, axes, pts = sweep._checked_points(cfg)
-        ns = [sorter.resolve(sweep.point_config(base, p))["channel"].get("N") for p in pts]
+        _, _, pts, cfgs = sweep._checked_points(cfg)
+        ns = [c["channel"].get("N") for c in cfgs]
     except Exception:  # the run reports it
         return
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

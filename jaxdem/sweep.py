@@ -372,7 +372,7 @@ def _save_npz(path, **arrays):
 
 
 def _checked_points(cfg):
-    """(base, axes, grid points) of a sweep file, every point's config resolved and checked."""
+    """(base, axes, grid points, their resolved configs) of a sweep file, checked."""
     from . import sorter
 
     base, axes = split_config(cfg)
@@ -384,11 +384,11 @@ def _checked_points(cfg):
     for c in cfgs:
         if c["scene"]["dt"] != sc["dt"] or c["scene"]["duration"] != sc["duration"] or c["run"] != ru:
             raise SweepError("every grid point must share scene.dt, scene.duration and [run]")
-    return base, axes, points
+    return base, axes, points, cfgs
 
 
 def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points_subset=None, one_by_one=False,
-              write=True, start_extra=0):
+              write=True):
     """Run a sweep file; writes sweep.csv, sweep.json, figures; returns the rows.
 
     ``points_subset``: run only these grid points (indices into :func:`grid`), as one
@@ -396,9 +396,9 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
     of one) instead of vmapped with the others of its group; a point's numbers then do
     not depend on which other points run.  ``write=False``: write only ``rows.json``
     (the rows, their grid indices and the group records), not the tables and figures.
-    ``start_extra``: list slack (units of :func:`jaxdem.run.grow_extra`) the first point
-    starts with; one by one, each later point starts with the most an earlier one needed.
-    Slack adds only padding slots, so it changes shapes, not numbers (tested)."""
+    One by one, each point starts with the list slack (:func:`jaxdem.run.grow_extra`)
+    that earlier points of this process grew to, so that they share one compiled chunk;
+    slack adds only padding slots, so it changes shapes, not numbers (tested)."""
     import jax
 
     import jaxdem as jd
@@ -408,7 +408,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
 
     if os.environ.get("JAXDEM_DISTRIBUTED") == "1":  # pragma: no cover - needs a cluster
         jax.distributed.initialize()
-    base, axes, all_points = _checked_points(cfg)
+    base, axes, all_points, all_cfgs = _checked_points(cfg)
     if points_subset is None:
         sel = list(range(len(all_points)))
     else:
@@ -416,7 +416,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
         if not sel or min(sel) < 0 or max(sel) >= len(all_points) or len(set(sel)) != len(sel):
             raise SweepError(f"points_subset must be distinct grid indices in 0..{len(all_points) - 1}, got {sel}")
     points = [all_points[i] for i in sel]
-    cfgs = [sorter.resolve(point_config(base, p)) for p in points]
+    cfgs = [all_cfgs[i] for i in sel]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.npz"
@@ -444,7 +444,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
         saved = meta
         log(f"resume: {len(done_groups)} group(s) done, group {meta['group']} at chunk {meta['chunk']}")
     total_steps = n_steps * len(groups)
-    slack = max([int(start_extra)] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
+    slack = max([0] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
     t0 = time.time()
     results = [None] * len(points)
     group_info = []
@@ -600,7 +600,7 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
     if os.environ.get("JAXDEM_DISTRIBUTED") == "1":
         raise SweepError("--workers starts processes on this host and does not combine with JAXDEM_DISTRIBUTED=1; "
                          "drop one of them")
-    base, axes, points = _checked_points(cfg)
+    base, axes, points, _ = _checked_points(cfg)
     K = min(workers, len(points))
     out = Path(out_dir)
     wdir = out / "workers"
