@@ -618,6 +618,7 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
     wdir.mkdir(parents=True, exist_ok=True)
     plan_path.write_text(json.dumps({"fingerprint": fingerprint, "workers": K}))
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    core_of = [None if cores is None else cores[k % len(cores)] for k in range(K)]
     split = [list(range(k, len(points), K)) for k in range(K)]
     procs = []
     t0 = time.time()
@@ -628,8 +629,7 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
             log(f"resume: worker {k} had finished its {len(idx)} point(s)")
             procs.append(None)
             continue
-        job = {"cfg": cfg, "points": idx, "out": str(d), "resume": bool(resume),
-               "core": None if cores is None else cores[k % len(cores)]}
+        job = {"cfg": cfg, "points": idx, "out": str(d), "resume": bool(resume), "core": core_of[k]}
         (d / "job.json").write_text(json.dumps(job, default=_jsonable))
         with open(d / "log.txt", "a") as fh:
             procs.append(subprocess.Popen([*WORKER_CMD, str(d / "job.json")],
@@ -672,9 +672,10 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
         group_info += [dict(g, worker=k) for g in done["groups"]]
     wall = time.time() - t0
     p_steps = sum(g["n"] * g["points"] * g["steps"] for g in group_info)
+    # the whole command's rate; a resumed run did part of the work before, so it has none
+    rate = p_steps / wall if wall > 0 and not resume else None
     _write_outputs(out, rows, axes, base, group_info, wall,
-                   extra={"workers": K, "worker_cores": None if cores is None else [cores[k % len(cores)] for k in range(K)],
-                          "one_by_one": True, "particle_steps_per_s": p_steps / wall if wall > 0 else None})
+                   extra={"workers": K, "worker_cores": core_of, "one_by_one": True, "particle_steps_per_s": rate})
     return rows
 
 
