@@ -41,7 +41,7 @@ def main(name, base, axes, quick_axes=None, argv=None):
 # The parallel channel at 10 Hz drives wall impacts past the default overlap guard (5.05 %
 # of a diameter at t = 37 in a first Fig. 4.8 run), so the studies that include it allow
 # 10 %; the contact law and stiffness are unchanged.
-PARALLEL_SCENE = {"max_overlap": 0.1}
+PARALLEL_GUARD = {"max_overlap": 0.1}
 
 # Table 5.2: H and the area fraction fixed as the taper varies (U = L + 2 H tan(phi), N by eq. 5.4)
 TABLE_5_2 = [(0.0, 105), (15.0, 168), (30.0, 250), (45.0, 360), (60.0, 540)]
@@ -55,7 +55,7 @@ def taper_study(name, theta_deg, argv=None):
     rows = []
     for phi, N in TABLE_5_2:
         base = {"channel": {"theta_deg": theta_deg, "A": 2.0, "L": 8.0, "H": 19.0526, "phi_deg": phi, "N": N},
-                "scene": dict(PARALLEL_SCENE)}
+                "guard": dict(PARALLEL_GUARD)}
         if phi == 0.0:
             base["channel"]["kind"] = "parallel"
         for r in main(f"{name}/phi{phi:g}", base, {"seed": [0]}, argv=argv):

@@ -3,9 +3,9 @@
 Run: python experiments/study_fig4_8_parallel.py [--full]   (outputs in experiments/out/fig4_8_parallel/)
 """
 
-from _study import PARALLEL_SCENE, main
+from _study import PARALLEL_GUARD, main
 
-BASE = {'channel': {'kind': 'parallel', 'N': 105, 'theta_deg': 0.0, 'A': 2.0, 'H': 19.05}, 'scene': dict(PARALLEL_SCENE)}
+BASE = {'channel': {'kind': 'parallel', 'N': 105, 'theta_deg': 0.0, 'A': 2.0, 'H': 19.05}, 'guard': dict(PARALLEL_GUARD)}
 AXES = {'seed': [0, 1]}
 QUICK_AXES = None
 

@@ -42,7 +42,7 @@ def test_run_drop_elastic(tmp_path, capsys):
     out = tmp_path / "out"
     assert cli.main(["run", DROP, "--out", str(out)]) == 0
     cap = capsys.readouterr()
-    assert "100.0%" in cap.err and "ETA" in cap.err  # the progress bar
+    assert "%|" not in cap.err  # stderr is not a terminal here: no progress bar (tests/test_progress.py)
     assert str(out) in cap.out  # where the outputs went
     s = json.loads((out / "summary.json").read_text())
     assert SUMMARY_FIELDS <= set(s)
@@ -71,8 +71,10 @@ def test_run_default_scene(tmp_path, capsys):
     assert json.loads((tmp_path / "d" / "summary.json").read_text())["scene"] == "drop_elastic"
 
 
-def test_embedded_default_matches_file():
-    assert (VALIDATION / cli.DEFAULT_CONFIG_NAME).read_text() == cli.DEFAULT_CONFIG_TOML
+def test_default_scene_is_one_file_shipped_with_the_package():
+    # configs/validation/drop_elastic.toml is a link to the package's copy: one file, no duplicate
+    assert (VALIDATION / cli.DEFAULT_CONFIG_NAME).resolve() == cli.default_config().resolve()
+    assert cli.default_config().is_file()
 
 
 def test_validate(capsys):
@@ -112,12 +114,14 @@ def test_guard_stop_writes_partial_output(tmp_path, capsys):
 def test_ctrl_c_writes_partial_output(tmp_path, monkeypatch, capsys):
     calls = []
 
-    def interrupt(self, done):
+    def interrupt(self, done, note=None):
         calls.append(done)
         if len(calls) == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli.Progress, "update", interrupt)
+    from jaxdem.progress import Progress
+
+    monkeypatch.setattr(Progress, "update", interrupt)
     out = tmp_path / "int"
     code = cli.main(["run", str(VALIDATION / "hertz_impact_pair.toml"), "--out", str(out), "--set", "scene.chunk_steps=500"])
     assert code == 130

@@ -336,7 +336,8 @@ def test_readme_documents_every_key():
     assert m and m.group(1).strip() == C.key_reference().strip(), "regenerate configs/README.md from config.key_reference()"
     for sec, keys in C.SCHEMA.items():
         for k in keys:
-            assert f"`{sec + '.' if sec else ''}{k}`" in text
+            top = sec in ("", "channel file")  # top-level sections are shown bare
+            assert f"`{'' if top else sec + '.'}{k}`" in text
     # the README's example loads
     import tomllib
 

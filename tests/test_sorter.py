@@ -218,9 +218,9 @@ def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
     assert len(list((tmp_path / "c").glob("pour_*.npz"))) == 1
     # a different scene content gets its own entry; the frequency does not matter
     cfg2 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 9.0}, "run": {"pour_max_time": 6.0}})
-    assert sorter._pour_key(cfg2, N) == sorter._pour_key(cfg, N)
+    assert sorter.pour_key(cfg2, N) == sorter.pour_key(cfg, N)
     cfg3 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 5.0, "theta_deg": 2.0}, "run": {"pour_max_time": 6.0}})
-    assert sorter._pour_key(cfg3, N) != sorter._pour_key(cfg, N)
+    assert sorter.pour_key(cfg3, N) != sorter.pour_key(cfg, N)
     # settled: grains rest on the base inside the chamber
     pos = p1[0]
     assert (pos[:, 2] < 1.6).all() and (pos[:, 0] > 0).all() and (pos[:, 0] < ch.H).all()
@@ -231,12 +231,14 @@ def test_ctrl_c_keeps_what_was_computed(tmp_path, monkeypatch):
     summary.json says 'interrupted', with the counts and the time reached."""
     calls = {"n": 0}
 
-    def boom(done, total, t0, stream=None):
+    def boom(self, done, note=None):
         calls["n"] += 1
         if calls["n"] == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(sorter, "_progress", boom)
+    from jaxdem.progress import Progress
+
+    monkeypatch.setattr(Progress, "update", boom)
     cfg = {"channel": {"N": 40, "frequency_hz": 8.0}, "scene": {"duration": 6.0},
            "run": {"warmup": 1.0, "chunk_time": 1.0, "record_interval": 0.5, "pour_max_time": 4.0}}
     with pytest.raises(KeyboardInterrupt):

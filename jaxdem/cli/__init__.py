@@ -1,0 +1,100 @@
+"""The ``jaxdem`` command line: a thin layer over the library.
+
+    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--no-progress] [--strict]
+    jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
+    jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
+    jaxdem keys
+
+``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
+``jaxdem/data/drop_elastic.toml``).  A scene file with a ``[channel]`` section (the
+vibrated micro-sorter and its channels) is run by :mod:`jaxdem.sorter`.  Exit codes: 0
+success, 1 the simulation stopped (runtime guard), 2 invalid scene / time step, 130
+interrupted (Ctrl-C); on 1 and 130 what was recorded so far is written.
+
+Nothing heavy is imported at module level: jax and the engine are imported inside the
+commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, use_compile_cache, workers_arg
+from .info import cmd_keys, cmd_validate
+from .run import cmd_run
+from .sweep import cmd_sweep, sweep_hint
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="jaxdem",
+        description="jaxdem: a JAX discrete element (DEM) simulator for granular matter.",
+        epilog="Scene file keys: configs/README.md (or `jaxdem keys`).  Example: jaxdem run configs/baseline.toml --out runs/baseline",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def overrides(q):
+        q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a key before validation, e.g. --set scene.dt=1e-4 --set channel.frequency_hz=8 (repeatable; VALUE is TOML)")
+
+    r = sub.add_parser("run", help="run a scene file", description="Load a scene file, run it, write DIR/summary.json and its outputs.")
+    r.add_argument("config", nargs="?", default=None, metavar="CONFIG",
+                   help=f"scene file (.toml); default: the built-in {DEFAULT_CONFIG_NAME}")
+    r.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<scene name>)")
+    r.add_argument("--resume", action="store_true",
+                   help="channel scenes: carry on from DIR/checkpoint.npz after a kill (same file and --set options); "
+                   "the numbers are those of a run that was never stopped")
+    r.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
+                   help="channel scenes: start from the final state of the run in DIR (its state.npz) instead of pouring, "
+                   "e.g. one pour and many frequencies")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--cores", type=cores_arg, default="auto", metavar="auto|all|K",
+                   help="CPU cores to run on (default auto: one for a channel scene of fewer than 5000 grains, "
+                   "which runs faster on one core than on two; all otherwise)")
+    r.add_argument("--strict", action="store_true", help="treat warnings (keys with no effect) as errors")
+    overrides(r)
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check a scene file without running it",
+                       description="Parse and check a scene file, including the time-step check.")
+    v.add_argument("config", metavar="CONFIG", help="scene file (.toml)")
+    v.add_argument("--strict", action="store_true", help="treat warnings (keys with no effect) as errors")
+    overrides(v)
+    v.set_defaults(func=cmd_validate)
+
+    k = sub.add_parser("keys", help="print the reference of every scene-file key")
+    k.set_defaults(func=cmd_keys)
+
+    w = sub.add_parser("sweep", help="run a parameter study as one vectorised computation",
+                       description="Run every point of a sweep file's [sweep] grid as one jitted, vmapped computation "
+                       "(grouped by static shape), sharded over all devices; writes DIR/sweep.csv, sweep.json and figures.")
+    w.add_argument("config", metavar="CONFIG", help="sweep file (.toml): a channel scene file plus a [sweep] section")
+    w.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>)")
+    w.add_argument("--resume", action="store_true", help="carry on from DIR/checkpoint.npz after a kill")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    w.add_argument("--cores", type=cores_arg, default="all", metavar="all|K",
+                   help="CPU cores to run on (default all; 1 runs a small batch faster on some CPUs)")
+    w.add_argument("--workers", type=workers_arg, default=None, metavar="K",
+                   help="split the grid over K processes, one CPU core each, every point run alone (on a CPU, "
+                   "the fast way to use several cores below a few thousand grains); the results do not depend on K")
+    overrides(w)
+    w.set_defaults(func=cmd_sweep)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    use_compile_cache()
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        err("interrupted")
+        return 130
+
+
+__all__ = ["build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main", "sweep_hint"]

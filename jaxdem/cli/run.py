@@ -1,0 +1,173 @@
+"""``jaxdem run``: a general scene (trajectory + summary) or a channel scene (flow rates,
+resumable)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ..progress import Progress
+from .common import apply_cores, err, load_general, read_file, resolve_channel, versions
+
+
+def run_channel(args, cfg, src) -> int:
+    from ..config import ConfigError
+    from ..run import SimulationError, TimeStepError
+
+    try:
+        rcfg = resolve_channel(cfg, args.strict)
+    except ConfigError as e:
+        err(e)
+        return 2
+    apply_cores(args, rcfg["channel"]["N_resolved"])
+    from .. import sorter
+
+    if args.no_progress:
+        cfg.setdefault("run", {})["progress"] = False
+    name = rcfg["scene"]["name"]
+    out_dir = Path(args.out) if args.out else Path("runs") / str(name)
+    again = f"jaxdem run {src} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
+    try:
+        sorter.run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
+                          log=lambda m: print(f"jaxdem: {m}", file=sys.stderr))
+    except (ConfigError, TimeStepError) as e:
+        err(e)
+        return 2
+    except SimulationError as e:
+        err(e)
+        print(f"jaxdem: failed; partial outputs in {out_dir}/", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        err("interrupted by the user (Ctrl-C)")
+        print(f"jaxdem: interrupted; partial outputs in {out_dir}/; `{again}` carries on", file=sys.stderr)
+        return 130
+    print(f"jaxdem: completed: {name}; outputs in {out_dir}/")
+    return 0
+
+
+def _energy(scene, state):
+    try:
+        from .. import step as stp
+
+        return {k: float(v) for k, v in stp.energy(scene.spec, scene.params, state).items()}
+    except Exception as err:  # never lose a summary over an energy evaluation
+        return {"error": str(err)}
+
+
+def cmd_run(args) -> int:
+    from ..config import ConfigError
+    from ..run import SimulationError, TimeStepError
+
+    t_start = time.perf_counter()
+    try:
+        cfg, src = read_file(args)
+        if "channel" in cfg:
+            return run_channel(args, cfg, src)
+        if args.resume or args.from_dir:
+            raise ConfigError("--resume and --from are for channel scene files (with [channel]); "
+                              "a general scene runs in one go")
+        scene = load_general(src, args.set, args.strict)
+    except (ConfigError, TimeStepError) as e:
+        err(e)
+        return 2
+    import jax
+    import numpy as np
+
+    from ..io import save_trajectory, to_json
+
+    out_dir = Path(args.out) if args.out else Path("runs") / scene.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t_load = time.perf_counter() - t_start
+
+    chunks = []
+    last = {"state": scene.state, "steps": 0}
+    prog = Progress(scene.n_steps, desc=scene.name, enabled=not args.no_progress)
+
+    first_chunk = {}
+
+    def callback(state, recs, steps_done):
+        if not chunks:
+            first_chunk.update(time=time.perf_counter() - t0, steps=steps_done)
+        chunks.append(recs)
+        last["state"], last["steps"] = state, steps_done
+        prog.update(steps_done)
+
+    status, error, code = "completed", None, 0
+    t0 = time.perf_counter()
+    final = scene.state
+    try:
+        final, _ = scene.run(callback=callback)
+    except SimulationError as err:
+        status, error, code = "failed", str(err), 1
+        final = err.state if err.state is not None else last["state"]
+    except TimeStepError as e:
+        prog.close()
+        err(e)
+        return 2
+    except KeyboardInterrupt:
+        status, error, code = "interrupted", "interrupted by the user (Ctrl-C)", 130
+        final = last["state"]
+    wall = time.perf_counter() - t0
+    prog.close()
+
+    steps_done = int(last["steps"])
+    records = {}
+    if chunks:
+        records = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *chunks)
+
+    outputs = {"summary": str(out_dir / "summary.json")}
+    traj_name = scene.outputs.get("trajectory")
+    meta = {
+        "scene": scene.name, "source": src, "status": status, "dt": scene.dt, "n_steps": scene.n_steps,
+        "steps_done": steps_done, "record_every": scene.record_every, "time_unit_s": scene.time_unit_s,
+        "n_particles": scene.n, "config": scene.config, "versions": versions(),
+    }
+    if traj_name:
+        st0 = scene.state
+        traj = save_trajectory(
+            out_dir / traj_name, records, metadata=meta,
+            static={"radius": np.asarray(st0.radius), "mass": np.asarray(st0.mass), "material": np.asarray(st0.material)},
+        )
+        outputs["trajectory"] = str(traj)
+
+    summary = {
+        "status": status,
+        "error": error,
+        "scene": scene.name,
+        "source": src,
+        "n_particles": scene.n,
+        "n_steps": scene.n_steps,
+        "steps_done": steps_done,
+        "dt": scene.dt,
+        "simulated_time": steps_done * scene.dt,
+        "simulated_time_s": steps_done * scene.dt * scene.time_unit_s,
+        "wall_time_s": wall,
+        "load_time_s": t_load,
+        "particle_steps_per_s": scene.n * steps_done / wall if wall > 0 else None,
+        "steps_per_s": steps_done / wall if wall > 0 else None,
+        "first_chunk_s": first_chunk.get("time"),
+        "particle_steps_per_s_after_first_chunk": (
+            scene.n * (steps_done - first_chunk["steps"]) / (wall - first_chunk["time"])
+            if first_chunk and steps_done > first_chunk["steps"] and wall > first_chunk["time"] else None
+        ),
+        "n_records": int(len(records.get("t", ()))),
+        "final_energy": _energy(scene, final),
+        "device": str(jax.devices()[0]),
+        "versions": versions(),
+        "warnings": scene.warnings,
+        "outputs": outputs,
+        "config": scene.config,
+    }
+    with open(out_dir / "summary.json", "w") as f:
+        f.write(to_json(summary, indent=2))
+
+    if error:
+        err(error)
+    where = ", ".join(outputs.values())
+    print(
+        f"jaxdem: {status}: {scene.name}, {steps_done}/{scene.n_steps} steps (t = {steps_done * scene.dt:g}) in "
+        f"{wall:.2f} s; outputs in {out_dir}/ ({where})",
+        file=sys.stderr if code else sys.stdout,
+    )
+    return code

@@ -1,0 +1,334 @@
+"""The scene schema: every key of every section of every file, in one place.
+
+General scenes, channel scenes (a ``[channel]`` builder section that expands into walls,
+exits and a pour, plus ``[run]``), and sweeps (``[sweep]``) are read with these tables:
+each key's type, range, default, units and meaning.  ``configs/README.md``'s key reference
+is generated from them (:func:`key_reference`; a test keeps the two equal).  The default
+*values* that the readers use live in :data:`DEFAULTS` (every scene) and
+:data:`CHANNEL_DEFAULTS` (what a channel scene uses instead: the thesis's constants), and
+the reference shows them from there, so the docs cannot disagree with the code.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+DEFAULT_TIME_UNIT_S = 0.018
+DEFAULT_HERTZ_K = 1e5
+DEFAULT_DENSITY = 6.0 / math.pi  # a unit-diameter grain has m = 1
+DEFAULT_OBSERVABLES = ("t", "pos", "vel", "omega", "energy")
+BOX_FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+#: Densest packing of equal discs on the base (hexagonal, pi / (2 sqrt 3)): the largest
+#: area fraction eta (eq. 5.4) a channel's base can hold in one layer.
+ETA_MAX_2D = math.pi / (2.0 * math.sqrt(3.0))
+
+class Key(NamedTuple):
+    """One key: its type and range (as documented and as checked), the default as shown
+    in the docs (a key listed in :data:`DEFAULTS` shows its value from there), units and
+    meaning."""
+
+    type: str
+    default: str  # as shown in the docs ("required", "none", a value, ...)
+    units: str
+    doc: str
+
+
+_FREQ_DOC = "frequency in cycles per time unit (give either nu or frequency_hz)"
+_HZ_DOC = "frequency in Hz; converted with nu = frequency_hz * scene.time_unit_s"
+_MOTION = {
+    "A": Key("number", "required", "length", "amplitude of x(t) = x0 + A sin(2 pi nu t + phase) direction"),
+    "nu": Key("number >= 0", "required (or frequency_hz)", "1/time", _FREQ_DOC),
+    "frequency_hz": Key("number >= 0", "none", "Hz", _HZ_DOC),
+    "direction": Key("3-vector, non-zero", "required", "-", "direction of the oscillation (normalised)"),
+    "phase": Key("number", "0", "rad", "phase of the sine at t = 0"),
+}
+_PAIR = "number, or (M, M) symmetric matrix for M materials"
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "": {
+        "scene": Key("table", "required", "", "time step, duration, dtype, units, neighbour search, domain"),
+        "contact": Key("table", "defaults", "", "contact laws and their constants"),
+        "materials": Key("array of tables", "one material", "", "per-material elastic constants"),
+        "gravity": Key("table", "g = [0, 0, -1]", "", "uniform gravity"),
+        "walls": Key("array of tables", "no walls", "", "planes, polygons, rectangles and boxes"),
+        "drive": Key("table", "required if scene.frame = 'drive'", "", "motion of the driven frame"),
+        "particles": Key("table", "required", "", "the grains: explicit lists or a generator"),
+        "exits": Key("table", "closed (no exits)", "", "open ends along one axis with masked re-insertion"),
+        "output": Key("table", "defaults", "", "what is recorded and written"),
+        "guard": Key("table", "defaults", "", "time-step check and runtime guard"),
+    },
+    "scene": {
+        "name": Key("string", "file name without .toml ('scene' for a dict)", "-", "name of the scene (summary, default output dir)"),
+        "dtype": Key('"float64" | "float32"', '"float64"', "-", "floating-point precision of the whole simulation"),
+        "dt": Key("number > 0", "required", "time", "time step"),
+        "duration": Key("number > 0", "required (or n_steps)", "time", "simulated time; n_steps = round(duration / dt)"),
+        "n_steps": Key("integer >= 1", "none", "steps", "number of steps, instead of duration"),
+        "time_unit_s": Key("number > 0", "0.018", "s", "seconds per time unit sqrt(d/g) (0.018 s: 3.2 mm grains); converts every frequency_hz"),
+        "neighbor": Key('"auto" | "cell" | "all_pairs"', '"auto"', "-", "neighbour search; auto: all pairs up to 48 grains or without a domain, else the cell list"),
+        "skin": Key("number > 0", "0.3", "length", "Verlet skin of the cell list (rebuild after a move of skin/2)"),
+        "capacity_multiplier": Key("number >= 1", "1.5", "-", "spare room of the cell/neighbour list buffers"),
+        "max_radius": Key("number > 0", "largest particle radius", "length", "largest radius the scene will hold (sets the cutoff)"),
+        "domain_lo": Key("3-vector", "none", "length", "lower corner of the domain box (cell list, domain guard); give with domain_hi"),
+        "domain_hi": Key("3-vector", "none", "length", "upper corner of the domain box"),
+        "frame": Key('"lab" | "drive"', '"lab"', "-", "lab frame, or the frame moving with [drive] (grains feel -m x_drive''(t))"),
+        "seed": Key("integer >= 0", "0", "-", "PRNG seed (engine key, default for particles.generate.seed)"),
+        "chunk_steps": Key("integer >= 1", "2000", "steps", "steps per jitted chunk: checks, progress and records happen between chunks"),
+    },
+    "contact": {
+        "normal": Key('"hertz" | "linear" | "wca"', '"hertz"', "-", "normal elastic law: Hertz K xi^1.5, linear k_n xi, or WCA (repulsive Lennard-Jones)"),
+        "damping": Key('"none" | "dashpot" | "dashpot_e" | "tsuji" | "brilliantov"', '"dashpot"', "-",
+                       "normal dissipation: -gamma_n m_eff v_n; dashpot calibrated from e (linear only); Tsuji (Hertz, from e); Brilliantov K A_visc sqrt(xi) xi_dot"),
+        "tangential": Key('"none" | "viscous" | "history"', '"viscous"', "-",
+                          "tangential force: none (no rotation), viscous -min(mu|Fn|, gamma_t|v_t|), Cundall-Strack spring k_t with Coulomb cap"),
+        "clamp_normal": Key("bool", "true", "-", "clamp the total normal force at >= 0 (no attraction from the dashpot)"),
+        "hertz_k": Key("number > 0", "1e5 (if neither hertz_k nor Y is given)", "m g / d^1.5",
+                       "Hertz prefactor K of F = K xi^1.5 for a pair of unit-diameter grains (R_eff = 1/4); sets Y = 3 K (1 - poisson^2)"),
+        "Y": Key("number > 0", "from hertz_k", "m g / d^2", "Young's modulus of every material (instead of hertz_k)"),
+        "poisson": Key("number in (-1, 0.5]", "0.3", "-", "Poisson ratio of every material"),
+        "k_n": Key(_PAIR + ", > 0", "1e5", "m g / d", "linear normal spring constant (normal = linear, damping = dashpot_e)"),
+        "gamma_n": Key(_PAIR + ", >= 0", "0", "1/time", "normal dashpot rate: F = -gamma_n m_eff v_n (damping = dashpot)"),
+        "e": Key(_PAIR + ", in (0, 1]", "1", "-", "coefficient of normal restitution (damping = dashpot_e, tsuji)"),
+        "A_visc": Key(_PAIR + ", >= 0", "0", "time", "Brilliantov dissipative constant A (damping = brilliantov)"),
+        "epsilon": Key(_PAIR + ", > 0", "1", "m g d", "WCA energy scale (normal = wca)"),
+        "gamma_t": Key(_PAIR + ", >= 0", "0", "m / time", "tangential damping (tangential = viscous, history)"),
+        "mu": Key(_PAIR + ", >= 0", "0", "-", "Coulomb friction coefficient (tangential = viscous, history)"),
+        "k_t": Key(_PAIR + ", >= 0", "0", "m g / d", "Cundall-Strack tangential spring (tangential = history)"),
+    },
+    "materials": {
+        "name": Key("string", "none", "-", "name, usable as particles.material / walls.material instead of the index"),
+        "Y": Key("number > 0", "contact.Y / contact.hertz_k", "m g / d^2", "Young's modulus of this material"),
+        "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5", "Hertz prefactor of two unit-diameter grains of this material (instead of Y)"),
+        "poisson": Key("number in (-1, 0.5]", "contact.poisson", "-", "Poisson ratio of this material"),
+    },
+    "gravity": {
+        "g": Key("3-vector", "[0, 0, -1]", "d / time^2", "gravity vector (instead of theta_deg)"),
+        "theta_deg": Key("number", "none", "deg", "incline angle: g = g0 (-sin theta, 0, -cos theta), downhill is -x (jaxdem.gravity_incline)"),
+        "g0": Key("number >= 0", "1", "d / time^2", "magnitude of gravity with theta_deg"),
+    },
+    "walls": {
+        "kind": Key('"plane" | "polygon" | "rectangle" | "box"', "required", "-", "wall type"),
+        "name": Key("string", '"wall<k>" ("box" for a box)', "-", "name (a box names its faces <name>.x- ... <name>.z+)"),
+        "material": Key("integer or material name", "0", "-", "material of the wall"),
+        "motion": Key("table", "static", "", "sinusoidal translation of the wall (see walls.motion)"),
+        "origin": Key("3-vector", "required (plane)", "length", "plane: a point of the plane"),
+        "normal": Key("3-vector, non-zero", "required (plane)", "-", "plane: normal pointing into the domain (one-sided contact)"),
+        "vertices": Key("list of >= 3 3-vectors", "required (polygon)", "length", "polygon: vertices in order, coplanar, convex (two-sided contact)"),
+        "center": Key("3-vector", "required (rectangle)", "length", "rectangle: centre"),
+        "u": Key("3-vector", "required (rectangle)", "-", "rectangle: first in-plane axis"),
+        "v": Key("3-vector", "required (rectangle)", "-", "rectangle: second in-plane axis (orthogonal to u)"),
+        "half_u": Key("number > 0", "required (rectangle)", "length", "rectangle: half length along u"),
+        "half_v": Key("number > 0", "required (rectangle)", "length", "rectangle: half length along v"),
+        "lo": Key("3-vector", "required (box)", "length", "box: lower corner (six inward planes)"),
+        "hi": Key("3-vector", "required (box)", "length", "box: upper corner"),
+        "omit": Key('list of "x-" "x+" "y-" "y+" "z-" "z+"', "[]", "-", 'box: faces left out (e.g. ["z+"] for an open top)'),
+    },
+    "walls.motion": dict(_MOTION),
+    "drive": dict(_MOTION),
+    "particles": {
+        "pos": Key("list of 3-vectors", "required (or generate)", "length", "initial centres; N = their number"),
+        "vel": Key("3-vector or list of N 3-vectors", "0", "d / time", "initial velocities"),
+        "omega": Key("3-vector or list of N 3-vectors", "0", "rad / time", "initial angular velocities"),
+        "radius": Key("number > 0 or list of N", "0.5", "length", "radii"),
+        "density": Key("number > 0 or list of N", "6/pi (m = 1 for d = 1)", "m / d^3", "mass density; m = density 4/3 pi R^3"),
+        "mass": Key("number > 0 or list of N", "from density", "m", "masses (instead of density)"),
+        "material": Key("integer, material name, or list of N", "0", "-", "material of each grain"),
+        "active": Key("bool or list of N bools", "true", "-", "inactive grains keep a slot but take no part"),
+        "generate": Key("table", "none", "", "generate the grains instead of pos (see particles.generate)"),
+    },
+    "particles.generate": {
+        "kind": Key('"lattice"', '"lattice"', "-", "simple cubic lattice filling the box lo..hi, x fastest, then y, then z"),
+        "n": Key("integer >= 1", "required", "-", "number of grains"),
+        "lo": Key("3-vector", "scene.domain_lo", "length", "lower corner of the box to fill"),
+        "hi": Key("3-vector", "scene.domain_hi", "length", "upper corner of the box to fill"),
+        "spacing": Key("number >= 1", "1.05", "diameters", "lattice constant as a multiple of the grain diameter"),
+        "jitter": Key("number >= 0", "0", "length", "uniform random displacement in [-jitter, jitter] per coordinate; at most (spacing - 1) d / 2"),
+        "radius": Key("number > 0", "0.5", "length", "radius of every generated grain"),
+        "seed": Key("integer >= 0", "scene.seed", "-", "seed for jitter and velocities"),
+        "velocity_std": Key("number >= 0", "0", "d / time", "Gaussian velocities, this std per component, mean removed (zero momentum) when n > 1"),
+    },
+    "exits": {
+        "axis": Key('"x" | "y" | "z" (or 0, 1, 2)', '"x"', "-", "axis of the open ends"),
+        "lo": Key("number", "required", "length", 'a grain whose centre crosses below lo (along axis) exits "down"'),
+        "hi": Key("number > lo", "required", "length", 'a grain whose centre crosses above hi exits "up"'),
+        "insert_lo": Key("3-vector", "required", "length", "lower corner of the lab-frame block where exited grains are re-inserted (at rest in the lab)"),
+        "insert_hi": Key("3-vector", "required", "length", "upper corner of the insertion block"),
+        "n_candidates": Key("integer >= 1", "16", "-", "random candidate spots drawn per re-insertion"),
+        "max_insert": Key("integer >= 1", "4", "grains / step", "most grains re-inserted per step (the rest wait, masked out)"),
+    },
+    "output": {
+        "trajectory": Key("string or false", '"traj.npz"', "-", "trajectory file (.npz) relative to the output directory; false: none"),
+        "every": Key("integer >= 1", "a divisor of n_steps giving about 100 records", "steps", "record every this many steps; must divide n_steps"),
+        "interval": Key("number > 0", "none", "time", "record interval instead of every (rounded to a whole number of steps)"),
+        "observables": Key("list of strings", '["t", "pos", "vel", "omega", "energy"]', "-",
+                           "what is recorded: names from jaxdem.run.OBSERVABLES (t, pos, vel, omega, force, torque, active, wall_force, energy, energies, momentum, ...); t is always added"),
+    },
+    "guard": {
+        "max_overlap": Key("number > 0 or false", "0.05", "diameters", "stop when an overlap exceeds this fraction of the smaller diameter (also checked at t = 0); false: off"),
+        "check_dt": Key("bool", "true", "-", "refuse a dt that resolves the fastest expected contact with fewer than min_steps_per_contact steps"),
+        "impact_velocity": Key("number > 0", "estimated", "d / time", "fastest expected impact for the dt check (default: 2 max|v|, free fall across the domain, walls, + 1)"),
+        "min_steps_per_contact": Key("integer >= 1", "20", "steps", "steps per contact the dt check asks for"),
+        "check_domain": Key("bool", "true", "-", "stop when a grain leaves the domain box (needs scene.domain_lo/hi)"),
+    },
+}
+
+_WALL_KIND_KEYS = {
+    "plane": ("origin", "normal"),
+    "polygon": ("vertices",),
+    "rectangle": ("center", "u", "v", "half_u", "half_v"),
+    "box": ("lo", "hi", "omit"),
+}
+_WALL_COMMON = ("kind", "name", "material", "motion")
+
+# which laws read which contact constant (for "has no effect" warnings)
+_USED_BY = {
+    "hertz_k": lambda n, d, t: n == "hertz" or d in ("tsuji", "brilliantov"),
+    "Y": lambda n, d, t: n == "hertz" or d in ("tsuji", "brilliantov"),
+    "poisson": lambda n, d, t: n == "hertz" or d in ("tsuji", "brilliantov"),
+    "k_n": lambda n, d, t: n == "linear" or d == "dashpot_e",
+    "gamma_n": lambda n, d, t: d == "dashpot",
+    "e": lambda n, d, t: d in ("dashpot_e", "tsuji"),
+    "A_visc": lambda n, d, t: d == "brilliantov",
+    "epsilon": lambda n, d, t: n == "wca",
+    "gamma_t": lambda n, d, t: t in ("viscous", "history"),
+    "mu": lambda n, d, t: t in ("viscous", "history"),
+    "k_t": lambda n, d, t: t == "history",
+}
+
+
+SCHEMA[""]["sweep"] = Key("table", "none", "", "a sweep file: axes and their values (channel scene files only)")
+
+# ----------------------------------------------------------------------------------
+# channel scene files: [channel] builds the chamber; [run] measures the flow
+# ----------------------------------------------------------------------------------
+
+SCHEMA["channel file"] = {
+    "channel": Key("table", "required", "", "the vibrated chamber: geometry, grains, drive (expands into walls, exits and a pour)"),
+    "scene": Key("table", "defaults", "", "time step, duration, dtype, units, neighbour search (no domain: the builder sets it)"),
+    "contact": Key("table", "the thesis's constants", "", "contact laws and their constants (as for general scenes)"),
+    "guard": Key("table", "defaults", "", "time-step check and runtime guard (as for general scenes)"),
+    "run": Key("table", "defaults", "", "flow measurement: warm-up, records, chunks, pouring"),
+    "sweep": Key("table", "none", "", "a sweep file: axes and their values (jaxdem sweep)"),
+}
+SCHEMA["channel"] = {
+    "kind": Key('"micro_sorter" | "parallel" | "inclined"', "", "-",
+                "trapezoidal chamber (Fig. 5.1), parallel channel vibrated across (Sec. 4.3) or along the incline (Sec. 4.4)"),
+    "U": Key("number > 0", "", "length", "wide-end width (micro_sorter; follows from H when H is given)"),
+    "L": Key("number > 0", "", "length", "narrow-end width (the width of a parallel channel)"),
+    "phi_deg": Key("number in [0, 90)", "", "deg", "taper angle of the side walls (micro_sorter)"),
+    "theta_deg": Key("number in (-90, 90)", "", "deg", "inclination, narrow end lower: g = (-sin theta, 0, -cos theta)"),
+    "H": Key("number > 0", "(U - L) / (2 tan phi); 19.05 for parallel and inclined", "length",
+             "chamber length along x; given for a micro_sorter, U follows from it (Table 5.2)"),
+    "N": Key("integer >= 1", "required (or eta)", "-", "number of grains (at most an area fraction of pi/(2 sqrt 3) on the base)"),
+    "eta": Key("number in (0, 0.907]", "none", "-", "base area fraction, eq. 5.4, instead of N"),
+    "A": Key("number >= 0", "", "length", "vibration amplitude: y_w = A sin(2 pi nu t) (along x for inclined)"),
+    "frequency_hz": Key("number >= 0", "required (or nu)", "Hz", _HZ_DOC),
+    "nu": Key("number >= 0", "none", "1/time", _FREQ_DOC),
+    "wall_height": Key("number > 0", "", "length", "side-wall height; the lid sits at it"),
+    "lid": Key("bool", "", "-", "a lid plane at the wall height (the thesis does not say; it keeps thrown grains in)"),
+    "insert_lo": Key("3-vector", "x in H/2 +- 3.5, y in +-4, z in 1.5..4.5 (clear of the walls by A)", "length",
+                     "lower corner of the lab-frame re-insertion block"),
+    "insert_hi": Key("3-vector", "see insert_lo", "length", "upper corner of the re-insertion block"),
+    "n_candidates": Key("integer >= 1", "", "-", "random candidate spots drawn per re-insertion"),
+    "max_insert": Key("integer >= 1", "", "grains / step", "most grains re-inserted per step (the rest wait, masked out)"),
+}
+SCHEMA["run"] = {
+    "warmup": Key("number >= 0, < scene.duration", "", "time", "time discarded before the flow is measured (compared with the transient found from the data)"),
+    "record_interval": Key("number > 0", "", "time", "time between records of the exit counts"),
+    "n_blocks": Key("integer >= 2", "", "-", "fewest blocks the flow-rate error may use"),
+    "chunk_time": Key("number > 0", "", "time", "simulated time per jitted chunk (flush of flow.csv, checkpoint, progress)"),
+    "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
+    "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
+    "progress": Key("bool", "", "-", "progress bar on stderr (--no-progress turns it off)"),
+}
+
+#: Sweep axes: each names the section of the channel scene file it sets.
+SWEEP_AXES = {
+    "frequency_hz": "channel", "nu": "channel", "A": "channel", "theta_deg": "channel", "phi_deg": "channel",
+    "N": "channel", "eta": "channel", "U": "channel", "L": "channel", "H": "channel",
+    "mu": "contact", "gamma_n": "contact", "gamma_t": "contact", "hertz_k": "contact", "k_t": "contact",
+    "seed": "scene",
+}
+SCHEMA["sweep"] = {k: Key("non-empty list", "none", SCHEMA[s][k].units, f"values of {s}.{k}; the grid is the product of the axes")
+                   for k, s in SWEEP_AXES.items()}
+
+#: The keys a channel scene file's [scene] takes (the builder sets the domain and radius).
+CHANNEL_SCENE_KEYS = ("name", "dtype", "dt", "duration", "time_unit_s", "neighbor", "skin", "capacity_multiplier",
+                      "frame", "seed")
+
+#: Default values read by the loaders, for every scene.
+DEFAULTS = {
+    "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True,
+                "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
+                "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},
+}
+#: What a channel scene uses instead: the thesis's set-up and constants for soft 3.2 mm grains
+#: (Hertz K = 1e5, gamma_n = 15, gamma_t = 7.5, mu = 0.5; README, "Contact defaults").
+CHANNEL_DEFAULTS = {
+    "scene": {"name": "micro_sorter", "dt": 5e-4, "duration": 300.0, "frame": "drive"},
+    "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4},
+    "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
+                "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
+    "run": {"warmup": 100.0, "record_interval": 0.5, "n_blocks": 10, "chunk_time": 10.0, "pour_ke": 1e-4,
+            "pour_max_time": 40.0, "progress": True},
+}
+
+
+def default(section, key, channel=False):
+    """The default value of ``section.key`` (a channel scene's when ``channel``)."""
+    if channel and key in CHANNEL_DEFAULTS.get(section, {}):
+        return CHANNEL_DEFAULTS[section][key]
+    return DEFAULTS[section][key]
+
+
+def _fmt(v):
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, str):
+        return f'"{v}"'
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def shown_default(section, key):
+    """The default as the reference shows it: from DEFAULTS / CHANNEL_DEFAULTS where the
+    loaders read it there, else the Key's text."""
+    text = SCHEMA[section][key].default
+    gen = DEFAULTS.get(section, {})
+    ch = CHANNEL_DEFAULTS.get(section, {})
+    if key in gen:
+        text = _fmt(gen[key])
+    if key in ch:
+        if key in gen or section in ("scene",):
+            text = f"{text}; channel scene: {_fmt(ch[key])}"
+        else:
+            text = _fmt(ch[key])
+    return text
+
+
+_TITLES = {
+    "": "Top-level sections of a general scene file",
+    "materials": "`[[materials]]` (array of tables; n_materials = its length)",
+    "walls": "`[[walls]]` (array of tables)",
+    "walls.motion": "`walls.motion` (inline table: `motion = {A = .., nu = .., direction = [..]}`)",
+    "drive": "`[drive]` (needed when `scene.frame = \"drive\"`)",
+    "particles.generate": "`particles.generate` (inline table or `[particles.generate]`)",
+    "channel file": "Top-level sections of a channel scene file (one with `[channel]`)",
+    "channel": "`[channel]` (channel scene files: the builder)",
+    "run": "`[run]` (channel scene files: the flow measurement)",
+    "sweep": "`[sweep]` (sweep files: a channel scene file plus the axes; each a list of values)",
+}
+
+
+def key_reference() -> str:
+    """The key reference (markdown tables) generated from :data:`SCHEMA`."""
+    out = []
+    for sec, keys in SCHEMA.items():
+        out.append(f"### {_TITLES.get(sec, f'`[{sec}]`')}\n")
+        out.append("| key | type | default | units | meaning |")
+        out.append("|---|---|---|---|---|")
+        for k, v in keys.items():
+            kp = f"{sec}.{k}" if sec and sec != "channel file" else k
+            cells = [f"`{kp}`", v.type, shown_default(sec, k), v.units or "-", v.doc]
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,176 @@
+"""The channel job: resolve, build, pour, run with exits in checkpointed chunks, measure.
+
+:func:`run_sorter` is what ``jaxdem run`` does with a channel scene file.  It writes
+``flow.csv`` (flushed after every chunk), ``checkpoint.npz`` (the state and the records,
+replaced atomically after every chunk), and at the end ``summary.json``, ``flow.png`` and
+``state.npz`` (the final state).  ``summary.json`` is written on Ctrl-C or a crash too, so
+nothing computed is lost; ``resume=True`` carries on from the checkpoint and gives, bit
+for bit, the numbers of a run that was never stopped; ``from_dir`` starts a new run from
+another run's final state (one pour, many frequencies).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config.reader import ConfigError
+from .build import area_fraction, build
+from .outputs import append_flow_csv, plot_flow, start_flow_csv, summarise
+from .pour import pour
+
+OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
+
+
+def _versions():
+    import jax
+
+    from .. import __version__
+
+    v = {"jaxdem": __version__, "jax": jax.__version__, "numpy": np.__version__}
+    try:
+        from importlib.metadata import version
+
+        v["jax-md"] = version("jax-md")
+    except Exception:  # pragma: no cover
+        pass
+    v["device"] = str(jax.devices()[0])
+    return v
+
+
+def _fingerprint(cfg):
+    """What a checkpoint must share with the run that resumes it: the physics and the
+    schedule, not the progress bar."""
+    body = {k: v for k, v in cfg.items() if k != "warnings"}
+    body["run"] = {k: v for k, v in body["run"].items() if k != "progress"}
+    return json.dumps(body, sort_keys=True, default=str)
+
+
+def modelling_choices(cfg, channel):
+    """The modelling choices that move the flows by more than their error bars (the
+    attraction clamp, the lid, the insertion block and its frame), as in force."""
+    ex = channel.exits
+    return {
+        "clamp_normal": cfg["contact"]["clamp_normal"], "lid": cfg["channel"]["lid"],
+        "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
+        "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
+                            "velocity": "at rest in the lab frame"},
+    }
+
+
+def _start_state(spec, params, channel, N, cfg, from_dir, log):
+    import jaxdem as jd
+
+    seed = int(cfg["scene"]["seed"])
+    if from_dir is None:
+        pos, vel, om = pour(cfg, spec, params, channel, N, log=log)
+        return jd.make_state(spec, pos=pos, vel=vel, omega=om, seed=seed), None
+    src = Path(from_dir) / "state.npz"
+    if not src.exists():
+        raise ConfigError(f"--from {from_dir}: no state.npz there (a completed channel run writes it); "
+                          "give the output directory of a finished run")
+    d = np.load(src)
+    if d["pos"].shape[0] != N:
+        raise ConfigError(f"--from {from_dir}: its state has {d['pos'].shape[0]} grains but this scene has "
+                          f"channel.N = {N}; use the same N")
+    log(f"from: starting at the final state of {src} (t = {float(d['t']):g} there; this run starts at t = 0)")
+    st = jd.make_state(spec, pos=d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool), seed=seed)
+    return st, str(src)
+
+
+def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None):
+    """Run a channel scene file (parsed TOML) and write its outputs; returns the summary.
+
+    ``resume``: carry on from ``out_dir/checkpoint.npz`` (the same file and overrides).
+    ``from_dir``: start from ``from_dir/state.npz`` (another run's final state) instead
+    of pouring; the parameters may differ, N may not."""
+    from .. import checkpoint as ckpt
+    from .. import run as rn
+    from .. import step as stp
+    from ..config.channel import resolve
+    from ..progress import Progress
+
+    rcfg = resolve(cfg)
+    for w in rcfg["warnings"]:
+        log(f"warning: {w}")
+    spec, params, channel, N, nu = build(rcfg)
+    sc, ru, gd = rcfg["scene"], rcfg["run"], rcfg["guard"]
+    out = Path(out_dir or "out")
+    out.mkdir(parents=True, exist_ok=True)
+    dt = float(params.dt)
+    n_steps = int(round(sc["duration"] / dt))
+    every = max(1, int(round(ru["record_interval"] / dt)))
+    n_steps = (n_steps // every) * every
+    chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
+    ck_path = out / "checkpoint.npz"
+    fp = _fingerprint(rcfg)
+    st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log)
+    if gd["check_dt"]:
+        tc, steps = rn.check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
+        log(f"dt check: t_c = {tc:.4g} at the fastest expected impact, {steps:.0f} steps per contact")
+    rows, done, extra, n_realloc = [], 0, 0, 0
+    st = stp.prepare(spec, params, st)
+    if resume:
+        if not ck_path.exists():
+            raise ConfigError(f"--resume: no checkpoint in {out}/ (a run writes checkpoint.npz after every chunk "
+                              "and removes it when it completes); drop --resume to start afresh")
+        try:
+            st, rows, meta = ckpt.load(ck_path, st, fingerprint=fp)
+        except ckpt.CheckpointError as e:
+            raise ConfigError(f"--resume: {e} (rerun with the same file and --set options, or use another --out)") from None
+        done, extra, n_realloc = int(meta["steps"]), int(meta["extra_capacity"]), int(meta["reallocations"])
+        from_src = meta.get("from")
+        log(f"resume: carrying on at step {done} of {n_steps} (t = {done * dt:g})")
+    start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None)
+    summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
+               "H": channel.H, "U": channel.U, "L": channel.L, "eta": area_fraction(channel, N),
+               "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": _versions(),
+               "warnings": rcfg["warnings"], "status": "running"}
+    status, err, lists = "completed", None, {}
+    t0 = time.time()
+    steps_at_start = done
+    bar = Progress(n_steps, initial=done, desc=sc["name"], enabled=ru["progress"])
+    try:
+        while done < n_steps:
+            n = min(chunk, n_steps - done)
+            info = {}
+            st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk, observables=OBSERVABLES,
+                                  check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
+            extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
+            lists = info
+            done += n
+            rows.append(rec)
+            append_flow_csv(out / "flow.csv", rec)
+            ckpt.save(ck_path, st, rows, {"fingerprint": fp, "steps": done, "extra_capacity": extra,
+                                          "reallocations": n_realloc, "from": from_src})
+            bar.update(done)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    except rn.SimulationError as e:
+        status, err = "failed", str(e)
+    finally:
+        bar.close()
+    wall = time.time() - t0
+    summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None))
+    run_steps = done - steps_at_start
+    lists.update(reallocations=n_realloc, extra_capacity=extra)
+    summary.update(status=status, error=err, simulated_time=done * dt, steps=done, wall_time_s=wall,
+                   resumed_at_step=steps_at_start if resume else None,
+                   particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None,
+                   neighbor_lists=lists)
+    from ..io import to_json
+
+    (out / "summary.json").write_text(to_json(summary, indent=2))
+    plot_flow(rows, out / "flow.png", summary)
+    if status == "completed":
+        np.savez(out / "state.npz", pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega),
+                 active=np.asarray(st.active), t=np.asarray(st.t))
+        ckpt.remove(ck_path)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    if status == "failed":
+        raise rn.SimulationError(err)
+    return summary

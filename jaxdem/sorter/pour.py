@@ -1,0 +1,75 @@
+"""The initial configuration of a channel scene by pouring (Sec. 3.6), cached on disk."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def cache_dir() -> Path:
+    """Where poured states and compiled programs are kept: $JAXDEM_CACHE_DIR, default
+    ~/.cache/jaxdem."""
+    return Path(os.environ.get("JAXDEM_CACHE_DIR", Path.home() / ".cache" / "jaxdem"))
+
+
+def pour_key(cfg, N):
+    """The cache key of a pour: the geometry, N, the contact constants, dt, seed, dtype and
+    the pour settings (not the drive: one pour serves every frequency)."""
+    from .. import __version__
+
+    c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
+    body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": cfg["scene"]["seed"],
+            "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
+            "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def pour(cfg, spec, params, channel, N, log=print):
+    """Initial configuration by pouring (Figs. 3.11-3.12): grains on a lattice above
+    the base fall in under gravity, vibration off and ends closed, until the kinetic
+    energy per grain is below ``run.pour_ke``.  Cached by the scene's content.
+    Returns (pos, vel, omega) as numpy arrays."""
+    import jax.numpy as jnp
+
+    import jaxdem as jd
+    from .. import geometry as geo
+    from .. import run as rn
+    from .. import step as stp
+    from .. import walls as wl
+    from ..spec import _cast_tree
+
+    key = pour_key(cfg, N)
+    path = cache_dir() / f"pour_{key}.npz"
+    if path.exists():
+        d = np.load(path)
+        log(f"pour: reusing cached configuration {path}")
+        return d["pos"], d["vel"], d["omega"]
+    ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"), wl.plane((channel.H, 0.0, 0.0), (-1.0, 0.0, 0.0), name="end+")]
+    still_specs = tuple(dataclasses.replace(s, moving=False) for s in spec.walls)
+    pspec = spec.replace(exits=None, frame="lab", walls=still_specs + tuple(e[0] for e in ends))
+    walls = tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype) for e in ends)
+    pparams = dataclasses.replace(params, walls=walls)
+    pos0 = geo.pour_lattice(channel, N, z0=1.0, seed=int(cfg["scene"]["seed"]))
+    st = jd.make_state(pspec, pos=pos0)
+    dt = float(params.dt)
+    chunk = max(1, int(round(2.0 / dt)))
+    st = stp.prepare(pspec, pparams, st)
+    t = 0.0
+    ke = np.inf
+    while t < cfg["run"]["pour_max_time"]:
+        st, _ = rn.simulate(pspec, pparams, st, chunk, chunk_steps=chunk, check_dt_first=False, prepared=True)
+        t += chunk * dt
+        ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N
+        if ke < cfg["run"]["pour_ke"] and t >= 4.0:
+            break
+    log(f"pour: settled after t = {t:.1f} (kinetic energy per grain {ke:.2e})")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega))
+    os.replace(tmp, path)
+    return np.asarray(st.pos), np.asarray(st.vel), np.asarray(st.omega)
