@@ -25,7 +25,7 @@ class Progress:
         self.bar = tqdm(
             total=self.total, initial=self.done, unit=unit, desc=desc, file=stream or sys.stderr,
             disable=None if enabled else True, dynamic_ncols=True, smoothing=0.1,
-            bar_format="{desc}{desc_pad}{percentage:5.1f}%|{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed}<{remaining}]",
+            bar_format="{desc}: {percentage:5.1f}%|{bar}| {n_fmt}/{total_fmt} {unit} [{elapsed}<{remaining}]{postfix}",
         )
 
     @property
