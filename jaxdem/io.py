@@ -29,15 +29,19 @@ _BACK = {v: k for k, v in RENAME.items()}
 FORMAT_VERSION = 1
 
 
-def _json_default(o):
+def jsonable(o):
+    """``json.dumps(..., default=jsonable)``: numpy (and jax) scalars become Python
+    numbers, arrays become lists, anything else its ``str``."""
     if isinstance(o, np.generic):
         return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if hasattr(o, "__array__"):
+    if isinstance(o, np.ndarray) or hasattr(o, "__array__"):
         return np.asarray(o).tolist()
-    if isinstance(o, Path):
-        return str(o)
+    return str(o)
+
+
+def _json_default(o):
+    if isinstance(o, (np.generic, np.ndarray, Path)) or hasattr(o, "__array__"):
+        return jsonable(o)
     return repr(o)
 
 
@@ -122,4 +126,4 @@ def load_trajectory(path, observable_names: bool = False) -> dict:
     return out
 
 
-__all__ = ["save_trajectory", "load_trajectory", "to_json", "RENAME"]
+__all__ = ["save_trajectory", "load_trajectory", "to_json", "jsonable", "RENAME"]
