@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -96,16 +97,23 @@ def test_batched_copies_follow_their_own_parameters_without_retracing():
     values reuse the compiled chunk."""
     spec, plist, states = _batch([3.0, 9.0])
     pb, sb = sweep._stack(plist), sweep._stack(states)
-    st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
-    for k in range(2):
-        one, _, _ = sweep.run_batch(spec, sweep._stack([plist[k]]), sweep._stack([states[k]]), 1000, 500, 1000,
-                                    extra_capacity=8)
-        np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(one.pos[0]), atol=1e-8)
+
+    def check_copies(pb):
+        st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
+        ones = [sweep.run_batch(spec, jax.tree_util.tree_map(lambda x: x[k:k + 1], pb), sweep._stack([states[k]]),
+                                1000, 500, 1000, extra_capacity=8)[0].pos[0] for k in range(2)]
+        for k in range(2):
+            np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(ones[k]), atol=1e-8, rtol=0)
+        # the two points' runs differ by far more than that tolerance (0.04 here), so a copy
+        # run with the other copy's parameters would fail the comparison above
+        assert np.max(np.abs(np.asarray(ones[0]) - np.asarray(ones[1]))) > 1e-4
+        return st_b
+
+    check_copies(pb)
     n1 = sweep.TRACE_COUNT["batch_chunk"]
     pb2 = pb.replace(drive=pb.drive.replace(nu=jnp.asarray([0.05, 0.15]), A=jnp.asarray([1.0, 2.5])))
-    sweep.run_batch(spec, pb2, sb, 1000, 500, 1000, extra_capacity=8)
+    check_copies(pb2)  # new values: the copies follow them, with the compiled chunk
     assert sweep.TRACE_COUNT["batch_chunk"] == n1  # same shapes, new values: no retrace
-    assert not np.allclose(np.asarray(st_b.pos[0]), np.asarray(st_b.pos[1]))
 
 
 def _sweep_cmd(cfg_path, out, *extra, env_extra=None):
@@ -168,8 +176,6 @@ def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, mon
     bit those of every point run alone in one process (what --workers 1 computes)."""
     import json
 
-    import jax
-
     cfg = _small_cfg()
     ref = sweep.run_sweep(cfg, tmp_path / "one", progress=False, one_by_one=True)
     # the workers load what this process compiled
@@ -195,9 +201,8 @@ def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, mon
     assert sweep.run_workers(cfg, tmp_path / "two", 2, resume=True, progress=False, log=lambda *a: None) == ref
 
 
-def test_a_failed_worker_is_reported_and_the_others_results_are_kept(tmp_path, monkeypatch):
-    import json
-
+def _fake_workers(tmp_path, monkeypatch):
+    """Workers that finish at once, with no rows, except the one given point 1, which fails."""
     fake = tmp_path / "fake_worker.py"
     fake.write_text(
         "import json, sys\n"
@@ -206,13 +211,42 @@ def test_a_failed_worker_is_reported_and_the_others_results_are_kept(tmp_path, m
         "    print('jaxdem: error: batch copy 0: the largest overlap is 30% of a diameter', file=sys.stderr)\n"
         "    sys.exit(1)\n"
         "open(job['out'] + '/rows.json', 'w').write(json.dumps({'indices': job['points'], 'rows': [], 'groups': []}))\n")
-    monkeypatch.setattr(sweep, "WORKER_CMD", (sys.executable, str(fake)))
+    monkeypatch.setattr(sweep.workers, "WORKER_CMD", (sys.executable, str(fake)))
+
+
+def test_a_failed_worker_is_reported_and_the_others_results_are_kept(tmp_path, monkeypatch):
+    import json
+
+    _fake_workers(tmp_path, monkeypatch)
     with pytest.raises(sweep.WorkerError, match=r"(?s)worker 1 \(points \[1, 3, 5\]\) exited with code 1.*overlap"
                                                 r".*1 of 2 workers finished.*--resume") as e:
         sweep.run_workers(_small_cfg(), tmp_path / "out", 2, progress=False)
     assert e.value.returncode == 1
     assert (tmp_path / "out" / "workers" / "w0" / "rows.json").exists()
     assert json.loads((tmp_path / "out" / "workers" / "plan.json").read_text())["workers"] == 2
+
+
+def test_the_workers_bar_counts_points_and_only_on_a_terminal(tmp_path, monkeypatch):
+    import io
+
+    _fake_workers(tmp_path, monkeypatch)
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, out in ((Terminal(), "tty"), (io.StringIO(), "pipe")):
+        with monkeypatch.context() as m:
+            m.setattr(sys, "stderr", stream)
+            with pytest.raises(sweep.WorkerError):
+                sweep.run_workers(_small_cfg(), tmp_path / out, 2, progress=True)
+            with pytest.raises(sweep.WorkerError):
+                sweep.run_workers(_small_cfg(), tmp_path / out, 2, progress=False)
+        if out == "tty":  # worker 0 finished its 3 points, worker 1 none; one bar (start, 3 points, close)
+            assert "sweep, 2 workers" in stream.getvalue() and "3/6 points" in stream.getvalue()
+            assert stream.getvalue().count("sweep, 2 workers") == stream.getvalue().count("\r") <= 3
+        else:
+            assert stream.getvalue() == ""
 
 
 def test_workers_option_errors_name_the_option(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""One worker of ``jaxdem sweep --workers K``: ``python -m jaxdem._sweep_worker JOB.json``.
+"""One worker of ``jaxdem sweep --workers K``: ``python -m jaxdem.sweep.worker JOB.json``.
 
 Started by :func:`jaxdem.sweep.run_workers`.  The job file names the sweep config, the
 grid points to run, the output directory and the CPU core.  The worker pins itself to
@@ -19,16 +19,18 @@ def main(argv=None) -> int:
         job = json.load(fh)
     if job.get("core") is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {int(job["core"])})
-    from .cli import _use_compile_cache
-    from . import sorter, sweep
-    from .config import ConfigError
-    from .run import SimulationError, TimeStepError
+    from .. import sorter
+    from ..cli import _use_compile_cache
+    from ..config import ConfigError
+    from ..run import SimulationError, TimeStepError
+    from .command import run_sweep
+    from .points import SweepError
 
     _use_compile_cache()
     try:
-        sweep.run_sweep(job["cfg"], job["out"], resume=job["resume"], progress=False, points_subset=job["points"],
-                        one_by_one=True, write=False)
-    except (sweep.SweepError, sorter.ConfigError, TimeStepError, ConfigError) as err:
+        run_sweep(job["cfg"], job["out"], resume=job["resume"], progress=False, points_subset=job["points"],
+                  one_by_one=True, write=False)
+    except (SweepError, sorter.ConfigError, TimeStepError, ConfigError) as err:
         print(f"jaxdem: error: {err}", file=sys.stderr)
         return 2
     except SimulationError as err:

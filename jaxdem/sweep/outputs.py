@@ -1,0 +1,126 @@
+"""What a sweep writes: its rows (flow rates per point), the tables, sweep.json, figures.
+
+* ``sweep.csv``: one row per grid point: the axis values, R_up, R_down, R_net and their
+  errors, counts, simulated time;
+* ``sweep_seeds_combined.csv``: the rows averaged over the seed axis (when one has two
+  or more seeds), with the standard error across seeds;
+* ``sweep.json``: axes, base config, the groups with their timings, devices, versions;
+* ``R_down.png``, ``R_up.png``, ``R_net.png``: each rate against the frequency;
+* ``rows.json``: what one worker of ``--workers`` hands back (its rows, their grid
+  indices and its groups), written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..io import jsonable
+
+#: the flow-rate columns of a row, after the axis values
+ROW_KEYS = ("R_up", "R_up_err", "R_down", "R_down_err", "R_net", "R_net_err", "n_up", "n_down", "counts_up",
+            "counts_down", "simulated_time")
+_RATES = ROW_KEYS[:6]
+
+
+def point_result(spec, t, flow, run_cfg):
+    """The flow rates (eqs. 5.1-5.3) of one point from its records: times ``t`` (T,) and
+    cumulative counts ``flow`` (T, 3: up, down, inserted)."""
+    from .. import observe
+
+    fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], spec.n, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"])
+    fr = {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in fr.items()}
+    fr.update(counts_up=int(flow[-1, 0]), counts_down=int(flow[-1, 1]), simulated_time=float(t[-1]))
+    return fr
+
+
+def rows_of(points, results):
+    """One row per point: its axis values, then :data:`ROW_KEYS` of its result."""
+    return [{**p, **{k: r[k] for k in ROW_KEYS}} for p, r in zip(points, results)]
+
+
+def combined_over_seeds(rows, axes):
+    """Rows averaged over the seed axis, with the standard error across seeds."""
+    from .. import observe
+
+    if "seed" not in axes or len(axes["seed"]) < 2:
+        return rows
+    keys = [a for a in axes if a != "seed"]
+    groups = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    out = []
+    for kv, rs in groups.items():
+        c = observe.combine_seeds([dict(r, window=r["simulated_time"]) for r in rs])
+        out.append({**dict(zip(keys, kv)), **{k: c[k] for k in _RATES},
+                    "n_seeds": c["n_seeds"], "n_up": c["n_up"], "n_down": c["n_down"]})
+    return out
+
+
+def write_rows(out, done: dict):
+    """A worker's ``rows.json`` (its rows, grid indices and groups), atomically."""
+    tmp = Path(out) / "rows.json.tmp"
+    tmp.write_text(json.dumps(done, default=jsonable))
+    os.replace(tmp, Path(out) / "rows.json")
+
+
+def read_rows(out) -> dict:
+    return json.loads((Path(out) / "rows.json").read_text())
+
+
+def _write_csv(path, rows):
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def write_outputs(out, rows, axes, base, group_info, wall, extra=None):
+    """sweep.csv, sweep_seeds_combined.csv, sweep.json and the figures in ``out``."""
+    import jax
+
+    from ..sorter import _versions
+
+    out = Path(out)
+    _write_csv(out / "sweep.csv", rows)
+    comb = combined_over_seeds(rows, axes)
+    if comb is not rows:
+        _write_csv(out / "sweep_seeds_combined.csv", comb)
+    meta = {"axes": axes, "base_config": base, "n_points": len(rows), "groups": group_info, "wall_time_s": wall,
+            "devices": [str(d) for d in jax.devices()], "versions": _versions(), **(extra or {})}
+    (out / "sweep.json").write_text(json.dumps(meta, indent=2, default=jsonable))
+    plot_sweep(comb, axes, out)
+
+
+def plot_sweep(rows, axes, out, x="frequency_hz"):
+    """R_down, R_up and R_net against frequency, one curve per value of the other axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if x not in axes:
+        x = "nu" if "nu" in axes else next(iter(axes))
+    others = [a for a in axes if a not in (x, "seed")]
+    curves = {}
+    for r in rows:
+        curves.setdefault(tuple((k, r[k]) for k in others), []).append(r)
+    for q in ("R_down", "R_up", "R_net"):
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for key, rs in curves.items():
+            rs = sorted(rs, key=lambda r: r[x])
+            ax.errorbar([r[x] for r in rs], [r[q] for r in rs], yerr=[r[q + "_err"] for r in rs], marker="o", ms=3,
+                        capsize=2, label=", ".join(f"{k}={v}" for k, v in key) or None)
+        if q == "R_net":
+            ax.axhline(0, color="0.6", lw=0.8)
+        ax.set_xlabel(x.replace("_hz", " (Hz)"))
+        ax.set_ylabel(q + " (fraction of N per time unit)")
+        if others:
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(Path(out) / f"{q}.png", dpi=110)
+        plt.close(fig)
