@@ -100,7 +100,10 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
     fingerprint = json.dumps(fp, sort_keys=True, default=str)
     done_groups, saved, steps_done = {}, None, 0
     if resume and ckpt_path.exists():
-        saved = checkpoint.read_meta(ckpt_path)
+        try:
+            saved = checkpoint.read_meta(ckpt_path)
+        except checkpoint.CheckpointError as err:
+            raise SweepError(f"--resume: {err}") from None
         if saved.get("fingerprint") != fingerprint:
             raise SweepError(f"--resume: {out} holds a checkpoint of a different sweep; use another --out or drop --resume")
         done_groups = {int(k): v for k, v in saved["done_groups"].items()}
