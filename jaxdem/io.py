@@ -127,3 +127,25 @@ def load_trajectory(path, observable_names: bool = False) -> dict:
 
 
 __all__ = ["save_trajectory", "load_trajectory", "to_json", "jsonable", "RENAME"]
+
+
+def versions() -> dict:
+    """The versions a result was produced with (every summary records them), and the
+    device it ran on."""
+    import platform
+    from importlib import metadata
+
+    out = {}
+    for name in ("jaxdem", "jax", "jaxlib", "jax-md", "numpy"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    out["python"] = platform.python_version()
+    try:
+        import jax
+
+        out["device"] = str(jax.devices()[0])
+    except Exception as err:  # pragma: no cover - never lose a summary over this
+        out["device"] = f"unknown ({err})"
+    return out

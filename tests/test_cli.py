@@ -50,7 +50,7 @@ def test_run_drop_elastic(tmp_path, capsys):
     assert s["n_steps"] == s["steps_done"] == 30000
     assert s["simulated_time"] == pytest.approx(6.0)
     assert s["wall_time_s"] > 0 and s["particle_steps_per_s"] > 0
-    assert set(s["versions"]) >= {"jaxdem", "jax", "jax_md", "numpy"} and s["versions"]["jax_md"]
+    assert set(s["versions"]) >= {"jaxdem", "jax", "jax-md", "numpy"} and s["versions"]["jax-md"]
     assert s["config"]["scene"]["name"] == "drop_elastic" and s["config"]["output"]["every"] == 50
     E = s["final_energy"]
     assert E["total"] == pytest.approx(3.0 - 0.0, rel=1e-3)  # m g z at release, z = 3

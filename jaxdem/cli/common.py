@@ -26,19 +26,6 @@ def default_config() -> Path:
     return Path(str(resources.files("jaxdem") / "data" / DEFAULT_CONFIG_NAME))
 
 
-def versions():
-    from importlib import metadata
-
-    out = {}
-    for name, dist in (("jaxdem", "jaxdem"), ("jax", "jax"), ("jaxlib", "jaxlib"), ("jax_md", "jax-md"), ("numpy", "numpy")):
-        try:
-            out[name] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    out["python"] = sys.version.split()[0]
-    return out
-
-
 def read_file(args):
     """(parsed TOML with the --set overrides applied, its path); the default scene when
     CONFIG is not given."""
@@ -133,3 +120,26 @@ def use_compile_cache():
         return
     jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def guarded(job, out_dir, again) -> int:
+    """Run ``job()`` and turn what it raises into the exit code: 2 invalid input, 1 the
+    simulation stopped, 130 Ctrl-C; the message says where the partial outputs are and
+    the command (``again``) that carries on."""
+    from ..config import ConfigError
+    from ..run import SimulationError, TimeStepError
+
+    try:
+        job()
+    except (ConfigError, TimeStepError) as e:
+        err(e)
+        return 2
+    except SimulationError as e:
+        err(e)
+        print(f"jaxdem: failed; partial outputs in {out_dir}/; `{again}` carries on from the last checkpoint", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        err("interrupted by the user (Ctrl-C)")
+        print(f"jaxdem: interrupted; partial outputs in {out_dir}/; `{again}` carries on", file=sys.stderr)
+        return 130
+    return 0

@@ -8,12 +8,12 @@ import time
 from pathlib import Path
 
 from ..progress import Progress
-from .common import apply_cores, err, load_general, read_file, resolve_channel, versions
+from ..io import versions
+from .common import apply_cores, err, guarded, load_general, read_file, resolve_channel
 
 
 def run_channel(args, cfg, src) -> int:
     from ..config import ConfigError
-    from ..run import SimulationError, TimeStepError
 
     try:
         rcfg = resolve_channel(cfg, args.strict)
@@ -28,20 +28,10 @@ def run_channel(args, cfg, src) -> int:
     name = rcfg["scene"]["name"]
     out_dir = Path(args.out) if args.out else Path("runs") / str(name)
     again = f"jaxdem run {src} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
-    try:
-        sorter.run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
-                          log=lambda m: print(f"jaxdem: {m}", file=sys.stderr))
-    except (ConfigError, TimeStepError) as e:
-        err(e)
-        return 2
-    except SimulationError as e:
-        err(e)
-        print(f"jaxdem: failed; partial outputs in {out_dir}/", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        err("interrupted by the user (Ctrl-C)")
-        print(f"jaxdem: interrupted; partial outputs in {out_dir}/; `{again}` carries on", file=sys.stderr)
-        return 130
+    code = guarded(lambda: sorter.run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
+                                             log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again)
+    if code:
+        return code
     print(f"jaxdem: completed: {name}; outputs in {out_dir}/")
     return 0
 
@@ -51,8 +41,8 @@ def _energy(scene, state):
         from .. import step as stp
 
         return {k: float(v) for k, v in stp.energy(scene.spec, scene.params, state).items()}
-    except Exception as err:  # never lose a summary over an energy evaluation
-        return {"error": str(err)}
+    except Exception as e:  # never lose a summary over an energy evaluation
+        return {"error": str(e)}
 
 
 def cmd_run(args) -> int:
@@ -98,9 +88,9 @@ def cmd_run(args) -> int:
     final = scene.state
     try:
         final, _ = scene.run(callback=callback)
-    except SimulationError as err:
-        status, error, code = "failed", str(err), 1
-        final = err.state if err.state is not None else last["state"]
+    except SimulationError as e:
+        status, error, code = "failed", str(e), 1
+        final = e.state if e.state is not None else last["state"]
     except TimeStepError as e:
         prog.close()
         err(e)

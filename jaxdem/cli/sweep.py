@@ -6,15 +6,14 @@ import os
 import sys
 from pathlib import Path
 
-from .common import apply_cores, err
+from .common import apply_cores, err, guarded
 
 
 def cmd_sweep(args) -> int:
     from ..config import ConfigError, apply_overrides, read_toml
-    from ..run import SimulationError, TimeStepError
 
     try:
-        from .. import sorter, sweep
+        from .. import sweep
 
         cfg = apply_overrides(read_toml(args.config), args.set)
     except (ConfigError, OSError) as e:
@@ -30,27 +29,23 @@ def cmd_sweep(args) -> int:
     if workers is None and args.cores == "all":
         sweep_hint(cfg)
     resume_cmd = f"jaxdem sweep {args.config} --out {out_dir}" + (f" --workers {workers}" if workers else "") + " --resume"
-    try:
+    rows = []
+
+    def job():
         if workers is not None:
-            rows = sweep.run_workers(cfg, out_dir, workers, resume=args.resume, progress=not args.no_progress)
+            rows.extend(sweep.run_workers(cfg, out_dir, workers, resume=args.resume, progress=not args.no_progress))
         else:
-            rows = sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress)
-    except (sweep.SweepError, sorter.ConfigError, TimeStepError, ConfigError) as e:
-        err(e)
-        return 2
+            rows.extend(sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress))
+
+    try:
+        code = guarded(job, out_dir, resume_cmd)
     except sweep.WorkerError as e:
         err(e)
         if e.returncode != 2:
             print(f"jaxdem: `{resume_cmd}` carries on", file=sys.stderr)
         return e.returncode
-    except SimulationError as e:
-        err(e)
-        print(f"jaxdem: failed; rerun with --resume to carry on from the last checkpoint in {out_dir}/", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        err("interrupted by the user (Ctrl-C)")
-        print(f"jaxdem: interrupted; `{resume_cmd}` carries on", file=sys.stderr)
-        return 130
+    if code:
+        return code
     print(f"jaxdem: sweep completed: {len(rows)} points; outputs in {out_dir}/")
     return 0
 

@@ -18,27 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from ..config.reader import ConfigError
+from ..io import versions
 from .build import area_fraction, build
 from .outputs import append_flow_csv, plot_flow, start_flow_csv, summarise
 from .pour import pour
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
-
-
-def _versions():
-    import jax
-
-    from .. import __version__
-
-    v = {"jaxdem": __version__, "jax": jax.__version__, "numpy": np.__version__}
-    try:
-        from importlib.metadata import version
-
-        v["jax-md"] = version("jax-md")
-    except Exception:  # pragma: no cover
-        pass
-    v["device"] = str(jax.devices()[0])
-    return v
 
 
 def _fingerprint(cfg):
@@ -127,7 +112,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None)
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": area_fraction(channel, N),
-               "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": _versions(),
+               "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
                "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
     t0 = time.time()
