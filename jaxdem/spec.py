@@ -22,9 +22,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-import jax
 import jax.numpy as jnp
-import numpy as np
+
+from .pytree import pytree_dataclass
 
 NORMAL_LAWS = ("hertz", "linear", "wca")
 DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
@@ -221,38 +221,7 @@ def _check_choice(name, value, choices):
 # ----------------------------------------------------------------------------------
 
 
-def _pytree_dataclass(cls):
-    """Register a frozen dataclass whose fields are all pytree children."""
-    cls = dataclass(frozen=True)(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-
-    def flatten(obj):
-        return [getattr(obj, n) for n in names], None
-
-    def unflatten(_, children):
-        return cls(*children)
-
-    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
-    cls.replace = _replace_cast
-    return cls
-
-
-def _replace_cast(self, **kw):
-    """dataclasses.replace that casts new array values to the old leaf's dtype.
-
-    A Python float passed as ``jnp.asarray(0.3)`` is *weakly typed*; putting it in the
-    pytree would change the jit signature and recompile (MuJoCo MJX issue 2306).  Casting
-    to the existing leaf's dtype keeps the signature, so sweeps never retrace."""
-    for name, new in kw.items():
-        old = getattr(self, name)
-        if isinstance(old, (jax.Array, np.ndarray)) and not isinstance(new, jax.core.Tracer):
-            kw[name] = jnp.asarray(new, dtype=old.dtype)
-        elif isinstance(old, (jax.Array, np.ndarray)) and isinstance(new, jax.core.Tracer):
-            kw[name] = new.astype(old.dtype)
-    return dataclasses.replace(self, **kw)
-
-
-@_pytree_dataclass
+@pytree_dataclass
 class Motion:
     """Sinusoidal translation x(t) = x0 + A sin(2 pi nu t + phase) * direction.
 
@@ -277,7 +246,7 @@ class Motion:
         return -self.A * w * w * jnp.sin(w * t + self.phase) * self.direction
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class WallParams:
     """Geometry and motion of one wall.
 
@@ -293,7 +262,7 @@ class WallParams:
     motion: Motion
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Params:
     """Everything a sweep may vary or differentiate.
 

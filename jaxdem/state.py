@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .spec import SceneSpec, _pytree_dataclass
+from .pytree import pytree_dataclass
+from .spec import SceneSpec
 
 # error codes raised by the runtime guard (see run.SimulationError)
 ERR_NONE = 0
@@ -24,7 +25,7 @@ ERR_DOMAIN = 3
 ERR_NAMES = {ERR_NONE: "none", ERR_NONFINITE: "non-finite value", ERR_OVERLAP: "overlap too large", ERR_DOMAIN: "grain left the domain"}
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Guard:
     """First failure seen by the runtime guard (code 0: none)."""
 
@@ -35,7 +36,7 @@ class Guard:
     axis: Any = None  # int32: the axis of an out-of-domain coordinate (-1 otherwise)
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Flow:
     """Cumulative exit counters: grains out of the top ("up"), the bottom ("down"), and
     grains re-inserted."""
@@ -45,7 +46,7 @@ class Flow:
     inserted: Any
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class State:
     """Dynamic state of one scene.
 
@@ -59,9 +60,9 @@ class State:
     nbrs: the jax-md NeighborList (None in all-pairs mode).
     pairs: the half list (:class:`jaxdem.neighbors.Pairs`) compacted from ``nbrs`` (None
     in all-pairs mode, where it is static).  It carries its slots' radii and masses
-    (``pairs.static``, :class:`jaxdem.step.PairStatic`), refreshed at each rebuild: after
+    (``pairs.static``, :class:`jaxdem.pairs.PairStatic`), refreshed at each rebuild: after
     changing ``radius`` or ``mass`` by hand, call :func:`jaxdem.step.prepare` again.
-    wall_lists: the grains near each static wall (:class:`jaxdem.step.WallLists`), built
+    wall_lists: the grains near each static wall (:class:`jaxdem.wall_lists.WallLists`), built
     with the neighbour list; None in all-pairs mode.
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
@@ -112,7 +113,7 @@ def make_state(
 
     Either ``mass`` or ``density`` (default 6/pi, i.e. a unit-diameter grain has m = 1)
     sets the masses: m = density * (4/3) pi R^3.
-    Forces start at zero; :func:`jaxdem.step.init_forces` fills them (run() does).
+    Forces start at zero; :func:`jaxdem.step.init_forces` fills them (``step.prepare`` and run() do).
     """
     dtype = spec.float_dtype
     N = spec.n

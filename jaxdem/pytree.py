@@ -1,0 +1,42 @@
+"""Frozen dataclasses registered as pytrees, whose ``replace`` keeps each leaf's dtype
+(the form of Params, State and their parts)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def pytree_dataclass(cls):
+    """Register a frozen dataclass whose fields are all pytree children."""
+    cls = dataclass(frozen=True)(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+
+    def flatten(obj):
+        return [getattr(obj, n) for n in names], None
+
+    def unflatten(_, children):
+        return cls(*children)
+
+    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+    cls.replace = replace_cast
+    return cls
+
+
+def replace_cast(self, **kw):
+    """dataclasses.replace that casts new array values to the old leaf's dtype.
+
+    A Python float passed as ``jnp.asarray(0.3)`` is *weakly typed*; putting it in the
+    pytree would change the jit signature and recompile (MuJoCo MJX issue 2306).  Casting
+    to the existing leaf's dtype keeps the signature, so sweeps never retrace."""
+    for name, new in kw.items():
+        old = getattr(self, name)
+        if isinstance(old, (jax.Array, np.ndarray)) and not isinstance(new, jax.core.Tracer):
+            kw[name] = jnp.asarray(new, dtype=old.dtype)
+        elif isinstance(old, (jax.Array, np.ndarray)) and isinstance(new, jax.core.Tracer):
+            kw[name] = new.astype(old.dtype)
+    return dataclasses.replace(self, **kw)
