@@ -25,6 +25,8 @@ from jax import lax
 
 from . import walls as wl
 from .contact.table import NORMAL
+from .frame import body_acceleration, lab_shift
+from .pairs import pair_list
 from .state import Flow, replace
 
 
@@ -50,14 +52,6 @@ def count_exits(spec, st):
     return st
 
 
-def _frame_shift(spec, params, t):
-    """Lab -> solver frame: position shift and velocity of a grain at rest in the lab."""
-    if spec.frame == "drive":
-        return -params.drive.displacement(t), -params.drive.velocity(t)
-    z = jnp.zeros(3, params.dt.dtype)
-    return z, z
-
-
 def _free(spec, params, st, cand, R):
     """Which candidate points (K, 3) overlap no active grain and no wall."""
     rf = NORMAL[spec.normal].range_factor
@@ -81,10 +75,8 @@ def insert(spec, params, st):
     lo = jnp.asarray(ex.insert_lo, dtype)
     hi = jnp.asarray(ex.insert_hi, dtype)
     u = jax.random.uniform(sub, (S, K, 3), dtype=dtype)
-    shift, v_in = _frame_shift(spec, params, st.t)
+    shift, v_in = lab_shift(spec, params, st.t)
     cands = lo + u * (hi - lo) + shift
-    from .step import body_acceleration, pair_list  # local: step imports this module
-
     a_body = body_acceleration(spec, params, st.t)
     zero3 = jnp.zeros(3, dtype)
 

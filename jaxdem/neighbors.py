@@ -38,6 +38,11 @@ import numpy as np
 from .contact.table import NORMAL
 
 
+def uses_cell_list(spec) -> bool:
+    """Whether the scene keeps a cell-list neighbour list (and so near-wall lists)."""
+    return spec.has_pairs and spec.resolved_neighbor == "cell"
+
+
 def cutoff(spec, max_radius: float) -> float:
     """Largest centre distance at which two grains interact."""
     return 2.0 * max_radius * NORMAL[spec.normal].range_factor
@@ -64,6 +69,12 @@ class Layout:
         )
         self.park = park  # in box coordinates
         self.key = (tuple(self.box), self.rc, self.skin, float(spec.capacity_multiplier), spec.n)
+
+
+@functools.lru_cache(maxsize=128)
+def layout(spec) -> Layout:
+    """The spec's :class:`Layout` (one per spec, cached)."""
+    return Layout(spec, spec.max_radius)
 
 
 @functools.lru_cache(maxsize=64)
@@ -174,7 +185,7 @@ class Pairs(NamedTuple):
 
     overflow: sticky flag, set when a rebuild found more pairs than the capacity.
     static: what the pair pass reads of each slot that changes only with the list
-    (:class:`jaxdem.step.PairStatic`), or None (then computed each step)."""
+    (:class:`jaxdem.pairs.PairStatic`), or None (then computed each step)."""
 
     i: Any
     j: Any

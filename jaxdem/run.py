@@ -25,7 +25,9 @@ from jax import lax
 from . import neighbors as nb
 from . import step as stp
 from .contact.geometry import hertz_prefactor
+from .energy import energy
 from .state import ERR_NAMES, ERR_NONE
+from .wall_lists import overflowed_walls
 
 TRACE_COUNT = {"chunk": 0}  # incremented at trace time; tests use it to detect retracing
 
@@ -60,9 +62,9 @@ def _observe(spec, params, st, names):
         elif n == "wall_force":
             out[n] = st.wall_force
         elif n == "energy":
-            out[n] = stp.energy(spec, params, st)["total"]
+            out[n] = energy(spec, params, st)["total"]
         elif n == "energies":
-            out[n] = stp.energy(spec, params, st)
+            out[n] = energy(spec, params, st)
         elif n == "flow":
             f = st.flow
             out[n] = jnp.stack([f.up, f.down, f.inserted])
@@ -257,8 +259,8 @@ def simulate(
         start = st
         while True:
             new, out = run_chunk(spec, params, start, n_rec, every, observables)
-            if stp.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
-                                             or stp.overflowed_walls(new.wall_lists)):
+            if nb.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
+                                            or overflowed_walls(new.wall_lists)):
                 extra_capacity = grow_extra(extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
                 n_realloc += 1

@@ -8,7 +8,11 @@ import pytest
 
 import jaxdem as jd
 from jaxdem import run, walls as wl
+from jaxdem import neighbors as nb
+from jaxdem import pairs as prs
 from jaxdem import step as stp
+from jaxdem import wall_lists as wls
+from jaxdem import wall_pass as wps
 
 LO, HI = (0.0, 0.0, 0.0), (9.0, 9.0, 9.0)
 
@@ -85,7 +89,7 @@ def test_overflow_rerun_equals_run_that_never_overflowed():
     st_a, rec_a = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
                                observables=("t", "pos"), info=info)
     assert info["reallocations"] >= 1, "the scene was meant to overflow"
-    assert not run.nb.overflowed(st_a.nbrs) and not run.nb.overflowed_pairs(st_a.pairs)
+    assert not nb.overflowed(st_a.nbrs) and not nb.overflowed_pairs(st_a.pairs)
     # a run given that capacity from the start never overflows and gives the same result
     info_b = {}
     st_b, rec_b = run.simulate(spec, p, st0, 4000, chunk_steps=4000, record_every=1000,
@@ -241,12 +245,10 @@ def test_grain_larger_than_max_radius_is_refused_with_the_cell_list():
 def test_half_list_holds_every_pair_within_the_cutoff_once():
     """The half list compacted from jax-md's Dense list is exactly the set of pairs i < j
     closer than cutoff + skin (brute force), and it flags an overflow when short."""
-    from jaxdem import neighbors as nb
-
     pos, vel, om = _bed(5, 3)
     spec, p, st = _scene("cell", "viscous", pos, vel, om)
     st = stp.prepare(spec, p, st)
-    lay = stp.layout(spec)
+    lay = nb.layout(spec)
     x = np.asarray(st.pos)
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     i, j = np.nonzero(np.triu(d < lay.rc + lay.skin, k=1))
@@ -263,7 +265,7 @@ def test_half_list_holds_every_pair_within_the_cutoff_once():
     assert not bool(nb.pairs_from_dense(st.nbrs.idx, count).overflow)
     assert bool(nb.pairs_from_dense(st.nbrs.idx, count - 1).overflow)
     # Newton's third law: the pair forces sum to zero (walls excluded)
-    F, T, _, _ = stp.pair_pass(spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.pairs, None)
+    F, T, _, _ = prs.pair_pass(spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.pairs, None)
     scale = float(np.max(np.abs(np.asarray(F))))
     assert scale > 1.0
     np.testing.assert_allclose(np.asarray(F).sum(axis=1), 0.0, atol=1e-12 * scale * spec.n)
@@ -275,14 +277,12 @@ def test_jitted_allocation_equals_jax_md_allocate(side, mult, extra):
     """nb.allocate (jitted fill into buffers sized on the host) gives jax-md's own
     ``allocate``: the same cell capacity, width and Dense list, and so the same rebuilds.
     side = 3.5 is under 3 cells wide: jax-md then lists every grain as a candidate."""
-    from jaxdem import neighbors as nb
-
     rng = np.random.default_rng(int(side * 10) + extra)
     N = 300 if side > 4 else 60
     pos = jnp.asarray(rng.uniform(0.5, side - 0.5, (N, 3)))
     act = jnp.asarray(rng.uniform(size=N) > 0.1)  # some parked grains
     spec = jd.SceneSpec(n=N, neighbor="cell", domain_lo=LO, domain_hi=(side,) * 3, capacity_multiplier=mult)
-    lay = stp.layout(spec)
+    lay = nb.layout(spec)
     ours = nb.allocate(lay, pos, act, extra)
     ref = nb._fns(lay.key).allocate(nb.box_positions(lay, pos, act), extra_capacity=extra)
     assert (ours.cell_list_capacity is None) == (side < 4)
@@ -299,14 +299,12 @@ def test_half_list_does_not_depend_on_list_capacity():
     """jax-md orders a Dense row by the cell buffers, so a larger cell capacity reorders
     the neighbours (checked here, or the test would prove nothing); the half list is
     sorted by (i, j) and comes out the same, so the force sums keep their order."""
-    from jaxdem import neighbors as nb
-
     rng = np.random.default_rng(7)
     N = 300
     pos = jnp.asarray(rng.uniform(0.5, 7.5, (N, 3)))
     act = jnp.ones(N, bool)
     spec = jd.SceneSpec(n=N, neighbor="cell", domain_lo=LO, domain_hi=(8.0,) * 3)
-    lay = stp.layout(spec)
+    lay = nb.layout(spec)
     lists = [nb.allocate(lay, pos, act, extra) for extra in (0, 4)]
     assert lists[1].cell_list_capacity > lists[0].cell_list_capacity
     rows = [np.asarray(lst.idx) for lst in lists]
@@ -401,20 +399,20 @@ def test_wall_lists_give_the_forces_of_every_grain_against_every_wall():
     n_listed = [int(np.sum(np.asarray(i) < spec.n)) for i in lists]
     assert any(0 < k for k in n_listed) and any(i.shape[0] < spec.n for i in lists)
     args = (spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, st.wall_history)
-    a = stp.wall_pass(*args)
-    b = stp.wall_pass(spec, p, jd.state.replace(st, wall_lists=None), *args[3:])
+    a = wps.wall_pass(*args)
+    b = wps.wall_pass(spec, p, jd.state.replace(st, wall_lists=None), *args[3:])
     scale = float(np.max(np.abs(np.asarray(b[0]))))
     assert scale > 1.0
     for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=0, atol=1e-12 * scale)
     assert float(a[4][0]) == float(b[4][0]) and int(a[4][1]) == int(b[4][1])
     kw = int(np.argmax([k if i.shape[0] < spec.n else -1 for k, i in zip(n_listed, lists)]))
-    short = stp.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw] - 1,), spec.n, jnp.int32)
+    short = wls.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw] - 1,), spec.n, jnp.int32)
                                 for k, i in enumerate(lists)), jnp.asarray(False))
-    full = stp.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw],), spec.n, jnp.int32)
+    full = wls.WallLists(tuple(i if k != kw else jnp.full((n_listed[kw],), spec.n, jnp.int32)
                                for k, i in enumerate(lists)), jnp.asarray(False))
-    assert bool(stp._build_wall_lists(spec, p, st.pos, st.radius, st.active, short).overflow)
-    assert not bool(stp._build_wall_lists(spec, p, st.pos, st.radius, st.active, full).overflow)
+    assert bool(wls.build_wall_lists(spec, p, st.pos, st.radius, st.active, short).overflow)
+    assert not bool(wls.build_wall_lists(spec, p, st.pos, st.radius, st.active, full).overflow)
 
 
 def test_grain_thrown_from_afar_at_a_listed_wall_bounces():

@@ -30,6 +30,7 @@ import pytest
 import jaxdem as jd
 from jaxdem import analytic as an
 from jaxdem import run
+from jaxdem.energy import energy
 from jaxdem import step as stp
 from jaxdem import walls as wl
 
@@ -54,7 +55,7 @@ def _gas(dt, gravity, seed=0):
     p = jd.make_params(spec, dt=dt, gravity=(0, 0, -1.0) if gravity else (0, 0, 0), hertz_k=HERTZ_K,
                        walls=tuple(w[1] for w in walls))
     st = jd.make_state(spec, pos=pos, vel=vel)
-    E0 = float(stp.energy(spec, p, stp.prepare(spec, p, st))["total"])
+    E0 = float(energy(spec, p, stp.prepare(spec, p, st))["total"])
     n = int(round(T_GAS / dt))
     _, rec = run.simulate(spec, p, st, n, record_every=1, observables=("energy", "energies"),
                           chunk_steps=n, check_dt_first=False)

@@ -41,7 +41,9 @@ def main():
     from jax import lax
 
     from jaxdem import exits as ex
+    from jaxdem import pairs as prs
     from jaxdem import step as stp
+    from jaxdem import wall_pass as wps
     from jaxdem import sweep
     from jaxdem.state import replace
 
@@ -56,7 +58,7 @@ def main():
 
     def single(rebuild, exits, drop=None):
         def body(s, _):
-            saved = stp.pair_pass, stp.wall_pass
+            saved = stp.pair_pass, stp.wall_pass  # the names step.forces calls
             if drop == "pairs":  # swapped in at trace time only
                 stp.pair_pass = no_pairs
             if drop == "walls":
@@ -74,11 +76,11 @@ def main():
         return body
 
     def pairs_only(s, _):
-        F, T, _, rel = stp.pair_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.pairs, None)
+        F, T, _, rel = prs.pair_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.pairs, None)
         return replace(s, pos=s.pos + 1e-12 * (F.T + rel[0]), omega=s.omega + 1e-12 * T.T), None
 
     def walls_only(s, _):
-        F, T, *_ = stp.wall_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, None)
+        F, T, *_ = wps.wall_pass(spec, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, None)
         return replace(s, pos=s.pos + 1e-12 * F.T, omega=s.omega + 1e-12 * T.T), None
 
     B = a.batch
@@ -94,7 +96,7 @@ def main():
                     need = jnp.any(jax.vmap(stp.needs_rebuild, in_axes=(None, 0))(spec, s))
                     s = stp.maybe_rebuild(spec, s, need, batched=True, params=pb)
                 v, w = jax.vmap(stp.predicted_velocities, in_axes=(None, 0, 0))(spec, pb, s)
-                po = stp.batched_pair_pass(spec, pb, s, s.pos, v, w)
+                po = prs.batched_pair_pass(spec, pb, s, s.pos, v, w)
                 s = jax.vmap(stp.correct, in_axes=(None, 0, 0, 0))(spec, pb, s, po)
                 if exits:
                     s = ex.batched_exits_stage(spec, pb, s)

@@ -17,6 +17,11 @@ def cross(a, b):
     return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def take(a, idx):
+    """Columns idx of a component-first (3, N) array, as one 1-D gather per component."""
+    return jnp.stack([a[k][idx] for k in range(a.shape[0])])
+
+
 class Contact(NamedTuple):
     """Geometry and kinematics of a batch of contacts (any leading shape S).
 

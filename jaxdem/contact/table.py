@@ -1,8 +1,11 @@
-"""Name -> law tables.  Add a law by writing one function and one entry here."""
+"""Name -> law tables, and the normal force they make together.  Add a law by writing one
+function and one entry here."""
 
 from __future__ import annotations
 
 from typing import Callable, NamedTuple
+
+import jax.numpy as jnp
 
 from . import damping, normal, tangential
 
@@ -37,3 +40,12 @@ TANGENTIAL = {
     "viscous": TangentialLaw(tangential.viscous, False),
     "history": TangentialLaw(tangential.history, True),
 }
+
+
+def normal_force(spec, c, k):
+    """The normal force along n of contacts c: the elastic law plus the dissipative one
+    (Sec. 3.4.1), clamped at >= 0 if ``spec.clamp_normal`` (Sec. 3.4), zero off contact."""
+    fn = NORMAL[spec.normal].force(c, k) + DAMPING[spec.damping](c, k)
+    if spec.clamp_normal:
+        fn = jnp.maximum(fn, 0.0)
+    return jnp.where(c.mask, fn, 0.0)
