@@ -84,8 +84,19 @@ OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_fo
                "momentum", "flow", "n_active", "mean_vx")
 
 
-def _scan_steps(spec, params, st, n):
-    body = jax.checkpoint(lambda s, _: (stp.step(spec, params, s), None))
+def rollout(spec, params, st, n, remat=False):
+    """``n`` steps by ``lax.scan`` (traceable: jit it, or differentiate through it).
+
+    ``remat=True`` wraps each step in ``jax.checkpoint``: reverse mode then stores only
+    the state between steps and recomputes a step's intermediates on the way back, so a
+    gradient's memory grows with the state, not with everything a step computes.  Ask
+    for it where a gradient is taken through a long rollout.  A forward run gains nothing
+    from it (undifferentiated, the step is inlined: the micro-sorter's numbers came out
+    bit for bit the same with and without, experiments/bit_identity.py), so the forward
+    paths here (:func:`run_chunk`, :func:`advance`) leave it off."""
+    body = lambda s, _: (stp.step(spec, params, s), None)  # noqa: E731
+    if remat:
+        body = jax.checkpoint(body)
     st, _ = lax.scan(body, st, None, length=n)
     return st
 
@@ -96,7 +107,7 @@ def run_chunk(spec, params, st, n_records, every, observables):
     TRACE_COUNT["chunk"] += 1
 
     def outer(s, _):
-        s = _scan_steps(spec, params, s, every)
+        s = rollout(spec, params, s, every)
         return s, _observe(spec, params, s, observables)
 
     return lax.scan(outer, st, None, length=n_records)
@@ -106,7 +117,7 @@ def run_chunk(spec, params, st, n_records, every, observables):
 def advance(spec, params, st, n_steps):
     """``n_steps`` steps with no records (the neighbour list must not overflow: use
     :func:`simulate` for checked runs)."""
-    return _scan_steps(spec, params, st, n_steps)
+    return rollout(spec, params, st, n_steps)
 
 
 # ----------------------------------------------------------------------------------

@@ -328,7 +328,7 @@ def test_gradient_through_the_half_list_matches_finite_differences(mode):
 
     def f(mu):
         pp = p.replace(mu=mu)
-        s = jax.lax.scan(lambda s, _: (stp.step(spec, pp, s), None), st, None, length=200)[0]
+        s = run.rollout(spec, pp, st, 200, remat=True)  # remat: the choice made where the gradient is taken
         return jnp.sum(s.pos[:, 0] ** 2)
 
     g = float(jax.grad(f)(jnp.asarray(0.5)))
@@ -336,6 +336,23 @@ def test_gradient_through_the_half_list_matches_finite_differences(mode):
     fd = float((f(jnp.asarray(0.5 + h)) - f(jnp.asarray(0.5 - h))) / (2 * h))
     assert abs(g) > 1e-4
     assert abs(g - fd) < 1e-5 * abs(g)
+
+
+def test_remat_only_where_asked():
+    """The forward runs (run.advance, run.run_chunk) trace no jax.checkpoint; the rollout
+    asked for remat=True (a gradient through a long rollout) wraps each step in one."""
+    pos, vel, om = _bed(3, 1)
+    spec, p, st = _scene("all_pairs", "viscous", pos, vel, om)
+    st = stp.prepare(spec, p, st)
+
+    def remats(f):
+        text = str(jax.make_jaxpr(f)(st))
+        return text.count("remat") + text.count("checkpoint[")
+
+    assert remats(lambda s: run.advance(spec, p, s, 3)) == 0
+    assert remats(lambda s: run.run_chunk(spec, p, s, 2, 2, ("t",))) == 0
+    assert remats(lambda s: run.rollout(spec, p, s, 3)) == 0
+    assert remats(lambda s: run.rollout(spec, p, s, 3, remat=True)) >= 1
 
 
 def test_rectangle_wall_clamp_equals_the_polygon_edge_search():
