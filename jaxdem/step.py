@@ -48,7 +48,7 @@ def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
     """All forces and torques at (pos, vel, omega, t), each (N, 3).
 
     ``pair_out``: the pair pass's result (force (N,3), torque, history, overlap), when it
-    was computed outside (for a whole batch at once, :func:`batched_pair_pass`).
+    was computed outside (for a whole batch at once, :func:`jaxdem.pairs.batched_pair_pass`).
     Returns (force, torque, history, wall_history, wall_force, worst overlap); the worst
     overlap is (value, grain): the largest overlap relative to the smaller diameter."""
     F = st.mass[None, :] * body_acceleration(spec, params, t)[:, None]  # component-first
