@@ -17,14 +17,11 @@ ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.tab
           "contact.damping", "contact.tangential", "walls", "neighbors", "pairs", "wall_lists", "wall_pass",
           "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic"}
 # the scene, sweep and command-line layers, built on the engine
-SCENE = {"config", "sorter", "sweep", "cli", "_sweep_worker", "observe", "io", "progress", "__main__"}
+SCENE = {"config", "sorter", "sweep", "cli", "checkpoint", "observe", "io", "progress", "__main__"}
 
 # Modules over MAX_LINES that are still being rewritten; empty this set as they are
 # done.  Every module not listed here must stay within MAX_LINES.
-PENDING = {
-    "config.py", "sorter.py", "sweep.py", "cli.py",  # the lead's rewrite of the scene/CLI layers
-    "analytic.py",  # 642 lines when this test was written; not yet split
-}
+PENDING: set = set()
 
 
 def _modules():
@@ -122,7 +119,7 @@ def test_the_import_graph_is_read():
     assert {"pairs", "wall_pass", "exits", "neighbors", "guard", "state"} <= g["step"]
     assert "contact.table" in g["pairs"] and "contact.geometry" in g["wall_pass"]
     assert {"step", "energy"} <= g["run"]
-    assert "" in g["sorter"]  # function-level ``import jaxdem as jd``
+    assert "" in g["sorter.pour"]  # function-level ``import jaxdem as jd``
     assert {"contact.geometry", "contact.table"} <= g["contact"]
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
 
@@ -136,6 +133,9 @@ def test_engine_imports_only_the_engine():
     g = _graph()
     assert not ENGINE & SCENE
     missing = {m for m in ENGINE | SCENE if m not in g}
+    # every module has a layer: the engine, or one of the scene layer's modules and packages
+    unplaced = {m for m in g if m and m not in ENGINE and m.split(".")[0] not in SCENE}
+    assert not unplaced, f"modules in no layer (add them to ENGINE or SCENE in tests/test_layout.py): {sorted(unplaced)}"
     assert not missing, f"modules named in tests/test_layout.py but not in jaxdem/: {sorted(missing)}"
     for m in sorted(ENGINE):
         outside = {n for n in _reach(g, m) if n and n not in ENGINE}

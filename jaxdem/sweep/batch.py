@@ -150,7 +150,7 @@ def _batch_chunk_fn():
     @functools.partial(jax.jit, static_argnums=(0, 3, 4))
     def run_batch_chunk(spec, params_b, st_b, n_rec, every):
         TRACE_COUNT["batch_chunk"] += 1
-        body = jax.checkpoint(lambda s, _: (stp.batched_step(spec, params_b, s), None))
+        body = lambda s, _: (stp.batched_step(spec, params_b, s), None)  # forward only: no remat
 
         def outer(s, _):
             s = lax.scan(body, s, None, length=every)[0]
