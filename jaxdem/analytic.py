@@ -1,8 +1,10 @@
 """Reference solutions that the validation tests compare the DEM engine against.
 
-Pure numpy (no jax, no scipy).  Units are dimensionless (grain diameter d = 1, grain
-mass m = 1, g = 1), but every formula here is dimensionally homogeneous, so any
-consistent unit system works.
+Numpy (no scipy).  beta(e) and the Tsuji alpha(e) have one definition, the engine's,
+imported from :mod:`jaxdem.contact.damping` (numpy in, numpy out); tests/test_analytic.py
+checks both against independent ODE integrals.  Units are dimensionless (grain
+diameter d = 1, grain mass m = 1, g = 1), but every formula here is dimensionally
+homogeneous, so any consistent unit system works.
 
 Contents
 
@@ -13,7 +15,7 @@ Contents
   (:func:`linear_beta`, :func:`linear_gamma_n_from_e`, :func:`linear_restitution`,
   :func:`linear_contact_duration`, :func:`linear_restitution_clamped`,
   :func:`linear_contact_duration_clamped`).
-* The Tsuji damping factor alpha(e) (:func:`tsuji_alpha`).
+* The Tsuji damping factor alpha(e) (:func:`tsuji_alpha`, from :mod:`jaxdem.contact.damping`).
 * A fine-step RK4 integration of an arbitrary 1D normal contact law
   (:func:`integrate_normal_impact`) and wrappers for the laws of the engine
   (:func:`restitution_hertz_dashpot`, :func:`restitution_linear_dashpot`,
@@ -38,6 +40,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from .contact.damping import linear_beta, tsuji_alpha
 
 __all__ = [
     "HERTZ_TC_CONSTANT",
@@ -73,7 +77,7 @@ HERTZ_TC_CONSTANT = 3.2181
 
 #: The same constant to full precision:
 #: 2 (5/4)^{2/5} * int_0^1 du / sqrt(1 - u^{5/2})
-#: = 2 (5/4)^{2/5} sqrt(pi) Gamma(7/5) / Gamma(9/10)  (= 3.218158...).
+#: = 2 (5/4)^{2/5} sqrt(pi) Gamma(7/5) / Gamma(9/10)  (= 3.2180655...).
 HERTZ_TC_CONSTANT_EXACT = (
     2.0 * (5.0 / 4.0) ** 0.4 * math.sqrt(math.pi) * math.gamma(1.4) / math.gamma(0.9)
 )
@@ -86,7 +90,7 @@ def hertz_contact_duration(m_eff, K, v0, exact=False):
 
     (Hertz 1882; e.g. Johnson, *Contact Mechanics* (1985) Ch. 11; Poschel &
     Schwager, *Computational Granular Dynamics* (2005) Ch. 3).  With
-    ``exact=True`` the constant is :data:`HERTZ_TC_CONSTANT_EXACT` = 3.218158...
+    ``exact=True`` the constant is :data:`HERTZ_TC_CONSTANT_EXACT` = 3.2180655...
     instead of the rounded 3.2181.
     """
     c = HERTZ_TC_CONSTANT_EXACT if exact else HERTZ_TC_CONSTANT
@@ -109,19 +113,6 @@ def hertz_peak_overlap(m_eff, K, v0):
 # ---------------------------------------------------------------------------------
 # Linear spring-dashpot:  m_eff xi'' = -k xi - gamma_n m_eff xi'
 # ---------------------------------------------------------------------------------
-
-
-def linear_beta(e):
-    """Damping ratio of the linear spring-dashpot for a restitution e (thesis eq. 3.13,
-    Ristow 1994):
-
-        beta = -ln e / sqrt(pi^2 + ln^2 e)
-
-    beta equals the damping ratio zeta = gamma_n / (2 sqrt(k / m_eff)) of
-    :func:`linear_restitution`.
-    """
-    le = np.log(np.asarray(e, dtype=float))
-    return -le / np.sqrt(np.pi**2 + le * le)
 
 
 def linear_gamma_n_from_e(e, k, m_eff):
@@ -204,25 +195,6 @@ def linear_restitution_clamped(gamma_n, k, m_eff):
     Poschel 2007).  Always larger than :func:`linear_restitution`.
     """
     return _linear_clamped(gamma_n, k, m_eff)[1]
-
-
-# ---------------------------------------------------------------------------------
-# Tsuji
-# ---------------------------------------------------------------------------------
-
-
-def tsuji_alpha(e):
-    """Tsuji damping factor alpha(e), the polynomial fit used by LAMMPS ``damping
-    tsuji`` (Tsuji, Tanaka & Ishida, Powder Technol. 71, 239 (1992)):
-
-        alpha = 1.2728 - 4.2783 e + 11.087 e^2 - 22.348 e^3 + 27.467 e^4
-                - 18.022 e^5 + 4.8218 e^6
-
-    The damping force is alpha sqrt(m_eff K) xi^{1/4} xi' (see
-    :func:`restitution_hertz_tsuji`).  Works elementwise on arrays.
-    """
-    e = np.asarray(e, dtype=float)
-    return 1.2728 + e * (-4.2783 + e * (11.087 + e * (-22.348 + e * (27.467 + e * (-18.022 + e * 4.8218)))))
 
 
 # ---------------------------------------------------------------------------------
@@ -563,12 +535,11 @@ def restitution_hertz_tsuji(v0, m_eff, K, e_target, clamp, mass_factor=2.0, **kw
 
         m_eff xi'' = -K xi^{3/2} - alpha(e_target) sqrt(mass_factor m_eff K) xi^{1/4} xi'
 
-    mass_factor = 2 (the engine's choice) makes the polynomial hit e_target to ~5e-4;
-    mass_factor = 1 is LAMMPS's ``damping tsuji`` and overshoots (0.7 -> 0.778).
-
-    with alpha from :func:`tsuji_alpha`.  Unclamped the equation is scale-free, so e
-    does not depend on v0 (nor on m_eff, K); it equals e_target only as well as the
-    polynomial fit allows.
+    with alpha from :func:`tsuji_alpha`.  mass_factor = 2 is the engine's choice, with
+    which the polynomial returns e_target to ~5e-4; mass_factor = 1 is LAMMPS's
+    ``damping tsuji``, which returns a higher e (both derived from an independent ODE
+    integral in tests/test_analytic.py).  Unclamped the equation is scale-free, so e
+    does not depend on v0 (nor on m_eff, K).
     """
     K = np.asarray(K, dtype=float)
     c = tsuji_alpha(e_target) * np.sqrt(mass_factor * np.asarray(m_eff, dtype=float) * K)

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def none(c, k):
@@ -16,10 +18,24 @@ def dashpot(c, k):
     return jnp.where(c.mask, -k.gamma_n * c.m_eff * c.vn, 0.0)
 
 
+def _xp(a):
+    """The array namespace of ``a``: jax.numpy for jax arrays and tracers (the engine),
+    numpy otherwise (the reference solutions of :mod:`jaxdem.analytic`)."""
+    return jnp if isinstance(a, jax.Array) else np
+
+
 def linear_beta(e):
-    """beta = -ln e / sqrt(pi^2 + ln^2 e) (eq. 3.13, Ristow 1994)."""
-    le = jnp.log(e)
-    return -le / jnp.sqrt(jnp.pi**2 + le * le)
+    """Damping ratio of the linear spring-dashpot for a restitution e (thesis eq. 3.13,
+    Ristow 1994):
+
+        beta = -ln e / sqrt(pi^2 + ln^2 e)
+
+    beta is the damping ratio gamma_n / (2 sqrt(k_n / m_eff)) of m_eff xi'' = -k_n xi -
+    gamma_n m_eff xi', whose restitution is exp(-beta pi / sqrt(1 - beta^2)) = e.
+    Elementwise; numpy in, numpy out (jax in, jax out)."""
+    xp = _xp(e)
+    le = xp.log(e if xp is jnp else np.asarray(e, dtype=float))
+    return -le / xp.sqrt(xp.pi**2 + le * le)
 
 
 def dashpot_e(c, k):
@@ -32,8 +48,18 @@ def dashpot_e(c, k):
 
 
 def tsuji_alpha(e):
-    """Tsuji et al. (1992) damping factor alpha(e), the polynomial fit used by LAMMPS
-    ``damping tsuji``."""
+    """Tsuji damping factor alpha(e), the polynomial fit of Tsuji, Tanaka & Ishida, Powder
+    Technol. 71, 239 (1992), as LAMMPS ``damping tsuji`` writes it:
+
+        alpha = 1.2728 - 4.2783 e + 11.087 e^2 - 22.348 e^3 + 27.467 e^4
+                - 18.022 e^5 + 4.8218 e^6
+
+    It multiplies sqrt(2 m_eff K) in the damping force of :func:`tsuji`,
+    F = -alpha sqrt(2 m_eff K) xi^{1/4} v_n (with sqrt(m_eff K), as in LAMMPS, the
+    restitution comes out higher than e; tests/test_analytic.py).  Elementwise; numpy in,
+    numpy out (jax in, jax out)."""
+    if not isinstance(e, jax.Array):
+        e = np.asarray(e, dtype=float)
     return 1.2728 + e * (-4.2783 + e * (11.087 + e * (-22.348 + e * (27.467 + e * (-18.022 + e * 4.8218)))))
 
 
@@ -43,9 +69,10 @@ def tsuji(c, k):
     With F_el = K xi^{3/2} the contact equation is scale-free, so the restitution does
     not depend on the impact velocity (Tsuji, Tanaka & Ishida 1992).  The polynomial
     alpha(e) fits this equation with the factor sqrt(2 m_eff K) (the mass of one of two
-    equal spheres, 2 m_eff): measured against a fine RK4 integral it returns the target e
-    to 5e-4 for e in [0.1, 0.99].  LAMMPS writes sqrt(m_eff K), which returns e = 0.778
-    for a target of 0.7 (jaxdem.analytic, tests/test_analytic.py)."""
+    equal spheres, 2 m_eff): integrated unclamped it returns the target e to 1.1e-3 for
+    e in [0.1, 0.99] (5.6e-5 at e = 0.7).  LAMMPS writes sqrt(m_eff K), which returns a
+    higher e (0.778 for a target of 0.7).  Both from a scipy integral of the contact
+    equation in tests/test_analytic.py."""
     xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
     eta = tsuji_alpha(k.e) * jnp.sqrt(2.0 * c.m_eff * k.K) * jnp.sqrt(jnp.sqrt(xi))
     return jnp.where(c.mask, -eta * c.vn, 0.0)
