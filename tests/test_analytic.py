@@ -2,7 +2,9 @@
 
 The RK4 integrator is checked against the exact linear spring-dashpot (unclamped and
 clamped) and the Hertz impact formulas; the wrappers against scale invariance
-(Tsuji) and the small-damping series of Schwager & Poschel (Brilliantov)."""
+(Tsuji) and the small-damping series of Schwager & Poschel (Brilliantov).  The Tsuji
+alpha(e) polynomial (the engine's, jaxdem.contact.damping) is checked against an
+independent scipy integral of the contact equation (tests/ode_reference.py)."""
 
 from __future__ import annotations
 
@@ -12,20 +14,31 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
+from scipy.special import gamma
 
 try:
     from jaxdem import analytic as A
 except ImportError:  # running without the package installed
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     from jaxdem import analytic as A
+import jax.numpy as jnp
+
+from jaxdem.contact import damping
+from jaxdem.contact.geometry import Contact
+
+import ode_reference as ode
 
 
 # --------------------------------------------------------------------------- Hertz
 
 
 def test_hertz_constant():
-    # 2 (5/4)^{2/5} sqrt(pi) Gamma(7/5) / Gamma(9/10)
-    assert A.HERTZ_TC_CONSTANT_EXACT == pytest.approx(3.2180655, abs=1e-7)
+    # t_c = 2 (5/4)^{2/5} (m^2 / (K^2 v))^{1/5} int_0^1 du / sqrt(1 - u^{5/2}), by quadrature,
+    # and the closed form sqrt(pi) Gamma(7/5) / Gamma(9/10) of the integral
+    integral = quad(lambda u: 1.0 / np.sqrt(1.0 - u**2.5), 0.0, 1.0, limit=200, epsabs=1e-14)[0]
+    assert integral == pytest.approx(np.sqrt(np.pi) * gamma(1.4) / gamma(0.9), rel=1e-10)
+    assert A.HERTZ_TC_CONSTANT_EXACT == pytest.approx(2.0 * 1.25**0.4 * integral, rel=1e-10)
     # the rounded constant of the literature is consistent with it to its precision
     assert abs(A.HERTZ_TC_CONSTANT - A.HERTZ_TC_CONSTANT_EXACT) < 5e-5
     assert A.hertz_contact_duration(1.0, 1.0, 1.0) == pytest.approx(3.2181, rel=1e-12)
@@ -94,12 +107,15 @@ def test_linear_rk4_exact(e_target):
 
 
 def test_linear_clamped_07():
+    """The clamped contact against scipy's integral of the clamped equation: e rises from
+    0.7 to 0.718 (the exact closed form is checked in test_linear_rk4_exact)."""
     k, m = 1.0e4, 1.0
     g = A.linear_gamma_n_from_e(0.7, k, m)
     rc = A.restitution_linear_dashpot(1.0, m, k, g, clamp=True)
-    print(f"clamped linear dashpot, target e = 0.7: e = {rc.e:.10f}, t_c = {rc.t_contact:.10g}")
+    ref = ode.impact(lambda x, v: k * x + g * m * v, m, 1.0, clamp=True)
+    print(f"clamped linear dashpot, target e = 0.7: e = {rc.e:.10f} (scipy {ref.e:.10f})")
+    assert rc.e == pytest.approx(ref.e, abs=1e-10) and rc.t_contact == pytest.approx(ref.t_c, rel=1e-10)
     assert 0.71 < rc.e < 0.73
-    assert rc.e == pytest.approx(0.7182013610, abs=1e-9)
 
 
 def test_user_dt_and_t_max():
@@ -116,13 +132,40 @@ def test_user_dt_and_t_max():
 # --------------------------------------------------------------------------- Tsuji
 
 
-def test_tsuji_alpha_polynomial():
-    e = np.array([0.0, 0.5, 1.0])
-    a = A.tsuji_alpha(e)
-    assert a.shape == (3,)
-    np.testing.assert_allclose(a[0], 1.2728)
-    np.testing.assert_allclose(a[2], 1.2728 - 4.2783 + 11.087 - 22.348 + 27.467 - 18.022 + 4.8218, atol=1e-12)
-    assert float(A.tsuji_alpha(0.7)) == pytest.approx(0.17840511, abs=1e-8)
+def _engine_tsuji_coefficient(e):
+    """c in the engine's Tsuji force F = -c xi^{1/4} v_n for m_eff = K = 1, read off the
+    law itself (jaxdem.contact.damping.tsuji) at an arbitrary overlap and speed."""
+    xi, vn = 2.5e-3, -0.3
+    one = jnp.ones(())
+    c = Contact(xi=xi * one, r=one, sigma=one, R_eff=one, m_eff=one, n=jnp.zeros((3,)), vn=vn * one, mask=one > 0)
+    k = type("K", (), {"e": jnp.asarray(e), "K": one})()
+    return float(damping.tsuji(c, k)) / (-(xi**0.25) * vn)
+
+
+def _tsuji_ode_e(c, clamp=False):
+    """Restitution of m xi'' = -K xi^{3/2} - c sqrt(m K) xi^{1/4} xi' (scale-free: m = K =
+    v0 = 1), from scipy's integral."""
+    return ode.impact(lambda x, v: x**1.5 + c * x**0.25 * v, 1.0, 1.0, clamp=clamp).e
+
+
+def test_tsuji_alpha_returns_the_target_restitution():
+    """The engine's Tsuji law, F = -alpha(e) sqrt(2 m_eff K) xi^{1/4} v_n, integrated
+    by scipy (independent of the engine and of jaxdem.analytic), returns the target e:
+    to 1.2e-3 over e in [0.1, 0.99] (the polynomial fit's accuracy; measured largest
+    error 1.10e-3, at e = 0.81 and 0.95) and to 1e-4 at e = 0.7 (measured 5.6e-5), the
+    value the validation scenes use.  alpha(1) = 0 to the fit's accuracy (no damping at
+    e = 1)."""
+    assert abs(float(damping.tsuji_alpha(1.0))) < 1e-3
+    targets = np.array([0.1, 0.3, 0.5, 0.7, 0.81, 0.9, 0.95, 0.99])
+    c = np.array([_engine_tsuji_coefficient(e) for e in targets])
+    np.testing.assert_allclose(c, np.sqrt(2.0) * A.tsuji_alpha(targets), rtol=1e-12)
+    e_out = np.array([_tsuji_ode_e(ci) for ci in c])
+    print("target e:", targets, "\nachieved:", e_out)
+    np.testing.assert_allclose(e_out, targets, rtol=0, atol=1.2e-3)
+    assert abs(e_out[3] - 0.7) < 1e-4
+    # jaxdem.analytic's RK4 of the same equation agrees with scipy's integral
+    np.testing.assert_allclose(A.restitution_hertz_tsuji(1.0, 1.0, 1.0, targets, clamp=False).e, e_out,
+                               rtol=0, atol=1e-9)
 
 
 def test_tsuji_velocity_independent():
@@ -137,25 +180,25 @@ def test_tsuji_velocity_independent():
     assert abs(r3.e - r.e[1]) < 1e-10
 
 
-def test_tsuji_achieved_restitution():
+def test_tsuji_lammps_prefactor_returns_another_restitution():
+    """With LAMMPS's prefactor sqrt(m_eff K) (no factor 2) the same polynomial damps
+    less: scipy's integral gives e well above the target (0.616, 0.778, 0.928 for 0.5,
+    0.7, 0.9 - at least 25x the fit's accuracy above it), jaxdem.analytic's mass_factor=1
+    agrees with that integral, and clamping the force raises e further (the contact ends
+    when the total force returns to zero)."""
     targets = np.array([0.5, 0.7, 0.9])
+    e_lammps = np.array([_tsuji_ode_e(A.tsuji_alpha(e)) for e in targets])
+    e_lammps_clamped = np.array([_tsuji_ode_e(A.tsuji_alpha(e), clamp=True) for e in targets])
+    e_engine = np.array([_tsuji_ode_e(np.sqrt(2.0) * A.tsuji_alpha(e)) for e in targets])
+    for et, el, en in zip(targets, e_lammps, e_engine):
+        print(f"tsuji target {et}: e = {en:.6f} with sqrt(2 m_eff K), {el:.6f} with sqrt(m_eff K)")
+    assert (e_lammps - targets > 0.025).all(), e_lammps
+    assert (np.abs(e_engine - targets) < 1e-3).all()
     ru = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=False, mass_factor=1.0)
     rc = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=True, mass_factor=1.0)
-    for et, eu, ec in zip(targets, ru.e, rc.e):
-        print(f"tsuji target {et}: e unclamped = {eu:.6f}, clamped = {ec:.6f}")
+    np.testing.assert_allclose(ru.e, e_lammps, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rc.e, e_lammps_clamped, rtol=0, atol=1e-9)
     assert (rc.e > ru.e).all() and rc.ended_by_force.all()
-    # With the damping alpha sqrt(m_eff K) xi^{1/4} xi' (as in LAMMPS) the fit
-    # overshoots e; it reproduces e_target (to the fit's ~1e-3) with sqrt(2 m_eff K),
-    # i.e. with the *particle* mass m = 2 m_eff of an equal-sphere collision.
-    np.testing.assert_allclose(ru.e, [0.616076, 0.777669, 0.928355], atol=1e-6)
-    K, m = 1e5, 1.0
-    c = A.tsuji_alpha(targets) * np.sqrt(2 * m * K)
-    r2 = A.integrate_normal_impact(
-        1.0, m, lambda x: K * np.maximum(x, 0) ** 1.5, lambda x, xd: c * np.maximum(x, 0) ** 0.25 * xd, False
-    )
-    np.testing.assert_allclose(r2.e, targets, atol=1e-3)
-    r3 = A.restitution_hertz_tsuji(1.0, 1.0, 1e5, targets, clamp=False)  # engine's factor 2
-    np.testing.assert_allclose(r3.e, r2.e, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- others
