@@ -24,14 +24,17 @@ Accuracy of the engine, measured below (float64 round-off ~1e-15 is irrelevant):
 Tolerances: 1e-3 absolute on e (the issue's figure) everywhere.
 """
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxdem as jd
+import ode_reference as ode
 from jaxdem import analytic as an
 from jaxdem import run
 from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.contact import damping
+from jaxdem.contact.geometry import Contact, hertz_prefactor
 
 R = 0.5
 K_N = 1e5  # linear spring
@@ -62,6 +65,18 @@ def _wall_impacts(v0s, dt, n, normal, damping, clamp, **kw):
 # linear spring-dashpot, gamma_n from e (dashpot_e, eq. 3.13)
 # ---------------------------------------------------------------------------------
 
+
+def _engine_dashpot_e_rate(e, k_n, m_eff):
+    """gamma_n of the engine's dashpot_e law, F = -gamma_n m_eff v_n, read off the law
+    (jaxdem.contact.damping.dashpot_e) at one contact."""
+    one = jnp.ones(())
+    vn = -0.7
+    c = Contact(xi=1e-3 * one, r=one, sigma=one, R_eff=0.5 * one, m_eff=m_eff * one, n=jnp.zeros((3,)),
+                vn=vn * one, mask=one > 0)
+    k = type("K", (), {"e": jnp.asarray(e), "k_n": jnp.asarray(k_n)})()
+    return float(damping.dashpot_e(c, k)) / (-m_eff * vn)
+
+
 N_LIN = 2000  # steps per (undamped) contact
 
 
@@ -72,13 +87,17 @@ def _lin_dt():
 @pytest.mark.parametrize("e", [0.3, 0.7, 0.9])
 def test_dashpot_e_unclamped_returns_e(e):
     """clamp_normal=False: the exact relation gamma_n = 2 beta sqrt(k/m_eff) gives e_out = e
-    (1e-3), at any impact speed (the linear law is scale-free)."""
+    (1e-3), at any impact speed (the linear law is scale-free); the engine's gamma_n in
+    scipy's integral of the contact equation gives e to 1e-9."""
     dt = _lin_dt()
     e_sim, _ = _wall_impacts([0.5, 2.0], dt, int(1.3 * N_LIN), "linear", "dashpot_e", False, k_n=K_N, e=e)
     np.testing.assert_allclose(e_sim, e, rtol=0, atol=ATOL)
-    # the engine's gamma_n is the analytic one: its exact inverse gives e back
-    g = an.linear_gamma_n_from_e(e, K_N, 1.0)
-    np.testing.assert_allclose(an.linear_restitution(g, K_N, 1.0), e, rtol=1e-12)
+    # the engine's dashpot constant, read off its law, is exact: scipy's integral of the
+    # unclamped linear spring-dashpot with it returns e to 1e-9, at m_eff = 1 and 0.3
+    for m_eff in (1.0, 0.3):
+        g = _engine_dashpot_e_rate(e, K_N, m_eff)
+        ref = ode.impact(lambda x, v, g=g, m=m_eff: K_N * x + g * m * v, m_eff, 1.0)
+        assert abs(ref.e - e) < 1e-9, (m_eff, ref.e)
 
 
 def test_dashpot_e_unclamped_pair_of_unlike_grains():
