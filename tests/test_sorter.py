@@ -184,11 +184,21 @@ def test_inclined_parallel_channel_drains_downward(tmp_path):
 
 
 @pytest.mark.slow
-def test_baseline_at_2hz_flows_downward(tmp_path):
-    """The thesis baseline (N = 250, A = 2, theta = 1 deg, phi = 30 deg) at 2 Hz: net down."""
-    f = _flow(250, 2.0, 1.0, 60.0, 20.0, tmp=tmp_path)
-    assert f["R_net"] < 0, f
-    assert f["R_down"] > f["R_up"], f
+def test_baseline_net_flow_changes_sign_between_2_and_10_hz(tmp_path):
+    """The thesis baseline (N = 250, A = 2, theta = 1 deg, phi = 30 deg) has a critical
+    frequency (Fig. 5.4): at 2 Hz the incline wins and the net flow is down (R_net < 0 by
+    more than 3 sigma), at 10 Hz the taper's sorting wins and it is up (R_net > 0 by
+    more than 3 sigma), with the upward flow grown several-fold.  The incline alone would
+    give R_net < 0 at both; a drive, exit or counting error would break the sign change.
+    The same poured state and compiled program serve both runs (only the frequency
+    differs).  300-unit runs give -5.5e-3 and +8.4e-3 (README)."""
+    f2 = _flow(250, 2.0, 1.0, 60.0, 20.0, tmp=tmp_path / "2hz")
+    f10 = _flow(250, 10.0, 1.0, 60.0, 20.0, tmp=tmp_path / "10hz")
+    print("2 Hz:", f2, "\n10 Hz:", f10)
+    assert f2["n_down"] > 20 and f10["n_up"] > 20, (f2, f10)
+    assert f2["R_net"] + 3 * f2["R_net_err"] < 0, f2
+    assert f10["R_net"] - 3 * f10["R_net_err"] > 0, f10
+    assert f10["R_up"] > 5 * f2["R_up"] + 3 * f10["R_up_err"], (f2, f10)
 
 
 def test_default_insertion_block_stays_inside_the_walls_at_every_phase():
