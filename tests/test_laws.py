@@ -31,14 +31,13 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 import jaxdem as jd
+import ode_reference as ode
 from jaxdem import analytic as an
 from jaxdem import run
 from jaxdem import walls as wl
 
-RTOL = 1e-12
 PHASE = 0.3  # first touch at 0.3 of a step
 WCA_CUT = 2.0 ** (1.0 / 6.0)
 
@@ -50,15 +49,8 @@ def _mass(R):
 def _contact_ode(force, m_eff, v0, t_max):
     """m_eff xi'' = -force(xi, xi'), xi(0) = 0, xi'(0) = v0, until xi returns to 0.
     Returns (dense solution, t_c, xi'(t_c))."""
-
-    def back(t, y):
-        return y[0]
-
-    back.terminal, back.direction = True, -1
-    s = solve_ivp(lambda t, y: [y[1], -force(max(y[0], 0.0), y[1]) / m_eff], (0.0, t_max), [0.0, v0],
-                  method="DOP853", rtol=RTOL, atol=1e-15, events=back, dense_output=True)
-    assert len(s.t_events[0]) == 1, "the reference contact did not end"
-    return s.sol, float(s.t_events[0][0]), float(s.y_events[0][0][1])
+    r = ode.impact(force, m_eff, v0, t_max=t_max, dense=True)
+    return r.sol, r.t_c, r.v_end
 
 
 def _pair_run(spec_kw, params_kw, R1, R2, v0, dt, n, contact_distance, material=(0, 0)):
@@ -239,26 +231,7 @@ A_VISC = 2e-3
 def _brilliantov_e(K, A, m_eff, v0, clamp):
     """Restitution of m_eff xi'' = -K (xi^{3/2} + A sqrt(xi) xi') [max(., 0) if clamp]:
     scipy's integral, ended where xi returns to 0 or (clamped) the force returns to 0."""
-
-    def force(xi, xd):
-        return K * (xi**1.5 + A * math.sqrt(xi) * xd)
-
-    def rhs(t, y):
-        f = force(max(y[0], 0.0), y[1])
-        return [y[1], -(max(f, 0.0) if clamp else f) / m_eff]
-
-    def back(t, y):
-        return y[0]
-
-    def fzero(t, y):
-        return force(max(y[0], 0.0), y[1]) if y[1] < 0 else 1.0
-
-    back.terminal = fzero.terminal = True
-    back.direction = fzero.direction = -1
-    s = solve_ivp(rhs, (0.0, 1.0), [0.0, v0], method="DOP853", rtol=RTOL, atol=1e-15,
-                  events=[back, fzero] if clamp else [back])
-    ends = [(s.t_events[k][0], s.y_events[k][0][1]) for k in range(len(s.t_events)) if len(s.t_events[k])]
-    return -min(ends)[1] / v0
+    return ode.impact(lambda xi, xd: K * (xi**1.5 + A * math.sqrt(xi) * xd), m_eff, v0, clamp=clamp).e
 
 
 @pytest.mark.parametrize("clamp", [True, False])
@@ -314,28 +287,8 @@ def _normal_impulses(K, v0, R, clamp):
     """Integrals over one Hertz + dashpot wall contact (m = 1) of F_n, |F_n| and
     (R - xi)|F_n|, from scipy's integral of xi'' = -F_n, F_n = K xi^{3/2} + gamma_n xi'
     [max(F_n, 0) if clamp]."""
-
-    def Fn(xi, xd):
-        f = K * max(xi, 0.0) ** 1.5 + GAMMA_N * xd
-        return max(f, 0.0) if clamp else f
-
-    def rhs(t, y):
-        f = Fn(y[0], y[1])
-        return [y[1], -f, f, abs(f), (R - y[0]) * abs(f)]
-
-    def back(t, y):
-        return y[0]
-
-    def fzero(t, y):
-        return K * max(y[0], 0.0) ** 1.5 + GAMMA_N * y[1] if y[1] < 0 else 1.0
-
-    back.terminal = fzero.terminal = True
-    back.direction = fzero.direction = -1
-    s = solve_ivp(rhs, (0.0, 1.0), [0.0, v0, 0.0, 0.0, 0.0], method="DOP853", rtol=RTOL, atol=1e-15,
-                  events=[back, fzero] if clamp else [back])
-    k = int(np.argmin([ev[0] if len(ev) else np.inf for ev in s.t_events]))
-    y = s.y_events[k][0]
-    return y[2], y[3], y[4]  # int F_n, int |F_n|, int (R - xi) |F_n|
+    r = ode.impact(lambda xi, xd: K * xi**1.5 + GAMMA_N * xd, 1.0, v0, clamp=clamp, lever=R)
+    return r.J, r.J_abs, r.L
 
 
 @pytest.mark.parametrize("tangential", ["viscous", "history"])
