@@ -33,7 +33,7 @@ import ode_reference as ode
 from jaxdem import analytic as an
 from jaxdem import run
 from jaxdem import walls as wl
-from jaxdem.contact import damping
+from jaxdem.contact import damping as damping_laws
 from jaxdem.contact.geometry import Contact, hertz_prefactor
 
 R = 0.5
@@ -74,7 +74,7 @@ def _engine_dashpot_e_rate(e, k_n, m_eff):
     c = Contact(xi=1e-3 * one, r=one, sigma=one, R_eff=0.5 * one, m_eff=m_eff * one, n=jnp.zeros((3,)),
                 vn=vn * one, mask=one > 0)
     k = type("K", (), {"e": jnp.asarray(e), "k_n": jnp.asarray(k_n)})()
-    return float(damping.dashpot_e(c, k)) / (-m_eff * vn)
+    return float(damping_laws.dashpot_e(c, k)) / (-m_eff * vn)
 
 
 N_LIN = 2000  # steps per (undamped) contact
