@@ -138,7 +138,8 @@ def test_wca_pair_of_unlike_grains(v0):
     assert -v_end == pytest.approx(v0, rel=1e-9)
     dt = t_c / 2000
     n = int(1.5 * 2000)
-    t, r, v_rel_end, m_eff_engine = _pair_run(dict(normal="wca", damping="none", clamp_normal=False), {}, R1, R2, v0, dt, n, r_cut)
+    spec_kw = dict(normal="wca", damping="none", clamp_normal=False)
+    t, r, v_rel_end, m_eff_engine = _pair_run(spec_kw, {}, R1, R2, v0, dt, n, r_cut)
     assert m_eff_engine == pytest.approx(m_eff, rel=1e-14)
     t0 = PHASE * dt
     err = _compare_in_contact(t, r_cut - r, t0, sol, t_c)
@@ -156,7 +157,8 @@ def test_wca_wall():
     z_cut = WCA_CUT * R
     sol, t_c, _ = _contact_ode(lambda xi, xd: F(z_cut - xi), 1.0, v0, 10.0)
     dt = t_c / 2000
-    t, z, vel, _ = _wall_run(dict(normal="wca", damping="none", tangential="none", clamp_normal=False), {}, R, [v0], dt, 3000, z_cut)
+    spec_kw = dict(normal="wca", damping="none", tangential="none", clamp_normal=False)
+    t, z, vel, _ = _wall_run(spec_kw, {}, R, [v0], dt, 3000, z_cut)
     err = _compare_in_contact(t, z_cut - z[:, 0], PHASE * dt, sol, t_c)
     assert err < 1e-6 * R, err
     assert z.min() == pytest.approx(_wca_r_min(R, 0.5 * v0 * v0), abs=1e-6 * R)

@@ -16,6 +16,8 @@ stiffness (experiments/bench/stability.py sweeps it); the tests check t_c/2.5 ru
 t_c does not, for soft and for steel-like grains.  ``_box_scene`` and ``outcome`` are
 also used by that benchmark."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -81,10 +83,15 @@ def _t_c(spec, p, st):
     return run.contact_time(spec, p, st, run.expected_impact_speed(spec, p, st))
 
 
+CHUNK = 100  # every run below uses chunks of this many steps, so that runs of one scene
+# at other dt or lengths reuse one compiled chunk
+
+
 def _energy(spec, p, st, dt, T):
-    """Run for time T at dt, the total energy recorded every step; returns E (n,)."""
-    n = int(round(T / dt))
-    s, rec = run.simulate(spec, p.replace(dt=dt), st, n, chunk_steps=n, record_every=1,
+    """Run for time T at a step of at most dt (T / dt rounded up to whole chunks), the
+    total energy recorded every step; returns E (n + 1,) from t = 0."""
+    n = CHUNK * math.ceil(T / dt / CHUNK)
+    s, rec = run.simulate(spec, p.replace(dt=T / n), st, n, chunk_steps=CHUNK, record_every=1,
                           observables=("energy", "pos"), check_dt_first=False)
     assert np.isfinite(np.asarray(s.vel)).all(), "silent NaN"
     _inside(rec["pos"], spec)
@@ -97,11 +104,11 @@ def _energy_rise(E):
     return float(np.max(E - np.minimum.accumulate(E)) / abs(E[0]))
 
 
-def _expect_guard_stop(spec, p, st, n_steps):
+def _expect_guard_stop(spec, p, st, n_steps=2 * CHUNK):
     """The run is stopped by the overlap guard, with its message; returns the error."""
     with pytest.raises(run.SimulationError) as ei:
-        run.simulate(spec, p, st, n_steps, chunk_steps=min(n_steps, 1000), record_every=min(n_steps, 100),
-                     observables=("pos",), check_dt_first=False)
+        run.simulate(spec, p, st, n_steps, chunk_steps=CHUNK, record_every=100, observables=("pos",),
+                     check_dt_first=False)
     e = ei.value
     assert e.code == ERR_OVERLAP, str(e)
     assert e.value > spec.max_overlap
@@ -116,9 +123,9 @@ def _expect_guard_stop(spec, p, st, n_steps):
 
 
 def test_dt_sweep_to_failure_baseline():
-    """Dissipative box at t_c/dt = 200, 40, 10: energy never rises (measured 2.6e-15 of
-    E0) and the energy left after one time unit converges with dt (measured 0.87966,
-    0.87954, 0.87875 of E0); at t_c/dt = 1 and 0.3 the overlap guard stops the run."""
+    """Dissipative box at t_c/dt = 200, 40, 10: energy never rises (measured 4e-15 of
+    E0) and the energy left after one time unit converges with dt (measured 0.87967,
+    0.87957, 0.87953 of E0); at t_c/dt = 1 and 0.3 the overlap guard stops the run."""
     spec, p, st = _box_scene()
     tc = _t_c(spec, p, st)
     E_end = {}
@@ -127,15 +134,15 @@ def test_dt_sweep_to_failure_baseline():
         assert _energy_rise(E) < 1e-12, (ratio, _energy_rise(E))
         E_end[ratio] = E[-1] / E[0]
     assert E_end[200] < 0.95  # the grains collided and dissipated: the check above saw contacts
-    assert abs(E_end[40] - E_end[200]) < 1e-3 and abs(E_end[10] - E_end[200]) < 5e-3, E_end
+    assert abs(E_end[40] - E_end[200]) < 1e-3 and abs(E_end[10] - E_end[200]) < 1e-3, E_end
     for ratio in (1, 0.3):
-        _expect_guard_stop(spec, p.replace(dt=tc / ratio), st, 1000)
+        _expect_guard_stop(spec, p.replace(dt=tc / ratio), st)
 
 
 def test_elastic_box_conserves_energy_to_second_order():
     """The same box with no damping and no friction: |E - E0| stays below 1e-4 E0 at
-    t_c/40 (measured 2.3e-5 over two time units), and halving dt divides the error by
-    ~4 (velocity Verlet; measured 3.86)."""
+    t_c/40 (measured 2.4e-5 over two time units), and halving dt divides the error by
+    ~4 (velocity Verlet; measured 4.03)."""
     spec, p, st = _box_scene(elastic=True)
     tc = _t_c(spec, p, st)
     err = {}
@@ -169,7 +176,7 @@ def test_dense_packing_dt_sweep():
     E = _energy(spec, p, st, tc / 100, 600 * tc / 100)
     assert _energy_rise(E) < 1e-12, _energy_rise(E)
     assert E[-1] < E[0]
-    _expect_guard_stop(spec, p.replace(dt=2 * tc), st, 600)
+    _expect_guard_stop(spec, p.replace(dt=2 * tc), st)
 
 
 def _max_overlap(pos):
@@ -188,34 +195,34 @@ def test_grains_started_overlapping():
     pair0, _ = _max_overlap(np.asarray(st.pos)[None])
     assert pair0 > 0.005
     n = 1000
-    s, rec = run.simulate(spec, p, st, n, chunk_steps=n, record_every=1, observables=("energy", "pos"),
+    s, rec = run.simulate(spec, p, st, n, chunk_steps=CHUNK, record_every=1, observables=("energy", "pos"),
                           check_dt_first=False)
     _inside(rec["pos"], spec)
     assert _energy_rise(rec["energy"]) < 1e-12
     pair_end, _ = _max_overlap(np.asarray(s.pos)[None])
     assert pair_end < 0.5 * pair0, (pair0, pair_end)
     spec, p, st = _box_scene(overlap=0.2)
-    e = _expect_guard_stop(spec, p, st, 200)
+    e = _expect_guard_stop(spec, p, st)
     assert e.step == 1 and e.value == pytest.approx(0.2, abs=0.05)  # the initial overlap, at once
 
 
 @pytest.mark.parametrize("hertz_k", [1e5, 1e8], ids=["soft", "steel"])
 def test_stable_limit_is_a_fixed_fraction_of_t_c(hertz_k):
     """Hertz is scale-free: at t_c/2.5 (inside the ~t_c/2 limit) the box runs a time unit
-    with its energy gain below 1 % of E0 (measured 0 soft, 9e-4 steel); at t_c the guard
+    with its energy gain below 1 % of E0 (measured 1.4e-4 soft, 2.7e-3 steel); at t_c the guard
     stops it - for soft (t_c = 0.018) and for steel-like grains (t_c = 1.1e-3) alike."""
     spec, p, st = _box_scene(hertz_k=hertz_k)
     tc = _t_c(spec, p, st)
     E = _energy(spec, p, st, tc / 2.5, 1.0)
     assert _energy_rise(E) < 1e-2, _energy_rise(E)
     assert E[-1] < E[0]
-    _expect_guard_stop(spec, p.replace(dt=tc), st, 1000)
+    _expect_guard_stop(spec, p.replace(dt=tc), st)
 
 
 def test_steel_like_grains():
     """Stiff grains (hertz_k 1e8, t_c = 1.1e-3): the default dt 5e-4 (t_c/2.3) is refused
     by the start-up check; at the resolved dt t_c/40 the scene is strictly dissipative
-    (energy gain < 1e-7 E0, measured 1.5e-8)."""
+    (energy gain < 1e-12 E0, measured 1.3e-15)."""
     spec, p, st = _box_scene(hertz_k=1e8)
     tc = _t_c(spec, p, st)
     # the shortest contact is a grain pair's: m_eff = 1/2, K = hertz_k (R_eff = 1/4)
@@ -225,7 +232,7 @@ def test_steel_like_grains():
     with pytest.raises(run.TimeStepError, match="dt = 0.0005 is too large"):
         run.check_dt(spec, p, st)
     E = _energy(spec, p, st, tc / 40, 0.3)
-    assert _energy_rise(E) < 1e-7, _energy_rise(E)
+    assert _energy_rise(E) < 1e-12, _energy_rise(E)
 
 
 @pytest.mark.parametrize("A,nu_hz", [(3.0, 20.0), (1.0, 10.0)])
@@ -244,7 +251,7 @@ def test_large_amplitude_and_frequency(A, nu_hz):
     K_wall = float(hertz_prefactor(p, 0, 0, R))
     bound = float(an.hertz_peak_overlap(1.0, K_wall, v_exp))
     n = 2000
-    s, rec = run.simulate(spec, p.replace(dt=tc / 30), st, n, chunk_steps=1000, record_every=1,
+    s, rec = run.simulate(spec, p.replace(dt=tc / 30), st, n, chunk_steps=CHUNK, record_every=1,
                           observables=("pos",), check_dt_first=True)
     _inside(rec["pos"], spec)
     pair, wall = _max_overlap(rec["pos"])

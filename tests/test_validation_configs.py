@@ -57,7 +57,8 @@ def _run(name, overrides=()):
 
 
 def test_every_validation_config_is_asserted_here():
-    tested = {n[len("test_"):] for n in globals() if n.startswith("test_") and n != "test_every_validation_config_is_asserted_here"}
+    me = "test_every_validation_config_is_asserted_here"
+    tested = {n[len("test_"):] for n in globals() if n.startswith("test_") and n != me}
     assert {p.stem for p in VALIDATION.glob("*.toml")} == tested
 
 
