@@ -15,7 +15,8 @@ MAX_LINES = 400
 # the engine: the step, its parts and the run loop.  It may import only itself.
 ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.table", "contact.normal",
           "contact.damping", "contact.tangential", "walls", "neighbors", "pairs", "wall_lists", "wall_pass",
-          "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic"}
+          "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic",
+          "analytic.closed_forms", "analytic.impact"}
 # the scene, sweep and command-line layers, built on the engine
 SCENE = {"config", "sorter", "sweep", "cli", "checkpoint", "observe", "io", "progress", "__main__"}
 

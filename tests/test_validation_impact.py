@@ -14,7 +14,7 @@ overlap / force is the largest sample refined by a parabola through its neighbou
 dt = t_c / 100 (>= 50 steps per contact, as the issue asks).  Tolerance 1e-3 relative
 on t_c, xi_max and F_max (float64); the measured errors are -6.1e-5, 4.2e-5 and 6.2e-5
 (velocity Verlet's O(dt^2) error: -2.1e-4 / -6.3e-5 / -2.4e-5 on t_c at 50 / 100 / 200
-steps, plus the rounded constant 3.2181 vs 3.218158..., a 1.8e-5 shift).  The float32
+steps, plus the rounded constant 3.2181 vs 3.2180655..., a 1.1e-5 shift).  The float32
 smoke test (measured -5.9e-5 on t_c) uses 2e-3: the overlap xi_max ~ 0.01 is resolved on positions ~0.5 whose
 float32 spacing is 6e-8, i.e. ~1e-5 relative per step, far below that.
 """

@@ -18,7 +18,6 @@ commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
 from __future__ import annotations
 
 import argparse
-import sys
 
 from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, use_compile_cache, workers_arg
 from .info import cmd_keys, cmd_validate
