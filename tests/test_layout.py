@@ -18,7 +18,7 @@ ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.tab
           "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic",
           "analytic.closed_forms", "analytic.impact"}
 # the scene, sweep and command-line layers, built on the engine
-SCENE = {"config", "sorter", "sweep", "cli", "checkpoint", "observe", "io", "progress", "__main__"}
+SCENE = {"config", "sorter", "sweep", "cli", "cache", "checkpoint", "observe", "io", "progress", "__main__"}
 
 # Modules over MAX_LINES that are still being rewritten; empty this set as they are
 # done.  Every module not listed here must stay within MAX_LINES.
@@ -153,3 +153,12 @@ def test_modules_stay_under_the_size_limit():
         if n > MAX_LINES and rel not in PENDING:
             over[rel] = n
     assert not over, f"modules over {MAX_LINES} lines (split them by job): {over}"
+
+
+def test_the_command_line_is_the_top_layer():
+    """Nothing in the library imports the CLI (only ``python -m jaxdem`` does): a library
+    function never depends on argument parsing, and a worker process never on the CLI."""
+    g = _graph()
+    users = {m for m, deps in g.items() if any(d == "cli" or d.startswith("cli.") for d in deps)
+             and m != "__main__" and m.split(".")[0] != "cli"}
+    assert not users, f"library modules that import jaxdem.cli: {sorted(users)}"

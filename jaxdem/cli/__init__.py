@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import argparse
 
-from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, use_compile_cache, workers_arg
+from ..cache import use_compile_cache
+from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from .info import cmd_keys, cmd_validate
 from .run import cmd_run
 from .sweep import cmd_sweep, sweep_hint

@@ -4,7 +4,6 @@ versions, and reading a scene file with its warnings."""
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -103,23 +102,6 @@ def workers_arg(value):
 def cores_arg(value):
     v = count_arg(value, "--cores", ("auto", "all"))
     return v if isinstance(v, str) else str(v)
-
-
-def use_compile_cache():
-    """Keep XLA's compiled programs between runs, in JAXDEM_CACHE_DIR/xla (default
-    ~/.cache/jaxdem/xla): a rerun of a scene of the same shapes loads its chunk instead
-    of compiling it again (seconds per function).  A JAX_COMPILATION_CACHE_DIR set by
-    the user wins; JAXDEM_COMPILE_CACHE=0 turns it off."""
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get("JAXDEM_COMPILE_CACHE", "1") == "0":
-        return
-    import jax
-
-    from ..sorter.pour import cache_dir
-
-    if jax.config.jax_compilation_cache_dir:
-        return
-    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def guarded(job, out_dir, again) -> int:

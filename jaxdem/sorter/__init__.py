@@ -18,6 +18,7 @@ from ..config.channel import resolve
 from ..config.reader import ConfigError
 from .build import area_fraction, build
 from .job import modelling_choices, run_sorter
-from .pour import cache_dir, pour, pour_key
+from ..cache import cache_dir
+from .pour import pour, pour_key
 
 __all__ = ["ConfigError", "area_fraction", "build", "cache_dir", "modelling_choices", "pour", "pour_key", "resolve", "run_sorter"]

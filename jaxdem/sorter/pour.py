@@ -6,15 +6,10 @@ import dataclasses
 import hashlib
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 
-
-def cache_dir() -> Path:
-    """Where poured states and compiled programs are kept: $JAXDEM_CACHE_DIR, default
-    ~/.cache/jaxdem."""
-    return Path(os.environ.get("JAXDEM_CACHE_DIR", Path.home() / ".cache" / "jaxdem"))
+from ..cache import cache_dir
 
 
 def pour_key(cfg, N):

@@ -20,13 +20,13 @@ def main(argv=None) -> int:
     if job.get("core") is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {int(job["core"])})
     from .. import sorter
-    from ..cli import _use_compile_cache
+    from ..cache import use_compile_cache
     from ..config import ConfigError
     from ..run import SimulationError, TimeStepError
     from .command import run_sweep
     from .points import SweepError
 
-    _use_compile_cache()
+    use_compile_cache()
     try:
         run_sweep(job["cfg"], job["out"], resume=job["resume"], progress=False, points_subset=job["points"],
                   one_by_one=True, write=False)
