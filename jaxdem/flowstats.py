@@ -94,9 +94,14 @@ def blocking(x, weight=None, min_blocks=4, min_count=5.0, fallback_blocks=2):
 
     Candidate levels have at least ``min_blocks`` blocks and, when ``weight`` (the exit
     count behind each value, e.g. up + down for the net series) is given, at least
-    ``min_count`` exits per block on average.  When no candidate meets the rule, the
-    longest candidate is used and ``plateau`` is False (the window is short for the
-    correlation time: the error is then likely too small).  Returns a dict: levels
+    ``min_count`` exits per block on average.  When no candidate meets the rule
+    (``plateau`` False: the window is short for the correlation time), the longest
+    block length with at least ``fallback_blocks`` blocks is used: with the t factor
+    over n_blocks - 1 degrees of freedom that is the least biased choice for coverage
+    (for the net rate of AR(1)-correlated synthetic counts, phi = 0.5 and 0.7, in 16-64
+    period windows, 600 realisations each, it covered 0.51-0.65 of the time against
+    0.43-0.66 with 4 blocks), at the price of a noisy error bar; fallback_blocks=4 gives
+    steadier but smaller errors.  Returns a dict: levels
     [[b, n_blocks, se, se_err]], b, n_blocks, se, se_err, plateau; b is None when no
     level is a candidate (too few data or counts: use a Poisson interval instead)."""
     x = np.asarray(x, dtype=float)

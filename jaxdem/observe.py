@@ -50,15 +50,18 @@ def flow_rates(t, up, down, N, warmup=100.0, period=None, n_blocks=None, unit=No
     Warm-up: MSER-5 (White 1997) on the per-record up, down and net counts of the whole
     run finds the end of the start-up transient; ``warning`` is a sentence when the
     given warm-up is shorter than that and the rate in between differs from the rate
-    after it by more than two standard errors, or when MSER-5 finds no end in the first
-    half of the run (else None).
+    after it by more than 4 standard errors (MSER-5 drops the most deviant start, so a
+    smaller gap is expected by chance), or when MSER-5 finds no end in the first half of
+    the run; and when a least-squares line through the counts per period has a slope
+    over 3.5 standard errors (a slow drift that MSER-5 misses); else None.
 
     Returns a dict with the rates, their errors and intervals: R_up, R_down, R_net,
     R_*_err, window (T), n_up, n_down, n_blocks, block_periods and method (of the net),
     window_periods (T / period, or None), unit, n_units (M), R_up_lo/hi and R_down_lo/hi
     (Garwood intervals as rates), streams (per stream: method, block_units, n_blocks,
-    se, t_factor, plateau, tau_int, n_eff, levels), warmup, warmup_detected, mser and
-    warning.
+    se, t_factor, plateau, tau_int, n_eff, levels, trend_rate_change and trend_z: the
+    least-squares change of the rate over the window and its z score), warmup,
+    warmup_detected, mser and warning.
     """
     t = np.asarray(t, dtype=float)
     up = np.asarray(up, dtype=float)
@@ -115,7 +118,34 @@ def flow_rates(t, up, down, N, warmup=100.0, period=None, n_blocks=None, unit=No
                window_periods=None if period is None else float(T / period), unit=base, n_units=M,
                level=level, streams=streams)
     out.update(_warmup_check(t, up, down, warmup))
+    drift = []
+    for name, s in streams.items():
+        if M >= 4:
+            x = {"up": xu, "down": xd, "net": xu - xd}[name]
+            ch, z = _trend(x)
+            s.update(trend_rate_change=float(ch * M / (N * T)), trend_z=float(z))
+            if abs(z) > 3.5:
+                drift.append(f"{name} by {s['trend_rate_change']:+.3g} ({z:+.1f} sigma)")
+    msgs = [out["warning"]] if out["warning"] else []
+    if drift:
+        msgs.append(f"the exit rate drifts over the window ({', '.join(drift)}, least squares on the counts per "
+                    "period): the run may still be in its start-up transient; lengthen run.warmup")
+    if M < 1:
+        msgs.append(f"the window after the warm-up ({T:.4g}) is shorter than one base unit ({base:.4g}): "
+                    "Poisson errors on the whole window; lengthen the run")
+    out["warning"] = "; ".join(msgs) or None
     return out
+
+
+def _trend(x):
+    """Least-squares change of x over its length and the slope's z score (white residuals)."""
+    M = len(x)
+    k = np.arange(M) - (M - 1) / 2
+    kk = np.sum(k * k)
+    slope = np.sum(k * (x - x.mean())) / kk
+    s2 = np.sum((x - x.mean() - slope * k) ** 2) / (M - 2)
+    z = slope / np.sqrt(s2 / kk) if s2 > 0 else (0.0 if slope == 0 else np.inf * np.sign(slope))
+    return slope * (M - 1), z
 
 
 def _unit_edges(t, i0, base):
@@ -186,7 +216,7 @@ def _warmup_check(t, up, down, warmup, batch=5):
             continue
         var = np.var(x[b], ddof=1)
         z = (x[a].mean() - x[b].mean()) / np.sqrt(var * (1 / a.sum() + 1 / b.sum())) if var > 0 else np.inf
-        if abs(z) > 2:
+        if abs(z) > 4:  # MSER picks the most deviant start, so the z of what it drops is biased up
             notes.append(f"{name} (transient to t = {te:.4g}, {z:+.1f} standard errors)")
     if notes:
         res["warning"] = (f"run.warmup = {warmup:g} is shorter than the start-up transient found by MSER-5 in the "

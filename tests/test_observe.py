@@ -182,6 +182,14 @@ def test_window_is_whole_periods_for_bunched_exits():
     assert old["R_net_err"] > 0.03 * exact
 
 
+def test_window_shorter_than_a_period_says_so():
+    t = np.arange(1, 31) * DT  # 15 time units, warm-up 11: 4 units left, period 6.17
+    up = np.arange(1, 31)
+    res = observe.flow_rates(t, up, 0 * up, N, warmup=11.0, period=P)
+    assert res["n_units"] == 0 and res["method"] == "poisson" and "shorter than one base unit" in res["warning"]
+    assert res["R_up"] == pytest.approx(1 / (DT * N))
+
+
 def test_window_drops_the_excess_at_the_start():
     """The window ends at the last record and starts M periods before it (on the nearest
     record), after the warm-up."""
@@ -297,3 +305,19 @@ def test_stationary_series_rarely_warns():
     warned = sum(observe.flow_rates(*records(rng, 150.0, 4.0, 2.0), N, warmup=20.0, period=P)["warning"] is not None
                  for _ in range(100))
     assert warned <= 10
+
+
+def test_slow_drift_in_the_window_warns():
+    """An up rate falling linearly from 6 to 3 over the run (no flat part for MSER-5 to
+    find): the least-squares trend over the periods of the window is flagged; the same
+    run at a constant rate is not."""
+    rng = np.random.default_rng(11)
+    t = np.arange(1, 601) * DT
+    up = np.cumsum(rng.poisson((6.0 - 3.0 * t / t[-1]) * DT))
+    down = np.cumsum(rng.poisson(2.0 * DT, len(t)))
+    res = observe.flow_rates(t, up, down, N, warmup=20.0, period=P)
+    assert "drifts" in res["warning"] and res["streams"]["up"]["trend_z"] < -3
+    change = res["streams"]["up"]["trend_rate_change"]
+    assert change == pytest.approx(-3.0 * res["window"] / t[-1] / N, rel=0.3)  # the known slope, to its noise
+    flat = np.cumsum(rng.poisson(4.5 * DT, len(t)))
+    assert abs(observe.flow_rates(t, flat, down, N, warmup=20.0, period=P)["streams"]["up"]["trend_z"]) < 3
