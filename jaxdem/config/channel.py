@@ -140,7 +140,7 @@ def _run(t: _T, duration):
     ri = t.num("record_interval", d("record_interval"), gt=0)
     if ri > duration - w:
         raise ConfigError(f"run.record_interval = {ri:g} is longer than the measured window ({duration - w:g}); shorten it")
-    t.int("n_blocks", d("n_blocks"), ge=2)
+    t.int("n_blocks", None, ge=2)
     t.num("chunk_time", d("chunk_time"), gt=0)
     t.num("pour_ke", d("pour_ke"), gt=0)
     t.num("pour_max_time", d("pour_max_time"), gt=0)

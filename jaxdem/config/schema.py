@@ -235,7 +235,8 @@ SCHEMA["channel"] = {
 SCHEMA["run"] = {
     "warmup": Key("number >= 0, < scene.duration", "", "time", "time discarded before the flow is measured (compared with the transient found from the data)"),
     "record_interval": Key("number > 0", "", "time", "time between records of the exit counts"),
-    "n_blocks": Key("integer >= 2", "", "-", "fewest blocks the flow-rate error may use"),
+    "n_blocks": Key("integer >= 2", "none: blocks of whole drive periods, their length chosen from the data", "-",
+                    "a fixed number of equal blocks for the flow-rate error instead (the old estimator's way; not calibrated)"),
     "chunk_time": Key("number > 0", "", "time", "simulated time per jitted chunk (flush of flow.csv, checkpoint, progress)"),
     "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
@@ -269,7 +270,7 @@ CHANNEL_DEFAULTS = {
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
-    "run": {"warmup": 100.0, "record_interval": 0.5, "n_blocks": 10, "chunk_time": 10.0, "pour_ke": 1e-4,
+    "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
             "pour_max_time": 40.0, "progress": True},
 }
 

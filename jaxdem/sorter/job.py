@@ -140,6 +140,10 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         bar.close()
     wall = time.time() - t0
     summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None))
+    flow_warning = summary.get("flow", {}).get("warning")
+    if flow_warning:  # the warm-up or the window, judged from the record itself
+        log(f"warning: {flow_warning}")
+        summary["warnings"] = list(summary["warnings"]) + [flow_warning]
     run_steps = done - steps_at_start
     lists.update(reallocations=n_realloc, extra_capacity=extra)
     summary.update(status=status, error=err, simulated_time=done * dt, steps=done, wall_time_s=wall,

@@ -44,7 +44,7 @@ def summarise(rows, N, ru, channel, period=None):
     res = {"counts": {"up": int(f[-1, 0]), "down": int(f[-1, 1]), "inserted": int(f[-1, 2])}}
     try:
         res["flow"] = observe.flow_rates(t, f[:, 0], f[:, 1], N, warmup=ru["warmup"], n_blocks=ru["n_blocks"],
-                                         )  # MERGE: period=period
+                                         period=period)
     except ValueError as e:
         res["flow"] = {"error": str(e)}
     vx = np.concatenate([r["mean_vx"] for r in rows])

@@ -147,7 +147,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
             wall = time.time() - tg
             t = np.concatenate([r["t"] for r in recs])  # (T, Bp)
             f = np.concatenate([r["flow"] for r in recs])  # (T, Bp, 3)
-            res_g = [point_result(spec, t[:, j], f[:, j], ru) for j in range(len(idxs))]
+            res_g = [point_result(spec, t[:, j], f[:, j], ru, nu=built[i][4]) for j, i in enumerate(idxs)]
             for i, r in zip(idxs, res_g):
                 results[i] = r
             ginfo = {"n": spec.n, "points": len(idxs), "batch": Bp, "wall_time_s": wall, "steps": n_steps,

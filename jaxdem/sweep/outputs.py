@@ -23,17 +23,20 @@ from ..io import jsonable
 
 #: the flow-rate columns of a row, after the axis values
 ROW_KEYS = ("R_up", "R_up_err", "R_down", "R_down_err", "R_net", "R_net_err", "n_up", "n_down", "counts_up",
-            "counts_down", "simulated_time")
+            "counts_down", "simulated_time", "method", "block_periods", "warning")
 _RATES = ROW_KEYS[:6]
 
 
-def point_result(spec, t, flow, run_cfg):
+def point_result(spec, t, flow, run_cfg, nu=None):
     """The flow rates (eqs. 5.1-5.3) of one point from its records: times ``t`` (T,) and
-    cumulative counts ``flow`` (T, 3: up, down, inserted)."""
+    cumulative counts ``flow`` (T, 3: up, down, inserted); errors over blocks of whole
+    drive periods 1/nu (:func:`jaxdem.observe.flow_rates`)."""
     from .. import observe
 
-    fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], spec.n, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"])
-    fr = {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in fr.items()}
+    fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], spec.n, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"],
+                            period=1.0 / nu if nu else None)
+    fr = {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in fr.items()
+          if k not in ("streams", "mser")}  # the per-stream diagnostics stay out of the rows and checkpoints
     fr.update(counts_up=int(flow[-1, 0]), counts_down=int(flow[-1, 1]), simulated_time=float(t[-1]))
     return fr
 
