@@ -83,9 +83,9 @@ def _worker(core, jobs, queue):
     from jaxdem import sorter
 
     try:
-        from jaxdem.cli import _use_compile_cache
+        from jaxdem.cache import use_compile_cache
 
-        _use_compile_cache()
+        use_compile_cache()
     except Exception:  # pragma: no cover - cache is an optimisation only
         pass
     for seed, cfg, d in jobs:

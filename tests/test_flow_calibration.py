@@ -1,10 +1,8 @@
 """Calibration of the flow-rate errors on the real micro-sorter (slow).
 
-Cost: 20 runs of 180 000 steps, two workers; the 20 pours (~30 s each on a busy core)
-go to the user's pour cache (~/.cache/jaxdem, or $JAXDEM_CALIB_POUR_CACHE), not the
-session's, so that they are made once per machine and shared with the experiment.  On
-the 2 cores here: 944 s with fresh pours on a busy host, 199 s with the pours cached
-on a quiet one.
+Cost: 20 runs of 180 000 steps, two workers, and 20 pours into the test session's
+cache (as on a fresh machine).  On the 2 cores here: 199 s with the pours cached on a
+quiet host, 944 s with fresh pours on a host busy with other jobs.
 
 20 independent seeds of the baseline micro-sorter at 9 Hz (N = 250, A = 2, theta = 1
 deg), 90 time units with 40 of warm-up, run and analysed by
@@ -28,7 +26,6 @@ more than half the run, which no single-run error can see; use the spread over s
 """
 
 import importlib
-import os
 from pathlib import Path
 
 import pytest
@@ -42,8 +39,7 @@ FREQ, DURATION, WARMUP = 9.0, 90.0, 40.0
 
 
 def test_flow_rate_errors_cover_68_percent_over_20_seeds(tmp_path, monkeypatch):
-    cache = os.environ.get("JAXDEM_CALIB_POUR_CACHE", str(Path.home() / ".cache" / "jaxdem"))
-    monkeypatch.setenv("JAXDEM_CACHE_DIR", cache)  # inherited by the workers
+    # JAXDEM_CACHE_DIR is the session's pour cache (tests/conftest.py), inherited by the workers
     monkeypatch.syspath_prepend(str(ROOT / "experiments"))  # the spawned workers import the module by name
     fc = importlib.import_module("flow_error_calibration")
     dirs = fc.run_seeds(SEEDS, tmp_path, FREQ, DURATION, WARMUP, workers=2)
