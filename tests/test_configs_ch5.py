@@ -1,4 +1,5 @@
-"""Every shipped channel scene file (baseline and the Ch. 5 study points) resolves and builds."""
+"""Every shipped channel scene file (baseline and the Ch. 5 study points) resolves and
+builds, with no warning (no key without effect)."""
 
 from pathlib import Path
 
@@ -13,7 +14,13 @@ FILES = sorted((ROOT / "configs" / "ch5").glob("*.toml")) + [ROOT / "configs" / 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_channel_config_builds(path):
-    cfg = sorter.resolve(tomllib.loads(path.read_text()))
+    import warnings
+
+    from jaxdem.config import ConfigWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConfigWarning)
+        cfg = sorter.resolve(tomllib.loads(path.read_text()))
     spec, params, ch, N, nu = sorter.build(cfg)
     assert spec.n == N == cfg["channel"]["N"]
     assert ch.H == pytest.approx(19.05, abs=0.01)
