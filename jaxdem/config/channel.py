@@ -13,27 +13,14 @@ from __future__ import annotations
 
 import copy
 import math
-import warnings
 
-from .reader import ConfigError, ConfigWarning, _T, hz_to_nu, nu_to_hz
+from .reader import ConfigError, _T, hz_to_nu, nu_to_hz, warner
 from .schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default
 from .sections import _contact, _guard
 
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
-
-
-def _warner(strict):
-    msgs = []
-
-    def warn(msg):
-        if strict:
-            raise ConfigError(msg + " (strict mode)")
-        msgs.append(msg)
-        warnings.warn(msg, ConfigWarning, stacklevel=4)
-
-    return warn, msgs
 
 
 def _scene(t: _T):
@@ -158,7 +145,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     if not isinstance(cfg, dict):
         raise ConfigError(f"a channel scene must be a table, got {type(cfg).__name__}")
     cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k != "sweep"}
-    warn, msgs = _warner(strict)
+    warn, msgs = warner(strict)
     top = _T(cfg, "", "channel file")
     if "channel" not in cfg:
         raise ConfigError("a channel scene file needs a [channel] section (e.g. [channel] N = 250, frequency_hz = 5)")

@@ -26,6 +26,22 @@ class ConfigWarning(UserWarning):
     """A valid key that has no effect with the chosen options."""
 
 
+def warner(strict, stacklevel=4):
+    """(warn, messages): ``warn(msg)`` issues a :class:`ConfigWarning` and keeps the
+    message, or raises a :class:`ConfigError` in strict mode."""
+    import warnings
+
+    msgs: list[str] = []
+
+    def warn(msg):
+        if strict:
+            raise ConfigError(msg + " (strict mode)")
+        msgs.append(msg)
+        warnings.warn(msg, ConfigWarning, stacklevel=stacklevel)
+
+    return warn, msgs
+
+
 def hz_to_nu(frequency_hz, time_unit_s=DEFAULT_TIME_UNIT_S):
     """Frequency in Hz -> cycles per time unit: nu = frequency_hz * time_unit_s."""
     return frequency_hz * time_unit_s

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import copy
 import os
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .bodies import _particles, _walls
-from .reader import ConfigError, ConfigWarning, _T, apply_overrides, read_toml
+from .reader import ConfigError, _T, apply_overrides, read_toml, warner
 from .schema import DEFAULT_TIME_UNIT_S
 from .sections import _contact, _default_every, _exits, _gravity, _guard, _materials, _motion, _output, _scene
 
@@ -163,13 +162,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
         raise TypeError(f"load_scene takes a path or a dict, got {type(source).__name__}")
     cfg = apply_overrides(cfg, overrides)
 
-    msgs: list[str] = []
-
-    def warn(msg):
-        if strict:
-            raise ConfigError(msg + " (strict mode)")
-        msgs.append(msg)
-        warnings.warn(msg, ConfigWarning, stacklevel=3)
+    warn, msgs = warner(strict, stacklevel=3)
 
     top = _T(cfg, "", "")
     if "scene" not in cfg:

@@ -298,11 +298,8 @@ def shown_default(section, key):
     ch = CHANNEL_DEFAULTS.get(section, {})
     if key in gen:
         text = _fmt(gen[key])
-    if key in ch:
-        if key in gen or section in ("scene",):
-            text = f"{text}; channel scene: {_fmt(ch[key])}"
-        else:
-            text = _fmt(ch[key])
+    if key in ch:  # [channel] and [run] exist only in channel scenes: their default is the channel one
+        text = _fmt(ch[key]) if section in ("channel", "run") else f"{text}; channel scene: {_fmt(ch[key])}"
     return text
 
 
