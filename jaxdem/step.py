@@ -121,6 +121,9 @@ def _check_params_for_walls(st, params):
 
 def _rebuild_lists(spec, params, ops):
     pos, active, radius, mass, nbrs, old_pairs, hist, wlists = ops
+    # the lists are discrete (which grains are near which): no derivative flows through
+    # their construction (forward: the identity; reverse mode: a far smaller graph)
+    pos = lax.stop_gradient(pos)
     with jax.named_scope("neighbors"):
         new = nb.rebuild(layout(spec), pos, active, nbrs)
         pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow), radius, mass)

@@ -3,6 +3,7 @@
     jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--no-progress] [--strict]
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
+    jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume]
     jaxdem keys
 
 ``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 
 from ..cache import use_compile_cache
+from . import critical as _critical
 from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from .info import cmd_keys, cmd_validate
 from .run import cmd_run
@@ -80,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the fast way to use several cores below a few thousand grains); the results do not depend on K")
     overrides(w)
     w.set_defaults(func=cmd_sweep)
+    _critical.add_parser(sub, overrides)
     return p
 
 

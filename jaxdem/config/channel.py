@@ -144,7 +144,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     """
     if not isinstance(cfg, dict):
         raise ConfigError(f"a channel scene must be a table, got {type(cfg).__name__}")
-    cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k != "sweep"}
+    cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k not in ("sweep", "critical")}
     warn, msgs = warner(strict)
     top = _T(cfg, "", "channel file")
     if "channel" not in cfg:

@@ -209,6 +209,7 @@ SCHEMA["channel file"] = {
     "guard": Key("table", "defaults", "", "time-step check and runtime guard (as for general scenes)"),
     "run": Key("table", "defaults", "", "flow measurement: warm-up, records, chunks, pouring"),
     "sweep": Key("table", "none", "", "a sweep file: axes and their values (jaxdem sweep)"),
+    "critical": Key("table", "defaults", "", "the critical-frequency search (jaxdem critical)"),
 }
 SCHEMA["channel"] = {
     "kind": Key('"micro_sorter" | "parallel" | "inclined"', "", "-",
@@ -253,12 +254,34 @@ SWEEP_AXES = {
 SCHEMA["sweep"] = {k: Key("non-empty list", "none", SCHEMA[s][k].units, f"values of {s}.{k}; the grid is the product of the axes")
                    for k, s in SWEEP_AXES.items()}
 
+SCHEMA["critical"] = {
+    "bracket_hz": Key("[lo, hi], 0 < lo < hi", "", "Hz", "the frequencies between which R_net(nu) changes sign"),
+    "tol_hz": Key("number > 0", "", "Hz", "stop when nu_c is known to +- this (the interval's larger half-width)"),
+    "level": Key("number in (0, 1)", "", "-", "confidence level of the interval on nu_c (Fieller, t with n - 2 dof)"),
+    "strategy": Key('"adaptive" | "grid"', "", "-",
+                    "adaptive: a safeguarded stochastic secant that puts its samples near the root; grid: a dense sweep, every grid point each round, fitted around the sign change"),
+    "walkers": Key("integer >= 2", "", "-", "simulations run side by side, one stencil point each per iteration (adaptive)"),
+    "grid_points": Key("integer >= 3", "", "-", "points of the grid over bracket_hz (strategy = grid)"),
+    "window": Key("number > 0", "", "time", "simulated time of one sample (whole drive periods of it are measured)"),
+    "warm": Key("number >= 0", "", "time", "re-equilibration after a walker moves to a new frequency (not measured)"),
+    "trust_hz": Key("number > 0", "", "Hz", "smallest half-width of the region fitted around the root (adaptive)"),
+    "observable": Key('"rhat" | "counts"', "", "-", "the flow estimate whose root is found: R̂ = 2 <v_x> / H, or the counted R_net"),
+    "max_time": Key("number > 0", "", "time", "the budget: simulated time summed over walkers; the search stops there, unconverged"),
+    "min_samples": Key("integer >= 4", "", "-", "samples in the fitted region before the search may stop"),
+    "mode": Key('"auto" | "serial" | "batch" | "workers"', "", "-",
+                "how a stencil runs: one vmapped batch, one by one, or worker processes; auto = workers on a CPU, batch on a GPU"),
+    "workers": Key("integer >= 0", "", "-", "worker processes (mode workers); 0 = one per available core"),
+}
+
 #: The keys a channel scene file's [scene] takes (the builder sets the domain and radius).
 CHANNEL_SCENE_KEYS = ("name", "dtype", "dt", "duration", "time_unit_s", "neighbor", "skin", "capacity_multiplier",
                       "frame", "seed")
 
 #: Default values read by the loaders, for every scene.
 DEFAULTS = {
+    "critical": {"bracket_hz": [4.0, 12.0], "tol_hz": 0.1, "level": 0.95, "strategy": "adaptive", "walkers": 2,
+                 "grid_points": 9, "window": 50.0, "warm": 20.0, "trust_hz": 1.0, "observable": "rhat",
+                 "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True,
                 "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
                 "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},
@@ -314,6 +337,7 @@ _TITLES = {
     "channel": "`[channel]` (channel scene files: the builder)",
     "run": "`[run]` (channel scene files: the flow measurement)",
     "sweep": "`[sweep]` (sweep files: a channel scene file plus the axes; each a list of values)",
+    "critical": "`[critical]` (channel scene files: the critical-frequency search, `jaxdem critical`)",
 }
 
 

@@ -1,0 +1,92 @@
+"""What ``jaxdem critical`` writes: critical.json's result and critical.png."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _finite(v):
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def result_of(rcfg, c, state, an, status, scene, mode, workers):
+    """The result dict (critical.json) from the search state and its last analysis."""
+    from ..io import versions
+    from ..sorter.job import modelling_choices
+    from . import stats
+
+    samples = state["samples"]
+    roots = [i["root"] for i in state["iterates"] if i.get("bounded")]
+    half = roots[len(roots) // 2:]
+    res = {"status": status, "converged": status == "converged", "strategy": c["strategy"],
+           "observable": c["observable"], "level": c["level"], "tol_hz": c["tol_hz"],
+           "nu_c_hz": None, "interval_hz": None, "halfwidth_hz": None,
+           "polyak_average_hz": float(np.mean(half)) if half else None,
+           "iterations": state["iteration"], "n_samples": len(samples),
+           "simulated_time": state["simulated_time"], "grain_time": state["simulated_time"] * scene.N,
+           "wall_time_s": state["wall_time_s"], "mode": mode, "workers": workers if mode == "workers" else None,
+           "time_unit_s": scene.time_unit_s, "N": scene.N, "H": scene.H,
+           "modelling": modelling_choices(rcfg, scene.channel), "critical": c, "config": rcfg,
+           "versions": versions()}
+    if an is not None:
+        fit = an["fit"]
+        res.update(nu_c_hz=_finite(an["root"]), interval_hz=[_finite(an["lo"]), _finite(an["hi"])],
+                   halfwidth_hz=_finite(an["halfwidth"]), n_fit=an["n_fit"],
+                   region_hz=[an["center"] - an["D"], an["center"] + an["D"]],
+                   slope_per_hz=fit["b"], slope_se_per_hz=math.sqrt(fit["var_b"]),
+                   fit={k: fit[k] for k in ("a", "b", "nu_bar", "var_a", "var_b", "sigma2", "dof", "n")},
+                   root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None)
+        # the same region fitted with the other observable: the two roots must agree
+        other = "R_net" if c["observable"] == "rhat" else "rhat"
+        nu = np.array([s["frequency_hz"] for s in samples])
+        sel = np.abs(nu - an["center"]) <= an["D"] + 1e-9
+        if sel.sum() >= 3 and len(np.unique(nu[sel])) >= 2:
+            f2 = stats.fit_line(nu[sel], np.array([s[other] for s in samples])[sel], np.array([s["T"] for s in samples])[sel])
+            r2, l2, h2 = stats.fieller_root(f2, c["level"])
+            res["cross_check"] = {"observable": "counts" if other == "R_net" else "rhat", "nu_c_hz": _finite(r2),
+                                  "interval_hz": [_finite(l2), _finite(h2)]}
+    res["iterates"] = [{k: (_finite(v) if isinstance(v, float) else v) for k, v in i.items()} for i in state["iterates"]]
+    res["samples"] = samples
+    return res
+
+
+def plot_search(res, path):
+    """R against nu: every sample (R̂ and the counted R_net), the fitted line over its
+    region, nu_c with its interval, the iterates' roots marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = res["samples"]
+    if not s:
+        return
+    nu = np.array([x["frequency_hz"] for x in s])
+    it = np.array([x["iteration"] for x in s])
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.scatter(nu, [x["R_net"] for x in s], s=10, marker="x", color="0.65", label="counted R_net (per sample)")
+    sc = ax.scatter(nu, [x["rhat"] for x in s], s=14, c=it, cmap="viridis", label="R̂ = 2<v_x>/H (per sample)")
+    fig.colorbar(sc, ax=ax, label="iteration")
+    ax.axhline(0, color="0.3", lw=0.8)
+    if res.get("fit") and res.get("region_hz"):
+        f = res["fit"]
+        xx = np.linspace(*res["region_hz"], 50)
+        ax.plot(xx, f["a"] + f["b"] * (xx - f["nu_bar"]), color="C3", lw=1.5, label="fit in the region")
+    if res.get("nu_c_hz") is not None:
+        lo, hi = res["interval_hz"]
+        ax.axvline(res["nu_c_hz"], color="C3", ls="--", lw=1)
+        if lo is not None and hi is not None:
+            ax.axvspan(lo, hi, color="C3", alpha=0.15, label=f"nu_c = {res['nu_c_hz']:.2f} [{lo:.2f}, {hi:.2f}] Hz")
+    roots = [i["root"] for i in res["iterates"] if i.get("root") is not None and i.get("bounded")]
+    ymin = ax.get_ylim()[0]
+    ax.plot(roots, [ymin] * len(roots), "v", color="C1", ms=6, label="iterates (root estimates)")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("net flow rate (per grain per time unit)")
+    ax.set_title(f"critical frequency: {res['status']}, {res['strategy']}, simulated time {res['simulated_time']:.0f}",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
