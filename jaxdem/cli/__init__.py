@@ -1,6 +1,6 @@
 """The ``jaxdem`` command line: a thin layer over the library.
 
-    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--no-progress] [--strict]
+    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--trajectory xyz|vtk] [--no-progress] [--strict]
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
     jaxdem keys
@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPU cores to run on (default auto: one for a channel scene of fewer than 5000 grains, "
                    "which runs faster on one core than on two; all otherwise)")
     r.add_argument("--strict", action="store_true", help="treat warnings (keys with no effect) as errors")
+    r.add_argument("--trajectory", choices=("xyz", "vtk"), default=None, metavar="xyz|vtk",
+                   help="channel scenes: write frames every run.trajectory_interval (default 1 time unit) as the run goes: "
+                   "extended XYZ traj.xyz (OVITO, ASE) or VTK traj.pvd (ParaView), walls in walls.pvd; lab frame")
     overrides(r)
     r.set_defaults(func=cmd_run)
 

@@ -3,6 +3,7 @@ resumable)."""
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -14,7 +15,14 @@ from .common import apply_cores, err, guarded, load_general, read_file, resolve_
 
 def run_channel(args, cfg, src) -> int:
     from ..config import ConfigError
+    from ..config.reader import dir_name, name_with_overrides
+    from ..config.schema import CHANNEL_DEFAULTS
 
+    sc = cfg.setdefault("scene", {})
+    if isinstance(sc, dict):  # the name follows the overrides (a bad [scene] is reported below)
+        sc["name"] = name_with_overrides(str(sc.get("name", CHANNEL_DEFAULTS["scene"]["name"])), args.set)
+    if getattr(args, "trajectory", None):
+        cfg.setdefault("run", {})["trajectory"] = args.trajectory
     try:
         rcfg = resolve_channel(cfg, args.strict)
     except ConfigError as e:
@@ -26,7 +34,7 @@ def run_channel(args, cfg, src) -> int:
     if args.no_progress:
         cfg.setdefault("run", {})["progress"] = False
     name = rcfg["scene"]["name"]
-    out_dir = Path(args.out) if args.out else Path("runs") / str(name)
+    out_dir = Path(args.out) if args.out else Path("runs") / dir_name(name)
     again = f"jaxdem run {src} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
     code = guarded(lambda: sorter.run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
                                              log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again)
@@ -47,6 +55,7 @@ def _energy(scene, state):
 
 def cmd_run(args) -> int:
     from ..config import ConfigError
+    from ..config.reader import dir_name, name_with_overrides
     from ..run import SimulationError, TimeStepError
 
     t_start = time.perf_counter()
@@ -57,7 +66,14 @@ def cmd_run(args) -> int:
         if args.resume or args.from_dir:
             raise ConfigError("--resume and --from are for channel scene files (with [channel]); "
                               "a general scene runs in one go")
-        scene = load_general(src, args.set, args.strict)
+        if getattr(args, "trajectory", None):
+            raise ConfigError("--trajectory is for channel scene files (with [channel]); a general scene writes "
+                              "its records to output.trajectory (.npz, jaxdem.io.load_trajectory)")
+        sc = cfg.get("scene")
+        base = sc.get("name", Path(src).stem) if isinstance(sc, dict) else Path(src).stem
+        named = name_with_overrides(str(base), args.set)
+        extra = [f"scene.name={json.dumps(named)}"] if named != base else []
+        scene = load_general(src, list(args.set) + extra, args.strict)
     except (ConfigError, TimeStepError) as e:
         err(e)
         return 2
@@ -66,7 +82,7 @@ def cmd_run(args) -> int:
 
     from ..io import save_trajectory, to_json
 
-    out_dir = Path(args.out) if args.out else Path("runs") / scene.name
+    out_dir = Path(args.out) if args.out else Path("runs") / dir_name(scene.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     t_load = time.perf_counter() - t_start
 

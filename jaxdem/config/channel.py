@@ -21,6 +21,8 @@ from .sections import _contact, _guard
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
+#: run.trajectory: no frames, extended XYZ (OVITO, ASE) or VTK (ParaView)
+TRAJECTORY_FORMATS = ("none", "xyz", "vtk")
 
 
 def _scene(t: _T):
@@ -118,7 +120,7 @@ def _channel(t: _T, tu, warn):
     return t.out
 
 
-def _run(t: _T, duration):
+def _run(t: _T, duration, warn):
     d = lambda k: default("run", k, True)
     w = t.num("warmup", d("warmup"), ge=0)
     if not w < duration:
@@ -132,6 +134,11 @@ def _run(t: _T, duration):
     t.num("pour_ke", d("pour_ke"), gt=0)
     t.num("pour_max_time", d("pour_max_time"), gt=0)
     t.bool("progress", d("progress"))
+    t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
+    t.num("trajectory_interval", d("trajectory_interval"), gt=0)
+    if t.out["trajectory"] == "none" and t.has("trajectory_interval"):
+        warn("run.trajectory_interval has no effect with run.trajectory = 'none'; set run.trajectory = 'xyz' or 'vtk' "
+             "(or jaxdem run --trajectory FORMAT)")
     return t.out
 
 
@@ -153,5 +160,5 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn)
     ct = _contact(top.table("contact", "contact", {}), [], 1, warn, channel=True)
     gd = _guard(top.table("guard", "guard", {}), True, warn)
-    ru = _run(top.table("run", "run", {}), sc["duration"])
+    ru = _run(top.table("run", "run", {}), sc["duration"], warn)
     return {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}

@@ -331,3 +331,37 @@ def apply_overrides(cfg: dict, overrides) -> dict:
                     del node[other]
         set_keys.add(key)
     return cfg
+
+
+def override_label(overrides) -> str:
+    """The ``--set`` overrides as a run's name shows them: ``frequency_hz=10,mu=0.3``
+    (the last part of each key, the value as given, spaces dropped); ``scene.name`` is
+    left out (an explicit name is used as it is)."""
+    out = []
+    for ov in overrides or ():
+        if "=" not in ov:
+            continue
+        key, val = ov.split("=", 1)
+        key = key.strip()
+        if key == "scene.name":
+            continue
+        out.append(f"{key.split('.')[-1]}={''.join(val.split())}")
+    return ",".join(out)
+
+
+def name_with_overrides(name, overrides) -> str:
+    """A run's name after its overrides: ``baseline_5hz`` with ``--set
+    channel.frequency_hz=10`` is ``baseline_5hz[frequency_hz=10]``; unchanged without
+    overrides, or when ``scene.name`` is among them (that name is used as given)."""
+    if any(ov.split("=", 1)[0].strip() == "scene.name" for ov in overrides or ()):
+        return name
+    label = override_label(overrides)
+    return f"{name}[{label}]" if label else name
+
+
+def dir_name(name) -> str:
+    """A run's name as a directory name: ``baseline_5hz[frequency_hz=10]`` ->
+    ``baseline_5hz_frequency_hz=10`` (characters a shell would expand become ``_``)."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._,=+@-]+", "_", str(name)).strip("_") or "run"

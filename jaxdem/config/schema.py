@@ -241,6 +241,10 @@ SCHEMA["run"] = {
     "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
     "progress": Key("bool", "", "-", "progress bar on stderr (--no-progress turns it off)"),
+    "trajectory": Key('"none" | "xyz" | "vtk"', "", "-",
+                      "frames of the grains (lab frame) and walls as the run goes: extended XYZ traj.xyz (OVITO, ASE) or "
+                      "VTK traj.pvd (ParaView); walls in walls.pvd (jaxdem run --trajectory FORMAT)"),
+    "trajectory_interval": Key("number > 0", "", "time", "time between trajectory frames (rounded to a whole number of record_interval)"),
 }
 
 #: Sweep axes: each names the section of the channel scene file it sets.
@@ -271,7 +275,7 @@ CHANNEL_DEFAULTS = {
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
-            "pour_max_time": 40.0, "progress": True},
+            "pour_max_time": 40.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
 }
 
 

@@ -28,9 +28,9 @@ OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
 
 def _fingerprint(cfg):
     """What a checkpoint must share with the run that resumes it: the physics and the
-    schedule, not the progress bar."""
+    schedule, not the progress bar or the trajectory files."""
     body = {k: v for k, v in cfg.items() if k != "warnings"}
-    body["run"] = {k: v for k, v in body["run"].items() if k != "progress"}
+    body["run"] = {k: v for k, v in body["run"].items() if k not in ("progress", "trajectory", "trajectory_interval")}
     return json.dumps(body, sort_keys=True, default=str)
 
 
@@ -66,6 +66,28 @@ def _start_state(spec, params, channel, N, cfg, from_dir, log):
     return st, str(src)
 
 
+def _trajectory(out, ru, spec, params, channel, st, meta):
+    """The trajectory writer (None for run.trajectory = "none") and its frame spacing in
+    records; a fresh run writes its first frame, at the start state."""
+    if ru["trajectory"] == "none":
+        return None, 0
+    from ..trajectory import TrajectoryWriter
+
+    static = {"radius": np.asarray(st.radius), "mass": np.asarray(st.mass), "material": np.asarray(st.material)}
+    tw = TrajectoryWriter(out, ru["trajectory"], spec, params, static, channel.domain_lo, channel.domain_hi,
+                          resume=(meta or {}).get("trajectory"))
+    if not tw.times:
+        tw.write(st.t, st.pos, st.vel, st.omega, st.active)
+    return tw, max(1, int(round(ru["trajectory_interval"] / ru["record_interval"])))
+
+
+def _write_frames(tw, rec, first, k):
+    """The chunk's records whose global index (from 1) is a multiple of k, as frames."""
+    for j in range(len(rec["t"])):
+        if (first + j + 1) % k == 0:
+            tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j])
+
+
 def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None):
     """Run a channel scene file (parsed TOML) and write its outputs; returns the summary.
 
@@ -96,7 +118,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     if gd["check_dt"]:
         tc, steps = rn.check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
         log(f"dt check: t_c = {tc:.4g} at the fastest expected impact, {steps:.0f} steps per contact")
-    rows, done, extra, n_realloc = [], 0, 0, 0
+    rows, done, extra, n_realloc, meta = [], 0, 0, 0, None
     st = stp.prepare(spec, params, st)
     if resume:
         if not ck_path.exists():
@@ -110,6 +132,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         from_src = meta.get("from")
         log(f"resume: carrying on at step {done} of {n_steps} (t = {done * dt:g})")
     start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None)
+    traj, traj_every = _trajectory(out, ru, spec, params, channel, st, meta if resume else None)
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": area_fraction(channel, N),
                "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
@@ -122,15 +145,20 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         while done < n_steps:
             n = min(chunk, n_steps - done)
             info = {}
-            st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk, observables=OBSERVABLES,
+            st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk,
+                                  observables=OBSERVABLES + (("vel", "omega") if traj else ()),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
             lists = info
+            if traj:
+                _write_frames(traj, rec, done // every, traj_every)
+                rec = {k: rec[k] for k in OBSERVABLES}
             done += n
             rows.append(rec)
             append_flow_csv(out / "flow.csv", rec)
             ckpt.save(ck_path, st, rows, {"fingerprint": fp, "steps": done, "extra_capacity": extra,
-                                          "reallocations": n_realloc, "from": from_src})
+                                          "reallocations": n_realloc, "from": from_src,
+                                          "trajectory": traj.state() if traj else None})
             bar.update(done)
     except KeyboardInterrupt:
         status = "interrupted"
@@ -150,6 +178,10 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                    resumed_at_step=steps_at_start if resume else None,
                    particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None,
                    neighbor_lists=lists)
+    if traj:
+        summary["trajectory"] = {"format": traj.fmt, "frames": len(traj.times), "frame": "lab",
+                                 "interval": traj_every * ru["record_interval"],
+                                 "files": ["traj.xyz" if traj.fmt == "xyz" else "traj.pvd", "walls.pvd"]}
     from ..io import to_json
 
     (out / "summary.json").write_text(to_json(summary, indent=2))
