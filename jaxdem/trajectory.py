@@ -272,11 +272,14 @@ def read_frames(out_dir):
 
 
 def read_walls(out_dir):
-    """[(t, [vertices (k, 3) of each wall])] from ``out_dir/walls.pvd``."""
+    """[(t, [vertices (k, 3) of each wall], [whether it is a plane's patch])] from
+    ``out_dir/walls.pvd``."""
     import meshio
 
     out = []
     for t, p in read_pvd(Path(out_dir) / "walls.pvd"):
         m = meshio.read(p)
-        out.append((t, [m.points[c] for blk in m.cells for c in blk.data]))
+        polys = [m.points[c] for blk in m.cells for c in blk.data]
+        planes = [bool(x) for blk in m.cell_data.get("plane", []) for x in blk]
+        out.append((t, polys, planes or [False] * len(polys)))
     return out

@@ -113,7 +113,8 @@ def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkey
     equals the final state (lab frame); interrupted after one chunk, the frames so far
     read back whole."""
     out = tmp_path / "full"
-    assert main(["run", *_toml(tmp_path), "--trajectory", "xyz", "--out", str(out), "--no-progress"]) == 0
+    assert main(["run", *_toml(tmp_path), "--trajectory", "xyz", "--out", str(out), "--no-progress",
+                 "--set", "run.warmup=0.3"]) == 0
     frames = tr.read_frames(out)
     assert [f["t"] for f in frames] == pytest.approx(np.arange(0, 1.0 + 1e-9, 0.25))
     st = np.load(out / "state.npz")
@@ -125,6 +126,7 @@ def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkey
     np.testing.assert_allclose(frames[-1]["omega"], st["omega"][act], atol=1e-7)
     s = json.loads((out / "summary.json").read_text())
     assert s["trajectory"]["frames"] == 5 and s["trajectory"]["frame"] == "lab"
+    assert s["config"]["scene"]["name"] == "micro_sorter[warmup=0.3]"  # the name follows the overrides
 
     from jaxdem.progress import Progress
 

@@ -4,6 +4,8 @@
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
     jaxdem keys
+    jaxdem animate DIR [--format auto|mp4|gif] [--color speed|species]
+    jaxdem verify [--out DIR] [--cases A,B]
 
 ``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
 ``jaxdem/data/drop_elastic.toml``).  A scene file with a ``[channel]`` section (the
@@ -23,6 +25,7 @@ from ..cache import use_compile_cache
 from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from .info import cmd_keys, cmd_validate
 from .run import cmd_run
+from .see import add_parsers as add_see_parsers
 from .sweep import cmd_sweep, sweep_hint
 
 
@@ -83,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the fast way to use several cores below a few thousand grains); the results do not depend on K")
     overrides(w)
     w.set_defaults(func=cmd_sweep)
+    add_see_parsers(sub)
     return p
 
 
