@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdem import geometry as geo
 from jaxdem import run as rn
 from jaxdem import step as stp
 from jaxdem.config.channel import resolve

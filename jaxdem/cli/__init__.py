@@ -1,10 +1,12 @@
 """The ``jaxdem`` command line: a thin layer over the library.
 
-    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--no-progress] [--strict]
+    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--trajectory xyz|vtk] [--no-progress] [--strict]
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
     jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume]
     jaxdem keys
+    jaxdem animate DIR [--format auto|mp4|gif] [--color speed|species]
+    jaxdem verify [--out DIR] [--cases A,B]
 
 ``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
 ``jaxdem/data/drop_elastic.toml``).  A scene file with a ``[channel]`` section (the
@@ -25,6 +27,7 @@ from . import critical as _critical
 from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from .info import cmd_keys, cmd_validate
 from .run import cmd_run
+from .see import add_parsers as add_see_parsers
 from .sweep import cmd_sweep, sweep_hint
 
 
@@ -55,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPU cores to run on (default auto: one for a channel scene of fewer than 5000 grains, "
                    "which runs faster on one core than on two; all otherwise)")
     r.add_argument("--strict", action="store_true", help="treat warnings (keys with no effect) as errors")
+    r.add_argument("--trajectory", choices=("xyz", "vtk"), default=None, metavar="xyz|vtk",
+                   help="channel scenes: write frames every run.trajectory_interval (default 1 time unit) as the run goes: "
+                   "extended XYZ traj.xyz (OVITO, ASE) or VTK traj.pvd (ParaView), walls in walls.pvd; lab frame")
     overrides(r)
     r.set_defaults(func=cmd_run)
 
@@ -83,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(w)
     w.set_defaults(func=cmd_sweep)
     _critical.add_parser(sub, overrides)
+    add_see_parsers(sub)
     return p
 
 
