@@ -22,7 +22,8 @@ to i and subtracted from j (Newton's third law, as LAMMPS's ``newton on``).
   after each chunk, reallocates with more room and reruns the chunk (``run.py``).
 * Inactive grains are parked on a lattice in an empty layer above the domain, so they
   neither crowd a cell nor become anyone's neighbour.
-* ``import jax_md`` is lazy: it costs seconds and is needed only for the cell path.
+* jax-md is imported lazily, only for the cell path, and only its ``partition`` and
+  ``space`` modules (``jaxdem/_jaxmd.py``: ``import jax_md`` costs seconds).
 """
 
 from __future__ import annotations
@@ -79,7 +80,9 @@ def layout(spec) -> Layout:
 
 @functools.lru_cache(maxsize=64)
 def _fns(key):
-    from jax_md import partition, space  # lazy: heavy import
+    from ._jaxmd import modules  # lazy: only cell-list scenes need jax-md
+
+    partition, space = modules()
 
     box, rc, skin, mult, n = key
     displacement, _ = space.free()
@@ -110,8 +113,9 @@ def _place(pos, active, lo, box, park):
 def _alloc_fns(key):
     """Jitted pieces of an allocation: the largest cell filling and the fill of a list of
     given capacities (one compile each, not jax-md's ~100 eager op compiles)."""
-    from jax_md import partition
+    from ._jaxmd import modules
 
+    partition = modules()[0]
     box, rc, skin, mult, n = key
     box = np.asarray(box)
     cell = rc + skin
@@ -146,8 +150,9 @@ def allocate(layout: Layout, pos, active, extra_capacity=0):
     to the largest neighbour count x multiplier + extra, as jax-md's allocate does.  The
     cell-list closure is a static field of the list, so it is made once per layout (a
     fresh one would recompile every jitted chunk)."""
-    from jax_md import partition
+    from ._jaxmd import modules
 
+    partition = modules()[0]
     cl_fn, fill, build = _alloc_fns(layout.key)
     p = box_positions(layout, pos, active)
     N = p.shape[0]
