@@ -11,7 +11,9 @@ another run's final state (one pour, many frequencies).
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -32,6 +34,45 @@ def _fingerprint(cfg):
     body = {k: v for k, v in cfg.items() if k != "warnings"}
     body["run"] = {k: v for k, v in body["run"].items() if k != "progress"}
     return json.dumps(body, sort_keys=True, default=str)
+
+
+def _slack_path(cfg):
+    """Where the list slack this scene ended with is kept (JAXDEM_CACHE_DIR): keyed by
+    the physics and the start, not by the schedule or the name."""
+    from .. import __version__
+    from ..cache import cache_dir
+
+    body = {k: v for k, v in cfg.items() if k not in ("warnings", "run", "guard")}
+    body["scene"] = {k: v for k, v in body["scene"].items() if k not in ("name", "duration", "n_steps")}
+    body["version"] = __version__
+    key = hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    return cache_dir() / f"lists_{key}.json"
+
+
+def known_slack(cfg) -> int:
+    """The neighbour-list slack (``extra_capacity``) an earlier run of this scene ended
+    with, 0 if none is known.  A rerun allocates it from the start: it then needs no
+    reallocation, so no second compile of the chunk and no rerun of the chunk that
+    overflowed.  The numbers do not depend on it (the half list is sorted, so the force
+    sums keep their order whatever the capacities: experiments/bench/startup.py checks
+    flow.csv byte for byte); overflow is still checked after every chunk."""
+    try:
+        v = json.loads(_slack_path(cfg).read_text())["extra_capacity"]
+        return v if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 4096 else 0
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
+
+
+def remember_slack(cfg, extra: int):
+    """Keep ``extra`` for the next run of this scene (atomically; never fails the run)."""
+    path = _slack_path(cfg)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"extra_capacity": int(extra)}))
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def modelling_choices(cfg, channel):
@@ -96,8 +137,9 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     if gd["check_dt"]:
         tc, steps = rn.check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
         log(f"dt check: t_c = {tc:.4g} at the fastest expected impact, {steps:.0f} steps per contact")
-    rows, done, extra, n_realloc = [], 0, 0, 0
-    st = stp.prepare(spec, params, st)
+    rows, done, n_realloc = [], 0, 0
+    extra = slack0 = known_slack(rcfg)
+    st = stp.prepare(spec, params, st, extra_capacity=extra)
     if resume:
         if not ck_path.exists():
             raise ConfigError(f"--resume: no checkpoint in {out}/ (a run writes checkpoint.npz after every chunk "
@@ -125,6 +167,9 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
             st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk, observables=OBSERVABLES,
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
+            if extra > slack0:
+                remember_slack(rcfg, extra)
+                slack0 = extra
             lists = info
             done += n
             rows.append(rec)
