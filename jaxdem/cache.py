@@ -15,8 +15,11 @@ def cache_dir() -> Path:
 def use_compile_cache():
     """Keep XLA's compiled programs between runs, in JAXDEM_CACHE_DIR/xla (default
     ~/.cache/jaxdem/xla): a rerun of a scene of the same shapes loads its chunk instead
-    of compiling it again (seconds per function).  A JAX_COMPILATION_CACHE_DIR set by
-    the user wins; JAXDEM_COMPILE_CACHE=0 turns it off."""
+    of compiling it again (seconds per function).  Every program is kept, not only those
+    that took jax's default 1 s to compile: the set-up of a run (allocation, half list,
+    wall lists, eager ops) compiles ~50 small programs of 10-300 ms each, which load in
+    ~10 ms (experiments/bench/startup.py).  A JAX_COMPILATION_CACHE_DIR set by the user
+    wins; JAXDEM_COMPILE_CACHE=0 turns it off."""
     if os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get("JAXDEM_COMPILE_CACHE", "1") == "0":
         return
     import jax
