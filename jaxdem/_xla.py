@@ -86,3 +86,41 @@ def auto_cores(n_grains: int) -> bool:
         return use_cores(1)
     except RuntimeError:
         return False
+
+
+# ----------------------------------------------------------------------------------
+# GPU readiness without a GPU
+# ----------------------------------------------------------------------------------
+
+CPU_ONLY_CALLS = ("lapack_", "ducc_", "xla_python_cpu_callback", "xla_ffi_python_cpu_callback", "cpu_")
+"""Prefixes of custom-call targets that exist only on XLA:CPU (LAPACK, DUCC FFTs, host
+callbacks): a program for the GPU must contain none of them."""
+
+
+def lower_for_cuda(fn, *args, static_argnums=(), platforms=("cuda",)):
+    """Lower ``fn(*args)`` for the CUDA platform on any host, a CPU-only jax included:
+    ``jax.jit(fn).trace(*args).lower(lowering_platforms=("cuda",))``.  ``fn`` may be
+    jitted already (then its own static arguments apply).  Returns the
+    ``jax.stages.Lowered`` (``.as_text()`` is its StableHLO); it raises if some op of the
+    program has no CUDA lowering.  Check the text with :func:`cpu_only_calls`.
+
+    ``Traced.lower(lowering_platforms=...)`` is public from jax 0.4.31 (tested on
+    0.10.2); on an older jax this raises NotImplementedError instead of guessing."""
+    import inspect
+
+    import jax
+
+    jitted = fn if hasattr(fn, "trace") and not static_argnums else jax.jit(fn, static_argnums=static_argnums)
+    traced = jitted.trace(*args) if hasattr(jitted, "trace") else None
+    if traced is None or "lowering_platforms" not in inspect.signature(traced.lower).parameters:
+        raise NotImplementedError(f"lower_for_cuda needs jax >= 0.4.31 (jit(f).trace(...).lower(lowering_platforms=)); "
+                                  f"this is jax {jax.__version__}")
+    return traced.lower(lowering_platforms=tuple(platforms))
+
+
+def cpu_only_calls(lowered) -> list:
+    """The custom-call targets in a lowered program that exist only on XLA:CPU."""
+    import re
+
+    targets = re.findall(r'(?:custom_call\s*@|call_target_name\s*=\s*")([A-Za-z0-9_.]+)', lowered.as_text())
+    return sorted({t for t in targets if t.startswith(CPU_ONLY_CALLS)})

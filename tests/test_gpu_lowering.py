@@ -1,0 +1,63 @@
+"""GPU readiness without a GPU: the step, the run chunk and the vmapped batch chunk of a
+small micro-sorter lower for the CUDA platform on this CPU-only jax, with no CPU-only
+custom call in them (jaxdem._xla.lower_for_cuda; the critical-frequency objective can
+be added the same way).  Nothing is compiled or run for CUDA; lowering is what fails
+when an op has no GPU rule or a CPU-only kernel (LAPACK, a host callback) creeps in."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxdem as jd
+from jaxdem import geometry as geo
+from jaxdem import run as rn
+from jaxdem import step as stp
+from jaxdem._xla import cpu_only_calls, lower_for_cuda
+from jaxdem.config.channel import resolve
+from jaxdem.sorter.build import build
+from jaxdem.sorter.job import OBSERVABLES
+from jaxdem.state import replace
+from jaxdem.sweep.batch import _batch_chunk_fn, _stack
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A 20-grain micro-sorter with exits, friction, cell lists and the channel frame, on
+    its pour lattice (lowering needs shapes, not a settled bed)."""
+    cfg = resolve({"channel": {"kind": "micro_sorter", "N": 20, "frequency_hz": 8.0},
+                   "scene": {"duration": 1.0, "neighbor": "cell"}, "run": {"warmup": 0.0, "progress": False}})
+    spec, params, channel, N, _ = build(cfg)
+    st = jd.make_state(spec, pos=geo.pour_lattice(channel, N, z0=1.0, seed=0), seed=0)
+    st = stp.allocate(spec, st, 0, params)  # prepare() without its forces: nothing compiled but the lists
+    if spec.history:
+        st = replace(st, history=jnp.zeros((st.pairs.i.shape[0], 3), st.pos.dtype))
+    return spec, params, st
+
+
+def _check(lowered):
+    assert "stablehlo." in lowered.as_text()
+    assert cpu_only_calls(lowered) == []
+
+
+def test_the_checker_sees_a_cpu_only_call():
+    """The check can fail: a CPU lowering of an eigensolver calls LAPACK; the CUDA one
+    does not (cuSOLVER)."""
+    f = lambda x: jnp.linalg.eigh(x)[0]  # noqa: E731
+    assert any(c.startswith("lapack_") for c in cpu_only_calls(jax.jit(f).trace(jnp.eye(3)).lower()))
+    assert cpu_only_calls(lower_for_cuda(f, jnp.eye(3))) == []
+
+
+def test_step_and_run_chunk_lower_for_cuda(scene):
+    spec, params, st = scene
+    assert spec.exits is not None and stp.uses_cell_list(spec) and spec.friction
+    _check(lower_for_cuda(stp.step, spec, params, st, static_argnums=0))
+    _check(lower_for_cuda(rn.run_chunk, spec, params, st, 2, 5, OBSERVABLES))
+
+
+def test_batched_chunk_lowers_for_cuda(scene):
+    spec, params, st = scene
+    # two copies of the prepared scene: the lists already share their capacities
+    params_b, st_b = _stack([params, params]), _stack([st, st])
+    _check(lower_for_cuda(_batch_chunk_fn(), spec, params_b, st_b, 2, 5))
