@@ -54,8 +54,10 @@ def known_slack(cfg) -> int:
     with, 0 if none is known.  A rerun allocates it from the start: it then needs no
     reallocation, so no second compile of the chunk and no rerun of the chunk that
     overflowed.  The numbers do not depend on it (the half list is sorted, so the force
-    sums keep their order whatever the capacities: experiments/bench/startup.py checks
-    flow.csv byte for byte); overflow is still checked after every chunk."""
+    sums keep their order whatever the capacities): a 40-unit run at 10 Hz that
+    reallocated and a rerun that started with its slack wrote byte-identical flow.csv
+    files (experiments/bench/README.md, start-up).  Overflow is still checked after every
+    chunk."""
     try:
         v = json.loads(_slack_path(cfg).read_text())["extra_capacity"]
         return v if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 4096 else 0
