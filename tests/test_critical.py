@@ -17,7 +17,7 @@ from jaxdem.config.channel import resolve
 from jaxdem.critical import CriticalError, find, window_rhat, with_values
 from jaxdem.critical import settings, stats
 from jaxdem.critical.estimators import pathwise, surrogate
-from jaxdem.critical.walkers import Scene, run_one
+from jaxdem.critical.sampling import Scene, run_one
 from jaxdem.config.reader import ConfigError
 
 TINY = {"channel": {"N": 24, "frequency_hz": 8.0}, "scene": {"name": "tiny", "dt": 5e-4},

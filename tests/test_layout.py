@@ -18,7 +18,7 @@ ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.tab
           "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic",
           "analytic.closed_forms", "analytic.impact", "_jaxmd"}
 # the scene, sweep and command-line layers, built on the engine
-SCENE = {"config", "sorter", "sweep", "cli", "cache", "checkpoint", "observe", "flowstats", "io", "progress", "__main__",
+SCENE = {"config", "sorter", "sweep", "critical", "cli", "cache", "checkpoint", "observe", "flowstats", "io", "progress", "__main__",
          "trajectory", "animate", "verify"}
 
 # Modules over MAX_LINES that are still being rewritten; empty this set as they are

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import jax
+import jax.flatten_util  # noqa: F401  (jax.flatten_util.ravel_pytree)
 import jax.numpy as jnp
 import numpy as np
 
@@ -46,11 +47,11 @@ def pathwise(spec, params, st, H, time_unit_s, values, param, n_window, n_warm=0
     return float(r), float(g)
 
 
-def pathwise_running(spec, params, st, H, time_unit_s, values, param, n_blocks, every):
+def pathwise_running(spec, params, st, H, time_unit_s, values, param, n_blocks, every, derivative=True):
     """The window average of R̂ over the first k x ``every`` steps, k = 1..n_blocks, and
     its derivative in ``param`` for every k, from one forward-mode rollout.  Returns
     (averages, derivatives) as numpy arrays (n_blocks,): how the pathwise derivative of a
-    window average grows with the window."""
+    window average grows with the window.  ``derivative=False``: the averages only."""
     from jax import lax
 
     from .. import step as stp
@@ -71,6 +72,8 @@ def pathwise_running(spec, params, st, H, time_unit_s, values, param, n_blocks, 
         return jnp.cumsum(sums) / (every * jnp.arange(1, n_blocks + 1))
 
     x0 = jnp.asarray(values[param], st.pos.dtype)
+    if not derivative:  # the averages only (finite differences with common random numbers)
+        return np.asarray(jax.jit(f)(x0)), None
     r, g = jax.jit(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)))(x0)
     return np.asarray(r), np.asarray(g)
 

@@ -37,7 +37,9 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
                    region_hz=[an["center"] - an["D"], an["center"] + an["D"]],
                    slope_per_hz=fit["b"], slope_se_per_hz=math.sqrt(fit["var_b"]),
                    fit={k: fit[k] for k in ("a", "b", "nu_bar", "var_a", "var_b", "sigma2", "dof", "n")},
-                   root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None)
+                   root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None, model=an.get("model", "line"),
+                   quadratic=an.get("quadratic"))
+        res["curvature_check"] = _curvature(samples, c, an)
         # the same region fitted with the other observable: the two roots must agree
         other = "R_net" if c["observable"] == "rhat" else "rhat"
         nu = np.array([s["frequency_hz"] for s in samples])
@@ -50,6 +52,28 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
     res["iterates"] = [{k: (_finite(v) if isinstance(v, float) else v) for k, v in i.items()} for i in state["iterates"]]
     res["samples"] = samples
     return res
+
+
+def _curvature(samples, c, an):
+    """How much the line's root may be off because R bends: a parabola through the
+    samples within twice the region, its curvature, and the shift of a line's root that
+    curvature gives for the region's spread of samples (-c <x^2> / b)."""
+    from . import stats
+
+    nu = np.array([s["frequency_hz"] for s in samples])
+    y = np.array([s["rhat"] if c["observable"] == "rhat" else s["R_net"] for s in samples])
+    T = np.array([s["T"] for s in samples])
+    sel = np.abs(nu - an["center"]) <= 2 * an["D"] + 1e-9
+    try:
+        q = stats.fit_quadratic(nu[sel], y[sel], T[sel], an["root"])
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    inner = np.abs(nu - an["center"]) <= an["D"] + 1e-9
+    x2 = float(np.average((nu[inner] - an["root"]) ** 2, weights=T[inner]))
+    cv, cse = float(q["beta"][2]), float(math.sqrt(q["cov"][2, 2]))
+    b = an["fit"]["b"]
+    return {"curvature_per_hz2": cv, "curvature_se": cse, "line_root_shift_hz": -cv * x2 / b if b else None,
+            "samples": int(sel.sum())}
 
 
 def plot_search(res, path):
@@ -73,7 +97,12 @@ def plot_search(res, path):
     if res.get("fit") and res.get("region_hz"):
         f = res["fit"]
         xx = np.linspace(*res["region_hz"], 50)
-        ax.plot(xx, f["a"] + f["b"] * (xx - f["nu_bar"]), color="C3", lw=1.5, label="fit in the region")
+        if res.get("quadratic"):
+            b = res["quadratic"]["beta"]
+            u = xx - res["quadratic"]["center"]
+            ax.plot(xx, b[0] + b[1] * u + b[2] * u * u, color="C3", lw=1.5, label="parabola in the region")
+        else:
+            ax.plot(xx, f["a"] + f["b"] * (xx - f["nu_bar"]), color="C3", lw=1.5, label="line in the region")
     if res.get("nu_c_hz") is not None:
         lo, hi = res["interval_hz"]
         ax.axvline(res["nu_c_hz"], color="C3", ls="--", lw=1)

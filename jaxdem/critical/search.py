@@ -83,10 +83,16 @@ def analyse(samples, c, center, D):
         return None
     fit = stats.fit_line(nu[sel], y[sel], T[sel])
     root, lo, hi = stats.fieller_root(fit, c["level"])
+    quad = None
+    if c["strategy"] == "grid" and sel.sum() >= 4 and len(np.unique(nu[sel])) >= 3:
+        # the grid's region spans +-2 spacings, where R bends: a parabola, not a line
+        quad = stats.fit_quadratic(nu[sel], y[sel], T[sel], center)
+        root, lo, hi = stats.quadratic_root(quad, center - D, center + D, c["level"])
     ok = math.isfinite(lo) and math.isfinite(hi) and fit["b"] != 0 and lo_b <= root <= hi_b
     hw = max(root - lo, hi - root) if ok else math.inf
     return {"root": root, "lo": lo, "hi": hi, "halfwidth": hw, "bounded": ok, "fit": fit, "n_fit": int(sel.sum()),
-            "center": center, "D": D}
+            "center": center, "D": D, "model": "quadratic" if quad else "line",
+            "quadratic": {"beta": quad["beta"].tolist(), "center": center} if quad else None}
 
 
 def n_scan(c, n_walkers):

@@ -81,3 +81,49 @@ def delta_se(fit):
     """The delta-method standard error of the root (symmetric; Fieller's is the one used)."""
     a, b = fit["a"], fit["b"]
     return math.sqrt(fit["var_a"] / b**2 + a * a * fit["var_b"] / b**4)
+
+
+def fit_quadratic(nu, y, T, center):
+    """Weighted least squares of y on 1, x, x^2 (x = nu - center), sigma^2 from the
+    residuals.  Returns a dict: beta (3,), cov (3, 3), dof, center, n."""
+    nu, y, T = (np.asarray(v, float) for v in (nu, y, T))
+    n = len(nu)
+    if n < 4 or len(np.unique(nu)) < 3:
+        raise ValueError(f"a parabola needs >= 4 samples at >= 3 frequencies, got {n} at {len(np.unique(nu))}")
+    x = nu - center
+    X = np.vstack([np.ones_like(x), x, x * x]).T
+    A = X.T @ (T[:, None] * X)
+    beta = np.linalg.solve(A, X.T @ (T * y))
+    res = y - X @ beta
+    dof = n - 3
+    cov = float((T * res * res).sum() / dof) * np.linalg.inv(A)
+    return {"beta": beta, "cov": cov, "dof": dof, "center": float(center), "n": n}
+
+
+def quadratic_root(fit, lo, hi, level=0.95, n_grid=4001):
+    """(root, interval lo, interval hi) of the fitted parabola within [lo, hi]: the root
+    nearest the centre, and the set of nu where q(nu) = 0 is not rejected at the level
+    (|q(nu)| <= t se(q(nu)), Fieller's construction for a parabola); an end at lo or hi
+    means the interval reaches the region's edge (returned as -inf / +inf)."""
+    c = fit["center"]
+    x = np.linspace(lo - c, hi - c, n_grid)
+    X = np.vstack([np.ones_like(x), x, x * x]).T
+    q = X @ fit["beta"]
+    se2 = np.einsum("ij,jk,ik->i", X, fit["cov"], X)
+    tq = t_quantile(level, fit["dof"])
+    sign = np.nonzero(np.diff(np.sign(q)))[0]
+    if not len(sign):
+        return math.nan, -math.inf, math.inf
+    k = sign[np.argmin(np.abs(x[sign]))]
+    root = c + x[k] - q[k] * (x[k + 1] - x[k]) / (q[k + 1] - q[k])
+    ok = q * q <= tq * tq * se2
+    # the connected run of accepted nu around the root
+    i = int(np.argmin(np.abs(x - (root - c))))
+    a = b = i
+    while a > 0 and ok[a - 1]:
+        a -= 1
+    while b < n_grid - 1 and ok[b + 1]:
+        b += 1
+    L = -math.inf if a == 0 else c + x[a]
+    U = math.inf if b == n_grid - 1 else c + x[b]
+    return float(root), L, U

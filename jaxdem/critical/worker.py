@@ -49,9 +49,9 @@ def main():  # pragma: no cover - runs in the worker process (tested through Poo
         from ..cache import use_compile_cache
 
         use_compile_cache()
-        from .walkers import Walkers
+        from .sampling import Serial
 
-        own = Walkers(rcfg, len(walker_ids), mode="serial", restore=restore, log=lambda *a: None, ids=walker_ids)
+        own = Serial(rcfg, len(walker_ids), restore=restore, log=lambda *a: None, ids=walker_ids)
         _send(out, ("ok", None))
     except Exception as err:  # noqa: BLE001 - reported to the parent, which raises
         _send(out, ("error", f"{type(err).__name__}: {err}"))
