@@ -49,12 +49,12 @@ def report(out):
         # at equal interval width: the width falls as 1/sqrt(simulated time)
         t_g_equal = grid["simulated_time"] * (w_g / w_a) ** 2
         rep["validation"] = {
-            "adaptive": {k: base[k] for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "simulated_time", "wall_time_s",
+            "adaptive": {k: base.get(k) for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "simulated_time", "wall_time_s",
                                               "iterations", "n_samples", "cross_check", "curvature_check", "polyak_average_hz")},
             "grid_line_as_run": {k: grid[k] for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "simulated_time", "wall_time_s")},
             "grid_quadratic": gq,
-            "adaptive_in_grid_interval": gq["interval_hz"][0] <= base["nu_c_hz"] <= gq["interval_hz"][1],
-            "grid_in_adaptive_interval": base["interval_hz"][0] <= gq["nu_c_hz"] <= base["interval_hz"][1],
+            "adaptive_in_grid_interval": bool(gq["interval_hz"][0] <= base["nu_c_hz"] <= gq["interval_hz"][1]),
+            "grid_in_adaptive_interval": bool(base["interval_hz"][0] <= gq["nu_c_hz"] <= base["interval_hz"][1]),
             "grid_time_at_adaptive_width": t_g_equal,
             "time_ratio_adaptive_to_grid_at_equal_width": base["simulated_time"] / t_g_equal,
         }
@@ -94,7 +94,8 @@ def report(out):
     from jaxdem.critical.sensitivity import ift
 
     sens = {}
-    shifted = {"A": [("A2.5", 0.5), ("A1.5", -0.5)], "theta_deg": [("theta1.5", 0.5)], "mu": [("mu0.4", -0.1)]}
+    shifted = {"A": [("A2.5", 0.5), ("A1.5", -0.5)], "theta_deg": [("theta1.5", 0.5), ("theta0.5", -0.5)],
+               "mu": [("mu0.6", 0.1), ("mu0.4", -0.1)]}
     for param in ("A", "theta_deg", "mu"):
         p = out / f"slope_{param}" / "slope.json"
         if not p.exists() or not base:
@@ -109,7 +110,12 @@ def report(out):
                 fd = (r["nu_c_hz"] - base["nu_c_hz"]) / dp
                 fse = math.hypot(r["halfwidth_hz"], base["halfwidth_hz"]) / 1.96 / abs(dp)
                 entry["recomputed"].append({"run": name, "dp": dp, "nu_c_hz": r["nu_c_hz"], "dnu_c_dp": fd, "se": fse,
-                                            "agree_2sigma": abs(fd - v) <= 2 * math.hypot(fse, se)})
+                                            "halfwidth_hz": r["halfwidth_hz"], "agree_2sigma": bool(abs(fd - v) <= 2 * math.hypot(fse, se))})
+        if len(entry["recomputed"]) == 2:  # both sides: the central difference
+            a, b = entry["recomputed"]
+            cd = (a["nu_c_hz"] - b["nu_c_hz"]) / (a["dp"] - b["dp"])
+            cse = math.hypot(a["halfwidth_hz"], b["halfwidth_hz"]) / 1.96 / abs(a["dp"] - b["dp"])
+            entry["central_difference"] = {"dnu_c_dp": cd, "se": cse, "agree_2sigma": bool(abs(cd - v) <= 2 * math.hypot(cse, se))}
         sens[param] = entry
     rep["sensitivities"] = sens
     est = out / "estimators.json"

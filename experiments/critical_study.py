@@ -36,6 +36,8 @@ SEARCHES = [
     ("A1.0", {"channel": {"A": 1.0}}, {"tol_hz": 0.2, "bracket_hz": [6.0, 20.0]}),
     ("clamp_off", {"contact": {"clamp_normal": False}}, {"tol_hz": 0.2}),
     ("lid_off", {"channel": {"lid": False}}, {"tol_hz": 0.2}),
+    ("theta0.5", {"channel": {"theta_deg": 0.5}}, {"tol_hz": 0.2}),
+    ("mu0.6", {"contact": {"mu": 0.6}}, {"tol_hz": 0.2}),
 ]
 #: (param, delta, rounds) for dR/dp at the baseline's nu_c
 SLOPES = [("A", 0.25, 8), ("theta_deg", 0.5, 8), ("mu", 0.1, 8)]

@@ -269,3 +269,49 @@ def test_bad_critical_settings_name_the_field(key, value, msg):
     with pytest.raises(ConfigError, match=msg) as e:
         settings.read({"critical": {key: value}})
     assert "critical." in str(e.value)
+
+
+def _tiny_cfg(**crit):
+    cfg = json.loads(json.dumps(TINY))
+    cfg["run"].update(warmup=0.5, chunk_time=0.5)
+    cfg["critical"] = {"bracket_hz": [4.0, 12.0], "window": 0.5, "warm": 0.0, "tol_hz": 1.0, "max_time": 2.0, **crit}
+    return cfg
+
+
+def test_batch_walkers_equal_serial_walkers():
+    """Two walkers as one vmapped batch (one neighbour and one insertion decision for the
+    batch) give the samples of the same walkers run one by one."""
+    from jaxdem.critical.walkers import Walkers
+
+    rc = resolve(_tiny_cfg())
+    pts = [{"frequency_hz": 6.0}, {"frequency_hz": 10.0}]
+    out = {}
+    for mode in ("serial", "batch"):
+        W = Walkers(rc, 2, mode=mode, log=lambda *a: None)
+        out[mode] = W.run(pts, 0.0, 0.5) + W.run(pts[::-1], 0.0, 0.5)
+        W.close()
+    for a, b in zip(out["serial"], out["batch"]):
+        assert a["frequency_hz"] == b["frequency_hz"] and a["up"] == b["up"] and a["down"] == b["down"]
+        assert a["rhat"] == pytest.approx(b["rhat"], rel=1e-9, abs=1e-15)
+
+
+def test_cli_critical_writes_its_outputs(tmp_path, capsys):
+    """`jaxdem critical` on a tiny scene with a tiny budget: exit 0, critical.json with
+    the iterates, the samples and the modelling choices; a bad key exits 2 naming it."""
+    from jaxdem.cli import main
+
+    p = tmp_path / "tiny.toml"
+    import tomllib  # noqa: F401
+
+    cfg = _tiny_cfg()
+    lines = []
+    for sec, kv in cfg.items():
+        lines.append(f"[{sec}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in kv.items()]
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["critical", str(p), "--out", str(tmp_path / "c"), "--mode", "serial", "--no-progress"]) == 0
+    res = json.loads((tmp_path / "c" / "critical.json").read_text())
+    assert res["status"] in ("budget", "converged") and res["iterations"] >= 1 and res["samples"]
+    assert res["modelling"]["lid"] is True and (tmp_path / "c" / "critical.png").exists()
+    assert main(["critical", str(p), "--set", "critical.tol=1"]) == 2
+    assert "critical.tol" in capsys.readouterr().err

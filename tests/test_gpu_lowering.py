@@ -61,3 +61,20 @@ def test_batched_chunk_lowers_for_cuda(scene):
     # two copies of the prepared scene: the lists already share their capacities
     params_b, st_b = _stack([params, params]), _stack([st, st])
     _check(lower_for_cuda(_batch_chunk_fn(), spec, params_b, st_b, 2, 5))
+
+
+def test_critical_objective_and_its_derivatives_lower_for_cuda(scene):
+    """The critical-frequency objective (window R̂), its forward-mode slope and its
+    gradient through the checkpointed segments lower for CUDA too."""
+    from jaxdem.critical import window_rhat, with_values
+
+    spec, params, st = scene
+
+    def f(x):
+        p = with_values(spec, params, {"frequency_hz": x}, 0.018)
+        return window_rhat(spec, p, st, 19.05, 0, 12, 4)[0]
+
+    x0 = jnp.asarray(8.0, st.pos.dtype)
+    _check(lower_for_cuda(f, x0))
+    _check(lower_for_cuda(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)), x0))
+    _check(lower_for_cuda(jax.grad(f), x0))

@@ -131,7 +131,11 @@ def smoothed(scene, starts, values, param, sigma, pairs, window, warm=0.0, seed=
 
     eps = np.random.default_rng(seed).standard_normal(pairs)
     pts = [{**values, param: values[param] + s * sigma * e} for e in eps for s in (1.0, -1.0)]
-    sts = [starts[(b // 2) % len(starts)] for b in range(len(pts))]
+    from ..state import replace
+
+    # the lists are rebuilt with shared capacities for the batch (springs start afresh)
+    bare = [replace(s, nbrs=None, pairs=None, wall_lists=None, history=None) for s in starts]
+    sts = [bare[(b // 2) % len(bare)] for b in range(len(pts))]
     plist = [with_values(scene.spec, scene.params, p, scene.time_unit_s, t=float(st.t)) for p, st in zip(pts, sts)]
     params_b = _stack(plist)
     st_b = prepare_batch(scene.spec, params_b, _stack(sts))
