@@ -11,8 +11,28 @@ import numpy as np
 
 
 def _load(d):
+    """A search's result, its root and interval re-derived from its samples with this
+    version's model choice (a parabola where the curvature is significant; the searches
+    of this study ran with the line only): the as-run values are kept under "as_run"."""
     p = Path(d) / "critical.json"
-    return json.loads(p.read_text()) if p.exists() else None
+    if not p.exists():
+        return None
+    r = json.loads(p.read_text())
+    if r.get("strategy") == "adaptive" and r.get("region_hz") and r.get("nu_c_hz") is not None:
+        from jaxdem.critical.search import reanalyse
+
+        a = reanalyse(r)
+        r["as_run"] = {k: r[k] for k in ("nu_c_hz", "interval_hz", "halfwidth_hz")}
+        if a and a["bounded"]:
+            r.update(nu_c_hz=a["root"], interval_hz=[a["lo"], a["hi"]], halfwidth_hz=a["halfwidth"], model=a["model"],
+                     n_fit=a["n_fit"])
+            if a["quadratic"]:  # the slope at the root, dR/dnu, from the parabola
+                q = a["quadratic"]
+                x = a["root"] - q["center"]
+                g = np.array([0.0, 1.0, 2 * x])
+                r.update(slope_per_hz=q["beta"][1] + 2 * q["beta"][2] * x,
+                         slope_se_per_hz=float(math.sqrt(g @ np.array(q["cov"]) @ g)))
+    return r
 
 
 def grid_quadratic(res, D=None, level=0.95):
@@ -49,8 +69,8 @@ def report(out):
         # at equal interval width: the width falls as 1/sqrt(simulated time)
         t_g_equal = grid["simulated_time"] * (w_g / w_a) ** 2
         rep["validation"] = {
-            "adaptive": {k: base.get(k) for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "simulated_time", "wall_time_s",
-                                              "iterations", "n_samples", "cross_check", "curvature_check", "polyak_average_hz")},
+            "adaptive": {k: base.get(k) for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "model", "as_run", "simulated_time",
+                                                  "wall_time_s", "iterations", "n_samples", "cross_check", "polyak_average_hz")},
             "grid_line_as_run": {k: grid[k] for k in ("nu_c_hz", "interval_hz", "halfwidth_hz", "simulated_time", "wall_time_s")},
             "grid_quadratic": gq,
             "adaptive_in_grid_interval": bool(gq["interval_hz"][0] <= base["nu_c_hz"] <= gq["interval_hz"][1]),
@@ -65,7 +85,7 @@ def report(out):
             A = float(r["config"]["channel"]["A"])
             nu = r["nu_c_hz"]
             table.append({"A": A, "nu_c_hz": nu, "interval_hz": r["interval_hz"], "halfwidth_hz": r["halfwidth_hz"],
-                          "status": r["status"], "simulated_time": r["simulated_time"], "nu2A": nu * nu * A, "nuA": nu * A})
+                          "model": r.get("model"), "as_run": r.get("as_run"), "status": r["status"], "simulated_time": r["simulated_time"], "nu2A": nu * nu * A, "nuA": nu * A})
     rep["nu_c_of_A"] = table
     if len(table) >= 3:
         A = np.array([t["A"] for t in table])
@@ -159,6 +179,33 @@ def plot(rep, out):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    base, grid = _load(out / "A2.0"), _load(out / "grid")
+    if base and grid and "validation" in rep:
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
+        g = grid["samples"]
+        nu = np.array([x["frequency_hz"] for x in g])
+        y = np.array([x["rhat"] for x in g])
+        for f in np.unique(nu):
+            v = y[nu == f]
+            ax.errorbar(f, v.mean(), yerr=2 * v.std(ddof=1) / np.sqrt(len(v)), fmt="s", color="C0", ms=4, capsize=3)
+        ax.errorbar([], [], fmt="s", color="C0", label=f"dense grid: mean of {len(g) // len(np.unique(nu))} samples, 2 SE")
+        a = base["samples"]
+        ax.scatter([x["frequency_hz"] for x in a], [x["rhat"] for x in a], s=8, color="C1", alpha=0.6,
+                   label="adaptive search: each sample")
+        ax.axhline(0, color="0.3", lw=0.8)
+        v = rep["validation"]
+        for (r, lo_hi), col, lab in ((( v["adaptive"]["nu_c_hz"], v["adaptive"]["interval_hz"]), "C1", "adaptive"),
+                                     ((v["grid_quadratic"]["nu_c_hz"], v["grid_quadratic"]["interval_hz"]), "C0", "grid")):
+            ax.axvspan(*lo_hi, color=col, alpha=0.15, label=f"nu_c {lab}: {r:.2f} [{lo_hi[0]:.2f}, {lo_hi[1]:.2f}] Hz")
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("R̂ = 2<v_x>/H (per grain per time unit)")
+        ax.set_title(f"baseline: adaptive {v['adaptive']['simulated_time']:.0f} vs grid {grid['simulated_time']:.0f} "
+                     "time units", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "validation.png", dpi=110)
+        plt.close(fig)
 
     t = rep.get("nu_c_of_A", [])
     if t:

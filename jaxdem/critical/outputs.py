@@ -34,7 +34,7 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
         fit = an["fit"]
         res.update(nu_c_hz=_finite(an["root"]), interval_hz=[_finite(an["lo"]), _finite(an["hi"])],
                    halfwidth_hz=_finite(an["halfwidth"]), n_fit=an["n_fit"],
-                   region_hz=[an["center"] - an["D"], an["center"] + an["D"]],
+                   region_hz=[an["center"] - an["D"], an["center"] + an["D"]], model_halfwidth_hz=an.get("model_halfwidth_hz"),
                    slope_per_hz=fit["b"], slope_se_per_hz=math.sqrt(fit["var_b"]),
                    fit={k: fit[k] for k in ("a", "b", "nu_bar", "var_a", "var_b", "sigma2", "dof", "n")},
                    root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None, model=an.get("model", "line"),
@@ -98,6 +98,8 @@ def plot_search(res, path):
         f = res["fit"]
         xx = np.linspace(*res["region_hz"], 50)
         if res.get("quadratic"):
+            mid, hw = sum(res["region_hz"]) / 2, res.get("model_halfwidth_hz") or 0
+            xx = np.linspace(mid - hw, mid + hw, 50) if hw else xx
             b = res["quadratic"]["beta"]
             u = xx - res["quadratic"]["center"]
             ax.plot(xx, b[0] + b[1] * u + b[2] * u * u, color="C3", lw=1.5, label="parabola in the region")

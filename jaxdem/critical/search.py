@@ -83,16 +83,37 @@ def analyse(samples, c, center, D):
         return None
     fit = stats.fit_line(nu[sel], y[sel], T[sel])
     root, lo, hi = stats.fieller_root(fit, c["level"])
-    quad = None
+    quad, Dq = None, D
     if c["strategy"] == "grid" and sel.sum() >= 4 and len(np.unique(nu[sel])) >= 3:
         # the grid's region spans +-2 spacings, where R bends: a parabola, not a line
         quad = stats.fit_quadratic(nu[sel], y[sel], T[sel], center)
         root, lo, hi = stats.quadratic_root(quad, center - D, center + D, c["level"])
+    elif c["strategy"] == "adaptive" and math.isfinite(lo) and math.isfinite(hi):
+        # a line's root is off by -c <x^2> / b where R bends (the baseline: -0.06 Hz, 0.6 of
+        # the default tolerance): where a parabola through twice the region finds the
+        # curvature significant (> 2 sigma), its root and interval are used instead
+        wide = np.abs(nu - center) <= 2 * D + 1e-9
+        if wide.sum() >= 6 and len(np.unique(nu[wide])) >= 4:
+            q = stats.fit_quadratic(nu[wide], y[wide], T[wide], root)
+            if abs(q["beta"][2]) > 2 * math.sqrt(q["cov"][2, 2]):
+                r2, l2, h2 = stats.quadratic_root(q, center - 2 * D, center + 2 * D, c["level"])
+                if math.isfinite(r2):
+                    quad, Dq, root, lo, hi = q, 2 * D, r2, l2, h2
+                    sel = wide
     ok = math.isfinite(lo) and math.isfinite(hi) and fit["b"] != 0 and lo_b <= root <= hi_b
     hw = max(root - lo, hi - root) if ok else math.inf
     return {"root": root, "lo": lo, "hi": hi, "halfwidth": hw, "bounded": ok, "fit": fit, "n_fit": int(sel.sum()),
-            "center": center, "D": D, "model": "quadratic" if quad else "line",
-            "quadratic": {"beta": quad["beta"].tolist(), "center": center} if quad else None}
+            "center": center, "D": D, "model": "quadratic" if quad else "line", "model_halfwidth_hz": Dq,
+            "quadratic": {"beta": quad["beta"].tolist(), "center": quad["center"], "cov": quad["cov"].tolist()}
+            if quad else None}
+
+
+def reanalyse(res):
+    """A finished search's result (critical.json) analysed again from its samples with
+    this version's model choice (the region as it ended); returns the new analysis."""
+    c = res["critical"]
+    lo, hi = res["region_hz"]
+    return analyse(res["samples"], c, (lo + hi) / 2, (hi - lo) / 2)
 
 
 def n_scan(c, n_walkers):
