@@ -53,11 +53,13 @@ def _colours(frames, color):
     return [cmap(norm(s)) for s in speeds], matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
 
 
-def render_frames(out_dir, color="speed", max_frames=None, dpi=100):
-    """Yield the frames (H, W, 3) uint8 images of the run in ``out_dir``."""
-    import matplotlib
+def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
+    """Yield the frames (H, W, 3) uint8 images of the run in ``out_dir``; ``pick``: the
+    indices of the frames to draw (``[-1]``: the last), with the axes and colours of the
+    whole animation."""
+    from .io import agg_unless_notebook
 
-    matplotlib.use("Agg")
+    agg_unless_notebook()
     import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection, PolyCollection
 
@@ -92,7 +94,9 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100):
     stamp = fig.suptitle("")
     drawn = []
     wall_at = {round(t, 9): (polys, planes) for t, polys, planes in walls}
-    for k, f in enumerate(frames):
+    order_k = range(len(frames)) if pick is None else [range(len(frames))[i] for i in pick]
+    for k in order_k:
+        f = frames[k]
         for a in drawn:
             a.remove()
         drawn = []

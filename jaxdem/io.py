@@ -149,3 +149,16 @@ def versions() -> dict:
     except Exception as err:  # pragma: no cover - never lose a summary over this
         out["device"] = f"unknown ({err})"
     return out
+
+
+def agg_unless_notebook():
+    """Draw off-screen (matplotlib's Agg backend), as on a headless machine, unless this
+    runs inside a Jupyter kernel: there the inline backend shows the figures, and a
+    switch to Agg would stop every later figure of the notebook from showing."""
+    import sys
+
+    if "ipykernel" in sys.modules:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")

@@ -19,7 +19,7 @@ ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.tab
           "analytic.closed_forms", "analytic.impact", "_jaxmd"}
 # the scene, sweep and command-line layers, built on the engine
 SCENE = {"config", "sorter", "sweep", "critical", "cli", "cache", "checkpoint", "observe", "flowstats", "io", "progress", "__main__",
-         "trajectory", "animate", "verify"}
+         "trajectory", "animate", "verify", "geometry_plot"}
 
 # Modules over MAX_LINES that are still being rewritten; empty this set as they are
 # done.  Every module not listed here must stay within MAX_LINES.

@@ -79,9 +79,9 @@ def _curvature(samples, c, an):
 def plot_search(res, path):
     """R against nu: every sample (R̂ and the counted R_net), the fitted line over its
     region, nu_c with its interval, the iterates' roots marked."""
-    import matplotlib
+    from ..io import agg_unless_notebook
 
-    matplotlib.use("Agg")
+    agg_unless_notebook()
     import matplotlib.pyplot as plt
 
     s = res["samples"]

@@ -63,9 +63,9 @@ def plot_flow(rows, path, summary):
     """Cumulative exits up and down against time, the warm-up marked, the rates in the title."""
     if not rows:
         return
-    import matplotlib
+    from ..io import agg_unless_notebook
 
-    matplotlib.use("Agg")
+    agg_unless_notebook()
     import matplotlib.pyplot as plt
 
     t = np.concatenate([r["t"] for r in rows])

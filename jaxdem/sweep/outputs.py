@@ -101,9 +101,9 @@ def write_outputs(out, rows, axes, base, group_info, wall, extra=None):
 
 def plot_sweep(rows, axes, out, x="frequency_hz"):
     """R_down, R_up and R_net against frequency, one curve per value of the other axes."""
-    import matplotlib
+    from ..io import agg_unless_notebook
 
-    matplotlib.use("Agg")
+    agg_unless_notebook()
     import matplotlib.pyplot as plt
 
     if x not in axes:

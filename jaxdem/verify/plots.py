@@ -7,9 +7,9 @@ from pathlib import Path
 
 
 def _fig(ax_n=1, w=6.0, h=3.6):
-    import matplotlib
+    from ..io import agg_unless_notebook
 
-    matplotlib.use("Agg")
+    agg_unless_notebook()
     import matplotlib.pyplot as plt
 
     return plt.subplots(1, ax_n, figsize=(w * ax_n if ax_n > 1 else w, h), squeeze=False)
