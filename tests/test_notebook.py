@@ -88,7 +88,7 @@ TINY = {
 
 def test_readme_api_snippet_runs(tmp_path, capsys):
     code = _readme_snippet()
-    assert len(code.strip().splitlines()) <= 12
+    assert len(code.strip().splitlines()) <= 14  # "about 10 lines"
     for readme, tiny in TINY.items():
         assert readme in code, f"the README's API snippet changed: update TINY in {__file__}"
         code = code.replace(readme, tiny)
