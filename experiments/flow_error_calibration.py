@@ -55,7 +55,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
 
-def scene_cfg(seed, freq, duration, warmup, N=None):
+def scene_cfg(seed, freq, duration, warmup, N=None, pour_seed=None):
     with open(ROOT / "configs" / "baseline.toml", "rb") as fh:
         cfg = tomllib.load(fh)
     cfg["channel"]["frequency_hz"] = float(freq)
@@ -63,6 +63,8 @@ def scene_cfg(seed, freq, duration, warmup, N=None):
         cfg["channel"]["N"] = int(N)
     cfg["scene"].update(seed=int(seed), duration=float(duration), name=f"calib_{freq:g}hz_seed{seed}")
     cfg["run"].update(warmup=float(warmup), progress=False)
+    if pour_seed is not None:  # every seed from one pour: only the insertion streams differ
+        cfg["run"]["pour_seed"] = int(pour_seed)
     return cfg
 
 
@@ -94,10 +96,18 @@ def _worker(core, jobs, queue):
         queue.put((seed, time.time() - t0))
 
 
-def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print):
-    """Run every seed not yet completed under ``out``; returns the seed directories."""
+def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, pour_seed=None):
+    """Run every seed not yet completed under ``out``; returns the seed directories.
+    ``pour_seed``: one shared pour (``run.pour_seed``) instead of one per seed."""
     dirs = {s: Path(out) / f"seed_{s:03d}" for s in seeds}
-    todo = [(s, scene_cfg(s, freq, duration, warmup, N), str(dirs[s])) for s in seeds if not _done(dirs[s])]
+    todo = [(s, scene_cfg(s, freq, duration, warmup, N, pour_seed), str(dirs[s])) for s in seeds if not _done(dirs[s])]
+    if todo and pour_seed is not None:  # pour once, before the workers share it through the cache
+        sys.path.insert(0, str(ROOT))
+        from jaxdem import sorter
+
+        rc = sorter.resolve(todo[0][1])
+        spec, params, channel, n, _ = sorter.build(rc)
+        sorter.pour(rc, spec, params, channel, n, log=log)
     if todo:
         cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
         K = max(1, min(workers, len(todo)))
@@ -248,13 +258,14 @@ def main(argv=None):
     ap.add_argument("--warmup", type=float, default=40.0)
     ap.add_argument("--windows", default="", help="more windows to analyse on the same runs, e.g. 110:160,150:300")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--pour-seed", type=int, default=None, help="one shared pour (run.pour_seed) for every seed")
     ap.add_argument("--out", default=str(HERE / "out" / "flow_error_calibration"))
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
-    dirs = run_seeds(seeds, out, a.freq, a.duration, a.warmup, a.workers, a.N)
+    dirs = run_seeds(seeds, out, a.freq, a.duration, a.warmup, a.workers, a.N, pour_seed=a.pour_seed)
     cfg = scene_cfg(seeds[0], a.freq, a.duration, a.warmup, a.N)
     N = int(cfg["channel"]["N"])
     period = 1.0 / (a.freq * cfg["scene"]["time_unit_s"])

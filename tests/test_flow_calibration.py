@@ -1,8 +1,10 @@
 """Calibration of the flow-rate errors on the real micro-sorter (slow).
 
-Cost: 20 runs of 180 000 steps, two workers, and 20 pours into the test session's
-cache (as on a fresh machine).  On the 2 cores here: 199 s with the pours cached on a
-quiet host, 944 s with fresh pours on a host busy with other jobs.
+Cost: 20 runs of 180 000 steps on two workers, from ONE pour (``run.pour_seed``: the seeds
+differ in their insertion streams only; with the largest Lyapunov exponent ~6 per time
+unit, experiments/results/critical/estimators.json, two runs from one state part within a
+few time units, long before the 40-unit warm-up ends).  Until 2026-12-17 each seed poured
+its own state: 944 s with 20 fresh pours on a busy host against 199 s with them cached.
 
 20 independent seeds of the baseline micro-sorter at 9 Hz (N = 250, A = 2, theta = 1
 deg), 90 time units with 40 of warm-up, run and analysed by
@@ -15,7 +17,7 @@ printed (0.80 here: inside the band too).
 What this does and does not check (experiments/flow_error_calibration.py has the
 numbers): at 9 Hz the start-up transient lasts ~100 time units, so this 50-unit window
 is inside it, and the shared decline inflates the errors of a single run (coverage
-0.70 new, 0.80 old; the test reproduces the experiment's runs exactly on this host).
+0.70 new, 0.80 old, in the experiment's runs with a pour per seed).
 With 20 seeds the band is wide: re-analysing the same runs with the stated R_net errors
 scaled, the coverage is 0.50-0.65 for errors 3x to 1.3x too small (a pass) and 0.90 and
 0.95 for errors 1.5x and 2x too large (a fail).  So the coverage catches errors that are
@@ -42,7 +44,7 @@ def test_flow_rate_errors_cover_68_percent_over_20_seeds(tmp_path, monkeypatch):
     # JAXDEM_CACHE_DIR is the session's pour cache (tests/conftest.py), inherited by the workers
     monkeypatch.syspath_prepend(str(ROOT / "experiments"))  # the spawned workers import the module by name
     fc = importlib.import_module("flow_error_calibration")
-    dirs = fc.run_seeds(SEEDS, tmp_path, FREQ, DURATION, WARMUP, workers=2)
+    dirs = fc.run_seeds(SEEDS, tmp_path, FREQ, DURATION, WARMUP, workers=2, pour_seed=SEEDS[0], log=lambda *a: None)
     cfg = fc.scene_cfg(SEEDS[0], FREQ, DURATION, WARMUP)
     period = 1.0 / (FREQ * cfg["scene"]["time_unit_s"])
     res, per_seed = fc.analyse(dirs, int(cfg["channel"]["N"]), period, WARMUP)

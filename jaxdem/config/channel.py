@@ -133,6 +133,7 @@ def _run(t: _T, duration, warn):
     t.num("chunk_time", d("chunk_time"), gt=0)
     t.num("pour_ke", d("pour_ke"), gt=0)
     t.num("pour_max_time", d("pour_max_time"), gt=0)
+    t.int("pour_seed", None, ge=0)
     t.bool("progress", d("progress"))
     t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
     t.num("trajectory_interval", d("trajectory_interval"), gt=0)

@@ -241,6 +241,8 @@ SCHEMA["run"] = {
     "chunk_time": Key("number > 0", "", "time", "simulated time per jitted chunk (flush of flow.csv, checkpoint, progress)"),
     "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
+    "pour_seed": Key("integer >= 0", "none: scene.seed", "-",
+                     "the seed of the pour's lattice jitter: runs that differ only in scene.seed (their insertion streams) can share one pour"),
     "progress": Key("bool", "", "-", "progress bar on stderr (--no-progress turns it off)"),
     "trajectory": Key('"none" | "xyz" | "vtk"', "", "-",
                       "frames of the grains (lab frame) and walls as the run goes: extended XYZ traj.xyz (OVITO, ASE) or "

@@ -32,7 +32,9 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
            "versions": versions()}
     if an is not None:
         fit = an["fit"]
-        res.update(nu_c_hz=_finite(an["root"]), interval_hz=[_finite(an["lo"]), _finite(an["hi"])],
+        # an interval that is not bounded inside the bracket gives no nu_c: only a root estimate
+        res.update(nu_c_hz=_finite(an["root"]) if an["bounded"] else None, root_estimate_hz=_finite(an["root"]),
+                   interval_hz=[_finite(an["lo"]), _finite(an["hi"])],
                    halfwidth_hz=_finite(an["halfwidth"]), n_fit=an["n_fit"],
                    region_hz=[an["center"] - an["D"], an["center"] + an["D"]], model_halfwidth_hz=an.get("model_halfwidth_hz"),
                    slope_per_hz=fit["b"], slope_se_per_hz=math.sqrt(fit["var_b"]),

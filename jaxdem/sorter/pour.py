@@ -12,13 +12,19 @@ import numpy as np
 from ..cache import cache_dir
 
 
+def pour_seed(cfg) -> int:
+    """``run.pour_seed``, or ``scene.seed`` when it is not given."""
+    ps = cfg["run"].get("pour_seed")
+    return int(cfg["scene"]["seed"] if ps is None else ps)
+
+
 def pour_key(cfg, N):
     """The cache key of a pour: the geometry, N, the contact constants, dt, seed, dtype and
     the pour settings (not the drive: one pour serves every frequency)."""
     from .. import __version__
 
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
-    body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": cfg["scene"]["seed"],
+    body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:20]
@@ -49,7 +55,7 @@ def pour(cfg, spec, params, channel, N, log=print):
     pspec = spec.replace(exits=None, frame="lab", walls=still_specs + tuple(e[0] for e in ends))
     walls = tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype) for e in ends)
     pparams = dataclasses.replace(params, walls=walls)
-    pos0 = geo.pour_lattice(channel, N, z0=1.0, seed=int(cfg["scene"]["seed"]))
+    pos0 = geo.pour_lattice(channel, N, z0=1.0, seed=pour_seed(cfg))
     st = jd.make_state(pspec, pos=pos0)
     dt = float(params.dt)
     chunk = max(1, int(round(2.0 / dt)))
