@@ -55,13 +55,22 @@ def run_search(name, over, crit):
     from jaxdem.critical import find
 
     d = OUT / name
-    if (d / "critical.json").exists() and json.loads((d / "critical.json").read_text())["status"] != "interrupted":
-        return
     cfg = config(over)
     cfg["critical"] = {**cfg.get("critical", {}), **crit}
-    resume = (d / "critical_state.json").exists()
+    prior = None
+    if (d / "critical.json").exists() and json.loads((d / "critical.json").read_text())["status"] != "interrupted":
+        from jaxdem.critical.search import reanalyse
+
+        old = json.loads((d / "critical.json").read_text())
+        a = reanalyse(old) if old.get("region_hz") else None
+        if a is None or (a["bounded"] and a["halfwidth"] <= cfg["critical"]["tol_hz"]):
+            return
+        # run with the line only before the curvature check: carry on from its samples
+        prior = d / "critical.prior.json"
+        prior.write_text((d / "critical.json").read_text())
+    resume = prior is None and (d / "critical_state.json").exists()
     res = find(cfg, d, resume=resume, progress=False, log=lambda m: print(f"[{name}] {m}", flush=True),
-               mode="workers", workers=2)
+               mode="workers", workers=2, samples_from=prior)
     print(f"[{name}] nu_c = {res['nu_c_hz']} {res['interval_hz']} ({res['status']}), "
           f"simulated {res['simulated_time']:.0f}, wall {res['wall_time_s']:.0f} s", flush=True)
 
@@ -94,6 +103,9 @@ def main(argv=None):
         report(OUT)
         return 0
     jobs = [("search", s) for s in SEARCHES[:3]] + [("slope", s) for s in SLOPES] + [("search", s) for s in SEARCHES[3:]]
+    if a.only:  # in the order given
+        names = {(j[0] if k == "search" else f"slope_{j[0]}"): (k, j) for k, j in jobs}
+        jobs = [names[n] for n in a.only]
     for kind, job in jobs:
         name = job[0] if kind == "search" else f"slope_{job[0]}"
         if a.only and name not in a.only:

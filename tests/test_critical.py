@@ -315,3 +315,17 @@ def test_cli_critical_writes_its_outputs(tmp_path, capsys):
     assert res["modelling"]["lid"] is True and (tmp_path / "c" / "critical.png").exists()
     assert main(["critical", str(p), "--set", "critical.tol=1"]) == 2
     assert "critical.tol" in capsys.readouterr().err
+
+
+def test_a_finished_search_carries_on_from_its_samples(tmp_path):
+    """samples_from: a search stopped by its budget hands its samples to a new one, which
+    starts its fresh walkers with the full warm-up and ends with the old samples first."""
+    first = find(_cfg(max_time=900.0), tmp_path / "a", progress=False, walkers_class=FakeWalkers, log=lambda *a: None)
+    assert first["status"] == "budget"
+    res = find(_cfg(max_time=1e6), tmp_path / "b", progress=False, walkers_class=FakeWalkers, log=lambda *a: None,
+               samples_from=tmp_path / "a" / "critical.json")
+    assert res["converged"] and res["samples"][: len(first["samples"])] == first["samples"]
+    new = res["samples"][len(first["samples"])]
+    assert new["iteration"] == first["iterations"] and new["warm"] == TINY["run"]["warmup"]
+    lo, hi = res["interval_hz"]
+    assert lo <= FakeWalkers.nu_c <= hi

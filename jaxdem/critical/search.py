@@ -56,7 +56,8 @@ class CriticalError(ConfigError):
 
 def _fingerprint(rcfg, c):
     body = {k: v for k, v in rcfg.items() if k != "warnings"}
-    body["run"] = {k: v for k, v in body["run"].items() if k != "progress"}
+    # (a run.pour_seed left at its default does not change the physics of a checkpoint)
+    body["run"] = {k: v for k, v in body["run"].items() if k != "progress" and not (k == "pour_seed" and v is None)}
     body["critical"] = {k: v for k, v in c.items() if k not in ("tol_hz", "max_time", "mode", "workers", "min_samples")}
     return json.dumps(body, sort_keys=True, default=str)
 
@@ -198,13 +199,17 @@ def _load(out, fp, n):
     return state, snaps
 
 
-def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, walkers_class=None, **overrides):
+def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, walkers_class=None, samples_from=None,
+         **overrides):
     """Find nu_c for a channel scene file (parsed TOML) with a ``[critical]`` section (or
     its defaults); ``overrides`` are ``[critical]`` keys.  Writes ``critical.json`` and
     ``critical.png`` to ``out_dir`` (when given) and returns the result dict: ``nu_c_hz``,
     ``interval_hz``, ``converged``, the iterates, the samples, the simulated time (summed
     over walkers) and grain-time, the wall time.  ``walkers_class``: a stand-in for
-    :class:`~jaxdem.critical.walkers.Walkers` (the tests drive the search with a known R)."""
+    :class:`~jaxdem.critical.walkers.Walkers` (the tests drive the search with a known R).
+    ``samples_from``: the critical.json of a finished search of the same scene, whose
+    samples and iterates this one starts with (to narrow an interval further, or to
+    re-decide it with this version's model); its walkers start afresh from the pour."""
     from ..config.channel import resolve
     from ..progress import Progress
     from .walkers import Walkers
@@ -220,6 +225,14 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
     state = {"fingerprint": fp, "samples": [], "iterates": [], "iteration": 0, "simulated_time": 0.0, "wall_time_s": 0.0,
              "center": None, "D": None}
     snaps = None
+    if samples_from is not None:
+        old = json.loads(Path(samples_from).read_text())
+        state.update(samples=old["samples"], iterates=old["iterates"], iteration=old["iterations"],
+                     simulated_time=old["simulated_time"], wall_time_s=old["wall_time_s"])
+        if old.get("region_hz"):
+            lo, hi = old["region_hz"]
+            state.update(center=(lo + hi) / 2, D=(hi - lo) / 2)
+        log(f"critical: starting with the {len(old['samples'])} samples of {samples_from}")
     if resume:
         if out is None:
             raise CriticalError("--resume needs --out, the directory of the interrupted search")
@@ -233,11 +246,13 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
     if state["samples"]:
         an = analyse(state["samples"], c, state["center"], state["D"])
     bar = Progress(c["max_time"], unit="τ", desc="critical", enabled=progress, initial=state["simulated_time"])
+    first_it = state["iteration"]
     try:
         while True:
             it = state["iteration"]
             pts = next_points(c, it, an, n_walk)
-            scanning = it < max(1, n_scan(c, n_walk))  # from the pour, or a long move: the full warm-up
+            # from the pour (also fresh walkers that take over old samples), or a long move: the full warm-up
+            scanning = it < max(1, n_scan(c, n_walk)) or (it == first_it and snaps is None)
             warm = rcfg["run"]["warmup"] if scanning else (0.0 if c["strategy"] == "grid" else c["warm"])
             new = walkers.run([{"frequency_hz": float(p)} for p in pts], warm, c["window"])
             for s in new:
