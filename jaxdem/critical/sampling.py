@@ -50,6 +50,12 @@ class Scene:
         seed = int(self.rcfg["scene"]["seed"])
         return [jd.make_state(self.spec, pos=pos, vel=vel, omega=om, seed=seed + 1000 * int(w)) for w in ids]
 
+    def initial(self, ids, restore=None, log=print):
+        """(states, params) of walkers ``ids``: from the pour, or from their snapshots."""
+        if restore is None:
+            return self.start_states(ids, log=log), [self.params] * len(ids)
+        return [self.restore_state(s) for s in restore], [self.restore_params(s) for s in restore]
+
     def restore_state(self, snap):
         """A state from a :func:`snapshot` (springs start afresh)."""
         import jax.numpy as jnp
@@ -124,12 +130,7 @@ class Serial:
         self.n = int(n)
         ids = list(range(self.n)) if ids is None else list(ids)
         sc = self.scene = Scene(rcfg)
-        if restore is None:
-            states = sc.start_states(ids, log=log)
-            self.params = [sc.params] * self.n
-        else:
-            states = [sc.restore_state(s) for s in restore]
-            self.params = [sc.restore_params(s) for s in restore]
+        states, self.params = sc.initial(ids, restore, log)
         self.states = [stp.prepare(sc.spec, p, s) for p, s in zip(self.params, states)]
         self.extra = [0] * self.n
 

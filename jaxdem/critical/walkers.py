@@ -48,12 +48,7 @@ class Walkers:
         from ..sweep.batch import _stack, prepare_batch, shard
 
         sc = self.scene = Scene(rcfg)
-        if restore is None:
-            states = sc.start_states(ids, log=log)
-            self.params = [sc.params] * self.n
-        else:
-            states = [sc.restore_state(s) for s in restore]
-            self.params = [sc.restore_params(s) for s in restore]
+        states, self.params = sc.initial(ids, restore, log)
         self.st_b = shard(prepare_batch(sc.spec, _stack(self.params), _stack(states)), self.n)
         self.extra = 0
 
