@@ -38,7 +38,13 @@ def count_exits(spec, st):
     up = st.active & (x > ex.hi)
     gone = up | down
     f = st.flow
-    flow = Flow(up=f.up + jnp.sum(up, dtype=jnp.int32), down=f.down + jnp.sum(down, dtype=jnp.int32), inserted=f.inserted)
+    per = f.species
+    if per is not None:  # per species: a grain's species is its material index
+        S = spec.n_species
+        add = lambda m: jnp.zeros(S, jnp.int32).at[st.material].add(m.astype(jnp.int32), mode="drop")  # noqa: E731
+        per = per + jnp.stack([add(up), add(down), jnp.zeros(S, jnp.int32)], axis=1)
+    flow = Flow(up=f.up + jnp.sum(up, dtype=jnp.int32), down=f.down + jnp.sum(down, dtype=jnp.int32), inserted=f.inserted,
+                species=per)
     z = jnp.zeros_like(st.vel)
     st = replace(
         st,
@@ -109,13 +115,21 @@ def insert(spec, params, st):
             st = replace(st, history=jnp.where(mine[:, None], 0.0, st.history))
         if st.wall_history is not None:
             st = replace(st, wall_history=st.wall_history.at[ii].set(jnp.where(place, 0.0, st.wall_history[ii])))
-        return st, placed + place.astype(jnp.int32)
+        if spec.n_species > 1:
+            placed = placed.at[st.material[ii]].add(place.astype(jnp.int32))
+        else:
+            placed = placed + place.astype(jnp.int32)
+        return st, placed
 
-    st, placed = lax.fori_loop(0, S, place_one, (st, jnp.asarray(0, jnp.int32)))
+    zero = jnp.zeros(spec.n_species, jnp.int32) if spec.n_species > 1 else jnp.asarray(0, jnp.int32)
+    st, placed = lax.fori_loop(0, S, place_one, (st, zero))
     # a copy with nothing waiting keeps its key: in a batch, one copy's insertion must not
     # change another copy's random stream (a grid point then follows its own run)
     key = jnp.where(jnp.any(slots < N), key, st.key)
     f = st.flow
+    if f.species is not None:
+        return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + jnp.sum(placed, dtype=jnp.int32),
+                                              species=f.species.at[:, 2].add(placed)))
     return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
 
 

@@ -128,6 +128,7 @@ def micro_sorter(
     max_insert=4,
     g=1.0,
     A=2.0,
+    R=0.5,
 ):
     """One trapezoidal chamber of the zigzag channel (Fig. 5.1).
 
@@ -138,7 +139,8 @@ def micro_sorter(
     does not say; a lid keeps grains thrown high at large amplitude inside).
     Exits at x < 0 (down) and x > H (up); re-insertion into the lab-frame block
     ``insert_lo..insert_hi`` (default: :func:`default_insertion`, which needs the
-    vibration amplitude ``A`` the block must stay clear of).
+    vibration amplitude ``A`` the block must stay clear of, by the largest grain radius
+    ``R``).
     """
     phi = math.radians(phi_deg)
     theta = math.radians(theta_deg)
@@ -163,10 +165,10 @@ def micro_sorter(
     if lid:
         walls.append(wl.plane((0.0, 0.0, h), (0.0, 0.0, -1.0), name="lid"))
     if insert_lo is None or insert_hi is None:
-        d_lo, d_hi = default_insertion(H, L, phi, A)
+        d_lo, d_hi = default_insertion(H, L, phi, A, R)
         insert_lo = insert_lo or d_lo
         insert_hi = insert_hi or d_hi
-    check_insertion(insert_lo, insert_hi, L, phi, A, H, h)
+    check_insertion(insert_lo, insert_hi, L, phi, A, H, h, R)
     exits = ExitSpec(axis=0, lo=0.0, hi=float(H), insert_lo=tuple(map(float, insert_lo)),
                      insert_hi=tuple(map(float, insert_hi)), n_candidates=n_candidates, max_insert=max_insert)
     W = U / 2 + 1.0
@@ -202,21 +204,23 @@ def inclined_channel(L=8.0, H=19.05, theta_deg=4.0, **kw):
     return ch
 
 
-def pour_lattice(channel: Channel, n, spacing=1.1, z0=0.6, seed=0, jitter=0.05):
+def pour_lattice(channel: Channel, n, spacing=1.1, z0=0.6, seed=0, jitter=0.05, R=0.5):
     """Lattice positions above the base, inside the footprint (Fig. 3.11): layers at
-    z0, z0 + spacing, ... until n grains are placed."""
+    z0, z0 + spacing, ... until n grains are placed.  ``R``: the largest grain radius (the
+    sites keep R + 0.1 from the walls; give spacing >= 2.2 R)."""
     rng = np.random.default_rng(seed)
-    xs = np.arange(0.6, channel.H - 0.6 + 1e-9, spacing)
+    c = R + 0.1
+    xs = np.arange(c, channel.H - c + 1e-9, spacing)
     Wmax = channel.U / 2
-    ys = np.arange(-Wmax + 0.6, Wmax - 0.6 + 1e-9, spacing)
+    ys = np.arange(-Wmax + c, Wmax - c + 1e-9, spacing)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    ok = channel.footprint(X, Y, inset=0.6)
+    ok = channel.footprint(X, Y, inset=c)
     layer = np.stack([X[ok], Y[ok]], axis=1)
     if len(layer) == 0:
         raise ValueError("pour_lattice: the channel footprint holds no lattice site")
     n_layers = -(-n // len(layer))
     top = z0 + (n_layers - 1) * spacing
-    if top > channel.wall_height - 0.6:
+    if top > channel.wall_height - c:
         raise ValueError(
             f"pour_lattice: {n} grains need {n_layers} layers up to z = {top:.2f}, above the walls "
             f"(height {channel.wall_height}); raise channel.wall_height or lower N"

@@ -68,6 +68,13 @@ def _observe(spec, params, st, names):
         elif n == "flow":
             f = st.flow
             out[n] = jnp.stack([f.up, f.down, f.inserted])
+        elif n == "flow_species":  # (S, 3) per species [up, down, inserted]
+            out[n] = st.flow.species
+        elif n == "species_vx":  # (S,) sum of v_x over each species' active grains
+            out[n] = jnp.zeros(spec.n_species, st.vel.dtype).at[st.material].add(
+                jnp.where(st.active, st.vel[:, 0], 0.0), mode="drop")
+        elif n == "n_active_species":
+            out[n] = jnp.zeros(spec.n_species, jnp.int32).at[st.material].add(st.active.astype(jnp.int32), mode="drop")
         elif n == "n_active":
             out[n] = jnp.sum(st.active, dtype=jnp.int32)
         elif n == "mean_vx":
@@ -81,7 +88,7 @@ def _observe(spec, params, st, names):
 
 
 OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies",
-               "momentum", "flow", "n_active", "mean_vx")
+               "momentum", "flow", "n_active", "mean_vx", "flow_species", "species_vx", "n_active_species")
 
 
 def rollout(spec, params, st, n, remat=False):

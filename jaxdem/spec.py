@@ -112,6 +112,8 @@ class SceneSpec:
       smaller diameter (None: off).
     check_domain: runtime guard: stop when an active grain leaves the domain box.
     exits: open ends with masked re-insertion (:class:`ExitSpec`), or None.
+    n_species: grain species whose exits are counted apart (a grain's species is its
+      material index, < n_species; walls take the materials after them).  1: one count.
     """
 
     n: int
@@ -132,6 +134,7 @@ class SceneSpec:
     max_overlap: float | None = 0.05
     check_domain: bool = True
     exits: ExitSpec | None = None
+    n_species: int = 1
 
     def __post_init__(self):
         _check_choice("spec.normal", self.normal, NORMAL_LAWS)
@@ -170,6 +173,9 @@ class SceneSpec:
             )
         if not self.max_radius > 0:
             raise ValueError(f"spec.max_radius must be > 0, got {self.max_radius}")
+        if not isinstance(self.n_species, int) or not 1 <= self.n_species <= self.n_materials:
+            raise ValueError(f"spec.n_species = {self.n_species!r} must be an integer in [1, n_materials = "
+                             f"{self.n_materials}]: a species is a material")
         if self.domain_lo is not None and self.domain_hi is not None:
             if any(h <= l for l, h in zip(self.domain_lo, self.domain_hi)):
                 raise ValueError(

@@ -39,11 +39,13 @@ class Guard:
 @pytree_dataclass
 class Flow:
     """Cumulative exit counters: grains out of the top ("up"), the bottom ("down"), and
-    grains re-inserted."""
+    grains re-inserted; ``species`` (S, 3) int32 the same per species [up, down,
+    inserted] when ``spec.n_species > 1`` (else None)."""
 
     up: Any
     down: Any
     inserted: Any
+    species: Any = None
 
 
 @pytree_dataclass
@@ -185,8 +187,20 @@ def make_state(
             value=jnp.asarray(0.0, dtype),
             axis=jnp.asarray(-1, jnp.int32),
         ),
-        flow=Flow(*(jnp.asarray(0, jnp.int32) for _ in range(3))) if spec.exits is not None else None,
+        flow=new_flow(spec) if spec.exits is not None else None,
     )
+
+
+def new_flow(spec, total=(0, 0, 0), species=None) -> Flow:
+    """Exit counters: ``total`` [up, down, inserted] and, when ``spec.n_species > 1``,
+    ``species`` (S, 3) the same per species (zeros when not given)."""
+    S = spec.n_species
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    t = np.asarray(total).reshape(-1)
+    per = None
+    if S > 1:
+        per = i32(np.zeros((S, 3), np.int64) if species is None else np.asarray(species).reshape(S, 3))
+    return Flow(up=i32(t[0]), down=i32(t[1]), inserted=i32(t[2]), species=per)
 
 
 def replace(state: State, **kw) -> State:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import copy
 import math
 
+import numpy as np
+
 from .reader import ConfigError, _T, hz_to_nu, nu_to_hz, warner
 from .schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default
 from .sections import _contact, _guard
@@ -44,7 +46,65 @@ def _scene(t: _T):
     return t.out
 
 
-def _channel(t: _T, tu, warn):
+def _species(lst):
+    """[[species]] -> a list of resolved species (name, fraction, diameter, density, mass,
+    mu, mu_wall, hertz_k); one unit species when the file has none."""
+    if lst is None:
+        return None
+    if not isinstance(lst, list) or not all(isinstance(m, dict) for m in lst) or not lst:
+        raise ConfigError("species must be an array of tables: write one [[species]] header per species "
+                          "(name, fraction, diameter, density), or leave it out for one unit species")
+    out, names = [], {}
+    for i, m in enumerate(lst):
+        t = _T(m, f"species[{i}]", "species")
+        nm = t.str("name", None)
+        if nm is None:
+            raise ConfigError(f"species[{i}].name is required (e.g. name = \"wheat\"): outputs are labelled by it")
+        if nm in names:
+            raise ConfigError(f"species[{i}].name = {nm!r} is already used by species[{names[nm]}]; give each species its own name")
+        names[nm] = i
+        t.num("fraction", None, gt=0, le=1)
+        d = t.num("diameter", 1.0, gt=0)
+        rho = t.num("density", 1.0, gt=0)
+        t.num("mu", None, ge=0)
+        t.num("mu_wall", None, ge=0)
+        t.num("hertz_k", None, gt=0)
+        t.out["mass"] = rho * d**3
+        out.append(t.out)
+    missing = [i for i, s in enumerate(out) if s["fraction"] is None]
+    given = sum(s["fraction"] for s in out if s["fraction"] is not None)
+    if len(missing) > 1:
+        raise ConfigError(f"species[{missing[1]}].fraction is missing: give every species its number fraction "
+                          "(one species may leave it out and take the rest)")
+    if missing:
+        rest = 1.0 - given
+        if not rest > 1e-9:
+            raise ConfigError(f"species[{missing[0]}].fraction is left to take the rest, but the others already sum to {given:g}")
+        out[missing[0]]["fraction"] = rest
+    elif abs(given - 1.0) > 1e-6:
+        raise ConfigError(f"the species fractions sum to {given:g}, not 1: fix species[*].fraction "
+                          "(or leave one out to take the rest)")
+    dmax, dmin = max(s["diameter"] for s in out), min(s["diameter"] for s in out)
+    if dmax / dmin > 2.0 + 1e-9:
+        raise ConfigError(f"species diameters span a ratio of {dmax / dmin:g}: at most 2 is supported (the neighbour "
+                          "cells follow the largest grain, so a wider ratio wastes most of each cell); narrow the sizes")
+    return out
+
+
+def species_counts(species, N):
+    """Grains per species: round(fraction N), the largest fraction taking the remainder;
+    every species gets at least one grain (else an error naming channel.N)."""
+    n = [int(round(s["fraction"] * N)) for s in species]
+    big = max(range(len(species)), key=lambda i: species[i]["fraction"])
+    n[big] += N - sum(n)
+    for s, k in zip(species, n):
+        if k < 1:
+            raise ConfigError(f"species {s['name']!r} (fraction {s['fraction']:g}) gets no grain of channel.N = {N}; "
+                              "raise channel.N or its fraction")
+    return n
+
+
+def _channel(t: _T, tu, warn, species=None):
     from .. import geometry as geo
 
     d = lambda k: default("channel", k, True)
@@ -90,7 +150,9 @@ def _channel(t: _T, tu, warn):
     if t.has("N") and t.has("eta"):
         raise ConfigError("give either channel.N (number of grains) or channel.eta (area fraction, eq. 5.4), not both")
     phi = math.radians(phi_deg)
-    one = geo.area_fraction(1, U, L, phi, H=H)
+    # the base area one grain covers, in unit-grain areas: the fraction-weighted d^2
+    d2 = sum(s["fraction"] * s["diameter"] ** 2 for s in species) if species else 1.0
+    one = geo.area_fraction(1, U, L, phi, H=H) * d2
     nmax = int(ETA_MAX_2D / one)
     if t.has("N"):
         N = t.int("N", ge=1)
@@ -115,8 +177,11 @@ def _channel(t: _T, tu, warn):
         raise ConfigError(f"channel.insert_hi {hi} must exceed channel.insert_lo {lo} in every coordinate")
     t.int("n_candidates", d("n_candidates"), ge=1)
     t.int("max_insert", d("max_insert"), ge=1)
-    if h < 1.0:
-        raise ConfigError(f"channel.wall_height = {h:g} is lower than one grain diameter: raise it (default 6)")
+    dmax = max(s["diameter"] for s in species) if species else 1.0
+    if h < dmax:
+        raise ConfigError(f"channel.wall_height = {h:g} is lower than one grain diameter ({dmax:g}): raise it (default 6)")
+    if species:
+        t.out["N_species"] = species_counts(species, N)
     return t.out
 
 
@@ -153,13 +218,26 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     if not isinstance(cfg, dict):
         raise ConfigError(f"a channel scene must be a table, got {type(cfg).__name__}")
     cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k not in ("sweep", "critical")}
+    species_in = cfg.pop("species", None)
     warn, msgs = warner(strict)
     top = _T(cfg, "", "channel file")
     if "channel" not in cfg:
         raise ConfigError("a channel scene file needs a [channel] section (e.g. [channel] N = 250, frequency_hz = 5)")
     sc = _scene(_T(cfg.get("scene", {}), "scene", "scene", allowed=CHANNEL_SCENE_KEYS))
-    ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn)
-    ct = _contact(top.table("contact", "contact", {}), [], 1, warn, channel=True)
+    sp = _species(species_in)
+    ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn, sp)
+    # materials: one per species, then the walls' (the contact's constants)
+    mats = [{"hertz_k": s["hertz_k"]} for s in sp] + [{}] if sp else []
+    ct = _contact(top.table("contact", "contact", {}), mats, len(mats) or 1, warn, channel=True)
+    if sp is not None:
+        if np.ndim(ct["mu"]) != 0:
+            raise ConfigError("contact.mu as a matrix does not go with [[species]]: give species[*].mu and species[*].mu_wall")
+        for s in sp:  # the contact's mu where a species gives none
+            s["mu"] = float(ct["mu"]) if s["mu"] is None else s["mu"]
+            s["mu_wall"] = float(ct["mu"]) if s["mu_wall"] is None else s["mu_wall"]
     gd = _guard(top.table("guard", "guard", {}), True, warn)
     ru = _run(top.table("run", "run", {}), sc["duration"], warn)
-    return {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}
+    out = {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}
+    if sp is not None:
+        out["species"] = sp
+    return out

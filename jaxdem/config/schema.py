@@ -210,6 +210,8 @@ SCHEMA["channel file"] = {
     "run": Key("table", "defaults", "", "flow measurement: warm-up, records, chunks, pouring"),
     "sweep": Key("table", "none", "", "a sweep file: axes and their values (jaxdem sweep)"),
     "critical": Key("table", "defaults", "", "the critical-frequency search (jaxdem critical)"),
+    "species": Key("array of tables", "one species: unit diameter and mass, contact.mu", "",
+                   "grain species of a mixture ([[species]], one table each): size, density, friction, stiffness"),
 }
 SCHEMA["channel"] = {
     "kind": Key('"micro_sorter" | "parallel" | "inclined"', "", "-",
@@ -232,6 +234,16 @@ SCHEMA["channel"] = {
     "insert_hi": Key("3-vector", "see insert_lo", "length", "upper corner of the re-insertion block"),
     "n_candidates": Key("integer >= 1", "", "-", "random candidate spots drawn per re-insertion"),
     "max_insert": Key("integer >= 1", "", "grains / step", "most grains re-inserted per step (the rest wait, masked out)"),
+}
+SCHEMA["species"] = {
+    "name": Key("string", "required", "-", "name of the species (per-species flows, critical.species, colours)"),
+    "fraction": Key("number in (0, 1]", "required (may be left out for one species: the rest)", "-",
+                    "number fraction of the grains; the fractions sum to 1 (counts rounded, the largest takes the remainder)"),
+    "diameter": Key("number > 0", "1", "length", "grain diameter d (a size ratio up to 2 is tested)"),
+    "density": Key("number > 0", "1", "m / d^3", "density relative to the unit grain: mass = density * diameter^3"),
+    "mu": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient of a like pair; an unlike pair takes the mean of the two"),
+    "mu_wall": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient against the walls and the base"),
+    "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5", "Hertz prefactor of two unit grains of this species' material (eq. 3.7; unlike pairs by eq. 3.9)"),
 }
 SCHEMA["run"] = {
     "warmup": Key("number >= 0, < scene.duration", "", "time", "time discarded before the flow is measured (compared with the transient found from the data)"),
@@ -277,6 +289,8 @@ SCHEMA["critical"] = {
     "mode": Key('"auto" | "serial" | "batch" | "workers"', "", "-",
                 "how a stencil runs: one vmapped batch, one by one, or worker processes; auto = workers on a CPU, batch on a GPU"),
     "workers": Key("integer >= 0", "", "-", "worker processes (mode workers); 0 = one per available core"),
+    "species": Key("string", "none: all grains", "-",
+                   "a [[species]] name: find that species' nu_c in the mixture (its R̂_s = 2 sum_s v_x / (N_s H))"),
 }
 
 #: The keys a channel scene file's [scene] takes (the builder sets the domain and radius).
@@ -287,7 +301,8 @@ CHANNEL_SCENE_KEYS = ("name", "dtype", "dt", "duration", "time_unit_s", "neighbo
 DEFAULTS = {
     "critical": {"bracket_hz": [4.0, 12.0], "tol_hz": 0.1, "level": 0.95, "strategy": "adaptive", "walkers": 2,
                  "grid_points": 9, "window": 50.0, "warm": 20.0, "trust_hz": 1.0, "observable": "rhat",
-                 "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0},
+                 "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0,
+                 "species": None},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True,
                 "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
                 "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},

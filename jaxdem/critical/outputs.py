@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from .sampling import values_y
+
 
 def _finite(v):
     return float(v) if v is not None and math.isfinite(v) else None
@@ -47,7 +49,7 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
         nu = np.array([s["frequency_hz"] for s in samples])
         sel = np.abs(nu - an["center"]) <= an["D"] + 1e-9
         if sel.sum() >= 3 and len(np.unique(nu[sel])) >= 2:
-            f2 = stats.fit_line(nu[sel], np.array([s[other] for s in samples])[sel], np.array([s["T"] for s in samples])[sel])
+            f2 = stats.fit_line(nu[sel], values_y(samples, c, other)[sel], np.array([s["T"] for s in samples])[sel])
             r2, l2, h2 = stats.fieller_root(f2, c["level"])
             res["cross_check"] = {"observable": "counts" if other == "R_net" else "rhat", "nu_c_hz": _finite(r2),
                                   "interval_hz": [_finite(l2), _finite(h2)]}
@@ -63,7 +65,7 @@ def _curvature(samples, c, an):
     from . import stats
 
     nu = np.array([s["frequency_hz"] for s in samples])
-    y = np.array([s["rhat"] if c["observable"] == "rhat" else s["R_net"] for s in samples])
+    y = values_y(samples, c)
     T = np.array([s["T"] for s in samples])
     sel = np.abs(nu - an["center"]) <= 2 * an["D"] + 1e-9
     try:

@@ -19,8 +19,22 @@ import numpy as np
 from .objective import drive_of, with_values
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx")
+#: what a mixture's walkers record besides
+SPECIES_OBSERVABLES = ("flow_species", "species_vx", "n_active_species")
 #: what a snapshot of a walker holds (enough to carry on after a kill)
 SNAPSHOT = ("pos", "vel", "omega", "active", "key", "t", "flow", "nu", "phase")
+
+
+def target(sample, c):
+    """The sample as the search sees it: with ``critical.species`` set, that species'
+    R̂, counts and R_net in place of the totals."""
+    sp = c.get("species")
+    return {**sample, **sample["species"][sp]} if sp else sample
+
+
+def values_y(samples, c, observable=None):
+    key = "rhat" if (observable or c["observable"]) == "rhat" else "R_net"
+    return np.array([target(s, c)[key] for s in samples])
 
 
 class Scene:
@@ -36,6 +50,9 @@ class Scene:
         self.dt = float(self.params.dt)
         self.every = max(1, int(round(record_interval / self.dt)))
         self.chunk = max(self.every, int(round(rcfg["run"]["chunk_time"] / self.dt)) // self.every * self.every)
+        self.species = rcfg.get("species") or []
+        self.counts = rcfg["channel"].get("N_species") or []
+        self.observables = OBSERVABLES + (SPECIES_OBSERVABLES if self.species else ())
 
     def chunks(self, tau):
         """Whole chunks covering tau time units (at least one)."""
@@ -43,12 +60,12 @@ class Scene:
 
     def start_states(self, ids, log=print):
         """States from the (cached) pour, walker w with its own insertion stream."""
-        import jaxdem as jd
+        from ..sorter.build import channel_state
         from ..sorter.pour import pour
 
         pos, vel, om = pour(self.rcfg, self.spec, self.params, self.channel, self.N, log=log)
         seed = int(self.rcfg["scene"]["seed"])
-        return [jd.make_state(self.spec, pos=pos, vel=vel, omega=om, seed=seed + 1000 * int(w)) for w in ids]
+        return [channel_state(self.rcfg, self.spec, pos, vel=vel, omega=om, seed=seed + 1000 * int(w)) for w in ids]
 
     def initial(self, ids, restore=None, log=print):
         """(states, params) of walkers ``ids``: from the pour, or from their snapshots."""
@@ -60,14 +77,13 @@ class Scene:
         """A state from a :func:`snapshot` (springs start afresh)."""
         import jax.numpy as jnp
 
-        import jaxdem as jd
-        from ..state import Flow, replace
+        from ..sorter.build import channel_state
+        from ..state import new_flow, replace
 
-        st = jd.make_state(self.spec, pos=snap["pos"], vel=snap["vel"], omega=snap["omega"],
+        st = channel_state(self.rcfg, self.spec, snap["pos"], vel=snap["vel"], omega=snap["omega"],
                            active=np.asarray(snap["active"]).astype(bool))
-        f = np.asarray(snap["flow"])
         return replace(st, key=jnp.asarray(snap["key"], st.key.dtype), t=jnp.asarray(snap["t"], st.t.dtype),
-                       flow=Flow(up=jnp.int32(f[0]), down=jnp.int32(f[1]), inserted=jnp.int32(f[2])))
+                       flow=new_flow(self.spec, snap["flow"], snap.get("flow_species")))
 
     def restore_params(self, snap):
         d = drive_of(self.spec, self.params)
@@ -84,7 +100,7 @@ def snapshot(spec, params, st):
     return {"pos": np.asarray(st.pos), "vel": np.asarray(st.vel), "omega": np.asarray(st.omega),
             "active": np.asarray(st.active), "key": np.asarray(st.key), "t": np.asarray(st.t),
             "flow": np.array([int(f.up), int(f.down), int(f.inserted)]), "nu": np.asarray(d.nu),
-            "phase": np.asarray(d.phase)}
+            "phase": np.asarray(d.phase), **({"flow_species": np.asarray(f.species)} if f.species is not None else {})}
 
 
 def window_sample(scene, rec, values, n_window_time, walker, warm):
@@ -102,9 +118,17 @@ def window_sample(scene, rec, values, n_window_time, walker, warm):
     T = n_rec * rec_dt
     up = int(f[-1, 0] - f[-1 - n_rec, 0])
     down = int(f[-1, 1] - f[-1 - n_rec, 1])
-    return {"walker": int(walker), **{k: float(v) for k, v in values.items()}, "t0": float(t[-1 - n_rec]),
-            "T": float(T), "warm": float(warm), "rhat": float(2.0 * vx[-n_rec:].mean() / scene.H),
-            "up": up, "down": down, "R_net": (up - down) / (scene.N * T)}
+    out = {"walker": int(walker), **{k: float(v) for k, v in values.items()}, "t0": float(t[-1 - n_rec]),
+           "T": float(T), "warm": float(warm), "rhat": float(2.0 * vx[-n_rec:].mean() / scene.H),
+           "up": up, "down": down, "R_net": (up - down) / (scene.N * T)}
+    if scene.species:  # per species s: R̂_s = 2 sum_{active, s} v_x / (N_s H), its counts and R_net
+        fs, svx = np.asarray(rec["flow_species"]), np.asarray(rec["species_vx"])
+        out["species"] = {}
+        for s, (sp, Ns) in enumerate(zip(scene.species, scene.counts)):
+            u, d = int(fs[-1, s, 0] - fs[-1 - n_rec, s, 0]), int(fs[-1, s, 1] - fs[-1 - n_rec, s, 1])
+            out["species"][sp["name"]] = {"rhat": float(2.0 * svx[-n_rec:, s].mean() / (Ns * scene.H)),
+                                          "up": u, "down": d, "R_net": (u - d) / (Ns * T)}
+    return out
 
 
 def run_one(scene, st, params, extra, values, warm, window, walker):
@@ -114,7 +138,7 @@ def run_one(scene, st, params, extra, values, warm, window, walker):
     params = with_values(scene.spec, params, values, scene.time_unit_s, t=float(st.t))
     n = (scene.chunks(warm + window)) * scene.chunk
     info = {}
-    st, rec = rn.simulate(scene.spec, params, st, n, record_every=scene.every, observables=OBSERVABLES,
+    st, rec = rn.simulate(scene.spec, params, st, n, record_every=scene.every, observables=scene.observables,
                           chunk_steps=scene.chunk, check_dt_first=False, prepared=True, extra_capacity=extra,
                           info=info)
     return st, params, info["extra_capacity"], window_sample(scene, rec, values, window, walker, warm)

@@ -44,6 +44,7 @@ import numpy as np
 from ..config.reader import ConfigError
 from . import settings, stats
 from .outputs import plot_search, result_of
+from .sampling import values_y
 
 STATE = "critical_state.json"
 WALKERS = "walkers.npz"
@@ -62,16 +63,12 @@ def _fingerprint(rcfg, c):
     return json.dumps(body, sort_keys=True, default=str)
 
 
-def _y(samples, observable):
-    return np.array([s["rhat"] if observable == "rhat" else s["R_net"] for s in samples])
-
-
 def analyse(samples, c, center, D):
     """The fit in the region around ``center`` (all samples if None): a dict with the
     root, its interval, the fit and the region, or None if too few samples."""
     nu = np.array([s["frequency_hz"] for s in samples])
     T = np.array([s["T"] for s in samples])
-    y = _y(samples, c["observable"])
+    y = values_y(samples, c)
     lo_b, hi_b = c["bracket_hz"]
     if center is None:
         center, D = (lo_b + hi_b) / 2, (hi_b - lo_b) / 2 + 1e-9
@@ -127,7 +124,7 @@ def scan_root(samples, c):
     interpolated linearly (regula falsi; with several changes, noise, the one nearest
     the root of a line through all); an error if R keeps one sign over the bracket."""
     nu = np.array([s["frequency_hz"] for s in samples])
-    y = _y(samples, c["observable"])
+    y = values_y(samples, c)
     T = np.array([s["T"] for s in samples])
     f = np.unique(nu)
     m = np.array([np.average(y[nu == v], weights=T[nu == v]) for v in f])
@@ -216,6 +213,7 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
 
     rcfg = resolve(cfg)
     c = settings.read(cfg, overrides)
+    settings.check_species(c, rcfg)
     mode, workers = settings.pick_mode(c)
     n_walk = c["grid_points"] if c["strategy"] == "grid" else c["walkers"]
     fp = _fingerprint(rcfg, c)

@@ -35,11 +35,29 @@ def read(cfg: dict, overrides: dict | None = None) -> dict:
     t.int("min_samples", D["min_samples"], ge=4)
     t.choice("mode", ("auto", "serial", "batch", "workers"), D["mode"])
     t.int("workers", D["workers"], ge=0)
+    t.str("species", None)
     out = t.out
     if out["tol_hz"] >= (hi - lo) / 2:
         raise ConfigError(f"critical.tol_hz = {out['tol_hz']:g} is not smaller than half the bracket "
                           f"[{lo:g}, {hi:g}]: nothing to search; give a smaller tol_hz")
     return out
+
+
+def check_species(c: dict, rcfg: dict):
+    """critical.species must name one of the scene's [[species]]."""
+    sp = c.get("species")
+    if sp is None:
+        return
+    names = [s["name"] for s in rcfg.get("species") or []]
+    if not names:
+        raise ConfigError(f"critical.species = {sp!r}, but the scene has no [[species]]: remove it (the search then "
+                          "follows all grains) or add the species")
+    if sp not in names:
+        import difflib
+
+        close = difflib.get_close_matches(sp, names, n=1)
+        raise ConfigError(f"critical.species = {sp!r} is not a species of the scene ({', '.join(names)})"
+                          + (f"; did you mean {close[0]!r}?" if close else ""))
 
 
 def pick_mode(c: dict) -> tuple[str, int]:

@@ -74,7 +74,7 @@ class Walkers:
         self.st_b, recs, info = run_batch(sc.spec, params_b, self.st_b, n, sc.every, sc.chunk, prepared=True,
                                           extra_capacity=self.extra)
         self.extra = info["extra_capacity"]
-        rec = {k: np.concatenate([r[k] for r in recs]) for k in OBSERVABLES}
+        rec = {k: np.concatenate([r[k] for r in recs]) for k in sc.observables}
         return [window_sample(sc, {k: v[:, w] for k, v in rec.items()}, p, window, w, warm)
                 for w, p in enumerate(points)]
 

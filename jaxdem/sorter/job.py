@@ -21,8 +21,8 @@ import numpy as np
 
 from ..config.reader import ConfigError
 from ..io import versions
-from .build import area_fraction, build
-from .outputs import append_flow_csv, plot_flow, start_flow_csv, summarise
+from .build import area_fraction, build, channel_state
+from .outputs import SPECIES_OBSERVABLES, append_flow_csv, plot_flow, start_flow_csv, summarise
 from .pour import pour
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
@@ -90,12 +90,10 @@ def modelling_choices(cfg, channel):
 
 
 def _start_state(spec, params, channel, N, cfg, from_dir, log):
-    import jaxdem as jd
-
     seed = int(cfg["scene"]["seed"])
     if from_dir is None:
         pos, vel, om = pour(cfg, spec, params, channel, N, log=log)
-        return jd.make_state(spec, pos=pos, vel=vel, omega=om, seed=seed), None
+        return channel_state(cfg, spec, pos, vel=vel, omega=om, seed=seed), None
     src = Path(from_dir) / "state.npz"
     if not src.exists():
         raise ConfigError(f"--from {from_dir}: no state.npz there (a completed channel run writes it); "
@@ -105,7 +103,7 @@ def _start_state(spec, params, channel, N, cfg, from_dir, log):
         raise ConfigError(f"--from {from_dir}: its state has {d['pos'].shape[0]} grains but this scene has "
                           f"channel.N = {N}; use the same N")
     log(f"from: starting at the final state of {src} (t = {float(d['t']):g} there; this run starts at t = 0)")
-    st = jd.make_state(spec, pos=d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool), seed=seed)
+    st = channel_state(cfg, spec, d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool), seed=seed)
     return st, str(src)
 
 
@@ -175,7 +173,9 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         done, extra, n_realloc = int(meta["steps"]), int(meta["extra_capacity"]), int(meta["reallocations"])
         from_src = meta.get("from")
         log(f"resume: carrying on at step {done} of {n_steps} (t = {done * dt:g})")
-    start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None)
+    species = rcfg.get("species")
+    obs = OBSERVABLES + (SPECIES_OBSERVABLES if species else ())
+    start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None, species=species)
     traj, traj_every = _trajectory(out, ru, spec, params, channel, st, meta if resume else None)
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": area_fraction(channel, N),
@@ -190,7 +190,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
             n = min(chunk, n_steps - done)
             info = {}
             st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk,
-                                  observables=OBSERVABLES + (("vel", "omega") if traj else ()),
+                                  observables=obs + (("vel", "omega") if traj else ()),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
             if extra > slack0:
@@ -199,7 +199,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
             lists = info
             if traj:
                 _write_frames(traj, rec, done // every, traj_every)
-                rec = {k: rec[k] for k in OBSERVABLES}
+                rec = {k: rec[k] for k in obs}
             done += n
             rows.append(rec)
             append_flow_csv(out / "flow.csv", rec)
@@ -214,7 +214,8 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     finally:
         bar.close()
     wall = time.time() - t0
-    summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None))
+    summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None, species=species,
+                             counts=rcfg["channel"].get("N_species")))
     flow_warning = summary.get("flow", {}).get("warning")
     if flow_warning:  # the warm-up or the window, judged from the record itself
         log(f"warning: {flow_warning}")

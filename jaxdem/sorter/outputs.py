@@ -8,9 +8,20 @@ import csv
 import numpy as np
 
 FLOW_COLUMNS = ["t", "up", "down", "inserted", "n_active", "mean_vx"]
+#: what a mixture records besides (per species: exit counts, sum of v_x, active grains)
+SPECIES_OBSERVABLES = ("flow_species", "species_vx", "n_active_species")
 
 
-def start_flow_csv(path, keep_rows=None):
+def flow_columns(species=None):
+    """flow.csv's columns: the totals, then per species up_NAME, down_NAME,
+    inserted_NAME, n_active_NAME and mean_vx_NAME."""
+    cols = list(FLOW_COLUMNS)
+    for s in species or ():
+        cols += [f"{k}_{s['name']}" for k in ("up", "down", "inserted", "n_active", "mean_vx")]
+    return cols
+
+
+def start_flow_csv(path, keep_rows=None, species=None):
     """Write flow.csv's header, or, resuming, keep its header and first ``keep_rows``
     rows (those of the checkpoint) and drop the rest."""
     lines = []
@@ -18,23 +29,61 @@ def start_flow_csv(path, keep_rows=None):
         lines = path.read_text().splitlines(keepends=True)[: 1 + keep_rows]
     if not lines:
         with open(path, "w", newline="") as fh:
-            csv.writer(fh).writerow(FLOW_COLUMNS)
+            csv.writer(fh).writerow(flow_columns(species))
         return
     path.write_text("".join(lines))
 
 
+def _species_mean_vx(rec, k):
+    n = np.maximum(rec["n_active_species"][k], 1)
+    return rec["species_vx"][k] / n
+
+
 def append_flow_csv(path, rec):
+    per = "flow_species" in rec
     with open(path, "a", newline="") as fh:
         w = csv.writer(fh)
         for k in range(len(rec["t"])):
             f = rec["flow"][k]
-            w.writerow([f"{rec['t'][k]:.6g}", int(f[0]), int(f[1]), int(f[2]), int(rec["n_active"][k]),
-                        f"{rec['mean_vx'][k]:.6g}"])
+            row = [f"{rec['t'][k]:.6g}", int(f[0]), int(f[1]), int(f[2]), int(rec["n_active"][k]),
+                   f"{rec['mean_vx'][k]:.6g}"]
+            if per:
+                fs, vx = rec["flow_species"][k], _species_mean_vx(rec, k)
+                for s in range(fs.shape[0]):
+                    row += [int(fs[s, 0]), int(fs[s, 1]), int(fs[s, 2]), int(rec["n_active_species"][k][s]), f"{vx[s]:.6g}"]
+            w.writerow(row)
 
 
-def summarise(rows, N, ru, channel, period=None):
+def species_flows(rows, species, counts, ru, period=None):
+    """Per species: its counts, its flow rates R_up, R_down, R_net per grain of the
+    species (eqs. 5.1-5.3 with N -> N_s; errors by :func:`jaxdem.observe.flow_rates`,
+    calibrated as for the totals) and its mean v_x after the warm-up."""
+    from .. import observe
+
+    t = np.concatenate([r["t"] for r in rows])
+    fs = np.concatenate([r["flow_species"] for r in rows])  # (T, S, 3)
+    vx = np.concatenate([r["species_vx"] for r in rows])
+    na = np.concatenate([r["n_active_species"] for r in rows])
+    sel = t >= ru["warmup"]
+    out = {}
+    for s, (sp, Ns) in enumerate(zip(species, counts)):
+        d = {"N": int(Ns), "diameter": sp["diameter"], "density": sp["density"], "mass": sp["mass"],
+             "mu": sp["mu"], "mu_wall": sp["mu_wall"],
+             "counts": {"up": int(fs[-1, s, 0]), "down": int(fs[-1, s, 1]), "inserted": int(fs[-1, s, 2])}}
+        try:
+            d["flow"] = observe.flow_rates(t, fs[:, s, 0], fs[:, s, 1], Ns, warmup=ru["warmup"], n_blocks=ru["n_blocks"],
+                                           period=period)
+        except ValueError as e:
+            d["flow"] = {"error": str(e)}
+        d["mean_vx"] = float(vx[sel, s].sum() / max(na[sel, s].sum(), 1)) if sel.any() else None
+        out[sp["name"]] = d
+    return out
+
+
+def summarise(rows, N, ru, channel, period=None, species=None, counts=None):
     """Counts, flow rates with errors (:func:`jaxdem.observe.flow_rates`), mean v_x and the
-    density profiles along x and y, from the records of every chunk."""
+    density profiles along x and y, from the records of every chunk; with ``species``
+    (and their grain ``counts``) the same per species (:func:`species_flows`)."""
     from .. import observe
 
     if not rows:
@@ -56,6 +105,8 @@ def summarise(rows, N, ru, channel, period=None):
         xc, px = observe.density_profile(pos, act, 0, 20, (0.0, channel.H))
         yc, py = observe.density_profile(pos, act, 1, 20, (-channel.U / 2, channel.U / 2))
         res["profiles"] = {"x": xc.tolist(), "density_x": px.tolist(), "y": yc.tolist(), "density_y": py.tolist()}
+    if species and "flow_species" in rows[0]:
+        res["species"] = species_flows(rows, species, counts, ru, period)
     return res
 
 
@@ -74,14 +125,22 @@ def plot_flow(rows, path, summary):
     ax.plot(t, f[:, 0], label="up (x > H)")
     ax.plot(t, f[:, 1], label="down (x < 0)")
     ax.plot(t, f[:, 0] - f[:, 1], color="0.3", lw=1, label="net (up - down)")
+    sp = summary.get("species") or {}
+    if sp and "flow_species" in rows[0]:
+        fs = np.concatenate([r["flow_species"] for r in rows])
+        for s, name in enumerate(sp):
+            ax.plot(t, fs[:, s, 0], ls="--", lw=1, color=f"C{2 + 2 * s}", label=f"{name} up")
+            ax.plot(t, fs[:, s, 1], ls=":", lw=1, color=f"C{3 + 2 * s}", label=f"{name} down")
     ax.axvline(summary["config"]["run"]["warmup"], color="0.6", ls="--", lw=1, label="warm-up")
     fl = summary.get("flow", {})
     if "R_net" in fl:
         ax.set_title(f"R_up={fl['R_up']:.4f}±{fl['R_up_err']:.4f}  R_down={fl['R_down']:.4f}±{fl['R_down_err']:.4f}  "
-                     f"R_net={fl['R_net']:.4f}±{fl['R_net_err']:.4f}", fontsize=8)
+                     f"R_net={fl['R_net']:.4f}±{fl['R_net_err']:.4f}"
+                     + "".join(f"\n{n}: R_net={d['flow']['R_net']:.4f}±{d['flow']['R_net_err']:.4f}"
+                               for n, d in sp.items() if "R_net" in d.get("flow", {})), fontsize=8)
     ax.set_xlabel("t (time units)")
     ax.set_ylabel("cumulative exits")
-    ax.legend()
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -27,6 +27,8 @@ def pour_key(cfg, N):
     body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
+    if cfg.get("species"):
+        body["species"] = cfg["species"]
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
@@ -37,7 +39,6 @@ def pour(cfg, spec, params, channel, N, log=print):
     Returns (pos, vel, omega) as numpy arrays."""
     import jax.numpy as jnp
 
-    import jaxdem as jd
     from .. import geometry as geo
     from .. import run as rn
     from .. import step as stp
@@ -50,13 +51,18 @@ def pour(cfg, spec, params, channel, N, log=print):
         d = np.load(path)
         log(f"pour: reusing cached configuration {path}")
         return d["pos"], d["vel"], d["omega"]
-    ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"), wl.plane((channel.H, 0.0, 0.0), (-1.0, 0.0, 0.0), name="end+")]
+    wm = spec.walls[0].material if spec.walls else 0  # the walls' material
+    ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), material=wm, name="end-"),
+            wl.plane((channel.H, 0.0, 0.0), (-1.0, 0.0, 0.0), material=wm, name="end+")]
     still_specs = tuple(dataclasses.replace(s, moving=False) for s in spec.walls)
     pspec = spec.replace(exits=None, frame="lab", walls=still_specs + tuple(e[0] for e in ends))
     walls = tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype) for e in ends)
     pparams = dataclasses.replace(params, walls=walls)
-    pos0 = geo.pour_lattice(channel, N, z0=1.0, seed=pour_seed(cfg))
-    st = jd.make_state(pspec, pos=pos0)
+    from .build import channel_state, max_radius
+
+    R = max_radius(cfg)
+    pos0 = geo.pour_lattice(channel, N, spacing=2.2 * R, z0=max(1.0, R + 0.5), seed=pour_seed(cfg), R=R)
+    st = channel_state(cfg, pspec, pos0)
     dt = float(params.dt)
     chunk = max(1, int(round(2.0 / dt)))
     st = stp.prepare(pspec, pparams, st)
@@ -65,7 +71,7 @@ def pour(cfg, spec, params, channel, N, log=print):
     while t < cfg["run"]["pour_max_time"]:
         st, _ = rn.simulate(pspec, pparams, st, chunk, chunk_steps=chunk, check_dt_first=False, prepared=True)
         t += chunk * dt
-        ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N
+        ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N  # per grain, in m (d/time)^2
         if ke < cfg["run"]["pour_ke"] and t >= 4.0:
             break
     log(f"pour: settled after t = {t:.1f} (kinetic energy per grain {ke:.2e})")

@@ -134,7 +134,14 @@ def _observe_b(st_b):
     f = st_b.flow
     na = jnp.sum(st_b.active, axis=1, dtype=jnp.int32)
     vx = jnp.sum(jnp.where(st_b.active, st_b.vel[..., 0], 0.0), axis=1) / jnp.maximum(na, 1)
-    return {"t": st_b.t, "flow": jnp.stack([f.up, f.down, f.inserted], axis=1), "n_active": na, "mean_vx": vx}
+    out = {"t": st_b.t, "flow": jnp.stack([f.up, f.down, f.inserted], axis=1), "n_active": na, "mean_vx": vx}
+    if f.species is not None:  # per species (a grain's species is its material index)
+        one = st_b.material[..., None] == jnp.arange(f.species.shape[1])  # (B, N, S)
+        act = one & st_b.active[..., None]
+        out["flow_species"] = f.species
+        out["species_vx"] = jnp.sum(jnp.where(act, st_b.vel[..., :1], 0.0), axis=1)
+        out["n_active_species"] = jnp.sum(act, axis=1, dtype=jnp.int32)
+    return out
 
 
 TRACE_COUNT = {"batch_chunk": 0}

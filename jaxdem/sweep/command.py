@@ -46,15 +46,15 @@ def _steps(cfg):
 def _group_batch(spec, idxs, cfgs, built, ndev):
     """The group's points poured and stacked into one batch, padded to a multiple of the
     device count by repeating the last point: (params_b, st_b, padded batch size)."""
-    import jaxdem as jd
     from .. import sorter
+    from ..sorter.build import channel_state
 
     states, plist = [], []
     for i in idxs:
         c = cfgs[i]
         _, p, ch, N, _ = built[i]
         pos, vel, om = sorter.pour(c, spec, p, ch, N, log=lambda *a: None)
-        states.append(jd.make_state(spec, pos=pos, vel=vel, omega=om, seed=int(c["scene"]["seed"])))
+        states.append(channel_state(c, spec, pos, vel=vel, omega=om, seed=int(c["scene"]["seed"])))
         plist.append(p)
     pad = -(-len(idxs) // ndev) * ndev - len(idxs)
     states += [states[-1]] * pad
