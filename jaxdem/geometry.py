@@ -40,6 +40,8 @@ class Channel:
     theta: float  # radians
     wall_height: float
     footprint: callable = field(repr=False, default=None)  # (x, y) -> inside, for pouring
+    k: int = 1  # chambers in a row (jaxdem.zigzag); H is then the whole length
+    chamber_H: float | None = None  # length of one chamber (jaxdem.zigzag)
 
     @property
     def area(self) -> float:
