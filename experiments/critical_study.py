@@ -44,17 +44,30 @@ SLOPES = [("A", 0.25, 8), ("theta_deg", 0.5, 8), ("mu", 0.1, 8)]
 
 
 def config(over):
+    """The baseline with ``over`` merged in: tables updated key by key (a key set to None
+    is removed), arrays of tables ([[species]]) replaced."""
     cfg = tomllib.loads(BASE.read_text())
     cfg = copy.deepcopy(cfg)
     for sec, kv in over.items():
-        cfg.setdefault(sec, {}).update(kv)
+        if isinstance(kv, list):
+            cfg[sec] = copy.deepcopy(kv)
+            continue
+        tab = cfg.setdefault(sec, {})
+        for k, v in kv.items():
+            if v is None:
+                tab.pop(k, None)
+            else:
+                tab[k] = v
     return cfg
 
 
-def run_search(name, over, crit):
+def run_search(name, over, crit, out=OUT, samples_from=None):
+    """One search into out/name (skipped when its result is there and converged; an
+    unconverged one carries on from its samples).  ``samples_from``: another search's
+    critical.json to start from (its samples are reused)."""
     from jaxdem.critical import find
 
-    d = OUT / name
+    d = out / name
     cfg = config(over)
     cfg["critical"] = {**cfg.get("critical", {}), **crit}
     prior = None
@@ -68,6 +81,8 @@ def run_search(name, over, crit):
         # run with the line only before the curvature check: carry on from its samples
         prior = d / "critical.prior.json"
         prior.write_text((d / "critical.json").read_text())
+    if prior is None and samples_from is not None and Path(samples_from).exists():
+        prior = Path(samples_from)
     resume = prior is None and (d / "critical_state.json").exists()
     res = find(cfg, d, resume=resume, progress=False, log=lambda m: print(f"[{name}] {m}", flush=True),
                mode="workers", workers=2, samples_from=prior)

@@ -78,6 +78,9 @@ def insert(spec, params, st):
     dtype = st.pos.dtype
     key, sub = jax.random.split(st.key)
     slots = jnp.nonzero(~st.active, size=S, fill_value=N)[0]
+    if ex.feed_rate is not None:  # the feed: at most floor(feed_rate t) insertions by time t
+        budget = jnp.floor(ex.feed_rate * st.t + 1e-9).astype(jnp.int32) - st.flow.inserted
+        slots = jnp.where(jnp.arange(S) < budget, slots, N)
     lo = jnp.asarray(ex.insert_lo, dtype)
     hi = jnp.asarray(ex.insert_hi, dtype)
     u = jax.random.uniform(sub, (S, K, 3), dtype=dtype)
@@ -151,13 +154,22 @@ def _maybe_insert(spec, params, st, need, batched):
     return replace(st, **out)
 
 
+def _waiting(spec, st):
+    """Some grain waits (and, with a feed rate, the feed allows one now)."""
+    w = jnp.any(~st.active, axis=-1)
+    fr = spec.exits.feed_rate
+    if fr is not None:
+        w = w & (jnp.floor(fr * st.t + 1e-9).astype(jnp.int32) > st.flow.inserted)
+    return jnp.any(w)
+
+
 def exits_stage(spec, params, st):
     """Count exits, then (only if some grain waits) re-insert - one scene."""
     st = count_exits(spec, st)
-    return _maybe_insert(spec, params, st, jnp.any(~st.active), False)
+    return _maybe_insert(spec, params, st, _waiting(spec, st), False)
 
 
 def batched_exits_stage(spec, params, st):
     """The same for a batch, with one insertion decision for the whole batch."""
     st = jax.vmap(count_exits, in_axes=(None, 0))(spec, st)
-    return _maybe_insert(spec, params, st, jnp.any(~st.active), True)
+    return _maybe_insert(spec, params, st, _waiting(spec, st), True)

@@ -137,21 +137,23 @@ def contact_time(spec, params, st, v_impact) -> float:
 
     Hertz: t_c = 3.2181 (m_eff^2 / (K^2 v))^{1/5}; linear: pi sqrt(m_eff / k_n); WCA:
     pi sqrt(m_eff / k) with k the WCA stiffness at the mean overlap of the impact.
-    Takes the stiffest, lightest pair of active grains and the grain-wall contacts."""
-    act = np.asarray(st.active)
-    if not act.any():
-        return math.inf
-    R = np.asarray(st.radius)[act]
-    m = np.asarray(st.mass)[act]
-    mat = np.asarray(st.material)[act]
+    Takes every kind of grain (radius, mass, material; waiting grains included: they
+    will be inserted), every pair of kinds, and each kind against every wall."""
+    kinds = np.unique(np.stack([np.asarray(st.radius, np.float64), np.asarray(st.mass, np.float64),
+                                np.asarray(st.material, np.float64)], axis=1), axis=0)
+    if len(kinds) > 16:  # polydisperse: the lightest and the smallest grain of each material
+        keep = []
+        for mt in np.unique(kinds[:, 2]):
+            kk = kinds[kinds[:, 2] == mt]
+            keep += [kk[np.argmin(kk[:, 1])], kk[np.argmin(kk[:, 0])]]
+        kinds = np.unique(np.array(keep), axis=0)
     cases = []  # (m_eff, R_eff, mat_i, mat_j)
-    i = int(np.argmin(m))
-    j = int(np.argmin(R))
-    for a in {i, j}:
+    for a, (Ra, ma, mta) in enumerate(kinds):
         if spec.has_pairs:
-            cases.append((m[a] / 2.0, R[a] / 2.0, mat[a], mat[a]))
+            for Rb, mb, mtb in kinds[a:]:
+                cases.append((ma * mb / (ma + mb), Ra * Rb / (Ra + Rb), int(mta), int(mtb)))
         for w in spec.walls:
-            cases.append((m[a], R[a], mat[a], w.material))
+            cases.append((ma, Ra, int(mta), w.material))
     v = max(float(v_impact), 1e-12)
     best = math.inf
     for m_eff, R_eff, mi, mj in cases:
@@ -172,15 +174,20 @@ def contact_time(spec, params, st, v_impact) -> float:
 
 def expected_impact_speed(spec, params, st) -> float:
     """A conservative estimate of the fastest impact: twice the fastest grain now, or
-    the free-fall speed across the domain, or the fastest wall/drive speed, plus 1."""
+    the free-fall speed across the domain's extent along gravity, or the fastest
+    wall/drive speed, plus 1."""
     v = 2.0 * float(np.max(np.linalg.norm(np.asarray(st.vel), axis=1), initial=0.0))
     g = float(np.linalg.norm(np.asarray(params.gravity)))
     if spec.domain_lo is not None:
-        h = float(np.max(np.asarray(spec.domain_hi) - np.asarray(spec.domain_lo)))
+        ext = np.asarray(spec.domain_hi) - np.asarray(spec.domain_lo)
     else:  # the extent of the grains and the walls' reference points
         pts = [np.asarray(st.pos)] + [np.asarray(wp.origin)[None] for wp in params.walls]
         pts = np.concatenate(pts)
-        h = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+        ext = pts.max(axis=0) - pts.min(axis=0)
+    # the largest drop along gravity within the box (a long, slightly inclined channel
+    # drops by its length times sin(theta), not by its length)
+    gh = np.abs(np.asarray(params.gravity, np.float64)) / g if g > 0 else np.ones(3)
+    h = float(np.sum(gh * ext)) if g > 0 else float(np.max(ext))
     v = max(v, math.sqrt(2 * g * h))
     drives = [params.drive] if spec.frame == "drive" else []
     drives += [wp.motion for ws, wp in zip(spec.walls, params.walls) if ws.moving]

@@ -69,7 +69,9 @@ class ExitSpec:
     ``hi`` "up".  It is counted, masked out, and re-inserted at a random free spot in the
     lab-frame block ``insert_lo..insert_hi`` (at rest in the lab frame), drawing
     ``n_candidates`` candidate points; at most ``max_insert`` grains are placed per step
-    (the rest wait, masked out, and try again next step).
+    (the rest wait, masked out, and try again next step).  ``feed_rate`` (grains per
+    time unit, None: no limit) caps the insertions: by time t at most floor(feed_rate t)
+    grains have been inserted in all (the feed of the zigzag channel).
     """
 
     axis: int = 0
@@ -79,8 +81,11 @@ class ExitSpec:
     insert_hi: tuple = (1.0, 1.0, 1.0)
     n_candidates: int = 16
     max_insert: int = 4
+    feed_rate: float | None = None
 
     def __post_init__(self):
+        if self.feed_rate is not None and not self.feed_rate > 0:
+            raise ValueError(f"exits.feed_rate must be > 0 grains per time unit (or None: no limit), got {self.feed_rate}")
         if self.axis not in (0, 1, 2):
             raise ValueError(f"exits.axis must be 0, 1 or 2, got {self.axis}")
         if not self.hi > self.lo:

@@ -16,10 +16,10 @@ MAX_LINES = 400
 ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.table", "contact.normal",
           "contact.damping", "contact.tangential", "walls", "neighbors", "pairs", "wall_lists", "wall_pass",
           "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic",
-          "analytic.closed_forms", "analytic.impact", "_jaxmd"}
+          "analytic.closed_forms", "analytic.impact", "_jaxmd", "zigzag"}
 # the scene, sweep and command-line layers, built on the engine
 SCENE = {"config", "sorter", "sweep", "critical", "cli", "cache", "checkpoint", "observe", "flowstats", "io", "progress", "__main__",
-         "trajectory", "animate", "verify", "geometry_plot"}
+         "trajectory", "animate", "verify", "geometry_plot", "segregation"}
 
 # Modules over MAX_LINES that are still being rewritten; empty this set as they are
 # done.  Every module not listed here must stay within MAX_LINES.

@@ -283,3 +283,73 @@ def test_float32_mixture_smoke():
     st, rec = _rollout(c, n=600)
     assert np.isfinite(rec["pos"]).all() and rec["pos"].dtype == np.float32
     assert jax.numpy.asarray(st.flow.species).shape == (2, 3)
+
+
+# -- the full channel through the schema ---------------------------------------------
+
+
+def test_zigzag_channel_from_the_schema_feeds_at_its_rate():
+    """kind = "zigzag": k chambers, the feed at the centre at channel.feed_rate (grains
+    per time unit) into an empty channel: floor(feed_rate t) grains inserted by time t."""
+    c = _cfg(N=60, kind="zigzag", k=2, feed_rate=20.0, start="empty")
+    c["species"][1].pop("hertz_k")
+    r = resolve(c)
+    spec, params, ch, N, _ = build(r)
+    assert ch.k == 2 and ch.H == pytest.approx(2 * ch.chamber_H) and spec.exits.hi == pytest.approx(ch.H)
+    assert len(spec.walls) == 1 + 2 * 2 + 2 * 1 + 1 and spec.exits.feed_rate == 20.0
+    # eta counts the k chambers' base
+    one = resolve(_cfg(N=60))
+    assert r["channel"]["eta_resolved"] == pytest.approx(one["channel"]["eta_resolved"] / 2)
+    from jaxdem.sorter.pour import start
+
+    pos, vel, om, act = start(r, spec, params, ch, N)
+    assert not act.any()
+    st = stp.prepare(spec, params, channel_state(r, spec, pos, vel=vel, omega=om, active=act))
+    st, rec = rn.simulate(spec, params, st, 2500, record_every=250, observables=("t", "flow", "flow_species", "pos", "active"),
+                          check_dt_first=False, prepared=True)
+    t, f = rec["t"], rec["flow"]
+    # never ahead of the feed; behind it only while a new grain finds no free spot in the
+    # block (grains fed earlier still falling through it: measured at most 1 behind)
+    lag = np.minimum(np.floor(20.0 * t + 1e-9), 60).astype(int) - f[:, 2]
+    assert lag.min() >= 0 and lag.max() <= 2, lag
+    np.testing.assert_array_equal(rec["flow_species"][:, :, 2].sum(axis=1), f[:, 2])
+    x = rec["pos"][-1][rec["active"][-1], 0]  # fed at the centre x = k H / 2
+    assert np.all(np.abs(x - ch.H / 2) < 6.0)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"k": 3}, "channel.k is for channel.kind = 'zigzag'"),
+    ({"kind": "zigzag", "phi_deg": 0.0, "H": 19.0}, "no teeth"),
+    ({"kind": "zigzag", "variant": "zig"}, "channel.variant = 'zig'"),
+    ({"feed_rate": -1.0}, "channel.feed_rate"),
+    ({"start": "full"}, "channel.start"),
+])
+def test_bad_zigzag_keys_name_the_field(kw, msg):
+    with pytest.raises(ConfigError) as e:
+        resolve(_cfg(**kw))
+    assert msg in str(e.value)
+
+
+def test_search_targets_the_named_species(tmp_path):
+    """critical.species: the search fits that species' R̂ (FakeWalkers: wheat's root at
+    7 Hz, chaff's at 9 Hz, the total's between)."""
+    from test_critical import FakeWalkers
+
+    from jaxdem.critical import find
+
+    class Two(FakeWalkers):
+        def run(self, points, warm, window):
+            out = super().run(points, warm, window)
+            for s in out:
+                nu = s["frequency_hz"]
+                noise = s["rhat"] - (self.b * (nu - self.nu_c) + self.c * (nu - self.nu_c) ** 2)
+                s["species"] = {n: {"rhat": self.b * (nu - r) + noise, "up": 0, "down": 0,
+                                    "R_net": self.b * (nu - r) + noise} for n, r in (("wheat", 7.0), ("chaff", 9.0))}
+            return out
+
+    for name, root in (("wheat", 7.0), ("chaff", 9.0)):
+        c = _cfg()
+        c["critical"] = {"bracket_hz": [4.0, 12.0], "tol_hz": 0.2, "max_time": 1e6, "species": name}
+        res = find(c, tmp_path / name, progress=False, walkers_class=Two, log=lambda *a: None)
+        lo, hi = res["interval_hz"]
+        assert lo <= root <= hi and hi - lo < 0.6, (name, res["nu_c_hz"], res["interval_hz"])

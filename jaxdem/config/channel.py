@@ -20,7 +20,9 @@ from .reader import ConfigError, _T, hz_to_nu, nu_to_hz, warner
 from .schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default
 from .sections import _contact, _guard
 
-CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined")
+CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
+#: channel.start: the pour (every grain in the chamber) or an empty channel the feed fills
+STARTS = ("poured", "empty")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
 #: run.trajectory: no frames, extended XYZ (OVITO, ASE) or VTK (ParaView)
@@ -109,7 +111,22 @@ def _channel(t: _T, tu, warn, species=None):
 
     d = lambda k: default("channel", k, True)
     kind = t.choice("kind", CHANNEL_KINDS, d("kind"))
-    taper = kind == "micro_sorter"
+    taper = kind in ("micro_sorter", "zigzag")
+    n_ch = 1
+    if kind == "zigzag":
+        from ..zigzag import VARIANTS
+
+        n_ch = t.int("k", 10, ge=1)
+        t.choice("variant", VARIANTS, "tree")
+        if t.num("phi_deg", d("phi_deg"), ge=0, lt=90) == 0:
+            raise ConfigError("channel.phi_deg = 0 gives a zigzag with no teeth: give phi_deg > 0, or use kind = 'parallel'")
+    else:
+        for key in ("k", "variant"):
+            if t.has(key):
+                raise ConfigError(f"channel.{key} is for channel.kind = 'zigzag' (the full channel of Fig. 1.1); "
+                                  f"remove it or set kind = 'zigzag'")
+    fr = t.num("feed_rate", None, gt=0)
+    st = t.choice("start", STARTS, "empty" if kind == "zigzag" else "poured")
     L = t.num("L", d("L"), gt=0)
     U = t.num("U", d("U"), gt=0)
     phi_deg = t.num("phi_deg", d("phi_deg"), ge=0, lt=90)
@@ -152,14 +169,14 @@ def _channel(t: _T, tu, warn, species=None):
     phi = math.radians(phi_deg)
     # the base area one grain covers, in unit-grain areas: the fraction-weighted d^2
     d2 = sum(s["fraction"] * s["diameter"] ** 2 for s in species) if species else 1.0
-    one = geo.area_fraction(1, U, L, phi, H=H) * d2
+    one = geo.area_fraction(1, U, L, phi, H=H) * d2 / n_ch  # (a zigzag's base is k chambers)
     nmax = int(ETA_MAX_2D / one)
     if t.has("N"):
         N = t.int("N", ge=1)
         t.out["eta"] = None
     elif t.has("eta"):
         eta = t.num("eta", gt=0, le=round(ETA_MAX_2D, 3))
-        N = geo.n_for_area_fraction(eta, U, L, phi, H=H)
+        N = int(round(eta / one))
         if N < 1:
             raise ConfigError(f"channel.eta = {eta:g} is less than one grain in this chamber (one grain is eta = {one:.3g})")
         t.out["N"] = None
@@ -175,6 +192,9 @@ def _channel(t: _T, tu, warn, species=None):
     lo, hi = t.vec3("insert_lo", None), t.vec3("insert_hi", None)
     if lo is not None and hi is not None and any(b <= a for a, b in zip(lo, hi)):
         raise ConfigError(f"channel.insert_hi {hi} must exceed channel.insert_lo {lo} in every coordinate")
+    if st == "empty" and fr is None:
+        warn("channel.start = 'empty' without channel.feed_rate: the channel fills as fast as channel.max_insert "
+             "allows (grains per step); give feed_rate (grains per time unit) for a steady feed")
     t.int("n_candidates", d("n_candidates"), ge=1)
     t.int("max_insert", d("max_insert"), ge=1)
     dmax = max(s["diameter"] for s in species) if species else 1.0
@@ -199,6 +219,7 @@ def _run(t: _T, duration, warn):
     t.num("pour_ke", d("pour_ke"), gt=0)
     t.num("pour_max_time", d("pour_max_time"), gt=0)
     t.int("pour_seed", None, ge=0)
+    t.num("segregation_window", 50.0, gt=0)
     t.bool("progress", d("progress"))
     t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
     t.num("trajectory_interval", d("trajectory_interval"), gt=0)

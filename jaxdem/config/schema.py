@@ -214,14 +214,22 @@ SCHEMA["channel file"] = {
                    "grain species of a mixture ([[species]], one table each): size, density, friction, stiffness"),
 }
 SCHEMA["channel"] = {
-    "kind": Key('"micro_sorter" | "parallel" | "inclined"', "", "-",
-                "trapezoidal chamber (Fig. 5.1), parallel channel vibrated across (Sec. 4.3) or along the incline (Sec. 4.4)"),
+    "kind": Key('"micro_sorter" | "parallel" | "inclined" | "zigzag"', "", "-",
+                "trapezoidal chamber (Fig. 5.1), parallel channel vibrated across (Sec. 4.3) or along the incline (Sec. 4.4), "
+                "or the full zigzag channel of k chambers (Fig. 1.1; jaxdem.zigzag)"),
+    "k": Key("integer >= 1", "10", "-", "zigzag: number of chambers in a row (outlets at x = 0, the low end, and x = k H)"),
+    "variant": Key('"tree" | "shifted"', '"tree"', "-",
+                   "zigzag: both sides' teeth in phase (the Christmas tree) or the right side's shifted by half a chamber"),
+    "feed_rate": Key("number > 0", "none: as fast as max_insert allows", "grains / time",
+                     "at most floor(feed_rate t) grains inserted by time t (the zigzag's feed at its centre)"),
+    "start": Key('"poured" | "empty"', '"poured"; zigzag: "empty"', "-",
+                 "start from the cached pour, or empty with every grain waiting for the feed"),
     "U": Key("number > 0", "", "length", "wide-end width (micro_sorter; follows from H when H is given)"),
     "L": Key("number > 0", "", "length", "narrow-end width (the width of a parallel channel)"),
     "phi_deg": Key("number in [0, 90)", "", "deg", "taper angle of the side walls (micro_sorter)"),
     "theta_deg": Key("number in (-90, 90)", "", "deg", "inclination, narrow end lower: g = (-sin theta, 0, -cos theta)"),
     "H": Key("number > 0", "(U - L) / (2 tan phi); 19.05 for parallel and inclined", "length",
-             "chamber length along x; given for a micro_sorter, U follows from it (Table 5.2)"),
+             "chamber length along x (a zigzag's: one chamber's); given for a micro_sorter, U follows from it (Table 5.2)"),
     "N": Key("integer >= 1", "required (or eta)", "-", "number of grains (at most an area fraction of pi/(2 sqrt 3) on the base)"),
     "eta": Key("number in (0, 0.907]", "none", "-", "base area fraction, eq. 5.4, instead of N"),
     "A": Key("number >= 0", "", "length", "vibration amplitude: y_w = A sin(2 pi nu t) (along x for inclined)"),
@@ -255,6 +263,7 @@ SCHEMA["run"] = {
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
     "pour_seed": Key("integer >= 0", "none: scene.seed", "-",
                      "the seed of the pour's lattice jitter: runs that differ only in scene.seed (their insertion streams) can share one pour"),
+    "segregation_window": Key("number > 0", "50", "time", "mixtures: the window of the outlet purities against time (segregation.json)"),
     "progress": Key("bool", "", "-", "progress bar on stderr (--no-progress turns it off)"),
     "trajectory": Key('"none" | "xyz" | "vtk"', "", "-",
                       "frames of the grains (lab frame) and walls as the run goes: extended XYZ traj.xyz (OVITO, ASE) or "

@@ -61,11 +61,12 @@ class Scene:
     def start_states(self, ids, log=print):
         """States from the (cached) pour, walker w with its own insertion stream."""
         from ..sorter.build import channel_state
-        from ..sorter.pour import pour
+        from ..sorter.pour import start
 
-        pos, vel, om = pour(self.rcfg, self.spec, self.params, self.channel, self.N, log=log)
+        pos, vel, om, act = start(self.rcfg, self.spec, self.params, self.channel, self.N, log=log)
         seed = int(self.rcfg["scene"]["seed"])
-        return [channel_state(self.rcfg, self.spec, pos, vel=vel, omega=om, seed=seed + 1000 * int(w)) for w in ids]
+        return [channel_state(self.rcfg, self.spec, pos, vel=vel, omega=om, active=act, seed=seed + 1000 * int(w))
+                for w in ids]
 
     def initial(self, ids, restore=None, log=print):
         """(states, params) of walkers ``ids``: from the pour, or from their snapshots."""

@@ -10,6 +10,12 @@ from ..config.channel import PARALLEL_H
 from ..config.reader import ConfigError
 
 
+def pour_seed(cfg) -> int:
+    """``run.pour_seed``, or ``scene.seed`` when it is not given."""
+    ps = cfg["run"].get("pour_seed")
+    return int(cfg["scene"]["seed"] if ps is None else ps)
+
+
 def max_radius(cfg) -> float:
     """The largest grain radius of the scene (the neighbour cells and the insertion
     clearance follow it)."""
@@ -25,8 +31,6 @@ def grains(cfg, N=None):
     sp = cfg.get("species")
     if not sp:
         return {"radius": 0.5, "mass": 1.0, "material": 0}
-    from .pour import pour_seed
-
     counts = cfg["channel"]["N_species"]
     mat = np.repeat(np.arange(len(sp), dtype=np.int32), counts)
     np.random.default_rng(10_007 + pour_seed(cfg)).shuffle(mat)
@@ -57,6 +61,11 @@ def _mu_matrix(sp, mu_walls):
 def _chamber(geo, ch, R=0.5):
     kw = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"], insert_hi=ch["insert_hi"],
               n_candidates=ch["n_candidates"], max_insert=ch["max_insert"], A=ch["A"], R=R)
+    if ch["kind"] == "zigzag":
+        from ..zigzag import zigzag_channel
+
+        return zigzag_channel(k=ch["k"], variant=ch["variant"], U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"],
+                              theta_deg=ch["theta_deg"], H=ch["H"], **kw)
     if ch["kind"] == "micro_sorter":
         return geo.micro_sorter(U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"], theta_deg=ch["theta_deg"], H=ch["H"], **kw)
     if ch["kind"] == "parallel":
@@ -79,6 +88,8 @@ def build(cfg: dict):
         channel = _chamber(geo, ch, R)
     except ValueError as err:
         raise ConfigError(f"channel: {err}") from None
+    if ch.get("feed_rate") is not None:  # the feed caps the insertions (ExitSpec.feed_rate)
+        channel.exits = dataclasses.replace(channel.exits, feed_rate=float(ch["feed_rate"]))
     N = int(ch["N_resolved"])
     nu = ch["nu_resolved"]
     walls = tuple(w[0] for w in channel.walls)
@@ -109,8 +120,11 @@ def build(cfg: dict):
     return spec, params, channel, N, nu
 
 
-def area_fraction(channel, N):
-    """eta of N grains on the chamber's base (eq. 5.4)."""
+def area_fraction(channel, N, d2=1.0):
+    """eta of N grains on the channel's base (eq. 5.4; a zigzag's base is k chambers);
+    ``d2``: the fraction-weighted squared diameter of a mixture."""
     from .. import geometry as geo
 
-    return geo.area_fraction(N, channel.U, channel.L, channel.phi, H=channel.H)
+    k = getattr(channel, "k", 1) or 1
+    Hc = channel.chamber_H if getattr(channel, "chamber_H", None) else channel.H
+    return geo.area_fraction(N, channel.U, channel.L, channel.phi, H=Hc) * d2 / k

@@ -21,9 +21,10 @@ import numpy as np
 
 from ..config.reader import ConfigError
 from ..io import versions
-from .build import area_fraction, build, channel_state
-from .outputs import SPECIES_OBSERVABLES, append_flow_csv, plot_flow, start_flow_csv, summarise
-from .pour import pour
+from .build import build, channel_state
+from .outputs import (SPECIES_OBSERVABLES, append_flow_csv, plot_flow, plot_segregation, segregation_summary, start_flow_csv,
+                      summarise)
+from .pour import start
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
 
@@ -32,7 +33,7 @@ def _fingerprint(cfg):
     """What a checkpoint must share with the run that resumes it: the physics and the
     schedule, not the progress bar or the trajectory files."""
     body = {k: v for k, v in cfg.items() if k != "warnings"}
-    body["run"] = {k: v for k, v in body["run"].items() if k not in ("progress", "trajectory", "trajectory_interval")}
+    body["run"] = {k: v for k, v in body["run"].items() if k not in ("progress", "trajectory", "trajectory_interval", "segregation_window")}
     return json.dumps(body, sort_keys=True, default=str)
 
 
@@ -92,8 +93,8 @@ def modelling_choices(cfg, channel):
 def _start_state(spec, params, channel, N, cfg, from_dir, log):
     seed = int(cfg["scene"]["seed"])
     if from_dir is None:
-        pos, vel, om = pour(cfg, spec, params, channel, N, log=log)
-        return channel_state(cfg, spec, pos, vel=vel, omega=om, seed=seed), None
+        pos, vel, om, act = start(cfg, spec, params, channel, N, log=log)
+        return channel_state(cfg, spec, pos, vel=vel, omega=om, active=act, seed=seed), None
     src = Path(from_dir) / "state.npz"
     if not src.exists():
         raise ConfigError(f"--from {from_dir}: no state.npz there (a completed channel run writes it); "
@@ -178,7 +179,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None, species=species)
     traj, traj_every = _trajectory(out, ru, spec, params, channel, st, meta if resume else None)
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
-               "H": channel.H, "U": channel.U, "L": channel.L, "eta": area_fraction(channel, N),
+               "H": channel.H, "U": channel.U, "L": channel.L, "eta": rcfg["channel"]["eta_resolved"],
                "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
                "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
@@ -232,6 +233,12 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                                  "files": ["traj.xyz" if traj.fmt == "xyz" else "traj.pvd", "walls.pvd"]}
     from ..io import to_json
 
+    if species and rows:  # how the mixture separates: segregation.json, segregation.png
+        seg = segregation_summary(rows, species, np.asarray(st.material), channel, window=ru["segregation_window"])
+        summary["segregation"] = {k: seg[k] for k in seg if k.endswith("_total") or k.startswith("recovery")}
+        summary["segregation"]["index_final"] = seg["index"][-1] if seg.get("index") else None
+        (out / "segregation.json").write_text(to_json(seg, indent=1))
+        plot_segregation(seg, out / "segregation.png")
     (out / "summary.json").write_text(to_json(summary, indent=2))
     plot_flow(rows, out / "flow.png", summary)
     if status == "completed":

@@ -144,3 +144,77 @@ def plot_flow(rows, path, summary):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def segregation_summary(rows, species, material, channel, window):
+    """How a mixture separates (:mod:`jaxdem.segregation`): each outlet's purity over
+    windows of ``window`` time units and cumulatively, each species' recovery, the
+    segregation index S(t) = (<x>_1 - <x>_0) / (H / 2) of species 1 against species 0,
+    and the composition per chamber over the last tenth of the run."""
+    from .. import segregation as sg
+    from ..zigzag import chamber_edges
+
+    t = np.concatenate([r["t"] for r in rows])
+    fs = np.concatenate([r["flow_species"] for r in rows])
+    names = [s["name"] for s in species]
+    res = {"species": names, "window": float(window), "note": (
+        "purity_o[s]: the fraction of species s among the grains that left through outlet o (down: x < 0, the low end; "
+        "up: x > H); recovery_o[s]: the fraction of species s's exits that went through o; index: (<x>_1 - <x>_0) / (H/2) "
+        "over the grains inside, +1 when species 1 fills the high half and species 0 the low half")}
+    if len(t) >= 2:
+        pur = sg.outlet_purity(t, fs, min(window, float(t[-1] - t[0])))
+        rec = sg.recovery(t, fs)
+        res["t_window"] = pur["centres"].tolist()
+        for o in ("down", "up"):
+            res[f"purity_{o}"] = {n: _nan_list(pur[o][:, s]) for s, n in enumerate(names)}
+            res[f"exits_{o}"] = pur[f"{o}_n"].astype(int).tolist()
+            res[f"purity_{o}_total"] = {n: _nan(pur[f"{o}_cum"][-1, s]) for s, n in enumerate(names)}
+            res[f"recovery_{o}"] = {n: _nan(rec[o][-1, s]) for s, n in enumerate(names)}
+    pos = np.concatenate([r["pos"] for r in rows])
+    act = np.concatenate([r["active"] for r in rows])
+    if len(species) >= 2:
+        res["t"] = t.tolist()
+        res["index"] = _nan_list(sg.segregation_index(pos, act, material, channel.H))
+    tail = slice(int(0.9 * len(t)), None)
+    prof = sg.segregation_profile(pos[tail], act[tail], material, chamber_edges(channel), n_species=len(species))
+    res["profile_edges"] = prof["edges"].tolist()
+    res["profile_counts_mean"] = prof["counts"].mean(axis=0).tolist()  # (k, S), the last tenth of the run
+    return res
+
+
+def _nan(v):
+    v = float(v)
+    return None if not np.isfinite(v) else v
+
+
+def _nan_list(a):
+    return [_nan(v) for v in np.asarray(a)]
+
+
+def plot_segregation(seg, path):
+    """Outlet purities against time (windowed) and the segregation index."""
+    from ..io import agg_unless_notebook
+
+    agg_unless_notebook()
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax = axes[0]
+    if "t_window" in seg:
+        for j, n in enumerate(seg["species"]):
+            for o, ls in (("down", "-"), ("up", "--")):
+                y = np.array([np.nan if v is None else v for v in seg[f"purity_{o}"][n]])
+                ax.plot(seg["t_window"], y, ls=ls, color=f"C{j}", label=f"{n} at the {o} outlet")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("t (time units)")
+    ax.set_ylabel(f"outlet purity (windows of {seg['window']:g})")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    if "index" in seg:
+        ax.plot(seg["t"], [np.nan if v is None else v for v in seg["index"]], color="0.2")
+        ax.axhline(0, color="0.7", lw=0.8)
+    ax.set_xlabel("t (time units)")
+    ax.set_ylabel(f"segregation index (<x>_{seg['species'][-1]} - <x>_{seg['species'][0]}) / (H/2)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

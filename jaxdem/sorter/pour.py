@@ -10,12 +10,7 @@ import os
 import numpy as np
 
 from ..cache import cache_dir
-
-
-def pour_seed(cfg) -> int:
-    """``run.pour_seed``, or ``scene.seed`` when it is not given."""
-    ps = cfg["run"].get("pour_seed")
-    return int(cfg["scene"]["seed"] if ps is None else ps)
+from .build import channel_state, max_radius, pour_seed
 
 
 def pour_key(cfg, N):
@@ -24,6 +19,8 @@ def pour_key(cfg, N):
     from .. import __version__
 
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
+    if cfg["channel"]["kind"] == "zigzag":
+        c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
     body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
@@ -58,7 +55,6 @@ def pour(cfg, spec, params, channel, N, log=print):
     pspec = spec.replace(exits=None, frame="lab", walls=still_specs + tuple(e[0] for e in ends))
     walls = tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype) for e in ends)
     pparams = dataclasses.replace(params, walls=walls)
-    from .build import channel_state, max_radius
 
     R = max_radius(cfg)
     pos0 = geo.pour_lattice(channel, N, spacing=2.2 * R, z0=max(1.0, R + 0.5), seed=pour_seed(cfg), R=R)
@@ -80,3 +76,16 @@ def pour(cfg, spec, params, channel, N, log=print):
     np.savez(tmp, pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega))
     os.replace(tmp, path)
     return np.asarray(st.pos), np.asarray(st.vel), np.asarray(st.omega)
+
+
+def start(cfg, spec, params, channel, N, log=print):
+    """The start of a channel run: (pos, vel, omega, active).  ``channel.start =
+    "poured"``: the cached pour, every grain active; ``"empty"``: every grain waiting
+    (masked out) for the feed, which inserts them into the insertion block."""
+    if cfg["channel"].get("start", "poured") == "empty":
+        ex = channel.exits
+        c = 0.5 * (np.asarray(ex.insert_lo) + np.asarray(ex.insert_hi))
+        z = np.zeros((N, 3))
+        return np.tile(c, (N, 1)), z, z, np.zeros(N, bool)
+    pos, vel, om = pour(cfg, spec, params, channel, N, log=log)
+    return pos, vel, om, np.ones(N, bool)

@@ -46,15 +46,15 @@ def _steps(cfg):
 def _group_batch(spec, idxs, cfgs, built, ndev):
     """The group's points poured and stacked into one batch, padded to a multiple of the
     device count by repeating the last point: (params_b, st_b, padded batch size)."""
-    from .. import sorter
     from ..sorter.build import channel_state
+    from ..sorter.pour import start
 
     states, plist = [], []
     for i in idxs:
         c = cfgs[i]
         _, p, ch, N, _ = built[i]
-        pos, vel, om = sorter.pour(c, spec, p, ch, N, log=lambda *a: None)
-        states.append(channel_state(c, spec, pos, vel=vel, omega=om, seed=int(c["scene"]["seed"])))
+        pos, vel, om, act = start(c, spec, p, ch, N, log=lambda *a: None)
+        states.append(channel_state(c, spec, pos, vel=vel, omega=om, active=act, seed=int(c["scene"]["seed"])))
         plist.append(p)
     pad = -(-len(idxs) // ndev) * ndev - len(idxs)
     states += [states[-1]] * pad
@@ -147,7 +147,10 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
             wall = time.time() - tg
             t = np.concatenate([r["t"] for r in recs])  # (T, Bp)
             f = np.concatenate([r["flow"] for r in recs])  # (T, Bp, 3)
-            res_g = [point_result(spec, t[:, j], f[:, j], ru, nu=built[i][4]) for j, i in enumerate(idxs)]
+            fs = np.concatenate([r["flow_species"] for r in recs]) if "flow_species" in recs[0] else None  # (T, Bp, S, 3)
+            res_g = [point_result(spec, t[:, j], f[:, j], ru, nu=built[i][4],
+                                  flow_species=None if fs is None else fs[:, j], species=cfgs[i].get("species"),
+                                  counts=cfgs[i]["channel"].get("N_species")) for j, i in enumerate(idxs)]
             for i, r in zip(idxs, res_g):
                 results[i] = r
             ginfo = {"n": spec.n, "points": len(idxs), "batch": Bp, "wall_time_s": wall, "steps": n_steps,

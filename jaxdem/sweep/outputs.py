@@ -27,10 +27,12 @@ ROW_KEYS = ("R_up", "R_up_err", "R_down", "R_down_err", "R_net", "R_net_err", "n
 _RATES = ROW_KEYS[:6]
 
 
-def point_result(spec, t, flow, run_cfg, nu=None):
+def point_result(spec, t, flow, run_cfg, nu=None, flow_species=None, species=None, counts=None):
     """The flow rates (eqs. 5.1-5.3) of one point from its records: times ``t`` (T,) and
     cumulative counts ``flow`` (T, 3: up, down, inserted); errors over blocks of whole
-    drive periods 1/nu (:func:`jaxdem.observe.flow_rates`)."""
+    drive periods 1/nu (:func:`jaxdem.observe.flow_rates`).  A mixture (``species`` and
+    their grain ``counts``, ``flow_species`` (T, S, 3)) adds each species' rates per
+    grain of that species as R_up_NAME, R_up_err_NAME, ... R_net_err_NAME."""
     from .. import observe
 
     fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], spec.n, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"],
@@ -38,12 +40,21 @@ def point_result(spec, t, flow, run_cfg, nu=None):
     fr = {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in fr.items()
           if k not in ("streams", "mser")}  # the per-stream diagnostics stay out of the rows and checkpoints
     fr.update(counts_up=int(flow[-1, 0]), counts_down=int(flow[-1, 1]), simulated_time=float(t[-1]))
+    keys = []
+    for s, (sp, Ns) in enumerate(zip(species or (), counts or ())):
+        f = observe.flow_rates(t, flow_species[:, s, 0], flow_species[:, s, 1], Ns, warmup=run_cfg["warmup"],
+                               n_blocks=run_cfg["n_blocks"], period=1.0 / nu if nu else None)
+        for q in ("R_up", "R_down", "R_net"):
+            fr[f"{q}_{sp['name']}"], fr[f"{q}_err_{sp['name']}"] = float(f[q]), float(f[q + "_err"])
+            keys += [f"{q}_{sp['name']}", f"{q}_err_{sp['name']}"]
+    if keys:
+        fr["species_keys"] = keys
     return fr
 
 
 def rows_of(points, results):
     """One row per point: its axis values, then :data:`ROW_KEYS` of its result."""
-    return [{**p, **{k: r[k] for k in ROW_KEYS}} for p, r in zip(points, results)]
+    return [{**p, **{k: r[k] for k in ROW_KEYS + tuple(r.get("species_keys", ()))}} for p, r in zip(points, results)]
 
 
 def combined_over_seeds(rows, axes):
@@ -112,16 +123,23 @@ def plot_sweep(rows, axes, out, x="frequency_hz"):
     curves = {}
     for r in rows:
         curves.setdefault(tuple((k, r[k]) for k in others), []).append(r)
-    for q in ("R_down", "R_up", "R_net"):
+    names = [k[len("R_net_"):] for k in (rows[0] if rows else {}) if k.startswith("R_net_") and not k.startswith("R_net_err")]
+    for q in ("R_down", "R_up", "R_net") + (("R_net_species",) if names else ()):
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for key, rs in curves.items():
             rs = sorted(rs, key=lambda r: r[x])
-            ax.errorbar([r[x] for r in rs], [r[q] for r in rs], yerr=[r[q + "_err"] for r in rs], marker="o", ms=3,
-                        capsize=2, label=", ".join(f"{k}={v}" for k, v in key) or None)
-        if q == "R_net":
+            lab = ", ".join(f"{k}={v}" for k, v in key)
+            for qq, ll in ([(f"R_net_{n}", n) for n in names] if q == "R_net_species" else [(q, None)]):
+                ax.errorbar([r[x] for r in rs], [r[qq] for r in rs], yerr=[r[qq.replace("R_net", "R_net_err", 1)
+                                                                              if ll else qq + "_err"] for r in rs],
+                            marker="o", ms=3, capsize=2, label=", ".join(v for v in (ll, lab) if v) or None)
+        if q == "R_net_species":
+            ax.legend(fontsize=7)
+        if q.startswith("R_net"):
             ax.axhline(0, color="0.6", lw=0.8)
         ax.set_xlabel(x.replace("_hz", " (Hz)"))
-        ax.set_ylabel(q + " (fraction of N per time unit)")
+        ax.set_ylabel("R_net per species (fraction of N_s per time unit)" if q == "R_net_species"
+                      else q + " (fraction of N per time unit)")
         if others:
             ax.legend(fontsize=7)
         fig.tight_layout()
