@@ -353,3 +353,9 @@ def test_search_targets_the_named_species(tmp_path):
         res = find(c, tmp_path / name, progress=False, walkers_class=Two, log=lambda *a: None)
         lo, hi = res["interval_hz"]
         assert lo <= root <= hi and hi - lo < 0.6, (name, res["nu_c_hz"], res["interval_hz"])
+        # the paired contrast: the shared noise cancels in D = R_other - R_target = b (nu_t - nu_o)
+        other = "chaff" if name == "wheat" else "wheat"
+        ct = res["species_contrast"][other]
+        dn = root - (9.0 if name == "wheat" else 7.0)
+        assert ct["D"] == pytest.approx(Two.b * dn, rel=1e-9) and ct["D_se"] < 1e-12
+        assert ct["delta_nu_hz"] == pytest.approx(dn, rel=0.05)  # / the fitted (noisy) slope

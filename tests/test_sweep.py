@@ -135,7 +135,7 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     import json
 
     # 2 host devices, uninterrupted: the batch of 6 is sharded 3 + 3
-    p = _sweep_cmd(cfg, tmp_path / "two", env_extra={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    p = _sweep_cmd(cfg, tmp_path / "two", "--batch", env_extra={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
     out, _ = p.communicate(timeout=900)
     assert p.returncode == 0, out
     ref = _rows(tmp_path / "two" / "sweep.csv")
@@ -145,7 +145,7 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     assert len(meta["devices"]) == 2
     # 1 device, with a real kill (SIGKILL) after the first checkpoints, then --resume:
     # the same numbers as the uninterrupted 2-device run
-    p = _sweep_cmd(cfg, tmp_path / "killed")
+    p = _sweep_cmd(cfg, tmp_path / "killed", "--batch")
     meta_path = tmp_path / "killed" / "checkpoint.json"
     t0 = time.time()
     while time.time() - t0 < 600:
@@ -157,7 +157,7 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not (tmp_path / "killed" / "sweep.csv").exists()
-    p = _sweep_cmd(cfg, tmp_path / "killed", "--resume")
+    p = _sweep_cmd(cfg, tmp_path / "killed", "--batch", "--resume")
     out, _ = p.communicate(timeout=900)
     assert p.returncode == 0, out
     assert "resume:" in out
@@ -261,11 +261,13 @@ def test_workers_option_errors_name_the_option(tmp_path, capsys):
     assert "--cores and --workers do not combine" in capsys.readouterr().err
     with pytest.raises(sweep.SweepError, match="--workers must be"):
         sweep.run_workers(_small_cfg(), tmp_path / "x", 0)
-    # the default run on a CPU with several cores points to --workers, for small scenes only
+    assert cli.main(["sweep", str(cfg), "--workers", "2", "--batch"]) == 2
+    assert "--batch and --workers do not combine" in capsys.readouterr().err
+    # with neither, a CPU with several cores runs small scenes one process per core, and says so
     if len(os.sched_getaffinity(0)) >= 2 and not __import__("jaxdem")._xla._has_accelerator_plugin():
-        cli.sweep_hint(_small_cfg())
-        assert "add --workers 2" in capsys.readouterr().err
-        big = _small_cfg()
-        big["channel"]["N"] = 6000
-        cli.sweep_hint(big)
-        assert capsys.readouterr().err == ""
+        assert cli.auto_workers(_small_cfg()) == 2
+        assert "mode: 2 worker processes" in capsys.readouterr().err
+        big = _small_cfg()  # (6000 grains fit in a zigzag of 30 chambers)
+        big["channel"].update(N=6000, kind="zigzag", k=30)
+        assert cli.auto_workers(big) is None
+        assert "mode: one vmapped batch in this process (scenes of up to 6000 grains)" in capsys.readouterr().err

@@ -28,7 +28,7 @@ from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers
 from .info import cmd_keys, cmd_validate
 from .run import cmd_run
 from .see import add_parsers as add_see_parsers
-from .sweep import cmd_sweep, sweep_hint
+from .sweep import auto_workers, cmd_sweep
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,7 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPU cores to run on (default all; 1 runs a small batch faster on some CPUs)")
     w.add_argument("--workers", type=workers_arg, default=None, metavar="K",
                    help="split the grid over K processes, one CPU core each, every point run alone (on a CPU, "
-                   "the fast way to use several cores below a few thousand grains); the results do not depend on K")
+                   "the fast way to use several cores below a few thousand grains); the results do not depend on K. "
+                   "Default: chosen by itself (workers on a CPU-only host with several cores and small scenes, else "
+                   "one vmapped batch), and said on stderr")
+    w.add_argument("--batch", action="store_true", help="one vmapped batch in this process, whatever the host")
     overrides(w)
     w.set_defaults(func=cmd_sweep)
     _critical.add_parser(sub, overrides)
@@ -107,4 +110,4 @@ def main(argv=None) -> int:
         return 130
 
 
-__all__ = ["build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main", "sweep_hint"]
+__all__ = ["build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main", "auto_workers"]

@@ -24,10 +24,13 @@ def cmd_sweep(args) -> int:
     if workers is not None and args.cores != "all":
         err("--cores and --workers do not combine: each worker runs on one core of its own; drop --cores")
         return 2
+    if workers is not None and getattr(args, "batch", False):
+        err("--batch and --workers do not combine: --batch runs the grid as one vmapped batch in this process")
+        return 2
     if args.cores != "all":
         apply_cores(args, None)
-    if workers is None and args.cores == "all":
-        sweep_hint(cfg)
+    if workers is None and args.cores == "all" and not getattr(args, "batch", False):
+        workers = auto_workers(cfg)
     resume_cmd = f"jaxdem sweep {args.config} --out {out_dir}" + (f" --workers {workers}" if workers else "") + " --resume"
     rows = []
 
@@ -50,18 +53,27 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def sweep_hint(cfg):
-    """On a CPU-only machine with several cores, a sweep of small scenes runs faster as one
-    process per core (``--workers``) than as one vmapped batch: say so."""
+def auto_workers(cfg, log=None):
+    """The mode ``jaxdem sweep`` picks when neither --workers nor --batch is given: on a
+    CPU-only machine with several cores, a sweep of two or more points of small scenes
+    runs as one process per core (K = min(cores, points) workers; a vmapped batch costs
+    more per copy there: 2.9x slower than --workers 2 on the 2-core CPU of the README),
+    else as one vmapped batch (None).  The choice is printed on stderr."""
     from .. import _xla, sweep
 
+    say = log or (lambda m: print(m, file=sys.stderr))
     try:
         _, _, pts, cfgs = sweep._checked_points(cfg)
-        ns = [c["channel"].get("N") for c in cfgs]
+        ns = [c["channel"].get("N_resolved", c["channel"].get("N")) for c in cfgs]
     except Exception:  # the run reports it
-        return
+        return None
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if len(pts) < 2 or cores < 2 or None in ns or max(ns) >= _xla.SMALL_SCENE or _xla._has_accelerator_plugin():
-        return
-    print(f"jaxdem: note: on this CPU a sweep of scenes under {_xla.SMALL_SCENE} grains runs faster as one process "
-          f"per core: add --workers {min(cores, len(pts))} (see the README, Sweeps)", file=sys.stderr)
+        why = ("an accelerator" if _xla._has_accelerator_plugin() else f"{cores} core(s)" if cores < 2
+               else f"{len(pts)} point(s)" if len(pts) < 2 else f"scenes of up to {max(n or 0 for n in ns)} grains")
+        say(f"jaxdem: mode: one vmapped batch in this process ({why}); --workers K for one process per core")
+        return None
+    k = min(cores, len(pts))
+    say(f"jaxdem: mode: {k} worker processes, one core each (a CPU-only host with {cores} cores and scenes under "
+        f"{_xla.SMALL_SCENE} grains, where a vmapped batch costs more per copy); --batch for one vmapped batch")
+    return k

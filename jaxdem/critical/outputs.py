@@ -44,6 +44,8 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
                    root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None, model=an.get("model", "line"),
                    quadratic=an.get("quadratic"))
         res["curvature_check"] = _curvature(samples, c, an)
+        if c.get("species") and samples and "species" in samples[0]:
+            res["species_contrast"] = species_contrast(samples, c, an, fit)
         # the same region fitted with the other observable: the two roots must agree
         other = "R_net" if c["observable"] == "rhat" else "rhat"
         nu = np.array([s["frequency_hz"] for s in samples])
@@ -56,6 +58,43 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
     res["iterates"] = [{k: (_finite(v) if isinstance(v, float) else v) for k, v in i.items()} for i in state["iterates"]]
     res["samples"] = samples
     return res
+
+
+def species_contrast(samples, c, an, fit):
+    """For a mixture: how far each other species' nu_c lies from the target's, from the
+    difference of the two R̂ in the same windows (paired: the noise the species share
+    cancels, so this is tighter than the difference of two searches' roots).
+
+    Near the root both R are lines of nearly one slope b, so D(nu) = R̂_o - R̂_target =
+    b (nu_target - nu_o); D is fitted by a line over the region's samples and read at the
+    root: nu_target - nu_o = D(nu*) / b, its SE by the delta method.  Returns {species:
+    {D, D_se, delta_nu_hz (target minus that species), delta_nu_se_hz, z, n}}."""
+    from . import stats
+
+    key = "rhat" if c["observable"] == "rhat" else "R_net"
+    nu = np.array([s["frequency_hz"] for s in samples])
+    T = np.array([s["T"] for s in samples])
+    sel = np.abs(nu - an["center"]) <= an["D"] + 1e-9
+    tgt = np.array([s["species"][c["species"]][key] for s in samples])
+    out = {}
+    for name in samples[0]["species"]:
+        if name == c["species"]:
+            continue
+        d = np.array([s["species"][name][key] for s in samples]) - tgt
+        try:
+            f = stats.fit_line(nu[sel], d[sel], T[sel])
+        except ValueError:
+            continue
+        x = an["root"] - f["nu_bar"]
+        D = f["a"] + f["b"] * x
+        D_se = math.sqrt(f["var_a"] + x * x * f["var_b"])
+        b, b_se = fit["b"], math.sqrt(fit["var_b"])
+        dn = D / b
+        dn_se = math.sqrt((D_se / b) ** 2 + (D * b_se / b**2) ** 2)
+        out[name] = {"D": D, "D_se": D_se, "delta_nu_hz": dn, "delta_nu_se_hz": dn_se, "z": dn / dn_se if dn_se else None,
+                     "n": int(sel.sum()), "note": f"nu_c({c['species']}) - nu_c({name}) from R̂_{name} - R̂_{c['species']} "
+                     "in the same windows"}
+    return out
 
 
 def _curvature(samples, c, an):
