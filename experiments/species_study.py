@@ -35,7 +35,8 @@ WHEAT = {"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0}
 CHAFF = {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5}
 #: the mixture's scene: dt 4e-4 keeps >= 20 steps in the chaff-chaff contact (26 at dt = 4e-4)
 MIX = {"species": [WHEAT, CHAFF], "scene": {"dt": 4e-4}}
-TOL = 0.25
+TOL = 0.25  # the mixture's searches
+TOL_ONE = 0.3  # one species at a time (in the order of SEARCHES, the most telling first)
 
 
 def one(**kw):
@@ -47,14 +48,14 @@ def one(**kw):
 SEARCHES = [
     ("mix_wheat", MIX, {"tol_hz": TOL, "species": "wheat"}, None),
     ("mix_chaff", MIX, {"tol_hz": TOL, "species": "chaff"}, "mix_wheat"),
-    ("d0.7", one(diameter=0.7), {"tol_hz": TOL}, None),
-    ("d1.4", one(diameter=1.4), {"tol_hz": TOL}, None),
-    ("rho0.25", one(density=0.25), {"tol_hz": TOL}, None),
-    ("rho4", one(density=4.0), {"tol_hz": TOL}, None),
-    ("mu0.2", one(mu=0.2, mu_wall=0.5), {"tol_hz": TOL}, None),
-    ("mu0.8", one(mu=0.8, mu_wall=0.5), {"tol_hz": TOL}, None),
-    ("muw0.2", one(mu=0.5, mu_wall=0.2), {"tol_hz": TOL}, None),
-    ("muw0.8", one(mu=0.5, mu_wall=0.8), {"tol_hz": TOL}, None),
+    ("d0.7", one(diameter=0.7), {"tol_hz": TOL_ONE}, None),
+    ("d1.4", one(diameter=1.4), {"tol_hz": TOL_ONE}, None),
+    ("rho4", one(density=4.0), {"tol_hz": TOL_ONE}, None),
+    ("mu0.2", one(mu=0.2, mu_wall=0.5), {"tol_hz": TOL_ONE}, None),
+    ("muw0.2", one(mu=0.5, mu_wall=0.2), {"tol_hz": TOL_ONE}, None),
+    ("mu0.8", one(mu=0.8, mu_wall=0.5), {"tol_hz": TOL_ONE}, None),
+    ("muw0.8", one(mu=0.5, mu_wall=0.8), {"tol_hz": TOL_ONE}, None),
+    ("rho0.25", one(density=0.25), {"tol_hz": TOL_ONE}, None),
 ]
 #: what each monodisperse search varies, and its value at the baseline
 STUDIES = {"diameter": (["d0.7", "d1.4"], [0.7, 1.4], 1.0), "density": (["rho0.25", "rho4"], [0.25, 4.0], 1.0),

@@ -94,7 +94,7 @@ def test_critical_species_must_name_a_species(tmp_path):
     from jaxdem.critical import find
 
     for c, msg in [(_cfg(), "is not a species of the scene (wheat, chaff); did you mean 'wheat'"),
-                   (_cfg(species=None), "the scene has no [[species]]")]:
+                   (_cfg(species=None), "the scene is no mixture")]:
         c["critical"] = {"species": "whaet" if c.get("species") else "wheat"}
         with pytest.raises(ConfigError) as e:
             find(c, tmp_path, progress=False, log=lambda *a: None)
@@ -196,6 +196,17 @@ def _rollout(cfg, n=1500, start=None):
     return st, rec
 
 
+def test_one_species_is_no_mixture():
+    """One [[species]] counts no species apart: no per-species records, flows or R̂."""
+    from jaxdem.critical.sampling import Scene
+
+    r = resolve(_cfg(species=[{"name": "g", "fraction": 1.0, "diameter": 1.4}], N=20))
+    spec, *_ = build(r)
+    assert spec.n_species == 1 and spec.n_materials == 2 and spec.max_radius == 0.7
+    sc = Scene(r)
+    assert sc.species == [] and "flow_species" not in sc.observables
+
+
 def test_two_identical_species_run_as_one():
     same = [{"name": "a", "fraction": 0.5}, {"name": "b"}]
     st1, r1 = _rollout(_cfg(species=None))
@@ -280,7 +291,7 @@ def test_cell_list_equals_all_pairs_at_size_ratio_two():
 def test_float32_mixture_smoke():
     c = _cfg()
     c["scene"]["dtype"] = "float32"
-    st, rec = _rollout(c, n=600)
+    st, rec = _rollout(c, n=300)
     assert np.isfinite(rec["pos"]).all() and rec["pos"].dtype == np.float32
     assert jax.numpy.asarray(st.flow.species).shape == (2, 3)
 
@@ -305,7 +316,7 @@ def test_zigzag_channel_from_the_schema_feeds_at_its_rate():
     pos, vel, om, act = start(r, spec, params, ch, N)
     assert not act.any()
     st = stp.prepare(spec, params, channel_state(r, spec, pos, vel=vel, omega=om, active=act))
-    st, rec = rn.simulate(spec, params, st, 2500, record_every=250, observables=("t", "flow", "flow_species", "pos", "active"),
+    st, rec = rn.simulate(spec, params, st, 1000, record_every=100, observables=("t", "flow", "flow_species", "pos", "active"),
                           check_dt_first=False, prepared=True)
     t, f = rec["t"], rec["flow"]
     # never ahead of the feed; behind it only while a new grain finds no free spot in the

@@ -50,7 +50,9 @@ class Scene:
         self.dt = float(self.params.dt)
         self.every = max(1, int(round(record_interval / self.dt)))
         self.chunk = max(self.every, int(round(rcfg["run"]["chunk_time"] / self.dt)) // self.every * self.every)
-        self.species = rcfg.get("species") or []
+        from ..sorter.build import mixture
+
+        self.species = mixture(rcfg) or []
         self.counts = rcfg["channel"].get("N_species") or []
         self.observables = OBSERVABLES + (SPECIES_OBSERVABLES if self.species else ())
 

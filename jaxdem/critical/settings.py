@@ -49,9 +49,9 @@ def check_species(c: dict, rcfg: dict):
     if sp is None:
         return
     names = [s["name"] for s in rcfg.get("species") or []]
-    if not names:
-        raise ConfigError(f"critical.species = {sp!r}, but the scene has no [[species]]: remove it (the search then "
-                          "follows all grains) or add the species")
+    if len(names) < 2:
+        raise ConfigError(f"critical.species = {sp!r}, but the scene is no mixture (it has {len(names)} [[species]]): "
+                          "remove it (the search then follows all grains) or give two or more [[species]]")
     if sp not in names:
         import difflib
 

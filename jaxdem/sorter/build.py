@@ -16,6 +16,13 @@ def pour_seed(cfg) -> int:
     return int(cfg["scene"]["seed"] if ps is None else ps)
 
 
+def mixture(cfg):
+    """The [[species]] of a mixture (two or more: exits, flows and R̂ are then counted per
+    species), or None (one species, or none given)."""
+    sp = cfg.get("species")
+    return sp if sp and len(sp) > 1 else None
+
+
 def max_radius(cfg) -> float:
     """The largest grain radius of the scene (the neighbour cells and the insertion
     clearance follow it)."""

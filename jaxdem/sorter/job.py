@@ -21,7 +21,7 @@ import numpy as np
 
 from ..config.reader import ConfigError
 from ..io import versions
-from .build import build, channel_state
+from .build import build, channel_state, mixture
 from .outputs import (SPECIES_OBSERVABLES, append_flow_csv, plot_flow, plot_segregation, segregation_summary, start_flow_csv,
                       summarise)
 from .pour import start
@@ -174,7 +174,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         done, extra, n_realloc = int(meta["steps"]), int(meta["extra_capacity"]), int(meta["reallocations"])
         from_src = meta.get("from")
         log(f"resume: carrying on at step {done} of {n_steps} (t = {done * dt:g})")
-    species = rcfg.get("species")
+    species = mixture(rcfg)
     obs = OBSERVABLES + (SPECIES_OBSERVABLES if species else ())
     start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None, species=species)
     traj, traj_every = _trajectory(out, ru, spec, params, channel, st, meta if resume else None)

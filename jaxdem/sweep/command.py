@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sorter.build import mixture
 from .batch import _stack, prepare_batch, run_batch, shard
 from .outputs import point_result, rows_of, write_outputs, write_rows
 from .points import SweepError, _checked_points
@@ -149,7 +150,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
             f = np.concatenate([r["flow"] for r in recs])  # (T, Bp, 3)
             fs = np.concatenate([r["flow_species"] for r in recs]) if "flow_species" in recs[0] else None  # (T, Bp, S, 3)
             res_g = [point_result(spec, t[:, j], f[:, j], ru, nu=built[i][4],
-                                  flow_species=None if fs is None else fs[:, j], species=cfgs[i].get("species"),
+                                  flow_species=None if fs is None else fs[:, j], species=mixture(cfgs[i]),
                                   counts=cfgs[i]["channel"].get("N_species")) for j, i in enumerate(idxs)]
             for i, r in zip(idxs, res_g):
                 results[i] = r
