@@ -27,9 +27,18 @@ def cmd_sweep(args) -> int:
     if workers is not None and getattr(args, "batch", False):
         err("--batch and --workers do not combine: --batch runs the grid as one vmapped batch in this process")
         return 2
+    try:
+        distributed = sweep.distributed.requested()
+    except sweep.SweepError as e:
+        err(e)
+        return 2
+    if workers is not None and distributed:
+        err("--workers and JAXDEM_DISTRIBUTED=1 do not combine: a distributed sweep is one vmapped batch sharded "
+            "over the processes; drop --workers")
+        return 2
     if args.cores != "all":
         apply_cores(args, None)
-    if workers is None and args.cores == "all" and not getattr(args, "batch", False):
+    if workers is None and args.cores == "all" and not getattr(args, "batch", False) and not distributed:
         workers = auto_workers(cfg)
     resume_cmd = f"jaxdem sweep {args.config} --out {out_dir}" + (f" --workers {workers}" if workers else "") + " --resume"
     rows = []

@@ -72,7 +72,7 @@ def pour(cfg, spec, params, channel, N, log=print):
             break
     log(f"pour: settled after t = {t:.1f} (kinetic energy per grain {ke:.2e})")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: the processes of a distributed sweep pour alike
     np.savez(tmp, pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega))
     os.replace(tmp, path)
     return np.asarray(st.pos), np.asarray(st.vel), np.asarray(st.omega)

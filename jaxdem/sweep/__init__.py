@@ -28,17 +28,19 @@ host, one core each, every point alone: below a few thousand grains that beats t
 vmapped batch (2.9x for an 8-point N = 250 sweep on 2 cores), and a point's numbers do
 not depend on K.
 
-Across hosts: start the same command on every host after ``jax.distributed.initialize()``
-(set ``JAXDEM_DISTRIBUTED=1``; coordinator address, process count and id come from the
-usual ``JAX_COORDINATOR_ADDRESS`` / cluster environment); ``jax.devices()`` then lists
-every host's devices and the batch is sharded across all of them.  Only process 0
-writes outputs (:mod:`jaxdem.sweep.outputs`).
+Across processes or hosts: start the same ``jaxdem sweep`` command in every process with
+``JAXDEM_DISTRIBUTED=1`` (and ``JAXDEM_COORDINATOR``, ``JAXDEM_NUM_PROCESSES``,
+``JAXDEM_PROCESS_ID``, or a cluster jax detects, e.g. SLURM;
+:mod:`~jaxdem.sweep.distributed`); ``jax.devices()`` then lists every process's devices,
+the batch is sharded across all of them, and only process 0 writes outputs
+(:mod:`jaxdem.sweep.outputs`).  The rows equal those of one process with as many
+devices (``tests/test_distributed.py``: two CPU processes against one with two).
 
 The rooms: :mod:`~jaxdem.sweep.points` (axes, grid, point configs),
 :mod:`~jaxdem.sweep.batch` (vmapped, sharded chunks), :mod:`~jaxdem.sweep.command`
 (:func:`run_sweep`), :mod:`~jaxdem.sweep.workers` (:func:`run_workers`; each worker is
 ``python -m jaxdem.sweep.worker``), :mod:`~jaxdem.sweep.outputs` (tables, sweep.json,
-figures).  This package re-exports their public names.
+figures), :mod:`~jaxdem.sweep.distributed` (``jax.distributed`` from the environment).  This package re-exports their public names.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from __future__ import annotations
 from .batch import (  # noqa: F401
     TRACE_COUNT, _stack, allocate_batch, batch_overflowed, prepare_batch, reallocate_batch, run_batch, shard,
 )
+from . import distributed  # noqa: F401
 from .command import run_sweep  # noqa: F401
 from .outputs import combined_over_seeds, plot_sweep, write_outputs  # noqa: F401
 from .points import ALTERNATIVES, AXES, SweepError, _checked_points, grid, point_config, split_config  # noqa: F401

@@ -8,7 +8,10 @@ The copies of a group share one static scene spec and run along a leading batch 
   reruns the chunk from its saved start;
 * the batch axis is sharded over all visible devices with ``jax.sharding`` (:func:`shard`;
   the caller pads the batch to a multiple of the device count; results do not depend on
-  the device count).
+  the device count);
+* over several processes (``jax.distributed``, :mod:`jaxdem.sweep.distributed`) the
+  devices are those of all processes; the host-side checks, reallocations, records and
+  checkpoints then work on the whole batch gathered to every host (:func:`to_host`).
 """
 
 from __future__ import annotations
@@ -168,8 +171,40 @@ def _batch_chunk_fn():
     return run_batch_chunk
 
 
+def multi_process() -> bool:
+    """Is this one of several processes (``jax.distributed``)?"""
+    import jax
+
+    return jax.process_count() > 1
+
+
+def to_host(tree):
+    """numpy copies of a pytree's arrays; an array sharded across processes is gathered
+    first (a collective: every process must call this, in the same order)."""
+    import jax
+    from jax.experimental import multihost_utils
+
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(x)
+
+    return jax.tree_util.tree_map(one, tree)
+
+
+def local(tree):
+    """A pytree on this process's default device (gathered across processes if need be)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(jnp.asarray, to_host(tree))
+
+
 def shard(tree, n_batch):
-    """Spread the leading batch axis over all devices (a no-op on one device)."""
+    """Spread the leading batch axis over all devices (a no-op on one device).
+
+    Over several processes the devices are those of all of them: every process passes
+    the whole batch (the same values) and keeps the shards of its own devices."""
     import jax
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
@@ -178,6 +213,9 @@ def shard(tree, n_batch):
         return tree
     mesh = Mesh(np.array(devs), ("batch",))
     sh = NamedSharding(mesh, P("batch"))
+    if multi_process():
+        return jax.tree_util.tree_map(lambda x: jax.make_array_from_callback(x.shape, sh, lambda i, x=x: x[i]),
+                                      to_host(tree))
     return jax.device_put(tree, sh)
 
 
@@ -194,8 +232,13 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
 
     fn = _batch_chunk_fn()
     B = st_b.pos.shape[0]
-    if not prepared:
-        st_b = prepare_batch(spec, params_b, st_b, extra_capacity)
+    multi = multi_process()
+    if not prepared:  # over several processes: prepared here, on the whole batch, then sharded
+        st_b = prepare_batch(spec, local(params_b) if multi else params_b, local(st_b) if multi else st_b,
+                             extra_capacity)
+    if multi:  # host-side work (checks, reallocation, records, checkpoints) sees the whole batch
+        params_host, start_host = local(params_b), local(st_b)
+        params_b, st_b = shard(params_host, B), shard(start_host, B)
     per = max(1, chunk_steps // every)
     n_rec_total = n_steps // every
     done = start_chunk * per
@@ -206,23 +249,30 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
         start = st_b
         while True:
             new, out = fn(spec, params_b, start, n_rec, every)
-            if batch_overflowed(new):
+            seen = local(new) if multi else new  # the whole batch, on this host
+            if batch_overflowed(seen):
                 extra_capacity = rn.grow_extra(extra_capacity)
-                start = shard(reallocate_batch(spec, start, extra_capacity, params_b), B)
+                if multi:
+                    start_host = reallocate_batch(spec, start_host, extra_capacity, params_host)
+                    start = shard(start_host, B)
+                else:
+                    start = shard(reallocate_batch(spec, start, extra_capacity, params_b), B)
                 n_realloc += 1
                 continue
             break
-        codes = np.asarray(new.guard.code)
+        codes = np.asarray(seen.guard.code)
         if np.any(codes != ERR_NONE):
             b = int(np.argmax(codes != ERR_NONE))
-            one = jax.tree_util.tree_map(lambda x: x[b], new)
-            msg, *_ = rn._guard_error(spec, one, float(np.asarray(params_b.dt)[b]))
-            raise rn.SimulationError(f"batch copy {b}: {msg}", state=start, records=recs)
+            one = jax.tree_util.tree_map(lambda x: x[b], seen)
+            msg, *_ = rn._guard_error(spec, one, float(np.asarray((params_host if multi else params_b).dt)[b]))
+            raise rn.SimulationError(f"batch copy {b}: {msg}", state=start_host if multi else start, records=recs)
         st_b = new
-        recs.append({k: np.asarray(v) for k, v in out.items()})
+        if multi:
+            start_host = seen
+        recs.append(to_host(out) if multi else {k: np.asarray(v) for k, v in out.items()})
         done += n_rec
         if on_checkpoint is not None:
-            on_checkpoint(st_b, recs, done // per if done < n_rec_total else -(-done // per), extra_capacity)
+            on_checkpoint(seen, recs, done // per if done < n_rec_total else -(-done // per), extra_capacity)
         if callback is not None:
             callback(done * every)
     return st_b, recs, {"reallocations": n_realloc, "extra_capacity": extra_capacity}

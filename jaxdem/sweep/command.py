@@ -5,18 +5,23 @@ Points are grouped by their static scene spec; each group runs as one vmapped ba
 every chunk (:mod:`jaxdem.checkpoint`, ``DIR/checkpoint.npz``, with a readable copy of
 its metadata in ``DIR/checkpoint.json``); ``--resume`` carries on from there and gives
 the same numbers as a run that was never stopped.  Only process 0 writes files.
+
+Over several processes or hosts (``JAXDEM_DISTRIBUTED=1``, :mod:`jaxdem.sweep.distributed`)
+every process runs the same command; each group's batch is sharded over the devices of
+all of them, and process 0 writes the outputs and checkpoints.  ``--resume`` then needs
+the output directory on a file system that every process reads.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .batch import _stack, prepare_batch, run_batch, shard
+from .batch import _stack, multi_process, prepare_batch, run_batch, shard
+from .distributed import initialize as _init_distributed
 from .outputs import point_result, rows_of, write_outputs, write_rows
 from .points import SweepError, _checked_points
 
@@ -59,6 +64,8 @@ def _group_batch(spec, idxs, cfgs, built, ndev):
     pad = -(-len(idxs) // ndev) * ndev - len(idxs)
     states += [states[-1]] * pad
     plist += [plist[-1]] * pad
+    if multi_process():  # prepared on the whole batch here; run_batch shards it over all processes
+        return _stack(plist), _stack(states), len(plist)
     return shard(_stack(plist), len(plist)), _stack(states), len(plist)
 
 
@@ -80,13 +87,13 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
     from .. import checkpoint, sorter
     from ..progress import Progress
 
-    if os.environ.get("JAXDEM_DISTRIBUTED") == "1":  # pragma: no cover - needs a cluster
-        jax.distributed.initialize()
+    _init_distributed()  # JAXDEM_DISTRIBUTED=1: jax.distributed from the environment (jaxdem.sweep.distributed)
     base, axes, sel, points, cfgs = _selected(cfg, points_subset)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.npz"
     writer = jax.process_index() == 0
+    progress = progress and writer
     built = [sorter.build(c) for c in cfgs]
     groups = {}
     for i, b in enumerate(built):
@@ -109,6 +116,15 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
         done_groups = {int(k): v for k, v in saved["done_groups"].items()}
         steps_done = saved["group"] * n_steps + min(n_steps, saved["chunk"] * chunk)
         log(f"resume: {len(done_groups)} group(s) done, group {saved['group']} at chunk {saved['chunk']}")
+    if multi_process():  # every process must carry on from the same place (a collective)
+        from jax.experimental import multihost_utils
+
+        where = np.array([-1, -1] if saved is None else [saved["group"], saved["chunk"]])
+        try:
+            multihost_utils.assert_equal(where, "resume point")
+        except AssertionError:
+            raise SweepError(f"--resume: the processes found different checkpoints in {out}; give every process "
+                             "the same --out, on a file system they all read") from None
     slack = max([0] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
     t0 = time.time()
     results = [None] * len(points)
@@ -132,7 +148,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
                 start_chunk = int(saved["chunk"])
             else:
                 st_b = prepare_batch(spec, params_b, st_b, extra)
-            st_b = shard(st_b, Bp)
+            if not multi_process():  # (over several processes run_batch shards both)
+                st_b = shard(st_b, Bp)
 
             def ckpt(state, rec_list, chunk_i, extra_capacity, gi=gi):
                 if writer:  # state, records and progress replaced together, atomically
