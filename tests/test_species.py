@@ -16,7 +16,6 @@ Known answers:
 
 import copy
 import json
-import tomllib
 
 import jax
 import jax.numpy as jnp
