@@ -41,7 +41,12 @@ def main(argv=None):
     cfg["run"]["progress"] = False
     cfg["sweep"] = {"seed": list(range(a.seeds))}
     out = OUT / f"calibration_{a.hz:g}hz"
-    rows = sweep.run_workers(cfg, out, 2, progress=False)
+    if not (out / "sweep.csv").exists():
+        sweep.run_workers(cfg, out, 2, progress=False)
+    import csv
+
+    with open(out / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
     res = {"frequency_hz": a.hz, "seeds": a.seeds, "time": a.time, "warmup": 100.0, "species": {}}
     for name in ("total", "wheat", "chaff"):
         k = "R_net" if name == "total" else f"R_net_{name}"

@@ -88,6 +88,17 @@ def report():
 
     base = get(HERE / "results" / "critical" / "A2.0")
     res = {"baseline": base, "searches": {n: get(OUT / n) for n, *_ in SEARCHES}}
+    # the paired contrast of the mixture's two searches (jaxdem.critical.outputs.species_contrast)
+    from jaxdem.critical.outputs import species_contrast
+    from jaxdem.critical.search import reanalyse
+
+    res["contrast"] = {}
+    for n in ("mix_wheat", "mix_chaff"):
+        p = OUT / n / "critical.json"
+        if p.exists():
+            r = json.loads(p.read_text())
+            an = reanalyse(r)
+            res["contrast"][n] = species_contrast(r["samples"], r["critical"], an, an["fit"])
     (OUT / "study.json").write_text(json.dumps(res, indent=1, default=float))
     fig, axes = plt.subplots(1, 5, figsize=(16, 3.6), sharey=True)
     ax = axes[0]

@@ -93,7 +93,7 @@ def separate(nus, k, tau, window):
     for nu in nus:
         d = OUT / f"separate_k{k}_{nu:g}hz"
         if not (d / "segregation.json").exists():
-            cfg = config(k, nu=nu, duration=tau, warmup=min(50.0, tau / 4), trajectory="xyz",
+            cfg = config(k, nu=nu, duration=tau, warmup=min(50.0, tau / 4), trajectory="xyz", pour_max_time=20.0,
                          trajectory_interval=tau / 10, segregation_window=window)
             run_sorter(cfg, d, log=lambda m: print(f"[{nu:g} Hz] {m}", flush=True))
         seg = json.loads((d / "segregation.json").read_text())

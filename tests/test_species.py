@@ -369,3 +369,27 @@ def test_search_targets_the_named_species(tmp_path):
         dn = root - (9.0 if name == "wheat" else 7.0)
         assert ct["D"] == pytest.approx(Two.b * dn, rel=1e-9) and ct["D_se"] < 1e-12
         assert ct["delta_nu_hz"] == pytest.approx(dn, rel=0.05)  # / the fitted (noisy) slope
+
+
+def test_sweep_rows_carry_each_species_and_a_seed_only_sweep_plots(tmp_path):
+    """point_result adds R_*_NAME per species (per grain of that species); a sweep over
+    seeds alone writes its figures (its rows against the seed)."""
+    from jaxdem.sweep.outputs import point_result, rows_of, write_outputs
+
+    r = resolve(_cfg(N=40))
+    spec, *_ = build(r)
+    t = np.arange(0.0, 40.0, 0.5)
+    up = np.floor(0.4 * t).astype(int)
+    down = np.floor(0.2 * t).astype(int)
+    fs = np.zeros((len(t), 2, 3), int)
+    fs[:, 0, 0], fs[:, 1, 0] = up, 0  # wheat takes every exit up, chaff none
+    fs[:, 0, 1], fs[:, 1, 1] = 0, down
+    flow = np.stack([up, down, up + down], axis=1)
+    ru = {"warmup": 5.0, "n_blocks": None}
+    res = point_result(spec, t, flow, ru, nu=0.5, flow_species=fs, species=r["species"], counts=r["channel"]["N_species"])
+    assert res["R_up_wheat"] == pytest.approx(2 * res["R_up"], rel=1e-9)  # 20 of the 40 grains
+    assert res["R_up_chaff"] == 0 and res["R_down_chaff"] == pytest.approx(2 * res["R_down"], rel=1e-9)
+    rows = rows_of([{"seed": 0}, {"seed": 1}], [res, res])
+    assert "R_net_err_chaff" in rows[0]
+    write_outputs(tmp_path, rows, {"seed": [0, 1]}, {}, [], 1.0)
+    assert (tmp_path / "R_net_species.png").exists() and (tmp_path / "R_net.png").exists()

@@ -64,8 +64,14 @@ def pour(cfg, spec, params, channel, N, log=print):
     st = stp.prepare(pspec, pparams, st)
     t = 0.0
     ke = np.inf
+    extra = 0
     while t < cfg["run"]["pour_max_time"]:
-        st, _ = rn.simulate(pspec, pparams, st, chunk, chunk_steps=chunk, check_dt_first=False, prepared=True)
+        # the list slack carried from chunk to chunk: each call would else start again from
+        # none and reallocate (and recompile) in every chunk as the bed settles
+        info = {}
+        st, _ = rn.simulate(pspec, pparams, st, chunk, chunk_steps=chunk, check_dt_first=False, prepared=True,
+                            extra_capacity=extra, info=info)
+        extra = info["extra_capacity"]
         t += chunk * dt
         ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N  # per grain, in m (d/time)^2
         if ke < cfg["run"]["pour_ke"] and t >= 4.0:

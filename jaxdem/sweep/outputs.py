@@ -107,7 +107,8 @@ def write_outputs(out, rows, axes, base, group_info, wall, extra=None):
     meta = {"axes": axes, "base_config": base, "n_points": len(rows), "groups": group_info, "wall_time_s": wall,
             "devices": [str(d) for d in jax.devices()], "versions": _versions(), **(extra or {})}
     (out / "sweep.json").write_text(json.dumps(meta, indent=2, default=jsonable))
-    plot_sweep(comb, axes, out)
+    # a sweep over seeds alone: its rows against the seed (the combined row has none)
+    plot_sweep(rows if set(axes) == {"seed"} else comb, axes, out)
 
 
 def plot_sweep(rows, axes, out, x="frequency_hz"):
