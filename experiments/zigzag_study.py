@@ -2,10 +2,9 @@
 the two species' critical frequencies separates a mixture.
 
 * ``--cost``: the tree channel of configs/zigzag/tree_k10.toml with k = 1, 2, 4, 10
-  chambers and 250 grains per chamber (the 50/50 wheat/chaff mixture), poured, then
-  ``--cost-time`` time units driven: particle-steps per second of the driven run (the
-  pour and the compile not counted) and wall time per step against k.  Writes
-  results/zigzag/cost.json and cost.png.
+  chambers and 250 grains per chamber (the 50/50 wheat/chaff mixture): wall time per
+  step and particle-steps per second of the driven step (:func:`cost`) against k.
+  Writes results/zigzag/cost.json and cost.png.
 * ``--separate NU ...``: the k = ``--k`` tree channel (250 grains per chamber, poured
   over the whole channel, exits fed back at the centre), run for ``--time`` time units at
   each frequency NU (Hz).  Per run: summary.json, segregation.json/png, and frames
@@ -47,24 +46,38 @@ def config(k, nu=None, duration=None, warmup=None, **run):
     return cfg
 
 
-def cost(ks, tau):
-    from jaxdem.sorter import run_sorter
+def cost(ks, n_steps):
+    """Wall time per step of the driven channel (exits and the feed on) against k: grains on
+    the pour's lattice, lists sized with a slack of 32, 2 n_steps steps to compile and let
+    the bed fall in, then n_steps timed (rn.advance: the step alone, no host checks)."""
+    import jax
+
+    from jaxdem import geometry as geo
+    from jaxdem import run as rn
+    from jaxdem import step as stp
+    from jaxdem.config.channel import resolve
+    from jaxdem.sorter.build import build, channel_state, max_radius
 
     rows = []
     for k in ks:
-        d = OUT / f"cost_k{k}"
-        cfg = config(k, duration=tau, warmup=tau / 2, record_interval=1.0, chunk_time=tau, pour_max_time=20.0)
-        run_sorter(cfg, d, log=lambda *a: None)  # the pour (cached) and the compile
+        r = resolve(config(k))
+        spec, p, ch, N, _ = build(r)
+        R = max_radius(r)
+        st = channel_state(r, spec, geo.pour_lattice(ch, N, spacing=2.2 * R, z0=1.0, R=R))
+        st = stp.prepare(spec, p, st, extra_capacity=32)
+        st = rn.advance(spec, p, st, n_steps)
+        st = rn.advance(spec, p, st, n_steps)
+        jax.block_until_ready(st.pos)
         t0 = time.time()
-        s = run_sorter(cfg, d, log=lambda *a: None)  # warm: the driven run alone
+        st = rn.advance(spec, p, st, n_steps)
+        jax.block_until_ready(st.pos)
         wall = time.time() - t0
-        rows.append({"k": k, "N": 250 * k, "walls": 4 * k, "steps": s["steps"], "wall_s": wall,
-                     "run_wall_s": s["wall_time_s"], "particle_steps_per_s": s["particle_steps_per_s"],
-                     "us_per_step": 1e6 * s["wall_time_s"] / s["steps"], "reallocations": s["neighbor_lists"]["reallocations"]})
+        rows.append({"k": k, "N": N, "walls": len(spec.walls), "steps": n_steps, "wall_s": wall,
+                     "us_per_step": 1e6 * wall / n_steps, "particle_steps_per_s": N * n_steps / wall,
+                     "n_active": int(st.active.sum())})
         print(json.dumps(rows[-1]), flush=True)
-    res = {"rows": rows, "tau": tau, "config": str(BASE.relative_to(HERE.parent)), "note":
-           "run_wall_s: the driven run in a warm process (pour cached, chunk compiled by the first run); "
-           "particle_steps_per_s = N steps / run_wall_s"}
+    res = {"rows": rows, "config": str(BASE.relative_to(HERE.parent)), "dt": float(p.dt), "note":
+           "one process on this 2-core CPU, float64; the step alone (rn.advance), lists with a slack of 32"}
     (OUT / "cost.json").write_text(json.dumps(res, indent=1))
     import matplotlib
 
@@ -80,7 +93,7 @@ def cost(ks, tau):
     ax[0].legend(fontsize=8)
     ax[1].plot(ks_, [r["particle_steps_per_s"] for r in rows], "o-")
     ax[1].set_xlabel("chambers k")
-    ax[1].set_ylabel("particle-steps / s (one process, 2 cores)")
+    ax[1].set_ylabel("particle-steps / s (one process)")
     fig.tight_layout()
     fig.savefig(OUT / "cost.png", dpi=120)
 
@@ -150,7 +163,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--cost", action="store_true")
     ap.add_argument("--ks", type=int, nargs="*", default=[1, 2, 4, 10])
-    ap.add_argument("--cost-time", type=float, default=10.0)
+    ap.add_argument("--cost-steps", type=int, default=1000)
     ap.add_argument("--separate", type=float, nargs="*", default=None)
     ap.add_argument("--k", type=int, default=4)
     ap.add_argument("--time", type=float, default=300.0)
@@ -158,7 +171,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if a.cost:
-        cost(a.ks, a.cost_time)
+        cost(a.ks, a.cost_steps)
     if a.separate:
         separate(a.separate, a.k, a.time, a.window)
     return 0

@@ -366,6 +366,7 @@ _TITLES = {
     "channel file": "Top-level sections of a channel scene file (one with `[channel]`)",
     "channel": "`[channel]` (channel scene files: the builder)",
     "run": "`[run]` (channel scene files: the flow measurement)",
+    "species": "`[[species]]` (channel scene files: the grains of a mixture; array of tables, one per species)",
     "sweep": "`[sweep]` (sweep files: a channel scene file plus the axes; each a list of values)",
     "critical": "`[critical]` (channel scene files: the critical-frequency search, `jaxdem critical`)",
 }
