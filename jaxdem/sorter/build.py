@@ -36,8 +36,8 @@ def grains(cfg, N=None):
     random order drawn from the pour seed, so re-insertion (lowest waiting slot first)
     feeds the mixture in its fractions.  One species: the unit grain (scalars)."""
     sp = cfg.get("species")
-    if not sp:
-        return {"radius": 0.5, "mass": 1.0, "material": 0}
+    if not sp:  # make_state's defaults (the unit grain's mass is (6/pi)(4/3)pi/8 in floating point:
+        return {}  # runs without [[species]] keep their numbers bit for bit)
     counts = cfg["channel"]["N_species"]
     mat = np.repeat(np.arange(len(sp), dtype=np.int32), counts)
     np.random.default_rng(10_007 + pour_seed(cfg)).shuffle(mat)
