@@ -21,7 +21,11 @@ jax.config.update("jax_enable_x64", True)
 _XLA_CACHE = tempfile.mkdtemp(prefix="jaxdem_test_xla_")
 atexit.register(shutil.rmtree, _XLA_CACHE, True)
 jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+# this process reads the cache but writes nothing to it (the subprocesses the tests start
+# do): with the whole suite in one process, serialising one more executable for the cache
+# crashed it twice in a row (SIGSEGV / SIGABRT inside executable.serialize(), in
+# test_sweep.py's batched-copies test, with 360 tests; that test alone passes)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
 # start the backend now, so that no in-process CLI call pins the test session to one core
 # (jaxdem.use_cores refuses once the backend is up)
 jax.numpy.zeros(1).block_until_ready()
