@@ -6,6 +6,7 @@ stays float32 end to end)."""
 
 
 import atexit
+import gc
 import shutil
 import tempfile
 
@@ -21,14 +22,23 @@ jax.config.update("jax_enable_x64", True)
 _XLA_CACHE = tempfile.mkdtemp(prefix="jaxdem_test_xla_")
 atexit.register(shutil.rmtree, _XLA_CACHE, True)
 jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
-# this process reads the cache but writes nothing to it (the subprocesses the tests start
-# do): with the whole suite in one process, serialising one more executable for the cache
-# crashed it twice in a row (SIGSEGV / SIGABRT inside executable.serialize(), in
-# test_sweep.py's batched-copies test, with 360 tests; that test alone passes)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 # start the backend now, so that no in-process CLI call pins the test session to one core
 # (jaxdem.use_cores refuses once the backend is up)
 jax.numpy.zeros(1).block_until_ready()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _drop_compiled_programs():
+    """Drop the compiled programs held in memory after each test module.  With the whole
+    suite (359 tests) in one process, XLA aborted inside a compile, or inside serialising
+    an executable for the cache, in the sweep tests late in the session (three local
+    clean-clone runs this session; each of those tests passes alone): the executables of
+    every earlier module were still alive.  Later modules load what they share from the
+    session's XLA cache instead."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
