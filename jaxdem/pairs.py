@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from . import neighbors as nb
 from .contact.geometry import BatchConstants, Constants, Contact, cross, dot, take
-from .contact.table import NORMAL, TANGENTIAL, normal_force
+from .contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from .guard import worst
 
 
@@ -81,22 +81,33 @@ def with_static(pairs, radius, mass):
     return pairs._replace(static=PairStatic.of(pairs, radius, mass, radius.shape[0]))
 
 
-def pair_contacts(spec, consts, g, pos, vel, pairs, N):
+def pair_contacts(spec, consts, g, pos, vel, pairs, N, dt=None):
     """Contacts over a half list (C,) of N grains; pos, vel component-first (3, N).
-    ``consts(mat_i, mat_j, R_eff, sqrt_R_eff)`` gives the pair constants.  Returns
-    (contact, constants, static part, r_ij, v_ij)."""
+    ``consts(mat_i, mat_j, R_eff, sqrt_R_eff)`` gives the pair constants.  With
+    ``spec.touch_onset`` (and ``dt``) the contacts include the pairs whose step window
+    reaches a touch (:func:`jaxdem.contact.table.touch_mask`).  Returns (contact,
+    constants, static part, r_ij, v_ij)."""
     ps = pairs.static if pairs.static is not None else PairStatic.of(pairs, g.radius, g.mass, N)
     i, j, sigma, R_eff, m_eff = ps.i, ps.j, ps.sigma, ps.R_eff, ps.m_eff
     dr = take(pos, i) - take(pos, j)  # r_ij = r_i - r_j, (3, C)
     r2 = dot(dr, dr)
-    rng = sigma * NORMAL[spec.normal].range_factor
-    # a padding slot is the pair (N-1, N-1): r2 = 0 masks it
-    mask = g.active[i] & g.active[j] & (r2 < rng * rng) & (r2 > 0)
-    r = jnp.sqrt(jnp.where(mask, r2, 1.0))
-    n = jnp.where(mask, dr / r, 0.0)
     vij = take(vel, i) - take(vel, j)
-    vn = dot(vij, n)
-    c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
+    # a padding slot is the pair (N-1, N-1): r2 = 0 masks it
+    both = g.active[i] & g.active[j] & (r2 > 0)
+    if spec.touch_onset and dt is not None:
+        r = jnp.sqrt(jnp.where(both, r2, 1.0))
+        n = jnp.where(both, dr / r, 0.0)
+        vn = dot(vij, n)
+        c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=both)
+        # n and vn stay unmasked: every use of them off the mask is masked downstream
+        c = c._replace(mask=touch_mask(spec, c, dt))
+    else:
+        rng = sigma * NORMAL[spec.normal].range_factor
+        mask = both & (r2 < rng * rng)
+        r = jnp.sqrt(jnp.where(mask, r2, 1.0))
+        n = jnp.where(mask, dr / r, 0.0)
+        vn = dot(vij, n)
+        c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
     k = consts(g.material[i], g.material[j], R_eff, ps.sqrt_R_eff)
     return c, k, ps, dr, vij
 
@@ -117,7 +128,9 @@ def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
     (force (3,N), torque (3,N) or None, history, worst overlap), the worst overlap being
     (largest xi / (2 min(R_i, R_j)), its grain)."""
     consts = functools.partial(Constants, params)
-    F, T, hist, rel = _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True)
+    half = (st.vel.T, st.omega.T) if _spring_at_half_step(spec) else None
+    F, T, hist, rel = _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True,
+                                   half)
     return F, T, hist, worst(rel, pairs.i)
 
 
@@ -149,27 +162,45 @@ def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
     consts = lambda mi, mj, R, sR: BatchConstants(params_b, mi, mj, R, copy, sR)
     hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
     dt = params_b.dt[copy]
+    half = (to_t(st_b.vel), to_t(st_b.omega)) if _spring_at_half_step(spec) else None
     F, T, hist, rel = _pair_forces(spec, consts, dt, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), flat, hist,
-                                   B * N, False)
+                                   B * N, False, half)
     back = lambda x: x.T.reshape(B, N, 3)
     return (back(F), None if T is None else back(T), None if hist is None else hist.reshape(B, C, 3),
             worst(rel.reshape(B, C), pairs.i))
 
 
-def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted):
-    c, k, ps, dr, vij = pair_contacts(spec, consts, g, pos, vel, pairs, N)
+def _spring_at_half_step(spec):
+    """With ``onset = "touch"`` a history spring (eq. 3.18) grows by the relative
+    tangential displacement of the step, dt v_t(t - dt/2), from the half-step
+    velocities the drift used (the state's ``vel``, ``omega`` in the force pass):
+    dt v_t(t) (the right end of the step, as with ``"step"``) is a first-order
+    quadrature of int v_t dt."""
+    return spec.history and spec.touch_onset
+
+
+def _tangential_velocity(vij, vn, n, omega, i, j, Ri, Rj, sigma, dr):
+    """eq. 3.16: v_t = v_ij - (n.v_ij) n - ((s_i w_i + s_j w_j)/(s_i + s_j)) x r_ij"""
+    w_avg = (Ri * take(omega, i) + Rj * take(omega, j)) / sigma
+    return vij - vn * n - cross(w_avg, dr)
+
+
+def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted, half=None):
+    c, k, ps, dr, vij = pair_contacts(spec, consts, g, pos, vel, pairs, N, dt)
     i, j, Ri, Rj = ps.i, ps.j, ps.Ri, ps.Rj
     with jax.named_scope("pair_normal"):
-        fn = normal_force(spec, c, k)
+        fn, onset = normal_forces(spec, c, k, dt)
         f = fn * c.n
     x = None
     if spec.friction:
         with jax.named_scope("pair_tangential"):
-            # eq. 3.16: v_t = v_ij - (n.v_ij) n - ((s_i w_i + s_j w_j)/(s_i + s_j)) x r_ij
-            w_avg = (Ri * take(omega, i) + Rj * take(omega, j)) / c.sigma
-            v_t = vij - c.vn * c.n - cross(w_avg, dr)
+            v_t = _tangential_velocity(vij, c.vn, c.n, omega, i, j, Ri, Rj, c.sigma, dr)
             h = None if hist is None else hist.T
-            f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt)
+            kw = {} if onset is None else {"onset": onset}
+            if half is not None:  # the spring's increment from the half-step velocities
+                vh = take(half[0], i) - take(half[0], j)
+                kw["v_inc"] = _tangential_velocity(vh, dot(vh, c.n), c.n, half[1], i, j, Ri, Rj, c.sigma, dr)
+            f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt, **kw)
             hist = None if h is None else h.T
             f = f + f_t
             # the contact point is -(R_i/sigma) r_ij from i and +(R_j/sigma) r_ij from j;

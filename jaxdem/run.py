@@ -27,7 +27,8 @@ from . import step as stp
 from .contact.geometry import hertz_prefactor
 from .energy import energy
 from .state import ERR_NAMES, ERR_NONE
-from .wall_lists import overflowed_walls
+from .state import replace as _replace
+from .wall_lists import allocate_wall_lists, overflowed_walls, wall_counts
 
 TRACE_COUNT = {"chunk": 0}  # incremented at trace time; tests use it to detect retracing
 
@@ -276,16 +277,24 @@ def simulate(
     if not prepared:
         st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
     n_rec_total = n_steps // every
-    n_realloc = 0
+    n_realloc = n_wall_realloc = 0
     done = 0
     recs = []
     while done < n_rec_total:
         n_rec = min(per_chunk, n_rec_total - done)
         start = st
+        walls_regrown = False
         while True:
             new, out = run_chunk(spec, params, start, n_rec, every, observables)
             if nb.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
                                             or overflowed_walls(new.wall_lists)):
+                if not walls_regrown and not (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)):
+                    # only a wall list: resize the wall lists from the grains near each wall at
+                    # the end of the chunk (more than at its start), not every list's slack
+                    start = regrow_wall_lists(spec, params, start, new, extra_capacity)
+                    walls_regrown = True
+                    n_wall_realloc += 1
+                    continue
                 extra_capacity = grow_extra(extra_capacity)
                 start = reallocate(spec, params, start, extra_capacity)
                 n_realloc += 1
@@ -302,7 +311,7 @@ def simulate(
         if callback is not None:
             callback(st, out, done * every)
     if info is not None:
-        info.update(reallocations=n_realloc, extra_capacity=extra_capacity)
+        info.update(reallocations=n_realloc, wall_reallocations=n_wall_realloc, extra_capacity=extra_capacity)
         if st.pairs is not None and spec.resolved_neighbor == "cell":
             info.update(pair_capacity=int(st.pairs.i.shape[-1]), dense_width=int(st.nbrs.idx.shape[-1]),
                         cell_capacity=st.nbrs.cell_list_capacity)
@@ -315,6 +324,21 @@ def grow_extra(extra_capacity: int) -> int:
     was measured worse: a 150-grain cloud falling onto a base needed 4 reallocations
     (each a recompile) instead of 2 and still ended at 8 units."""
     return max(4, 2 * int(extra_capacity))
+
+
+def regrow_wall_lists(spec, params, start, end, extra_capacity):
+    """``start`` with wall lists sized for the larger of the per-wall counts at ``start``
+    and at ``end`` (the state whose wall list overflowed), the other lists unchanged.
+
+    A wall list overflows when grains gather at a wall (a pour settling, a pile against a
+    shoulder); growing every list's slack for it (:func:`grow_extra`) would also widen the
+    neighbour and half lists, whose cost every step pays.  The wall lists' capacities do not
+    change the numbers (each grain's wall forces are summed wall by wall)."""
+    c0 = wall_counts(spec, params, start.pos, start.radius, start.active)
+    c1 = wall_counts(spec, params, end.pos, end.radius, end.active)
+    counts = [None if a is None else max(a, b) for a, b in zip(c0, c1)]
+    wlists = allocate_wall_lists(spec, params, start.pos, start.radius, start.active, extra_capacity, counts=counts)
+    return _replace(start, wall_lists=wlists)
 
 
 def reallocate(spec, params, st, extra_capacity):

@@ -31,6 +31,7 @@ DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
 TANGENTIAL_LAWS = ("none", "viscous", "history")
 NEIGHBOR_MODES = ("auto", "cell", "all_pairs")
 FRAMES = ("lab", "drive")
+ONSETS = ("touch", "step")
 WALL_KINDS = ("plane", "polygon")
 DTYPES = ("float32", "float64")
 
@@ -104,6 +105,12 @@ class SceneSpec:
     normal / damping / tangential: names from :mod:`jaxdem.contact.table`.
     clamp_normal: clamp the total normal force at >= 0 (the thesis's choice, Sec. 3.4);
       LAMMPS's ``limit_damping`` is off by default, so compare with LAMMPS with this off.
+    onset: where a step puts the impulse of a force that jumps when a contact opens or
+      closes (a linear dashpot, the friction): ``"touch"`` weights it by the part of the
+      step's window [t - dt/2, t + dt/2] spent in contact, found from the overlap and
+      the normal speed (second order in dt; :func:`jaxdem.contact.table.onset_weights`);
+      ``"step"`` applies it over whole steps from the first step with an overlap, as
+      LAMMPS does (first order).
     walls: tuple of :class:`WallSpec`.
     frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with
       ``Params.drive`` (the vibrating channel's frame).  Every grain then feels the
@@ -126,6 +133,7 @@ class SceneSpec:
     damping: str = "dashpot"
     tangential: str = "viscous"
     clamp_normal: bool = True
+    onset: str = "touch"
     walls: tuple = ()
     frame: str = "lab"
     neighbor: str = "auto"
@@ -147,6 +155,7 @@ class SceneSpec:
         _check_choice("spec.tangential", self.tangential, TANGENTIAL_LAWS)
         _check_choice("spec.neighbor", self.neighbor, NEIGHBOR_MODES)
         _check_choice("spec.frame", self.frame, FRAMES)
+        _check_choice("spec.onset", self.onset, ONSETS)
         _check_choice("spec.dtype", self.dtype, DTYPES)
         if not isinstance(self.n, int) or self.n < 1:
             raise ValueError(f"spec.n (particle capacity) must be an integer >= 1, got {self.n!r}")
@@ -197,6 +206,11 @@ class SceneSpec:
     def rotation(self) -> bool:
         """Rotation is integrated only when there is a tangential force to drive it."""
         return self.friction
+
+    @property
+    def touch_onset(self) -> bool:
+        """Second-order contact onset in force (``onset="touch"``; WCA has no jump)."""
+        return self.onset == "touch" and self.normal != "wca"
 
     @property
     def history(self) -> bool:

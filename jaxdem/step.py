@@ -8,10 +8,13 @@ One step, for translation and rotation alike:
 3. forces at t+dt.  Velocity-dependent forces (damping, friction) use the predicted
    velocity v* = v' + dt/2 F(t)/m = v(t+dt) + O(dt^2) (v' alone lags by dt/2).  For
    laws that vanish at first touch (Tsuji, Brilliantov) the restitution error is then
-   second order; a linear dashpot jumps from 0 to gamma m v0 at first touch, and a
-   fixed step misplaces that impulse by up to dt/2, so its restitution error is first
-   order in dt and depends on the touch phase (3e-3 at 100 steps per contact,
-   measured in tests/test_validation_restitution.py; resolve contacts finely).
+   second order.  A linear dashpot jumps from 0 to gamma m v0 at first touch, and the
+   friction with it; applied over whole steps (``spec.onset = "step"``, LAMMPS's
+   scheme) that impulse is misplaced by up to dt/2, a first-order restitution error
+   (1.4e-3 at 100 steps per contact).  The default ``onset = "touch"`` weights the
+   jumping part by the share of the step's window in contact
+   (:func:`jaxdem.contact.table.onset_weights`): second order (1.2e-4 at 100 steps,
+   tests/test_onset.py).
 4. second half kick: v(t+dt) = v' + dt/2 F(t+dt)/m                          (3.28)
 
 Everything a scene does not need is dropped at trace time by Python ``if`` on the

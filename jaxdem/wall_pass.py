@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from . import walls as wl
 from .contact.geometry import Constants, Contact, cross, dot, take
-from .contact.table import NORMAL, TANGENTIAL, normal_force
+from .contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from .guard import merge_worst, worst
 
 
@@ -29,11 +29,13 @@ def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
     _, n, d = wl.foot_point_t(wspec, wp, pos, shift)
     sub = (lambda a: a) if g is None else (lambda a: a[g])
     R = sub(st.radius)
-    rng = R * NORMAL[spec.normal].range_factor
-    mask = sub(st.active) & (d < rng)
     r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
     v_rel = vel - vw[:, None]
     vn = dot(v_rel, n)
+    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
+        c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=sub(st.active))
+        return c._replace(mask=touch_mask(spec, c, params.dt)), Constants(params, sub(st.material), wspec.material, R), d, v_rel
+    mask = sub(st.active) & (d < R * NORMAL[spec.normal].range_factor)
     c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=mask)
     k = Constants(params, sub(st.material), wspec.material, R)
     return c, k, d, v_rel
@@ -68,13 +70,21 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist):
                 w = omega
                 c, k, d, v_rel = wall_contact(spec, params, st, kw, pos, vel, t)
                 put = lambda a: a
-            fn = normal_force(spec, c, k)
+            fn, onset = normal_forces(spec, c, k, params.dt)
             f = fn * c.n
             if spec.friction:
                 lever = d * c.n  # x - foot
                 v_t = v_rel - c.vn * c.n - cross(w, lever)
                 h = whist[:, kw, :].T if spec.history else None
-                f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt)
+                extra = {} if onset is None else {"onset": onset}
+                if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
+                    vh, wh = st.vel.T, st.omega.T
+                    if listed:
+                        vh, wh = take(vh, g), take(wh, g)
+                    _, vw_k = wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * params.dt)
+                    vr = vh - vw_k[:, None]
+                    extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
+                f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt, **extra)
                 if spec.history:
                     new_hist.append(h.T)
                 f = f + f_t

@@ -84,7 +84,7 @@ def test_one_table_of_defaults_with_the_thesis_constants_for_channel_scenes():
         assert r["contact"][k] == v
     for k, v in C.CHANNEL_DEFAULTS["channel"].items():
         assert r["channel"][k] == v
-    assert (r["scene"]["dt"], r["scene"]["frame"]) == (5e-4, "drive")
+    assert (r["scene"]["dt"], r["scene"]["frame"]) == (8e-4, "drive")  # 5e-4 before issue 16
     # a general scene reads the same table without the channel entries
     g = C.load_scene({"scene": {"dt": 1e-4, "duration": 0.01}, "particles": {"pos": [[0, 0, 0]]}}, check_dt=False)
     for k, v in C.DEFAULTS["contact"].items():

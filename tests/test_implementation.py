@@ -333,9 +333,16 @@ def test_gradient_through_the_half_list_matches_finite_differences(mode):
 
     g = float(jax.grad(f)(jnp.asarray(0.5)))
     h = 1e-5
-    fd = float((f(jnp.asarray(0.5 + h)) - f(jnp.asarray(0.5 - h))) / (2 * h))
+    f0, fp, fm = (float(f(jnp.asarray(0.5 + d))) for d in (0.0, h, -h))
     assert abs(g) > 1e-4
-    assert abs(g - fd) < 1e-5 * abs(g)
+    # With onset = "touch" the rollout is continuous in mu but has kinks (a contact's
+    # onset share reaching 0 or 1 at some step); mu = 0.5 sits 0-2e-5 below one here,
+    # where the slope changes by 4e-5 of itself (measured on a grid of step 2e-5; the
+    # AD gradient equals the slope on its side).  So the central difference straddles
+    # it, and the test accepts agreement with the central or a one-sided difference
+    # (truncation ~1e-6 of g here): a wrong gradient agrees with none.
+    fds = ((fp - fm) / (2 * h), (fp - f0) / h, (f0 - fm) / h)
+    assert min(abs(g - fd) for fd in fds) < 1e-5 * abs(g), (g, fds)
 
 
 def test_remat_only_where_asked():

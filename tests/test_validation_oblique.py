@@ -51,9 +51,9 @@ HERTZ_K = 1e5
 N_PER_CONTACT = 200
 
 
-def _oblique(tangential, damping="none", gamma_n=0.0, gamma_t=0.0, k_t=0.0, hertz_k=HERTZ_K):
+def _oblique(tangential, damping="none", gamma_n=0.0, gamma_t=0.0, k_t=0.0, hertz_k=HERTZ_K, onset="touch"):
     ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-    spec = jd.SceneSpec(n=1, normal="hertz", damping=damping, tangential=tangential, walls=(ws,))
+    spec = jd.SceneSpec(n=1, normal="hertz", damping=damping, tangential=tangential, walls=(ws,), onset=onset)
     p0 = jd.make_params(spec, dt=1.0, gravity=(0.0, 0.0, 0.0), hertz_k=hertz_k, walls=(wp,))
     K = float(hertz_prefactor(p0, 0, 0, R))
     dt = float(an.hertz_contact_duration(1.0, K, VN)) / N_PER_CONTACT
@@ -61,7 +61,10 @@ def _oblique(tangential, damping="none", gamma_n=0.0, gamma_t=0.0, k_t=0.0, hert
         spec, dt=dt, gravity=(0.0, 0.0, 0.0), hertz_k=hertz_k, gamma_n=gamma_n,
         mu=MU, gamma_t=gamma_t, k_t=k_t, walls=(wp,),
     )
-    st = jd.make_state(spec, pos=[[0.0, 0.0, R + 0.3 * VN * dt]], vel=[[VT, 0.0, -VN]])
+    # first touch 0.3 of a step into the third step: a contact that closes within the first
+    # half step of a run is placed to first order (the first half kick uses the force at
+    # t = 0 over [0, dt/2], not a whole step window; jaxdem.contact.table.onset_weights)
+    st = jd.make_state(spec, pos=[[0.0, 0.0, R + 2.3 * VN * dt]], vel=[[VT, 0.0, -VN]])
     n = int(1.5 * N_PER_CONTACT)
     st, rec = run.simulate(spec, p, st, n, record_every=1, observables=("vel", "omega", "pos", "wall_force"))
     assert float(st.pos[0, 2]) > R  # the contact is over
@@ -106,7 +109,7 @@ def _lever_factor_rk4(K, gamma_n, v0, n=20000):
     return 1.0 - (M / J) / R
 
 
-def _check_sliding(K, st, rec, lever_factor, spin_rtol, gamma_t=None):
+def _check_sliding(K, st, rec, lever_factor, spin_rtol, gamma_t=None, vt_rtol=1e-10):
     v = np.asarray(st.vel)[0]
     w = np.asarray(st.omega)[0]
     e = v[2] / VN
@@ -114,7 +117,7 @@ def _check_sliding(K, st, rec, lever_factor, spin_rtol, gamma_t=None):
     assert an.sliding_regime(VN, VT, MU, e)
     vt_ref, om_ref = an.oblique_sliding(VN, VT, MU, e, R)
     # tangential: exact in the discrete scheme (see the module docstring)
-    np.testing.assert_allclose(v[0], vt_ref, rtol=1e-10)
+    np.testing.assert_allclose(v[0], vt_ref, rtol=vt_rtol)
     np.testing.assert_allclose(v[1], 0.0, atol=1e-14)
     # still slipping forward at the end (gross sliding): u = vt' - (R - xi) omega' > 0
     assert v[0] - R * w[1] > 0.5
@@ -147,13 +150,23 @@ def test_elastic_oblique_impact_gross_sliding(tangential, kw):
 
 
 @pytest.mark.parametrize(
-    "tangential,kw",
-    [("viscous", dict(gamma_t=1000.0)), ("history", dict(k_t=1e5, gamma_t=0.0))],
+    "tangential,kw,onset",
+    [("viscous", dict(gamma_t=1000.0), "touch"), ("history", dict(k_t=1e5, gamma_t=0.0), "touch"),
+     ("history", dict(k_t=1e5, gamma_t=0.0), "step")],
 )
-def test_damped_oblique_impact_gross_sliding(tangential, kw):
+def test_damped_oblique_impact_gross_sliding(tangential, kw, onset):
     """Hertz + dashpot (gamma_n = 20, e ~ 0.75 measured in the run): vt' exact, omega' with
-    the lever factor from a fine RK4 of the contact."""
+    the lever factor from a fine RK4 of the contact.
+
+    The history spring starts at zero and stays below the cap mu F_n for its first
+    ~mu F_n(0+) / (k_t v_t) = 1.3e-5 time units (0.7 of a step here): the tangential impulse
+    is then not quite mu times the normal one.  With ``onset = "step"`` the first step's
+    spring is v_t dt, which saturates at once, and the identity holds to round-off; with
+    ``"touch"`` the spring grows over the part of the step in contact, as in the contact
+    equation, and vt' falls short of it by a few 1e-6 of vt' (tolerance 1e-4)."""
     gamma_n = 20.0
-    K, st, rec = _oblique(tangential, damping="dashpot", gamma_n=gamma_n, **kw)
-    e = _check_sliding(K, st, rec, _lever_factor_rk4(K, gamma_n, VN), 1e-4, gamma_t=kw["gamma_t"] if tangential == "viscous" else None)
+    K, st, rec = _oblique(tangential, damping="dashpot", gamma_n=gamma_n, onset=onset, **kw)
+    vt_rtol = 1e-4 if (tangential == "history" and onset == "touch") else 1e-10
+    e = _check_sliding(K, st, rec, _lever_factor_rk4(K, gamma_n, VN), 1e-4,
+                       gamma_t=kw["gamma_t"] if tangential == "viscous" else None, vt_rtol=vt_rtol)
     assert 0.7 < e < 0.8

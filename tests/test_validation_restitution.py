@@ -7,7 +7,10 @@ contact the velocity is constant, so e = v_z(end) / v0 exactly as defined by the
 contact equation m_eff xi'' = -F(xi, xi') (jaxdem.analytic).  One test uses a head-on
 pair of unlike grains (R = 0.5 and 0.35) for an m_eff other than 1.
 
-Accuracy of the engine, measured below (float64 round-off ~1e-15 is irrelevant):
+Accuracy of the engine, measured below (float64 round-off ~1e-15 is irrelevant).  The
+figures on first-order errors are those of ``spec.onset = "step"`` (LAMMPS's scheme);
+the default ``"touch"`` is second order (tests/test_onset.py), and the tolerances here
+hold for both:
 
 * Laws whose force jumps when the contact opens (linear dashpot: F(0+) = gamma_n m_eff
   v0) have a FIRST-order restitution error: velocity Verlet (a fixed-step trapezoid)

@@ -29,14 +29,17 @@ def enable_x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def sorter_cfg(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", **scene):
+def sorter_cfg(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", onset=None, **scene):
     sc = {"dt": dt, "dtype": dtype, "neighbor": neighbor}
     sc.update(scene)
-    return {"channel": {"N": N, "frequency_hz": frequency_hz}, "scene": sc, "run": {"progress": False}}
+    cfg = {"channel": {"N": N, "frequency_hz": frequency_hz}, "scene": sc, "run": {"progress": False}}
+    if onset is not None:
+        cfg["contact"] = {"onset": onset}
+    return cfg
 
 
 def sorter(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", pkg=None, poured=None, log=print,
-           **scene):
+           onset=None, **scene):
     """(spec, params, state) of the micro-sorter, prepared (forces filled)."""
     import jaxdem as jdm
 
@@ -45,7 +48,7 @@ def sorter(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", p
 
     so = import_module(pkg.__name__ + ".sorter")
     stp = import_module(pkg.__name__ + ".step")
-    cfg = so.resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, **scene))
+    cfg = so.resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, onset=onset, **scene))
     spec, params, channel, N, nu = so.build(cfg)
     if poured is None:
         # pour with the main package at the default dt / dtype (cached on disk)

@@ -8,9 +8,14 @@ cell list against all pairs.
 
 Quantities (error measure in brackets):
 
+* ``e_hertz_dashpot``: the production law, Hertz (hertz_k = 1e5) + linear dashpot
+  (gamma_n = 15), clamped, pairs, v0 = 1 [max |e_sim - e_RK4| over 5 touch phases against
+  jaxdem.analytic.restitution_hertz_dashpot].  Run with both contact onsets:
+  ``"touch"`` (jaxdem's default, second order) and ``"step"`` (LAMMPS's scheme: the
+  dashpot's jump applied over whole steps, first order).
 * ``e_linear``: linear spring + dashpot_e (k_n = 1e5, e = 0.7), unclamped, head-on pairs
   of unit grains, v0 = 1 [max over 5 touch phases of |e_sim - e|; the exact e of the
-  unclamped linear law is the target itself].  t_c = pi sqrt(m_eff / k_n).
+  unclamped linear law is the target itself].  t_c = pi sqrt(m_eff / k_n).  Both onsets.
 * ``e_tsuji``: Hertz (hertz_k = 1e5) + Tsuji damping, e = 0.7, unclamped, pairs, v0 = 1
   [max |e_sim - e_RK4| against jaxdem.analytic.restitution_hertz_tsuji].
   t_c = jaxdem.analytic.hertz_contact_duration.
@@ -29,7 +34,8 @@ Quantities (error measure in brackets):
   dt = 5e-4 / 8.  The statistical noise is measured too: float64 replicas at dt = 5e-4
   whose warm positions are perturbed by 1e-6 d (about float32 round-off at x ~ 10; the dynamics is chaotic, so after a few
   time units they are independent samples of the same window).  t_c for the channel is
-  the engine's contact time at the fastest expected impact (run.check_dt).
+  the engine's contact time at the fastest expected impact (run.check_dt).  The channel
+  variants run with onset "touch", and float64 / cell also with "step".
 
 The validation scenes use pairs 3 d apart in one scene (several touch phases at once),
 so the neighbour mode changes what runs; the channel uses the cell list (all pairs in
@@ -67,6 +73,7 @@ from jaxdem.contact.geometry import hertz_prefactor  # noqa: E402
 R = 0.5
 PHASES = (0.1, 0.3, 0.5, 0.7, 0.9)
 STEPS_PER_CONTACT = (10, 20, 50, 100, 200)
+ONSETS = ("touch", "step")  # jaxdem's second-order contact onset; LAMMPS's scheme (first order)
 DTYPES = ("float64", "float32")
 NEIGHBORS = ("cell", "all_pairs")
 THETA = np.deg2rad(10.0)
@@ -86,17 +93,21 @@ def _timed_simulate(spec, p, st, n, **kw):
 # ---------------------------------------------------------------------------------
 
 
-def _pairs(normal, damping, neighbor, dtype, dt, n, v0=1.0, record=False, **kw):
+def _pairs(normal, damping, neighbor, dtype, dt, n, v0=1.0, record=False, onset="touch", clamp=False, **kw):
     """len(PHASES) head-on pairs of unit grains along x, 3 d apart in y; pair k first
-    touches at PHASES[k] of the first step.  Returns (e per pair, t, xi (steps, pairs), wall)."""
+    touches at PHASES[k] of the third step.  Returns (e per pair, t, xi (steps, pairs), wall)."""
     P = len(PHASES)
+    n = n + 3
     lo, hi = (-3.0, -3.0, -3.0), (3.0, 3.0 * P, 3.0)
-    spec = jd.SceneSpec(n=2 * P, normal=normal, damping=damping, tangential="none", clamp_normal=False,
-                        neighbor=neighbor, dtype=dtype, domain_lo=lo, domain_hi=hi)
+    spec = jd.SceneSpec(n=2 * P, normal=normal, damping=damping, tangential="none", clamp_normal=clamp,
+                        neighbor=neighbor, dtype=dtype, domain_lo=lo, domain_hi=hi, onset=onset)
     p = jd.make_params(spec, dt=dt, gravity=(0.0, 0.0, 0.0), **kw)
     pos, vel = np.zeros((2 * P, 3)), np.zeros((2 * P, 3))
     for k, ph in enumerate(PHASES):
-        x = R + 0.5 * ph * v0 * dt
+        # first touch PHASES[k] of a step into the third step: a contact that closes in the
+        # first half step of a run is placed to first order (its first half kick uses the
+        # force at t = 0; jaxdem.contact.table.onset_weights)
+        x = R + 0.5 * (2.0 + ph) * v0 * dt
         pos[2 * k], pos[2 * k + 1] = (-x, 3.0 * k, 0.0), (x, 3.0 * k, 0.0)
         vel[2 * k, 0], vel[2 * k + 1, 0] = 0.5 * v0, -0.5 * v0
     st = jd.make_state(spec, pos=pos, vel=vel)
@@ -124,11 +135,23 @@ def _peak(y):
     return y1 - 0.125 * (y0 - y2) ** 2 / d if d < 0 else y1
 
 
-def case_linear(neighbor, dtype, spc, k_n=1e5, e=0.7):
+def case_linear(neighbor, dtype, spc, k_n=1e5, e=0.7, onset="touch"):
     tc = np.pi * np.sqrt(0.5 / k_n)
     dt = tc / spc
-    es, _, wall, _, _ = _pairs("linear", "dashpot_e", neighbor, dtype, dt, int(1.4 * spc) + 5, k_n=k_n, e=e)
+    es, _, wall, _, _ = _pairs("linear", "dashpot_e", neighbor, dtype, dt, int(1.4 * spc) + 5, k_n=k_n, e=e,
+                               onset=onset)
     return dict(error=float(np.max(np.abs(es - e))), values=es.tolist(), ref=e, dt=dt, t_c=tc, wall_s=wall)
+
+
+def case_hertz_dashpot(neighbor, dtype, spc, hertz_k=1e5, gamma_n=15.0, v0=1.0, onset="touch"):
+    """The production law: Hertz + linear dashpot (gamma_n 15), clamped, v0 = 1."""
+    tc = float(an.hertz_contact_duration(0.5, hertz_k, v0))
+    dt = tc / spc
+    es, _, wall, spec, p = _pairs("hertz", "dashpot", neighbor, dtype, dt, int(1.6 * spc) + 5, hertz_k=hertz_k,
+                                  gamma_n=gamma_n, onset=onset, clamp=True)
+    K = float(hertz_prefactor(p, 0, 0, 0.25))
+    ref = float(an.restitution_hertz_dashpot(v0, 0.5, K, gamma_n, True).e)
+    return dict(error=float(np.max(np.abs(es - ref))), values=es.tolist(), ref=ref, dt=dt, t_c=tc, wall_s=wall)
 
 
 def case_tsuji(neighbor, dtype, spc, hertz_k=1e5, e=0.7, v0=1.0):
@@ -189,9 +212,12 @@ def validation(spcs, log):
     for dtype in DTYPES:
         for neighbor in NEIGHBORS:
             for spc in spcs:
-                base = dict(dtype=dtype, neighbor=neighbor, steps_per_contact=spc)
-                r = case_linear(neighbor, dtype, spc)
-                recs.append(dict(base, quantity="e_linear", **r))
+                base = dict(dtype=dtype, neighbor=neighbor, steps_per_contact=spc, onset="touch")
+                for onset in ONSETS:  # the laws whose force jumps at first touch: both schemes
+                    r = case_linear(neighbor, dtype, spc, onset=onset)
+                    recs.append(dict(base, quantity="e_linear", **dict(r, onset=onset)))
+                    r = case_hertz_dashpot(neighbor, dtype, spc, onset=onset)
+                    recs.append(dict(base, quantity="e_hertz_dashpot", **dict(r, onset=onset)))
                 r = case_tsuji(neighbor, dtype, spc)
                 recs.append(dict(base, quantity="e_tsuji", **r))
                 rt, rx = case_hertz(neighbor, dtype, spc)
@@ -200,7 +226,7 @@ def validation(spcs, log):
                 r = case_incline(neighbor, dtype, spc)
                 recs.append(dict(base, quantity="a_incline", **r))
                 log(f"{dtype} {neighbor:9s} t_c/dt={spc:4d}: " + "  ".join(
-                    f"{x['quantity']}={x['error']:.2e} ({1e3 * x['wall_s']:.0f} ms)" for x in recs[-5:]))
+                    f"{x['quantity']}[{x['onset']}]={x['error']:.2e} ({1e3 * x['wall_s']:.0f} ms)" for x in recs[-8:]))
     return recs
 
 
@@ -233,7 +259,7 @@ def _warm_state(out, log):
     return d, n * DT0
 
 
-def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0):
+def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0, onset="touch"):
     from jaxdem.state import replace
 
     pos = np.array(warm["pos"], np.float64)
@@ -241,7 +267,7 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0):
         rng = np.random.default_rng(seed)
         pos = pos + perturb * rng.normal(size=pos.shape) * warm["active"][:, None]
     spec, p, st = scenes.sorter(250, dt=dt, dtype=dtype, neighbor=neighbor, poured=(pos, warm["vel"], warm["omega"]),
-                                log=lambda *a: None)
+                                log=lambda *a: None, onset=onset)
     st = replace(st, active=jax.numpy.asarray(warm["active"]), key=jax.numpy.asarray(warm["key"]))
     st = stp.prepare(spec, p, st, extra_capacity=scenes.EXTRA)
     tc, steps = run.check_dt(spec, p, st, min_steps=0)
@@ -263,7 +289,7 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0):
     R_net = float((f[-1, 0] - f[-1, 1]) / (N * window))
     en = rec["energies"]
     ke = float(np.mean((en["kinetic"] + en["rotational"]) / rec["n_active"]))
-    return dict(dt=dt, dtype=dtype, neighbor=neighbor, window=window, steps=n, t_c=float(tc),
+    return dict(dt=dt, dtype=dtype, neighbor=neighbor, onset=onset, window=window, steps=n, t_c=float(tc),
                 steps_per_contact=float(tc / dt), R_net=R_net, n_up=int(f[-1, 0]), n_down=int(f[-1, 1]),
                 ke_per_grain=ke, wall_s_per_step=wall_per_step, wall_s=wall_per_step * n,
                 perturb=perturb, seed=seed)
@@ -282,20 +308,20 @@ def channel(dts, window, neighbors, n_replicas, out, log):
         r["role"] = "replica"
         recs.append(r)
         log(f"replica {k + 1} (1e-6 perturbation, dt={DT0}): R_net={r['R_net']:.4g} ke={r['ke_per_grain']:.5g}")
-    for dtype in DTYPES:
-        for neighbor in neighbors:
-            for dt in dts:
-                r = channel_run(warm, dt, dtype, neighbor, window)
-                r["role"] = "variant"
-                recs.append(r)
-                log(f"{dtype} {neighbor} dt={dt:.3g} (t_c/dt={r['steps_per_contact']:.0f}): R_net={r['R_net']:.4g} "
-                    f"ke={r['ke_per_grain']:.5g}  {1e6 * r['wall_s_per_step']:.0f} us/step")
+    combos = [(dtype, neighbor, "touch") for dtype in DTYPES for neighbor in neighbors] + [("float64", "cell", "step")]
+    for dtype, neighbor, onset in combos:
+        for dt in dts:
+            r = channel_run(warm, dt, dtype, neighbor, window, onset=onset)
+            r["role"] = "variant"
+            recs.append(r)
+            log(f"{dtype} {neighbor} {onset} dt={dt:.3g} (t_c/dt={r['steps_per_contact']:.0f}): R_net={r['R_net']:.4g} "
+                f"ke={r['ke_per_grain']:.5g}  {1e6 * r['wall_s_per_step']:.0f} us/step")
     for r in recs:
         r["err_R_net"] = abs(r["R_net"] - ref["R_net"])
         r["err_ke"] = abs(r["ke_per_grain"] / ref["ke_per_grain"] - 1.0)
     reps = [r for r in recs if r["role"] in ("replica",)]
     base = [r for r in recs if r["role"] == "variant" and r["dtype"] == "float64" and r["dt"] == DT0
-            and r["neighbor"] == "cell"]
+            and r["neighbor"] == "cell" and r["onset"] == "touch"]
     samp = reps + base  # independent samples at dt = 5e-4, float64
     noise = {}
     if len(samp) >= 2:
@@ -320,8 +346,9 @@ def plot(val, ch, noise, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    qs = ["e_linear", "e_tsuji", "tc_hertz", "ximax_hertz", "a_incline"]
+    qs = ["e_hertz_dashpot", "e_linear", "e_tsuji", "tc_hertz", "ximax_hertz", "a_incline"]
     labels = {"e_linear": "|e - e_exact|, linear dashpot_e", "e_tsuji": "|e - e_RK4|, Hertz + Tsuji",
+              "e_hertz_dashpot": "|e - e_RK4|, Hertz + dashpot, clamped",
               "tc_hertz": "rel. error t_c, Hertz", "ximax_hertz": "rel. error xi_max, Hertz",
               "a_incline": "rel. error a, incline (lever-corrected 5/7)",
               "R_net": "|R_net - R_net(ref)|, channel", "ke": "rel. error <KE>/grain, channel"}
@@ -335,25 +362,31 @@ def plot(val, ch, noise, path):
     for ax, q in zip(axs, panels):
         if q in qs:
             for (dtype, nbr), st in sty.items():
-                rr = [r for r in val if r["quantity"] == q and r["dtype"] == dtype and r["neighbor"] == nbr]
-                if not rr:
-                    continue
-                x = [r["wall_s"] for r in rr]
-                y = [max(r["error"], 1e-17) for r in rr]
-                ax.loglog(x, y, st, label=f"{dtype} {nbr}", ms=4)
-                if (dtype, nbr) == ("float64", "cell"):
-                    for r, xx, yy in zip(rr, x, y):
-                        ax.annotate(str(r["steps_per_contact"]), (xx, yy), fontsize=7, xytext=(3, 3),
-                                    textcoords="offset points")
+                for onset in ONSETS:
+                    rr = [r for r in val if r["quantity"] == q and r["dtype"] == dtype and r["neighbor"] == nbr
+                          and r.get("onset", "touch") == onset]
+                    if not rr:
+                        continue
+                    x = [r["wall_s"] for r in rr]
+                    y = [max(r["error"], 1e-17) for r in rr]
+                    lab = f"{dtype} {nbr}" + ("" if onset == "touch" else " step (LAMMPS's onset)")
+                    ax.loglog(x, y, st if onset == "touch" else st[0] + ":", label=lab, ms=4,
+                              alpha=1.0 if onset == "touch" else 0.6)
+                    if (dtype, nbr) == ("float64", "cell"):
+                        for r, xx, yy in zip(rr, x, y):
+                            ax.annotate(str(r["steps_per_contact"]), (xx, yy), fontsize=7, xytext=(3, 3),
+                                        textcoords="offset points")
         else:
             key = "err_R_net" if q == "R_net" else "err_ke"
-            for (dtype, nbr), st in sty.items():
-                rr = [r for r in ch if r["role"] == "variant" and r["dtype"] == dtype and r["neighbor"] == nbr]
+            for (dtype, nbr, onset), st in list(((k[0], k[1], "touch"), v) for k, v in sty.items()) + [
+                    (("float64", "cell", "step"), "o:")]:
+                rr = [r for r in ch if r["role"] == "variant" and r["dtype"] == dtype and r["neighbor"] == nbr
+                      and r.get("onset", "touch") == onset]
                 if not rr:
                     continue
                 x = [r["wall_s"] for r in rr]
                 y = [max(r[key], 1e-9) for r in rr]
-                ax.loglog(x, y, st, label=f"{dtype} {nbr}", ms=4)
+                ax.loglog(x, y, st, label=f"{dtype} {nbr}" + ("" if onset == "touch" else " step"), ms=4)
                 if (dtype, nbr) == ("float64", "cell"):
                     for r, xx, yy in zip(rr, x, y):
                         ax.annotate(f"{r['steps_per_contact']:.0f}", (xx, yy), fontsize=7, xytext=(3, 3),

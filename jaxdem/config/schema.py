@@ -82,6 +82,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "tangential": Key('"none" | "viscous" | "history"', '"viscous"', "-",
                           "tangential force: none (no rotation), viscous -min(mu|Fn|, gamma_t|v_t|), Cundall-Strack spring k_t with Coulomb cap"),
         "clamp_normal": Key("bool", "true", "-", "clamp the total normal force at >= 0 (no attraction from the dashpot)"),
+        "onset": Key('"touch" | "step"', '"touch"', "-",
+                     "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
         "hertz_k": Key("number > 0", "1e5 (if neither hertz_k nor Y is given)", "m g / d^1.5",
                        "Hertz prefactor K of F = K xi^1.5 for a pair of unit-diameter grains (R_eff = 1/4); sets Y = 3 K (1 - poisson^2)"),
         "Y": Key("number > 0", "from hertz_k", "m g / d^2", "Young's modulus of every material (instead of hertz_k)"),
@@ -312,14 +314,16 @@ DEFAULTS = {
                  "grid_points": 9, "window": 50.0, "warm": 20.0, "trust_hz": 1.0, "observable": "rhat",
                  "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0,
                  "species": None},
-    "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True,
+    "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True, "onset": "touch",
                 "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
                 "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},
 }
 #: What a channel scene uses instead: the thesis's set-up and constants for soft 3.2 mm grains
 #: (Hertz K = 1e5, gamma_n = 15, gamma_t = 7.5, mu = 0.5; README, "Contact defaults").
 CHANNEL_DEFAULTS = {
-    "scene": {"name": "micro_sorter", "dt": 5e-4, "duration": 300.0, "frame": "drive"},
+    # dt 8e-4 (issue 16): with the second-order contact onset the baseline's R_net at 8e-4 is
+    # within 0.6 s.e. of 5e-4's over 5 seeds (experiments/dt_study.py); 5e-4 before
+    "scene": {"name": "micro_sorter", "dt": 8e-4, "duration": 300.0, "frame": "drive"},
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},

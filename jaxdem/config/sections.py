@@ -96,6 +96,9 @@ def _contact(t: _T, mats, M, warn, channel=False):
     damping = t.choice("damping", DAMPING_LAWS, dflt("damping"))
     tang = t.choice("tangential", TANGENTIAL_LAWS, dflt("tangential"))
     t.bool("clamp_normal", dflt("clamp_normal"))
+    from ..spec import ONSETS
+
+    t.choice("onset", ONSETS, dflt("onset"))
     if normal == "wca" and damping in ("tsuji", "brilliantov", "dashpot_e"):
         raise ConfigError(f"contact.damping = {damping!r} needs an overlap-based elastic law; with contact.normal = 'wca' use damping = 'none' or 'dashpot'")
     if damping == "dashpot_e" and normal != "linear":

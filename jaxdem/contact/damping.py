@@ -7,6 +7,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .normal import sqrt_pos
+
 
 def none(c, k):
     """No normal dissipation."""
@@ -74,7 +76,7 @@ def tsuji(c, k):
     higher e (0.778 for a target of 0.7).  Both from a scipy integral of the contact
     equation in tests/test_analytic.py."""
     xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
-    eta = tsuji_alpha(k.e) * jnp.sqrt(2.0 * c.m_eff * k.K) * jnp.sqrt(jnp.sqrt(xi))
+    eta = tsuji_alpha(k.e) * jnp.sqrt(2.0 * c.m_eff * k.K) * jnp.sqrt(sqrt_pos(xi))
     return jnp.where(c.mask, -eta * c.vn, 0.0)
 
 
@@ -83,4 +85,4 @@ def brilliantov(c, k):
     Hertz prefactor of eq. 3.7/3.9 and A the dissipative constant (A = (A_i + A_j)/2 for
     unlike materials: give the pair matrix A_visc)."""
     xi = jnp.where(c.mask, jnp.maximum(c.xi, 0.0), 0.0)
-    return jnp.where(c.mask, -k.K * k.A_visc * jnp.sqrt(xi) * c.vn, 0.0)
+    return jnp.where(c.mask, -k.K * k.A_visc * sqrt_pos(xi) * c.vn, 0.0)

@@ -12,11 +12,19 @@ def _pos(xi, mask):
     return jnp.where(mask, jnp.maximum(xi, 0.0), 0.0)
 
 
+def sqrt_pos(xi):
+    """sqrt(xi) of an overlap xi >= 0 (see _pos) with a finite derivative at xi = 0 (double
+    where): a contact of ``onset = "touch"`` may have xi = 0, where d sqrt / d xi is inf
+    and inf * 0 would make the gradient NaN."""
+    nz = xi > 0
+    return jnp.where(nz, jnp.sqrt(jnp.where(nz, xi, 1.0)), 0.0)
+
+
 def hertz(c, k):
     """Hertz: F = K xi^{3/2}, K = 2 Y sqrt(R_eff) / (3 (1 - nu^2)) (eq. 3.7; eq. 3.9 for
     unlike materials)."""
     xi = _pos(c.xi, c.mask)
-    return k.K * xi * jnp.sqrt(xi)
+    return k.K * xi * sqrt_pos(xi)
 
 
 def linear(c, k):
@@ -39,7 +47,7 @@ def wca(c, k):
 def hertz_energy(c, k):
     """Elastic energy of eq. 3.7: U = (2/5) K xi^{5/2}."""
     xi = _pos(c.xi, c.mask)
-    return 0.4 * k.K * xi * xi * jnp.sqrt(xi)
+    return 0.4 * k.K * xi * xi * sqrt_pos(xi)
 
 
 def linear_energy(c, k):

@@ -9,9 +9,10 @@ exits and re-insertion by :func:`run_sorter`, which writes ``summary.json``, ``f
 Contact defaults, for soft, rubber-like 3.2 mm grains (units of d, m, g):
 Hertz F_n = k xi^{3/2} with k = 1e5 for a grain pair (a grain-wall contact, R_eff = R,
 has k sqrt(2)); linear dashpot gamma_n = 15 (eq. 3.11); viscous Coulomb friction
-gamma_t = 7.5, mu = 0.5 (eq. 3.17); dt = 5e-4.  A head-on grain pair at v = 2.3 (the
-wall speed A omega at 10 Hz, A = 2) has a Hertz contact time of 0.020, so dt resolves it
-with 40 steps; at 1 d/time unit the restitution is ~0.6.
+gamma_t = 7.5, mu = 0.5 (eq. 3.17); dt = 8e-4 (5e-4 before the second-order contact onset).
+A head-on grain pair at v = 2.3 (the wall speed A omega at 10 Hz, A = 2) has a Hertz
+contact time of 0.020, so dt resolves it with 25 steps; at 1 d/time unit the restitution
+is ~0.6.
 """
 
 from ..config.channel import resolve

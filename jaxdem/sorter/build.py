@@ -108,7 +108,7 @@ def build(cfg: dict):
         mix = dict(n_materials=S + 1, n_species=S, max_radius=R)
         mu = _mu_matrix(sp, co["mu"])
     spec = jd.SceneSpec(
-        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
+        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"], onset=co["onset"],
         walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
         capacity_multiplier=sc["capacity_multiplier"], exits=channel.exits, max_overlap=gd["max_overlap"],

@@ -83,7 +83,7 @@ def modelling_choices(cfg, channel):
     attraction clamp, the lid, the insertion block and its frame), as in force."""
     ex = channel.exits
     return {
-        "clamp_normal": cfg["contact"]["clamp_normal"], "lid": cfg["channel"]["lid"],
+        "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"], "lid": cfg["channel"]["lid"],
         "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
         "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
                             "velocity": "at rest in the lab frame"},
