@@ -35,9 +35,7 @@ ONSETS = ("touch", "step")
 WALL_KINDS = ("plane", "polygon")
 DTYPES = ("float32", "float64")
 
-# Below this capacity `neighbor="auto"` picks the all-pairs path.  The cell list
-# wins from N ~ 64 on (benchmark: experiments/bench_neighbors.py).
-AUTO_ALL_PAIRS_MAX_N = 48
+AUTO_ALL_PAIRS_MAX_N = 48  # below it `neighbor="auto"` takes all pairs (the cell list wins from N ~ 64)
 
 
 @dataclass(frozen=True)
@@ -105,12 +103,9 @@ class SceneSpec:
     normal / damping / tangential: names from :mod:`jaxdem.contact.table`.
     clamp_normal: clamp the total normal force at >= 0 (the thesis's choice, Sec. 3.4);
       LAMMPS's ``limit_damping`` is off by default, so compare with LAMMPS with this off.
-    onset: where a step puts the impulse of a force that jumps when a contact opens or
-      closes (a linear dashpot, the friction): ``"touch"`` weights it by the part of the
-      step's window [t - dt/2, t + dt/2] spent in contact, found from the overlap and
-      the normal speed (second order in dt; :func:`jaxdem.contact.table.onset_weights`);
-      ``"step"`` applies it over whole steps from the first step with an overlap, as
-      LAMMPS does (first order).
+    onset: ``"touch"``: the dashpot's and friction's jump at first touch is weighted by
+      the step's share in contact (second order; jaxdem.contact.table.onset_weights);
+      ``"step"``: over whole steps, as LAMMPS (first order).
     walls: tuple of :class:`WallSpec`.
     frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with
       ``Params.drive`` (the vibrating channel's frame).  Every grain then feels the
@@ -208,8 +203,7 @@ class SceneSpec:
         return self.friction
 
     @property
-    def touch_onset(self) -> bool:
-        """Second-order contact onset in force (``onset="touch"``; WCA has no jump)."""
+    def touch_onset(self) -> bool:  # WCA has no jump at its cut
         return self.onset == "touch" and self.normal != "wca"
 
     @property
@@ -313,26 +307,9 @@ class Params:
     seed: Any
 
 
-def make_params(
-    spec: SceneSpec,
-    *,
-    dt=1e-4,
-    gravity=(0.0, 0.0, -1.0),
-    Y=None,
-    poisson=0.3,
-    hertz_k=None,
-    k_n=1e5,
-    gamma_n=0.0,
-    e=1.0,
-    A_visc=0.0,
-    epsilon=1.0,
-    gamma_t=0.0,
-    mu=0.0,
-    k_t=0.0,
-    walls=(),
-    drive=None,
-    seed=0,
-) -> Params:
+def make_params(spec: SceneSpec, *, dt=1e-4, gravity=(0.0, 0.0, -1.0), Y=None, poisson=0.3, hertz_k=None, k_n=1e5,
+                gamma_n=0.0, e=1.0, A_visc=0.0, epsilon=1.0, gamma_t=0.0, mu=0.0, k_t=0.0, walls=(), drive=None,
+                seed=0) -> Params:
     """Build Params with the spec's dtype.
 
     ``hertz_k`` is a convenience: the Hertz prefactor K in F = K xi^{3/2} for a pair of

@@ -76,7 +76,11 @@ def pour(cfg, spec, params, channel, N, log=print):
         ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N  # per grain, in m (d/time)^2
         if ke < cfg["run"]["pour_ke"] and t >= 4.0:
             break
-    log(f"pour: settled after t = {t:.1f} (kinetic energy per grain {ke:.2e})")
+    if ke < cfg["run"]["pour_ke"]:
+        log(f"pour: settled after t = {t:.1f} (kinetic energy per grain {ke:.2e})")
+    else:  # stopped by the time cap, not settled: say so (the run starts from it all the same)
+        log(f"pour: stopped at run.pour_max_time = {t:.1f} with kinetic energy per grain {ke:.2e} > run.pour_ke = "
+            f"{cfg['run']['pour_ke']:.2g} (not fully settled; raise run.pour_max_time to pour longer)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: the processes of a distributed sweep pour alike
     np.savez(tmp, pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega))
