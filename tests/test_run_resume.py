@@ -57,7 +57,8 @@ def test_interrupted_run_resumes_bit_for_bit(tmp_path, monkeypatch):
         fh.write("9.5,99,99,99,40,0\n")
     s_res = sorter.run_sorter(SMALL, part, log=_quiet, resume=True)
     _same_outputs(full, part)
-    assert s_res["counts"] == s_full["counts"] and s_res["resumed_at_step"] == 3 * 2000
+    chunk = round(SMALL["run"]["chunk_time"] / sorter.resolve(SMALL)["scene"]["dt"])  # steps per chunk
+    assert s_res["counts"] == s_full["counts"] and s_res["resumed_at_step"] == 3 * chunk
     # a finished run has no checkpoint left; another scene's checkpoint is refused
     with pytest.raises(ConfigError, match="no checkpoint"):
         sorter.run_sorter(SMALL, part, log=_quiet, resume=True)

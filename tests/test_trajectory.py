@@ -13,7 +13,7 @@ from jaxdem import sorter
 from jaxdem import trajectory as tr
 from jaxdem.cli import main
 
-TINY = {"channel": {"N": 12, "frequency_hz": 8.0}, "scene": {"duration": 1.0},
+TINY = {"channel": {"N": 12, "frequency_hz": 8.0}, "scene": {"duration": 1.0, "dt": 5e-4},  # records: 250 steps
         "run": {"warmup": 0.25, "chunk_time": 0.5, "record_interval": 0.125, "trajectory_interval": 0.25,
                 "pour_max_time": 1.0, "progress": False}}
 
@@ -151,7 +151,7 @@ def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkey
 def _toml(tmp_path):
     p = tmp_path / "tiny.toml"
     r = TINY["run"]
-    p.write_text(f'[channel]\nN = {TINY["channel"]["N"]}\nfrequency_hz = 8.0\n[scene]\nduration = 1.0\n[run]\n'
+    p.write_text(f'[channel]\nN = {TINY["channel"]["N"]}\nfrequency_hz = 8.0\n[scene]\nduration = 1.0\ndt = 5e-4\n[run]\n'
                  + "".join(f"{k} = {str(v).lower()}\n" for k, v in r.items()))
     return [str(p)]
 

@@ -205,7 +205,7 @@ def _channel(t: _T, tu, warn, species=None):
     return t.out
 
 
-def _run(t: _T, duration, warn):
+def _run(t: _T, duration, warn, dt=None):
     d = lambda k: default("run", k, True)
     w = t.num("warmup", d("warmup"), ge=0)
     if not w < duration:
@@ -214,6 +214,11 @@ def _run(t: _T, duration, warn):
     ri = t.num("record_interval", d("record_interval"), gt=0)
     if ri > duration - w:
         raise ConfigError(f"run.record_interval = {ri:g} is longer than the measured window ({duration - w:g}); shorten it")
+    k = ri / dt if dt else 1.0
+    if abs(k - round(k)) > 1e-6 * max(k, 1.0):
+        kk = max(1, round(k))
+        warn(f"run.record_interval = {ri:g} is {k:g} steps of scene.dt = {dt:g}: records come every {kk} steps "
+             f"({kk * dt:g} time units); give a whole number of steps (e.g. {kk * dt:g}) for exact record times")
     t.int("n_blocks", None, ge=2)
     t.num("chunk_time", d("chunk_time"), gt=0)
     t.num("pour_ke", d("pour_ke"), gt=0)
@@ -257,7 +262,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
             s["mu"] = float(ct["mu"]) if s["mu"] is None else s["mu"]
             s["mu_wall"] = float(ct["mu"]) if s["mu_wall"] is None else s["mu_wall"]
     gd = _guard(top.table("guard", "guard", {}), True, warn)
-    ru = _run(top.table("run", "run", {}), sc["duration"], warn)
+    ru = _run(top.table("run", "run", {}), sc["duration"], warn, sc["dt"])
     out = {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}
     if sp is not None:
         out["species"] = sp
