@@ -82,6 +82,7 @@ def _falling_cloud(seed=1):
     return spec, p, jd.make_state(spec, pos=pos)
 
 
+@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
 def test_overflow_rerun_equals_run_that_never_overflowed():
     spec, p, st0 = _falling_cloud()
     info = {}
@@ -380,6 +381,7 @@ def test_rectangle_wall_clamp_equals_the_polygon_edge_search():
     assert not wl.polygon([(0, 0, 0), (1, 0, 0), (1.2, 1, 0), (0, 1, 0)])[0].rectangle
 
 
+@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
 def test_half_list_static_part_matches_the_grains_and_the_step():
     """The per-slot data carried with the half list (radii, sigma, R_eff, sqrt R_eff,
     m_eff, clamped indices) equals what the grains give, after allocation and after a
