@@ -93,21 +93,17 @@ def pair_contacts(spec, consts, g, pos, vel, pairs, N, dt=None):
     r2 = dot(dr, dr)
     vij = take(vel, i) - take(vel, j)
     # a padding slot is the pair (N-1, N-1): r2 = 0 masks it
-    both = g.active[i] & g.active[j] & (r2 > 0)
-    if spec.touch_onset and dt is not None:
-        r = jnp.sqrt(jnp.where(both, r2, 1.0))
-        n = jnp.where(both, dr / r, 0.0)
-        vn = dot(vij, n)
-        c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=both)
-        # n and vn stay unmasked: every use of them off the mask is masked downstream
-        c = c._replace(mask=touch_mask(spec, c, dt))
-    else:
+    mask = g.active[i] & g.active[j] & (r2 > 0)
+    touch = spec.touch_onset and dt is not None
+    if not touch:
         rng = sigma * NORMAL[spec.normal].range_factor
-        mask = both & (r2 < rng * rng)
-        r = jnp.sqrt(jnp.where(mask, r2, 1.0))
-        n = jnp.where(mask, dr / r, 0.0)
-        vn = dot(vij, n)
-        c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
+        mask = mask & (r2 < rng * rng)
+    r = jnp.sqrt(jnp.where(mask, r2, 1.0))
+    n = jnp.where(mask, dr / r, 0.0)
+    vn = dot(vij, n)
+    c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
+    if touch:  # n and vn stay unmasked by it: every use of them off the mask is masked downstream
+        c = c._replace(mask=touch_mask(c, dt))
     k = consts(g.material[i], g.material[j], R_eff, ps.sqrt_R_eff)
     return c, k, ps, dr, vij
 

@@ -32,11 +32,12 @@ def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
     r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
     v_rel = vel - vw[:, None]
     vn = dot(v_rel, n)
-    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
-        c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=sub(st.active))
-        return c._replace(mask=touch_mask(spec, c, params.dt)), Constants(params, sub(st.material), wspec.material, R), d, v_rel
-    mask = sub(st.active) & (d < R * NORMAL[spec.normal].range_factor)
+    mask = sub(st.active)
+    if not spec.touch_onset:
+        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
     c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=mask)
+    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
+        c = c._replace(mask=touch_mask(c, params.dt))
     k = Constants(params, sub(st.material), wspec.material, R)
     return c, k, d, v_rel
 

@@ -109,7 +109,7 @@ us, one core).  A faster impact misses the part of its first window before
 xi = -ONSET_SPEED dt / 2 (first order in dt, as with "step", for that impact only)."""
 
 
-def touch_mask(spec, c, dt):
+def touch_mask(c, dt):
     """The contacts of a step with ``onset = "touch"``: those within ONSET_SPEED dt / 2
     of touching (xi > -ONSET_SPEED dt / 2), where c.mask holds the pairs that count (both
     grains active, r > 0) and c.xi is valid for every slot c.mask holds."""
