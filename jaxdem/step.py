@@ -137,23 +137,57 @@ def _rebuild_lists(spec, params, ops):
     return new, pairs, hist, wlists
 
 
-def maybe_rebuild(spec, st, need, batched=False, params=None):
-    """Rebuild the lists if ``need`` (one scalar, for a batch too).
+def maybe_rebuild(spec, st, need, batched=False, params=None, each=None):
+    """Rebuild the lists if ``need``: one scalar; for a batch, one per copy (B,) or one
+    scalar for all.
 
     The ``lax.cond`` carries only what a rebuild reads and writes: with the whole state as
     its operand XLA:CPU copied the state through the cond every step, which cost more
-    than the rest of the step for a batch of 10 (1.77e6 against 2.32e6 p-steps/s)."""
+    than the rest of the step for a batch of 10 (1.77e6 against 2.32e6 p-steps/s).
+
+    A batch (``batched``) with a per-copy ``need``: ``each`` (default: on a CPU backend
+    with one device) rebuilds only the copies that need it, one after another in a loop
+    of real conds, when any does; else every copy is rebuilt when any needs it (one
+    vectorised rebuild: the choice on a GPU, and for a batch sharded over devices, where
+    indexing one copy would move data between them).  On this 2-core CPU, 10 copies of the micro-sorter needed a rebuild
+    on 59 of 4 000 steps together against 5.9 each, and a batch rebuild cost 14.2 ms
+    (1.4 ms a copy, against 0.9 ms for one scene): sharing the rebuild steps cost 21 us
+    per copy and step, more than the step's own gap to one scene.  Rebuilt per copy, each
+    copy's lists change at the steps of its own run alone, so a copy runs as that scene
+    does alone (tests/test_sweep.py)."""
     pairs = st.pairs
     if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one
         pairs = (jax.vmap(with_static) if batched else with_static)(pairs, st.radius, st.mass)
     _check_params_for_walls(st, params)
     ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, pairs, st.history, st.wall_lists)
-    if batched:
+    if batched and jnp.ndim(need) == 1:
+        if each is None:  # a batch sharded over devices keeps one vectorised rebuild
+            each = jax.default_backend() == "cpu" and jax.device_count() == 1
+        if each:
+            fn = functools.partial(_rebuild_each_copy, spec, params, need)
+        else:
+            fn = lambda o: jax.vmap(functools.partial(_rebuild_lists, spec))(params, o)  # noqa: E731
+        need = jnp.any(need)
+    elif batched:
         fn = lambda o: jax.vmap(functools.partial(_rebuild_lists, spec))(params, o)  # noqa: E731
     else:
         fn = functools.partial(_rebuild_lists, spec, params)
     nbrs, pairs, hist, wlists = lax.cond(need, fn, lambda o: o[4:], ops)
     return replace(st, nbrs=nbrs, pairs=pairs, history=hist, wall_lists=wlists)
+
+
+def _rebuild_each_copy(spec, params, need, ops):
+    """The lists of the copies b with need[b], rebuilt one copy at a time (a fori_loop
+    over the copies, a real cond in each); the others' lists pass through unchanged."""
+    B = need.shape[0]
+
+    def body(b, lists):
+        at = lambda tree: jax.tree.map(lambda a: a[b], tree)  # noqa: E731
+        mine = at(lists)
+        new = lax.cond(need[b], lambda o: _rebuild_lists(spec, at(params), at(ops[:4]) + o), lambda o: o, mine)
+        return jax.tree.map(lambda a, x: a.at[b].set(x), lists, new)
+
+    return lax.fori_loop(0, B, body, ops[4:])
 
 
 def predicted_velocities(spec, params, st):
@@ -200,13 +234,14 @@ def step(spec, params, st):
 
 
 def batched_step(spec, params, st):
-    """One step of a batch of scenes (leading axis), with ONE neighbour decision.
+    """One step of a batch of scenes (leading axis), with ONE decision whether to rebuild.
 
     Under vmap a per-copy ``lax.cond`` turns into a select that rebuilds every copy
-    every step; here the test is an ``any`` over the whole batch outside the vmap."""
+    every step; here the test is an ``any`` over the whole batch outside the vmap, and
+    then (on a CPU) only the copies that need it rebuild (:func:`maybe_rebuild`)."""
     st = jax.vmap(predict, in_axes=(None, 0, 0))(spec, params, st)
     if uses_cell_list(spec):
-        need = jnp.any(jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st))
+        need = jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st)
         st = maybe_rebuild(spec, st, need, batched=True, params=params)
     pair_out = None
     if spec.has_pairs:

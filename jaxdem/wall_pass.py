@@ -3,12 +3,14 @@
 
 Component-first like the pair pass (:mod:`jaxdem.pairs`): pos, vel, omega enter (3, N).
 A static wall with a near-wall list (:mod:`jaxdem.wall_lists`) is evaluated for its
-listed grains only."""
+listed grains only.  The planes and rectangles of a scene run as one pass over all
+their slots (:func:`_flat_walls_pass`), each other wall on its own."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import walls as wl
 from .contact.geometry import Constants, Contact, cross, dot, take
@@ -21,8 +23,10 @@ def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
     ``g`` (K,), the grains g only: pos and vel are then theirs, (3, K).  Returns
     (contact, constants, distance to the foot point, velocity relative to the wall).
 
-    One wall at a time: computing the geometry of all walls as one batch was measured
-    1.6x slower (XLA:CPU recomputed the batched geometry in each consumer fusion)."""
+    The general polygons run through this one wall at a time; the planes and rectangles
+    run together through :func:`_flat_walls_pass`.  (Computing the geometry of all walls
+    as one (W, N) batch was measured 1.6x slower: XLA:CPU recomputed the batched geometry
+    in each consumer fusion.)"""
     wspec = spec.walls[k_wall]
     wp = params.walls[k_wall]
     shift, vw = wl.offset(wspec, wp, t)
@@ -42,21 +46,41 @@ def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
     return c, k, d, v_rel
 
 
-def wall_pass(spec, params, st, pos, vel, omega, t, whist):
+def _flat_wall(wspec):
+    """A wall the one-pass path handles: a plane or a rectangle (one foot-point formula)."""
+    return wspec.kind == "plane" or (wspec.kind == "polygon" and wspec.rectangle)
+
+
+def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
     """Forces and torques from all walls (a virtual grain at the foot point, Fig. 3.7).
 
     pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
     (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), worst
-    overlap (largest xi / (2R), its grain))."""
+    overlap (largest xi / (2R), its grain)).
+
+    The planes and rectangles run as ONE pass over their slots together (every grain for
+    a wall without a near-wall list, the listed grains for one with):
+    :func:`_flat_walls_pass`.  Each other wall (a general polygon) runs on its own.
+    ``one_pass=False`` runs every wall on its own (the reference the tests compare with)."""
     N = pos.shape[1]
+    W = len(spec.walls)
+    lists = None if st.wall_lists is None else st.wall_lists.idx
+    flat = [kw for kw in range(W) if one_pass and _flat_wall(spec.walls[kw])]
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
-    on_wall = []
+    on_wall = [None] * W
+    hists = [None] * W
     rel = jnp.zeros(N, pos.dtype)
     worst_listed = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
-    new_hist = []
-    lists = None if st.wall_lists is None else st.wall_lists.idx
-    for kw in range(len(spec.walls)):
+    if flat:
+        with jax.named_scope("flat_walls"):
+            F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
+        for a, kw in enumerate(flat):
+            on_wall[kw] = fw[a]
+            hists[kw] = None if hw is None else hw[a]
+    for kw in range(W):
+        if kw in flat:
+            continue
         with jax.named_scope(f"wall_{kw}"):
             idx = None if lists is None else lists[kw]
             listed = idx is not None and idx.shape[0] < N
@@ -87,16 +111,142 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist):
                     extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
                 f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt, **extra)
                 if spec.history:
-                    new_hist.append(h.T)
+                    hists[kw] = h.T
                 f = f + f_t
                 T = T - put(cross(lever, f_t))
             F = F + put(f)
-            on_wall.append(-jnp.sum(f, axis=1))
+            on_wall[kw] = -jnp.sum(f, axis=1)
             r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
             if listed:
                 worst_listed = merge_worst(worst_listed, worst(r_k, g))
             else:
                 rel = jnp.maximum(rel, r_k)
     if spec.history:
-        whist = jnp.stack(new_hist, axis=1)
+        whist = jnp.stack(hists, axis=1)
     return F, T, whist, jnp.stack(on_wall), merge_worst(worst(rel, jnp.arange(N)), worst_listed)
+
+
+def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
+    """The planes and rectangles ``ks`` as one contact pass over their slots.
+
+    The slots are the walls' in turn: every grain for a wall without a near-wall list
+    (no gather), then the listed grains of the walls with one.  Each wall's foot point is
+    computed on its own slots with its own formula (plane: foot of the perpendicular,
+    signed distance; rectangle: the grain's coordinates along the two edges clamped, as
+    :func:`jaxdem.walls._rectangle_foot`) and the results are concatenated; the laws, the
+    scatter onto the grains and the worst overlap then run once for all the slots.  The
+    walls' forces reach a grain in the same order as one wall at a time, so the forces
+    are the same to the bit (tests/test_wall_pass.py).
+
+    Why: one at a time, the micro-sorter's four walls took 87 XLA:CPU kernels a step
+    (37 in one pass); the step is 1.12-1.2x faster (experiments/bench/README.md).  Batching
+    the walls with a per-slot select between the formulas was slower (every slot paid for
+    both).
+
+    Returns (force (3,N), torque (3,N) or None, force on each wall (len(ks),3),
+    history per wall (len(ks) of (N,3)) or None, worst overlap)."""
+    N = pos.shape[1]
+    dt = params.dt
+    dtype = pos.dtype
+    full = lambda kw: lists is None or lists[kw] is None or lists[kw].shape[0] >= N
+    order = [kw for kw in ks if full(kw)] + [kw for kw in ks if not full(kw)]  # unlisted first: no gather
+    sizes = [N if full(kw) else lists[kw].shape[0] for kw in order]
+    n_full = sum(sizes[: sum(full(kw) for kw in order)])
+    listed = [kw for kw in order if not full(kw)]
+    gl = None
+    if listed:
+        idx = jnp.concatenate([lists[kw] for kw in listed])
+        okl = idx < N
+        gl = jnp.where(okl, idx, N - 1).astype(jnp.uint32)
+    per_slot = lambda vals: jnp.concatenate([jnp.broadcast_to(jnp.asarray(v, dtype)[:, None], (3, m)) if jnp.ndim(v) else
+                                             jnp.full((m,), v, dtype) for v, m in zip(vals, sizes)], axis=-1)
+
+    def slots(a):  # a per-grain array ((3, N) or (N,)) at every slot
+        parts = [a] * (len(order) - len(listed))
+        if listed:
+            parts.append(a[..., gl])
+        return jnp.concatenate(parts, axis=-1)
+
+    x, v, w = slots(pos), slots(vel), slots(omega)
+    R, m, act = slots(st.radius), slots(st.mass), slots(st.active)
+    ok = act if not listed else act & jnp.concatenate([jnp.ones(n_full, bool), okl])
+    geo = []
+    for kw in order:
+        wspec, wp = spec.walls[kw], params.walls[kw]
+        shift, vw = wl.offset(wspec, wp, t)
+        o = wp.origin + shift
+        if wspec.kind == "plane":
+            geo.append((o, wp.normal, None, None, None, None, vw))
+        else:
+            vv = wp.vertices + shift
+            eu, ev = vv[1] - vv[0], vv[3] - vv[0]
+            lu, lv = jnp.sqrt(jnp.sum(eu * eu)), jnp.sqrt(jnp.sum(ev * ev))
+            geo.append((vv[0], wp.normal, eu / lu, ev / lv, lu, lv, vw))
+    # each wall's distance and normal on its own slots (a plane's are its height and its
+    # normal: no per-slot normal), concatenated
+    cut = np.cumsum([0] + sizes)
+    ds, ns = [], []
+    for a, gk in enumerate(geo):
+        xa = x[:, cut[a]:cut[a + 1]]
+        nk = gk[1][:, None]
+        h = dot(xa - gk[0][:, None], nk)  # height above the plane (a rectangle: from its vertex 0)
+        if gk[2] is None:
+            ds.append(h)
+            ns.append(jnp.broadcast_to(nk, xa.shape))
+        else:
+            rel = xa - gk[0][:, None]
+            u, ww = gk[2][:, None], gk[3][:, None]
+            dvec = rel - jnp.clip(dot(rel, u), 0.0, gk[4]) * u - jnp.clip(dot(rel, ww), 0.0, gk[5]) * ww  # grain - foot
+            _, n_r, d_r = wl._foot_from_offset(xa, dvec, h, nk)
+            ds.append(d_r)
+            ns.append(n_r)
+    d, nrm = jnp.concatenate(ds), jnp.concatenate(ns, axis=1)
+    moving = any(spec.walls[kw].moving for kw in order)
+    v_rel = v - per_slot([gk[6] for gk in geo]) if moving else v
+    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
+    vn = dot(v_rel, nrm)
+    mask = ok
+    if not spec.touch_onset:
+        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
+    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=m, n=nrm, vn=vn, mask=mask)
+    if spec.touch_onset:
+        c = c._replace(mask=touch_mask(c, dt))
+    mats = {spec.walls[kw].material for kw in order}
+    mat_w = mats.pop() if len(mats) == 1 else jnp.concatenate(
+        [jnp.full((mm,), spec.walls[kw].material, jnp.int32) for kw, mm in zip(order, sizes)])
+    k = Constants(params, slots(st.material), mat_w, R)
+    fn, onset = normal_forces(spec, c, k, dt)
+    f = fn * c.n
+    hist_out = None
+    tq = None
+    if spec.friction:
+        lever = d * c.n  # x - foot
+        v_t = v_rel - c.vn * c.n - cross(w, lever)
+        # with a history law no wall has a list (wall_lists._listable): every slot set is all N
+        hs = jnp.concatenate([whist[:, kw, :].T for kw in order], axis=1) if spec.history else None
+        extra = {} if onset is None else {"onset": onset}
+        if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
+            vh, wh = slots(st.vel.T), slots(st.omega.T)
+            vwh = per_slot([wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * dt)[1] for kw in order])
+            vr = vh - vwh if moving else vh
+            extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
+        f_t, hs = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, hs, dt, **extra)
+        if spec.history:
+            by_wall = {kw: hs[:, cut[a]:cut[a + 1]].T for a, kw in enumerate(order)}
+            hist_out = [by_wall[kw] for kw in ks]
+        f = f + f_t
+        tq = -cross(lever, f_t)
+
+    def back(a):  # per-slot (3, K) summed onto the grains (3, N)
+        out = sum(a[:, a0:a0 + N] for a0 in range(0, n_full, N)) if n_full else jnp.zeros((3, N), dtype)
+        if listed:
+            out = out.at[:, gl].add(a[:, n_full:])
+        return out
+
+    F = back(f)
+    T = back(tq) if spec.friction else None
+    fw = [-jnp.sum(f[:, cut[order.index(kw)]:cut[order.index(kw) + 1]], axis=1) for kw in ks]
+    r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+    who = jnp.concatenate([jnp.arange(N, dtype=jnp.int32)] * (len(order) - len(listed)) +
+                          ([gl.astype(jnp.int32)] if listed else []))
+    return F, T, fw, hist_out, worst(r_k, who)

@@ -257,6 +257,15 @@ def test_resume_after_a_kill_keeps_every_sample(tmp_path):
         find(_cfg(), tmp_path / "nothing", resume=True, progress=False, walkers_class=FakeWalkers, log=lambda *a: None)
 
 
+def test_a_search_says_that_it_writes_no_frames(tmp_path):
+    from jaxdem.config import ConfigWarning
+
+    cfg = _cfg(max_time=500.0)
+    cfg["run"] = {**cfg.get("run", {}), "trajectory": "vtk"}
+    with pytest.warns(ConfigWarning, match=r"run.trajectory = 'vtk' has no effect in a critical-frequency search"):
+        find(cfg, tmp_path, progress=False, walkers_class=FakeWalkers, log=lambda *a: None)
+
+
 def test_budget_stops_unconverged(tmp_path):
     res = find(_cfg(max_time=500.0), tmp_path, progress=False, walkers_class=FakeWalkers, log=lambda *a: None)
     assert res["status"] == "budget" and not res["converged"]

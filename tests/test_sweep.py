@@ -57,6 +57,23 @@ def test_bad_sweep_files_name_the_field(bad, match):
         sweep.split_config(bad)
 
 
+def test_a_sweep_says_that_it_writes_no_frames():
+    """run.trajectory is valid in a sweep file but a sweep writes no frames: a
+    ConfigWarning names the key and the command that writes them (not silence)."""
+    from jaxdem.config import ConfigWarning
+    from jaxdem.sweep.points import _checked_points
+
+    cfg = {"channel": {"N": 10}, "run": {"trajectory": "xyz"}, "sweep": {"frequency_hz": [1.0, 2.0]}}
+    with pytest.warns(ConfigWarning, match=r"run.trajectory = 'xyz' has no effect in a sweep.*jaxdem run") as rec:
+        _checked_points(cfg)
+    assert sum("run.trajectory" in str(w.message) for w in rec) == 1  # once, not once per point
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConfigWarning)
+        _checked_points({"channel": {"N": 10}, "sweep": {"frequency_hz": [1.0, 2.0]}})
+
+
 def _batch(hz_list, N=60, seed=0):
     cfgs = [sorter.resolve({"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed}}) for hz in hz_list]
     built = [sorter.build(c) for c in cfgs]
@@ -76,6 +93,47 @@ def test_batch_of_one_equals_the_single_run():
                           observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
     np.testing.assert_allclose(np.asarray(st_b.pos[0]), np.asarray(s1.pos), atol=1e-10)
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
+
+
+@pytest.mark.parametrize("each", [True, False])
+def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
+    """jaxdem.step.maybe_rebuild on a batch with one need per copy: with ``each`` (a
+    CPU's default) only copy 0, whose grain moved past skin/2, gets new lists; without
+    it every copy is rebuilt when one needs it (the vectorised rebuild)."""
+    from jaxdem import step as stp
+    from jaxdem.state import replace
+
+    spec, plist, states = _batch([4.0, 8.0], N=250)
+    assert spec.resolved_neighbor == "cell"
+    pb = sweep._stack(plist)
+    st_b = sweep.prepare_batch(spec, pb, sweep._stack(states), 0)
+    # every grain of both copies moves by 0.1 skin, and one of copy 0 by 0.6 skin: only
+    # copy 0 needs new lists, but a rebuild of copy 1 would show (new reference positions)
+    pos = (st_b.pos + 0.1 * spec.skin * st_b.active[..., None]).at[0, 3, 0].add(0.5 * spec.skin)
+    moved = replace(st_b, pos=pos)
+    need = jax.vmap(stp.needs_rebuild, in_axes=(None, 0))(spec, moved)
+    assert need.tolist() == [True, False]
+    out = jax.jit(stp.maybe_rebuild, static_argnums=(0, 3, 5))(spec, moved, need, True, pb, each)
+    ref0, ref1 = (np.asarray(out.nbrs.reference_position[b]) for b in (0, 1))
+    old1 = np.asarray(st_b.nbrs.reference_position[1])
+    assert not np.array_equal(ref0, np.asarray(st_b.nbrs.reference_position[0]))  # copy 0 rebuilt
+    assert np.array_equal(ref1, old1) == each  # copy 1 untouched only with `each`
+    # a copy rebuilt alone has the lists a rebuild of that scene alone gives
+    one = stp.rebuild(spec, jax.tree.map(lambda a: a[0], moved), params=plist[0])
+    np.testing.assert_array_equal(np.asarray(out.pairs.i[0]), np.asarray(one.pairs.i))
+    np.testing.assert_array_equal(np.asarray(out.pairs.j[0]), np.asarray(one.pairs.j))
+
+
+def test_each_copy_of_a_batch_runs_as_its_scene_alone():
+    """Three frequencies as one batch against three single runs: the same exits, and
+    the positions to round-off (the batch's arithmetic is vectorised differently)."""
+    spec, plist, states = _batch([4.0, 8.0, 12.0])
+    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000, extra_capacity=8)
+    for b in range(3):
+        s1, r1 = run.simulate(spec, plist[b], states[b], 2000, record_every=500, chunk_steps=1000,
+                              observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
+        np.testing.assert_allclose(np.asarray(st_b.pos[b]), np.asarray(s1.pos), atol=1e-9)
+        np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, b], r1["flow"])
 
 
 def test_list_slack_changes_shapes_not_numbers():

@@ -267,3 +267,15 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     if sp is not None:
         out["species"] = sp
     return out
+
+
+def frames_unused(rcfg: dict, command: str) -> list:
+    """The :class:`ConfigWarning` messages for ``run.trajectory`` in a command that writes
+    no frames (``jaxdem sweep``, ``jaxdem critical``): the key is valid, but it would
+    otherwise be ignored without a word.  ``rcfg``: a resolved config."""
+    fmt = rcfg["run"]["trajectory"]
+    if fmt == "none":
+        return []
+    return [f"run.trajectory = {fmt!r} has no effect in {command}: it writes flows and statistics, no frames; "
+            f"run the point you want to see with `jaxdem run FILE --trajectory {fmt} --set ...` "
+            f"(or drop run.trajectory from this file)"]

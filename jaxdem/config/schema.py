@@ -328,7 +328,7 @@ CHANNEL_DEFAULTS = {
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
-            "pour_max_time": 40.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
+            "pour_max_time": 80.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
 }
 
 

@@ -37,6 +37,7 @@ import json
 import math
 import os
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -207,11 +208,14 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
     ``samples_from``: the critical.json of a finished search of the same scene, whose
     samples and iterates this one starts with (to narrow an interval further, or to
     re-decide it with this version's model); its walkers start afresh from the pour."""
-    from ..config.channel import resolve
+    from ..config import ConfigWarning
+    from ..config.channel import frames_unused, resolve
     from ..progress import Progress
     from .walkers import Walkers
 
     rcfg = resolve(cfg)
+    for w in frames_unused(rcfg, "a critical-frequency search"):
+        warnings.warn(w, ConfigWarning, stacklevel=2)
     c = settings.read(cfg, overrides)
     settings.check_species(c, rcfg)
     mode, workers = settings.pick_mode(c)

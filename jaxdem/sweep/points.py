@@ -58,6 +58,7 @@ def point_config(base: dict, point: dict) -> dict:
 def _checked_points(cfg):
     """(base, axes, grid points, their resolved configs) of a sweep file, checked."""
     from .. import sorter
+    from ..config.channel import frames_unused
 
     import warnings
 
@@ -73,6 +74,7 @@ def _checked_points(cfg):
             where = ", ".join(f"sweep.{k} = {v!r}" for k, v in p.items())
             raise SweepError(f"sweep point {i} ({where}): {err}") from None
         said += [w for w in cfgs[-1]["warnings"] if w not in said]
+    said += [w for w in frames_unused(cfgs[0], "a sweep") if w not in said]
     for w in said:  # once, not once per point
         warnings.warn(w, ConfigWarning, stacklevel=2)
     sc, ru = cfgs[0]["scene"], cfgs[0]["run"]
