@@ -149,12 +149,12 @@ def maybe_rebuild(spec, st, need, batched=False, params=None, each=None):
     with one device) rebuilds only the copies that need it, one after another in a loop
     of real conds, when any does; else every copy is rebuilt when any needs it (one
     vectorised rebuild: the choice on a GPU, and for a batch sharded over devices, where
-    indexing one copy would move data between them).  On this 2-core CPU, 10 copies of the micro-sorter needed a rebuild
-    on 59 of 4 000 steps together against 5.9 each, and a batch rebuild cost 14.2 ms
-    (1.4 ms a copy, against 0.9 ms for one scene): sharing the rebuild steps cost 21 us
-    per copy and step, more than the step's own gap to one scene.  Rebuilt per copy, each
-    copy's lists change at the steps of its own run alone, so a copy runs as that scene
-    does alone (tests/test_sweep.py)."""
+    indexing one copy would move data between them).  On this 2-core CPU, 10 copies of
+    the micro-sorter needed a rebuild on 559 of 8 000 steps together against 58 each, and
+    a batch rebuild cost 12.6 ms (1.3 ms a copy, against 0.77 ms for one scene): per copy
+    and step 91 us rebuilding per copy against 124 rebuilding all
+    (experiments/bench/batch_rebuild_probe.py).  Either way the forces are the same: a
+    slot a rebuild adds holds no contact and adds an exact zero."""
     pairs = st.pairs
     if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one
         pairs = (jax.vmap(with_static) if batched else with_static)(pairs, st.radius, st.mass)
