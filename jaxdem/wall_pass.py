@@ -130,13 +130,15 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     """The planes and rectangles ``ks`` as one contact pass over their slots.
 
     The slots are the walls' in turn: every grain for a wall without a near-wall list
-    (no gather), then the listed grains of the walls with one.  Each wall's foot point is
+    (no gather), the listed grains for a wall with one (one gather per run of such
+    walls).  Each wall's foot point is
     computed on its own slots with its own formula (plane: foot of the perpendicular,
     signed distance; rectangle: the grain's coordinates along the two edges clamped, as
     :func:`jaxdem.walls._rectangle_foot`) and the results are concatenated; the laws, the
     scatter onto the grains and the worst overlap then run once for all the slots.  The
     walls' forces reach a grain in the same order as one wall at a time, so the forces
-    are the same to the bit (tests/test_wall_pass.py).
+    agree with that path to round-off, and mostly to the bit (tests/test_wall_pass.py;
+    XLA may contract the two programs' arithmetic differently by an ulp).
 
     Why: one at a time, the micro-sorter's four walls took 87 XLA:CPU kernels a step
     (37 in one pass); the step is 1.12-1.2x faster (experiments/bench/README.md).  Batching
@@ -149,27 +151,33 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     dt = params.dt
     dtype = pos.dtype
     full = lambda kw: lists is None or lists[kw] is None or lists[kw].shape[0] >= N
-    order = [kw for kw in ks if full(kw)] + [kw for kw in ks if not full(kw)]  # unlisted first: no gather
+    order = list(ks)  # the slots in wall order: the forces reach a grain in that order
     sizes = [N if full(kw) else lists[kw].shape[0] for kw in order]
-    n_full = sum(sizes[: sum(full(kw) for kw in order)])
-    listed = [kw for kw in order if not full(kw)]
-    gl = None
-    if listed:
-        idx = jnp.concatenate([lists[kw] for kw in listed])
-        okl = idx < N
-        gl = jnp.where(okl, idx, N - 1).astype(jnp.uint32)
+    # runs of consecutive walls alike: a run without lists reads the grains as they are
+    # (no gather), a run with lists reads its grains through one gather and is summed
+    # back by one scatter
+    runs = []
+    for kw in order:
+        if runs and runs[-1][0] == full(kw):
+            runs[-1][1].append(kw)
+        else:
+            runs.append((full(kw), [kw]))
+    gathers = {}
+    for r, (is_full, kws) in enumerate(runs):
+        if not is_full:
+            idx = jnp.concatenate([lists[kw] for kw in kws])
+            gathers[r] = (idx < N, jnp.where(idx < N, idx, N - 1).astype(jnp.uint32))
     per_slot = lambda vals: jnp.concatenate([jnp.broadcast_to(jnp.asarray(v, dtype)[:, None], (3, m)) if jnp.ndim(v) else
                                              jnp.full((m,), v, dtype) for v, m in zip(vals, sizes)], axis=-1)
 
     def slots(a):  # a per-grain array ((3, N) or (N,)) at every slot
-        parts = [a] * (len(order) - len(listed))
-        if listed:
-            parts.append(a[..., gl])
-        return jnp.concatenate(parts, axis=-1)
+        return jnp.concatenate([a[..., gathers[r][1]] if r in gathers else jnp.concatenate([a] * len(kws), axis=-1)
+                                for r, (_, kws) in enumerate(runs)], axis=-1)
 
     x, v, w = slots(pos), slots(vel), slots(omega)
     R, m, act = slots(st.radius), slots(st.mass), slots(st.active)
-    ok = act if not listed else act & jnp.concatenate([jnp.ones(n_full, bool), okl])
+    ok = act & jnp.concatenate([gathers[r][0] if r in gathers else jnp.ones(N * len(kws), bool)
+                                for r, (_, kws) in enumerate(runs)]) if gathers else act
     geo = []
     for kw in order:
         wspec, wp = spec.walls[kw], params.walls[kw]
@@ -232,21 +240,27 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
             extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
         f_t, hs = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, hs, dt, **extra)
         if spec.history:
-            by_wall = {kw: hs[:, cut[a]:cut[a + 1]].T for a, kw in enumerate(order)}
-            hist_out = [by_wall[kw] for kw in ks]
+            hist_out = [hs[:, cut[a]:cut[a + 1]].T for a in range(len(order))]
         f = f + f_t
         tq = -cross(lever, f_t)
 
-    def back(a):  # per-slot (3, K) summed onto the grains (3, N)
-        out = sum(a[:, a0:a0 + N] for a0 in range(0, n_full, N)) if n_full else jnp.zeros((3, N), dtype)
-        if listed:
-            out = out.at[:, gl].add(a[:, n_full:])
+    def back(a):  # per-slot (3, K) summed onto the grains (3, N), wall after wall
+        out = jnp.zeros((3, N), dtype)
+        s0 = 0
+        for r, (_, kws) in enumerate(runs):
+            s1 = s0 + sum(sizes[order.index(kw)] for kw in kws)
+            if r in gathers:
+                out = out.at[:, gathers[r][1]].add(a[:, s0:s1])
+            else:
+                for a0 in range(s0, s1, N):
+                    out = out + a[:, a0:a0 + N]
+            s0 = s1
         return out
 
     F = back(f)
     T = back(tq) if spec.friction else None
-    fw = [-jnp.sum(f[:, cut[order.index(kw)]:cut[order.index(kw) + 1]], axis=1) for kw in ks]
+    fw = [-jnp.sum(f[:, cut[a]:cut[a + 1]], axis=1) for a in range(len(order))]
     r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
-    who = jnp.concatenate([jnp.arange(N, dtype=jnp.int32)] * (len(order) - len(listed)) +
-                          ([gl.astype(jnp.int32)] if listed else []))
+    who = jnp.concatenate([gathers[r][1].astype(jnp.int32) if r in gathers else
+                           jnp.tile(jnp.arange(N, dtype=jnp.int32), len(kws)) for r, (_, kws) in enumerate(runs)])
     return F, T, fw, hist_out, worst(r_k, who)

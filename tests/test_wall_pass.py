@@ -5,9 +5,10 @@ Grains are scattered near every wall of a box (overlapping, touching, or within 
 skin), with random velocities and spins.  The box mixes the kinds: planes, rectangles
 (listed and unlisted) and a general convex polygon (a pentagon), which stays on its own
 path.  Every output (force, torque, wall history, force on each wall, worst overlap)
-must agree to round-off: the one pass keeps each wall's formulas and the order in which
-the walls' forces are added to a grain, so here the two agree bit for bit; the
-tolerance allows 8 ulps of each output's scale."""
+must agree to round-off (8 ulps of each output's scale): the one pass keeps each wall's
+formulas and the order in which the walls' forces are added to a grain (a grain in a
+corner touches three walls, one of them without a near-wall list in the "mixed" case),
+and on most cases here the two agree bit for bit."""
 
 import jax
 import jax.numpy as jnp
@@ -50,6 +51,7 @@ def _scene(tangential, neighbor, move, dtype, onset):
     pos[side == 2, 1] = L - gap[side == 2]
     pos[side == 3, 0] = L - gap[side == 3]
     pos[side == 4, 0] = gap[side == 4]
+    pos[0] = (L - 0.45, 0.47, 0.46)  # in a corner: on the base, y- and x+ at once
     spec = jd.SceneSpec(n=N, normal="hertz", damping="dashpot", tangential=tangential, neighbor=neighbor,
                         walls=tuple(w[0] for w in walls), domain_lo=(-1.0,) * 3, domain_hi=(L + 1.0,) * 3,
                         capacity_multiplier=2.0, dtype=dtype, onset=onset, n_materials=2)
@@ -65,12 +67,19 @@ def _scene(tangential, neighbor, move, dtype, onset):
 
 @pytest.mark.parametrize("tangential,neighbor,move,dtype,onset", [
     ("viscous", "cell", False, "float64", "touch"),   # static walls with near-wall lists
+    ("viscous", "cell", False, "float64", "mixed"),   # the same, a wall without a list after two with one
     ("history", "cell", False, "float64", "touch"),   # history: every grain at every wall
     ("history", "all_pairs", True, "float64", "step"),  # moving walls, LAMMPS's onset
     ("viscous", "cell", False, "float32", "touch"),
 ])
 def test_one_pass_equals_each_wall_on_its_own(tangential, neighbor, move, dtype, onset):
-    spec, p, st = _scene(tangential, neighbor, move, dtype, onset)
+    mixed = onset == "mixed"
+    spec, p, st = _scene(tangential, neighbor, move, dtype, "touch" if mixed else onset)
+    if mixed:  # wall 3 sees every grain (no list), after listed walls: the sum order must hold
+        idx = list(st.wall_lists.idx)
+        assert idx[0] is not None and idx[1] is not None
+        idx[3] = None
+        st = replace(st, wall_lists=st.wall_lists._replace(idx=tuple(idx)))
     if neighbor == "cell" and not spec.history and not move:
         lists = st.wall_lists.idx
         assert any(ix is not None and ix.shape[0] < spec.n for ix in lists), "the scene must exercise a near-wall list"
@@ -85,6 +94,9 @@ def test_one_pass_equals_each_wall_on_its_own(tangential, neighbor, move, dtype,
         if a is None:
             continue
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+            # round-off: the same formulas and each grain's wall forces added in wall
+            # order, but XLA may contract the two programs' arithmetic differently (an
+            # ulp here and there: 7e-15 on forces of ~1e3 in the history case)
             x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
             scale = max(float(np.max(np.abs(y))), 1e-30)
             np.testing.assert_allclose(x, y, rtol=0, atol=8 * eps * scale, err_msg=name)
