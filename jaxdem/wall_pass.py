@@ -131,17 +131,18 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
 
     The slots are the walls' in turn: every grain for a wall without a near-wall list
     (no gather), the listed grains for a wall with one (one gather per run of such
-    walls).  Each wall's foot point is
-    computed on its own slots with its own formula (plane: foot of the perpendicular,
-    signed distance; rectangle: the grain's coordinates along the two edges clamped, as
-    :func:`jaxdem.walls._rectangle_foot`) and the results are concatenated; the laws, the
-    scatter onto the grains and the worst overlap then run once for all the slots.  The
-    walls' forces reach a grain in the same order as one wall at a time, so the forces
-    agree with that path to round-off, and mostly to the bit (tests/test_wall_pass.py;
-    XLA may contract the two programs' arithmetic differently by an ulp).
+    walls).  Each wall's foot point is computed on its own slots with its own formula
+    (plane: foot of the perpendicular, signed distance; rectangle: the grain's
+    coordinates along the two edges clamped, as :func:`jaxdem.walls._rectangle_foot`)
+    and the results are concatenated; the laws, the scatter onto the grains and the
+    worst overlap then run once for all the slots.  The walls' forces reach a grain in
+    the same order as one wall at a time, so the forces agree with that path to
+    round-off, and mostly to the bit (tests/test_wall_pass.py; XLA may contract the two
+    programs' arithmetic differently by an ulp).
 
     Why: one at a time, the micro-sorter's four walls took 87 XLA:CPU kernels a step
-    (37 in one pass); the step is 1.12-1.2x faster (experiments/bench/README.md).  Batching
+    (44 in one pass, experiments/bench/kernel_profile.py); the step is 1.12-1.2x faster
+    (experiments/bench/README.md).  Batching
     the walls with a per-slot select between the formulas was slower (every slot paid for
     both).
 
