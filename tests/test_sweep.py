@@ -74,6 +74,30 @@ def test_a_sweep_says_that_it_writes_no_frames():
         _checked_points({"channel": {"N": 10}, "sweep": {"frequency_hz": [1.0, 2.0]}})
 
 
+def test_seeds_combined_keep_each_species_rates():
+    """sweep_seeds_combined.csv's rows: a mixture's per-species rates are averaged over
+    the seeds with their error across seeds, like the totals (they used to be dropped)."""
+    from jaxdem.observe import t_factor
+    from jaxdem.sweep.outputs import ROW_KEYS, combined_over_seeds
+
+    def row(seed, up, up_w):
+        r = {"frequency_hz": 5.0, "seed": seed, **{k: 0.0 for k in ROW_KEYS}}
+        r.update(R_up=up, n_up=10, n_down=5, simulated_time=100.0, method="blocks", warning="")
+        for nm, v in (("wheat", up_w), ("chaff", 2 * up_w)):
+            for q in ("R_up", "R_down", "R_net"):
+                r[f"{q}_{nm}"] = v if q == "R_up" else -v
+                r[f"{q}_err_{nm}"] = 0.1 * v
+        return r
+
+    rows = [row(0, 1.0, 3.0), row(1, 2.0, 5.0)]
+    c = combined_over_seeds(rows, {"frequency_hz": [5.0], "seed": [0, 1]})
+    assert len(c) == 1 and c[0]["n_seeds"] == 2
+    se = t_factor(1) * np.std([3.0, 5.0], ddof=1) / np.sqrt(2)
+    assert c[0]["R_up_wheat"] == pytest.approx(4.0) and c[0]["R_up_err_wheat"] == pytest.approx(se)
+    assert c[0]["R_down_chaff"] == pytest.approx(-8.0) and c[0]["R_up_err_chaff"] == pytest.approx(2 * se)
+    assert c[0]["R_up"] == pytest.approx(1.5)
+
+
 def _batch(hz_list, N=60, seed=0):
     cfgs = [sorter.resolve({"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed}}) for hz in hz_list]
     built = [sorter.build(c) for c in cfgs]

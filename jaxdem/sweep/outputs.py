@@ -3,7 +3,8 @@
 * ``sweep.csv``: one row per grid point: the axis values, R_up, R_down, R_net and their
   errors, counts, simulated time;
 * ``sweep_seeds_combined.csv``: the rows averaged over the seed axis (when one has two
-  or more seeds), with the standard error across seeds;
+  or more seeds), with the standard error across seeds, a mixture's per-species rates
+  included;
 * ``sweep.json``: axes, base config, the groups with their timings, devices, versions;
 * ``R_down.png``, ``R_up.png``, ``R_net.png``: each rate against the frequency;
 * ``rows.json``: what one worker of ``--workers`` hands back (its rows, their grid
@@ -58,20 +59,32 @@ def rows_of(points, results):
 
 
 def combined_over_seeds(rows, axes):
-    """Rows averaged over the seed axis, with the standard error across seeds."""
+    """Rows averaged over the seed axis, with the standard error across seeds (each
+    species' rates of a mixture too: R_up_NAME, R_up_err_NAME, ...)."""
     from .. import observe
 
     if "seed" not in axes or len(axes["seed"]) < 2:
         return rows
     keys = [a for a in axes if a != "seed"]
+    # a mixture's columns follow ROW_KEYS in runs of six per species (point_result)
+    extra = [k for k in rows[0] if k not in axes and k not in ROW_KEYS and k.startswith("R_")]
+    names = [extra[i][len("R_up_"):] for i in range(0, len(extra), 6)] if len(extra) % 6 == 0 else []
     groups = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
     for kv, rs in groups.items():
         c = observe.combine_seeds([dict(r, window=r["simulated_time"]) for r in rs])
-        out.append({**dict(zip(keys, kv)), **{k: c[k] for k in _RATES},
-                    "n_seeds": c["n_seeds"], "n_up": c["n_up"], "n_down": c["n_down"]})
+        row = {**dict(zip(keys, kv)), **{k: c[k] for k in _RATES},
+               "n_seeds": c["n_seeds"], "n_up": c["n_up"], "n_down": c["n_down"]}
+        for nm in names:
+            per = [{q: r[f"{q}_{nm}"] for q in ("R_up", "R_down", "R_net")} |
+                   {f"{q}_err": r[f"{q}_err_{nm}"] for q in ("R_up", "R_down", "R_net")} |
+                   {"n_up": 0, "n_down": 0, "window": r["simulated_time"]} for r in rs]
+            cs = observe.combine_seeds(per)
+            for q in ("R_up", "R_down", "R_net"):
+                row[f"{q}_{nm}"], row[f"{q}_err_{nm}"] = cs[q], cs[q + "_err"]
+        out.append(row)
     return out
 
 
