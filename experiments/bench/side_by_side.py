@@ -691,6 +691,16 @@ def _fmt(x):
 # ---------------------------------------------------------------------------------
 
 
+
+def _report(label, pre, r, post):
+    """One line per pair: the loads, both codes' rates, the ratio, the overlap of their
+    timed windows, and ``post``."""
+    print(f"[{label}] load {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f}; {pre}jaxdem "
+          f"{r['jaxdem']['us_per_step']:.1f} us/step ({_fmt(r['jaxdem']['particle_steps_per_s'])} p-s/s), "
+          f"LAMMPS {r['lammps']['us_per_step']:.1f} us/step ({_fmt(r['lammps']['particle_steps_per_s'])}); "
+          f"ratio {r['ratio']['steady_over_loop']:.3f}; overlap "
+          f"{_fmt(r['overlap']['jaxdem_steady_within_lammps_loop'])}; {post}", flush=True)
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", default=",".join(SCENES), help="comma-separated: production,closed,bed")
@@ -818,12 +828,8 @@ def main():
                           a.sync == "stepping", a.timeout, sha, tag=str(k))
             rec["pairs"].append(strip(r))
             res["versions"]["lammps"] = r["lammps"]["version"]
-            print(f"[closed {k}] load {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f}; jaxdem "
-                  f"{r['jaxdem']['us_per_step']:.1f} us/step ({_fmt(r['jaxdem']['particle_steps_per_s'])} p-s/s), LAMMPS "
-                  f"{r['lammps']['us_per_step']:.1f} us/step ({_fmt(r['lammps']['particle_steps_per_s'])}); "
-                  f"ratio {r['ratio']['steady_over_loop']:.3f}; overlap {_fmt(r['overlap']['jaxdem_steady_within_lammps_loop'])}; "
-                  f"KE/grain {r['jaxdem']['ke_trans_per_grain_end']:.4g} vs {_fmt(r['lammps']['ke_trans_per_grain_end'])}",
-                  flush=True)
+            _report(f"closed {k}", "", r, f"KE/grain {r['jaxdem']['ke_trans_per_grain_end']:.4g} vs "
+                    f"{_fmt(r['lammps']['ke_trans_per_grain_end'])}")
             save()
     if "bed" in scenes_sel:
         rec = res["scenes"]["bed"] = dict(points={})
@@ -837,12 +843,7 @@ def main():
                               a.sync == "stepping", a.timeout, sha, tag=str(k))
                 pt["pairs"].append(strip(r))
                 res["versions"]["lammps"] = r["lammps"]["version"]
-                print(f"[bed N={N} {k}] load {r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f}; {steps} steps; jaxdem "
-                      f"{r['jaxdem']['us_per_step']:.1f} us/step ({_fmt(r['jaxdem']['particle_steps_per_s'])} p-s/s), "
-                      f"LAMMPS {r['lammps']['us_per_step']:.1f} us/step ({_fmt(r['lammps']['particle_steps_per_s'])}); "
-                      f"ratio {r['ratio']['steady_over_loop']:.3f}; overlap "
-                      f"{_fmt(r['overlap']['jaxdem_steady_within_lammps_loop'])}; same start {r.get('same_initial_state')}",
-                      flush=True)
+                _report(f"bed N={N} {k}", f"{steps} steps; ", r, f"same start {r.get('same_initial_state')}")
                 save()
     res["load_end"] = list(os.getloadavg())
     save()
