@@ -53,6 +53,21 @@ def _colours(frames, color):
     return [cmap(norm(s)) for s in speeds], matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
 
 
+def species_labels(out_dir, materials):
+    """A label for each material index: the species' name from the run's summary.json
+    (its resolved ``[[species]]``: species k is material k), else "material k"."""
+    import json
+
+    names = []
+    path = Path(out_dir) / "summary.json"
+    if path.exists():
+        try:
+            names = [sp["name"] for sp in json.loads(path.read_text()).get("config", {}).get("species") or []]
+        except (ValueError, KeyError, TypeError):  # a summary of another shape: fall back to the indices
+            names = []
+    return [names[m] if m < len(names) else f"material {m}" for m in materials]
+
+
 def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
     """Yield the frames (H, W, 3) uint8 images of the run in ``out_dir``; ``pick``: the
     indices of the frames to draw (``[-1]``: the last), with the axes and colours of the
@@ -89,8 +104,15 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
         ax.set_ylabel("xyz"[j] + " (d)")
     if mappable is not None:
         fig.colorbar(mappable, ax=axes, shrink=0.8, label="speed relative to the channel (d / time unit)")
-    else:
-        axes[0].text(1.01, 1.0, "colour: material", transform=axes[0].transAxes, fontsize=8, va="top")
+    else:  # a legend of the species (or materials) present in the frames
+        from matplotlib.patches import Patch
+
+        mats = sorted({int(m) for f in frames for m in np.asarray(f["material"]).astype(int)})
+        cmap = plt.get_cmap("tab10")
+        handles = [Patch(facecolor=cmap(m % 10), edgecolor="k", label=lab)
+                   for m, lab in zip(mats, species_labels(out_dir, mats))]
+        axes[0].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, title="species",
+                       title_fontsize=8)
     stamp = fig.suptitle("")
     drawn = []
     wall_at = {round(t, 9): (polys, planes) for t, polys, planes in walls}

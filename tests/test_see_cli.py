@@ -48,6 +48,20 @@ def test_animate_writes_every_frame(tmp_path, fmt, capsys):
     assert img.std() > 5 and len(np.unique(img.reshape(-1, 3), axis=0)) > 20  # not blank: grains, walls, text
 
 
+def test_species_colours_have_a_legend_with_the_species_names(tmp_path):
+    """--color species: a legend names each species from the run's summary.json (species
+    k is material k), else the material index."""
+    from jaxdem.animate import render_frames, species_labels
+
+    _trajectory(tmp_path, 2, "xyz")
+    assert species_labels(tmp_path, [0, 1]) == ["material 0", "material 1"]
+    (tmp_path / "summary.json").write_text(json.dumps({"config": {"species": [{"name": "wheat"}, {"name": "chaff"}]}}))
+    assert species_labels(tmp_path, [0, 1, 2]) == ["wheat", "chaff", "material 2"]
+    speed = next(render_frames(tmp_path, color="speed", pick=[-1]))
+    species = next(render_frames(tmp_path, color="species", pick=[-1]))
+    assert species.shape == speed.shape and not np.array_equal(species, speed)
+
+
 def test_animate_without_a_trajectory_says_how_to_get_one(tmp_path, capsys):
     assert main(["animate", str(tmp_path)]) == 2
     assert "--trajectory" in capsys.readouterr().err
