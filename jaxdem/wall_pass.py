@@ -33,17 +33,39 @@ def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
     _, n, d = wl.foot_point_t(wspec, wp, pos, shift)
     sub = (lambda a: a) if g is None else (lambda a: a[g])
     R = sub(st.radius)
-    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
     v_rel = vel - vw[:, None]
-    vn = dot(v_rel, n)
-    mask = sub(st.active)
-    if not spec.touch_onset:
-        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
-    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=sub(st.mass), n=n, vn=vn, mask=mask)
-    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
-        c = c._replace(mask=touch_mask(c, params.dt))
+    c = _contact(spec, params.dt, d, n, v_rel, R, sub(st.mass), sub(st.active))
     k = Constants(params, sub(st.material), wspec.material, R)
     return c, k, d, v_rel
+
+
+def _contact(spec, dt, d, n, v_rel, R, m, mask):
+    """The grain-wall contacts of slots at distance d (normal n, velocity v_rel relative
+    to the wall) from their foot points: a virtual grain of radius R_eff = R and mass
+    m_eff = m (Fig. 3.7).  ``mask``: the slots that count (active grains)."""
+    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
+    vn = dot(v_rel, n)
+    if not spec.touch_onset:
+        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
+    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=m, n=n, vn=vn, mask=mask)
+    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
+        c = c._replace(mask=touch_mask(c, dt))
+    return c
+
+
+def _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, h, half=None):
+    """The friction at the wall (eq. 3.16 with the wall's spin zero): v_t = v_rel -
+    (n.v_rel) n - w x (x - foot).  ``half``: the half-step (velocity relative to the
+    wall, spin) for a history spring's increment (pairs.py).  Returns (f_t, history,
+    lever x - foot)."""
+    lever = d * c.n  # x - foot
+    v_t = v_rel - c.vn * c.n - cross(w, lever)
+    extra = {} if onset is None else {"onset": onset}
+    if half is not None:
+        vr, wh = half
+        extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
+    f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt, **extra)
+    return f_t, h, lever
 
 
 def _flat_wall(wspec):
@@ -98,18 +120,15 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
             fn, onset = normal_forces(spec, c, k, params.dt)
             f = fn * c.n
             if spec.friction:
-                lever = d * c.n  # x - foot
-                v_t = v_rel - c.vn * c.n - cross(w, lever)
                 h = whist[:, kw, :].T if spec.history else None
-                extra = {} if onset is None else {"onset": onset}
+                half = None
                 if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
                     vh, wh = st.vel.T, st.omega.T
                     if listed:
                         vh, wh = take(vh, g), take(wh, g)
                     _, vw_k = wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * params.dt)
-                    vr = vh - vw_k[:, None]
-                    extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
-                f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, params.dt, **extra)
+                    half = (vh - vw_k[:, None], wh)
+                f_t, h, lever = _tangential(spec, params.dt, c, k, fn, onset, d, v_rel, w, h, half)
                 if spec.history:
                     hists[kw] = h.T
                 f = f + f_t
@@ -133,7 +152,7 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     (no gather), the listed grains for a wall with one (one gather per run of such
     walls).  Each wall's foot point is computed on its own slots with its own formula
     (plane: foot of the perpendicular, signed distance; rectangle: the grain's
-    coordinates along the two edges clamped, as :func:`jaxdem.walls._rectangle_foot`)
+    coordinates along the two edges clamped: :func:`jaxdem.walls.foot_point_t`)
     and the results are concatenated; the laws, the scatter onto the grains and the
     worst overlap then run once for all the slots.  The walls' forces reach a grain in
     the same order as one wall at a time, so the forces agree with that path to
@@ -168,8 +187,8 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
         if not is_full:
             idx = jnp.concatenate([lists[kw] for kw in kws])
             gathers[r] = (idx < N, jnp.where(idx < N, idx, N - 1).astype(jnp.uint32))
-    per_slot = lambda vals: jnp.concatenate([jnp.broadcast_to(jnp.asarray(v, dtype)[:, None], (3, m)) if jnp.ndim(v) else
-                                             jnp.full((m,), v, dtype) for v, m in zip(vals, sizes)], axis=-1)
+    per_slot = lambda vecs: jnp.concatenate([jnp.broadcast_to(jnp.asarray(u, dtype)[:, None], (3, m))  # (3,) each
+                                             for u, m in zip(vecs, sizes)], axis=-1)
 
     def slots(a):  # a per-grain array ((3, N) or (N,)) at every slot
         return jnp.concatenate([a[..., gathers[r][1]] if r in gathers else jnp.concatenate([a] * len(kws), axis=-1)
@@ -179,47 +198,19 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     R, m, act = slots(st.radius), slots(st.mass), slots(st.active)
     ok = act & jnp.concatenate([gathers[r][0] if r in gathers else jnp.ones(N * len(kws), bool)
                                 for r, (_, kws) in enumerate(runs)]) if gathers else act
-    geo = []
-    for kw in order:
-        wspec, wp = spec.walls[kw], params.walls[kw]
-        shift, vw = wl.offset(wspec, wp, t)
-        o = wp.origin + shift
-        if wspec.kind == "plane":
-            geo.append((o, wp.normal, None, None, None, None, vw))
-        else:
-            vv = wp.vertices + shift
-            eu, ev = vv[1] - vv[0], vv[3] - vv[0]
-            lu, lv = jnp.sqrt(jnp.sum(eu * eu)), jnp.sqrt(jnp.sum(ev * ev))
-            geo.append((vv[0], wp.normal, eu / lu, ev / lv, lu, lv, vw))
-    # each wall's distance and normal on its own slots (a plane's are its height and its
-    # normal: no per-slot normal), concatenated
+    # each wall's foot point on its own slots, with its own formula (walls.foot_point_t),
+    # concatenated
     cut = np.cumsum([0] + sizes)
+    offsets = [wl.offset(spec.walls[kw], params.walls[kw], t) for kw in order]
     ds, ns = [], []
-    for a, gk in enumerate(geo):
-        xa = x[:, cut[a]:cut[a + 1]]
-        nk = gk[1][:, None]
-        h = dot(xa - gk[0][:, None], nk)  # height above the plane (a rectangle: from its vertex 0)
-        if gk[2] is None:
-            ds.append(h)
-            ns.append(jnp.broadcast_to(nk, xa.shape))
-        else:
-            rel = xa - gk[0][:, None]
-            u, ww = gk[2][:, None], gk[3][:, None]
-            dvec = rel - jnp.clip(dot(rel, u), 0.0, gk[4]) * u - jnp.clip(dot(rel, ww), 0.0, gk[5]) * ww  # grain - foot
-            _, n_r, d_r = wl._foot_from_offset(xa, dvec, h, nk)
-            ds.append(d_r)
-            ns.append(n_r)
+    for a, kw in enumerate(order):
+        _, n_a, d_a = wl.foot_point_t(spec.walls[kw], params.walls[kw], x[:, cut[a]:cut[a + 1]], offsets[a][0])
+        ds.append(d_a)
+        ns.append(n_a)
     d, nrm = jnp.concatenate(ds), jnp.concatenate(ns, axis=1)
     moving = any(spec.walls[kw].moving for kw in order)
-    v_rel = v - per_slot([gk[6] for gk in geo]) if moving else v
-    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
-    vn = dot(v_rel, nrm)
-    mask = ok
-    if not spec.touch_onset:
-        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
-    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=m, n=nrm, vn=vn, mask=mask)
-    if spec.touch_onset:
-        c = c._replace(mask=touch_mask(c, dt))
+    v_rel = v - per_slot([vw for _, vw in offsets]) if moving else v
+    c = _contact(spec, dt, d, nrm, v_rel, R, m, ok)
     mats = {spec.walls[kw].material for kw in order}
     mat_w = mats.pop() if len(mats) == 1 else jnp.concatenate(
         [jnp.full((mm,), spec.walls[kw].material, jnp.int32) for kw, mm in zip(order, sizes)])
@@ -229,17 +220,14 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     hist_out = None
     tq = None
     if spec.friction:
-        lever = d * c.n  # x - foot
-        v_t = v_rel - c.vn * c.n - cross(w, lever)
         # with a history law no wall has a list (wall_lists._listable): every slot set is all N
         hs = jnp.concatenate([whist[:, kw, :].T for kw in order], axis=1) if spec.history else None
-        extra = {} if onset is None else {"onset": onset}
+        half = None
         if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
             vh, wh = slots(st.vel.T), slots(st.omega.T)
             vwh = per_slot([wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * dt)[1] for kw in order])
-            vr = vh - vwh if moving else vh
-            extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
-        f_t, hs = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, hs, dt, **extra)
+            half = (vh - vwh if moving else vh, wh)
+        f_t, hs, lever = _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, hs, half)
         if spec.history:
             hist_out = [hs[:, cut[a]:cut[a + 1]].T for a in range(len(order))]
         f = f + f_t
