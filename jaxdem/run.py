@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import Callable, Sequence
 
 import numpy as np
@@ -23,6 +24,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from . import neighbors as nb
+from . import reorder as ro
 from . import step as stp
 from .contact.geometry import hertz_prefactor
 from .energy import energy
@@ -92,7 +94,7 @@ OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_fo
                "momentum", "flow", "n_active", "mean_vx", "flow_species", "species_vx", "n_active_species")
 
 
-def rollout(spec, params, st, n, remat=False):
+def rollout(spec, params, st, n, remat=False, blocks=False):
     """``n`` steps by ``lax.scan`` (traceable: jit it, or differentiate through it).
 
     ``remat=True`` wraps each step in ``jax.checkpoint``: reverse mode then stores only
@@ -101,7 +103,13 @@ def rollout(spec, params, st, n, remat=False):
     for it where a gradient is taken through a long rollout.  A forward run gains nothing
     from it (undifferentiated, the step is inlined: the micro-sorter's numbers came out
     bit for bit the same with and without, experiments/bit_identity.py), so the forward
-    paths here (:func:`run_chunk`, :func:`advance`) leave it off."""
+    paths here (:func:`run_chunk`, :func:`advance`) leave it off.
+
+    ``blocks=True``: with ``spec.check_every`` > 1, the steps run as blocks that check
+    at that cadence (:func:`jaxdem.step.cadence_rollout`); only :func:`run_chunk` asks
+    for it, since only :func:`simulate` reads the flag that says a bound broke."""
+    if blocks and stp.uses_cadence(spec):
+        return stp.cadence_rollout(spec, params, st, n)
     body = lambda s, _: (stp.step(spec, params, s), None)  # noqa: E731
     if remat:
         body = jax.checkpoint(body)
@@ -115,7 +123,7 @@ def run_chunk(spec, params, st, n_records, every, observables):
     TRACE_COUNT["chunk"] += 1
 
     def outer(s, _):
-        s = rollout(spec, params, s, every)
+        s = rollout(spec, params, s, every, blocks=True)
         return s, _observe(spec, params, s, observables)
 
     return lax.scan(outer, st, None, length=n_records)
@@ -272,20 +280,32 @@ def simulate(
     if every <= 0 or n_steps % every:
         raise ValueError(f"n_steps ({n_steps}) must be a multiple of record_every ({every})")
     per_chunk = max(1, chunk_steps // every)
+    if stp.uses_cadence(spec) and every % spec.check_every:
+        warnings.warn(f"spec.check_every = {spec.check_every} does not divide the record interval ({every} steps): "
+                      f"the last {every % spec.check_every} steps of each interval check every step; choose a "
+                      "divisor of the interval", stacklevel=2)
     if check_dt_first:
         check_dt(spec, params, st, v_impact)
     if not prepared:
         st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
     n_rec_total = n_steps // every
-    n_realloc = n_wall_realloc = 0
+    n_realloc = n_wall_realloc = n_reruns = 0
     done = 0
     recs = []
+    reorder = ro.uses_reorder(spec)
     while done < n_rec_total:
         n_rec = min(per_chunk, n_rec_total - done)
-        start = st
+        start, perm = ro.to_cell_order(spec, params, st) if reorder else (st, None)
         walls_regrown = False
+        chunk_spec = spec
         while True:
-            new, out = run_chunk(spec, params, start, n_rec, every, observables)
+            new, out = run_chunk(chunk_spec, params, start, n_rec, every, observables)
+            if chunk_spec is spec and cadence_broken(spec, new):
+                # a grain could have passed skin/2 between two checks: this chunk again,
+                # checking every step (no contact missed; one more compile, rarely)
+                chunk_spec = spec.replace(check_every=1)
+                n_reruns += 1
+                continue
             if nb.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
                                             or overflowed_walls(new.wall_lists)):
                 if not walls_regrown and not (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)):
@@ -303,19 +323,28 @@ def simulate(
         if int(new.guard.code) != ERR_NONE:
             records = _stack(recs)
             msg, code, step, p, val = _guard_error(spec, new, float(params.dt))
-            raise SimulationError(msg, state=start, records=records, code=code, step=step, particle=p, value=val)
-        st = new
+            raise SimulationError(msg, state=st if reorder else start, records=records, code=code, step=step,
+                                  particle=p, value=val)
+        st = ro.back(spec, params, new, perm) if reorder else new
         out = jax.tree_util.tree_map(np.asarray, out)
+        if reorder:
+            out = ro.records_back(out, perm)
         recs.append(out)
         done += n_rec
         if callback is not None:
             callback(st, out, done * every)
     if info is not None:
-        info.update(reallocations=n_realloc, wall_reallocations=n_wall_realloc, extra_capacity=extra_capacity)
+        info.update(reallocations=n_realloc, wall_reallocations=n_wall_realloc, extra_capacity=extra_capacity,
+                    cadence_reruns=n_reruns)
         if st.pairs is not None and spec.resolved_neighbor == "cell":
             info.update(pair_capacity=int(st.pairs.i.shape[-1]), dense_width=int(st.nbrs.idx.shape[-1]),
                         cell_capacity=st.nbrs.cell_list_capacity)
     return st, _stack(recs)
+
+
+def cadence_broken(spec, st) -> bool:
+    """Host side: did a chunk that checked at a cadence break its bound (any copy)?"""
+    return stp.uses_cadence(spec) and st.cadence is not None and bool(np.any(np.asarray(st.cadence.broken)))
 
 
 def grow_extra(extra_capacity: int) -> int:

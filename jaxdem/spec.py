@@ -114,6 +114,14 @@ class SceneSpec:
     domain_lo / domain_hi: the box the cell list covers (required for ``"cell"``).
     max_radius: the largest grain radius the scene will hold (sets the cutoff).
     skin: Verlet skin; the list is rebuilt when a grain moved more than skin/2.
+    check_every: k: the rebuild decision and the re-insertion run once per block of k
+      steps instead of every step (LAMMPS's ``neigh_modify every k check yes``, made
+      safe): the check rebuilds early when a grain could pass skin/2 before the next
+      check, and a sticky flag makes the host rerun a chunk whose bound broke, checking
+      every step (jaxdem.step.cadence_rollout).  Exits are still counted every step.
+    reorder: the grains in cell order for the length of each chunk, for locality of the
+      pair pass's gathers and scatters (jaxdem.reorder); the host sees them in their own
+      order.
     n_materials: number of materials (pair constants may be (M, M) matrices).
     max_overlap: runtime guard: stop when an overlap exceeds this fraction of the
       smaller diameter (None: off).
@@ -137,6 +145,8 @@ class SceneSpec:
     max_radius: float = 0.5
     skin: float = 0.3
     capacity_multiplier: float = 1.5
+    check_every: int = 1
+    reorder: bool = False
     n_materials: int = 1
     dtype: str = "float64"
     max_overlap: float | None = 0.05
@@ -180,6 +190,11 @@ class SceneSpec:
                 "spec.neighbor='cell' needs spec.domain_lo and spec.domain_hi (the box the "
                 "cell list covers); give them, or use neighbor='all_pairs'"
             )
+        if isinstance(self.check_every, bool) or not isinstance(self.check_every, int) or self.check_every < 1:
+            raise ValueError(f"spec.check_every (steps per rebuild check) must be an integer >= 1, got "
+                             f"{self.check_every!r}; 1 checks every step")
+        if not isinstance(self.reorder, bool):
+            raise ValueError(f"spec.reorder must be True or False, got {self.reorder!r}")
         if not self.max_radius > 0:
             raise ValueError(f"spec.max_radius must be > 0, got {self.max_radius}")
         if not isinstance(self.n_species, int) or not 1 <= self.n_species <= self.n_materials:

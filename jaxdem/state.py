@@ -49,6 +49,21 @@ class Flow:
 
 
 @pytree_dataclass
+class Cadence:
+    """The rebuild check at a cadence (``spec.check_every`` = k > 1, jaxdem.step):
+
+    base: (N,) each grain's displacement since the last build, measured at the block's
+    check step (0 after a rebuild there);
+    path: (N,) the path length each grain has run since that check step;
+    broken: sticky bool: some grain's bound base + path passed skin/2 within a block (a
+    contact may then have been missed: the host reruns the chunk checking every step)."""
+
+    base: Any
+    path: Any
+    broken: Any
+
+
+@pytree_dataclass
 class State:
     """Dynamic state of one scene.
 
@@ -69,6 +84,7 @@ class State:
     key: PRNG key for stochastic steps (re-insertion).
     guard: :class:`Guard`.
     flow: :class:`Flow` exit and insertion counters (None without exits).
+    cadence: :class:`Cadence` (only with ``spec.check_every`` > 1 and a cell list), or None.
     """
 
     pos: Any
@@ -91,6 +107,7 @@ class State:
     flow: Any = None
     pairs: Any = None
     wall_lists: Any = None
+    cadence: Any = None
 
 
 def inertia(state) -> jnp.ndarray:

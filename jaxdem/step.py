@@ -42,7 +42,7 @@ from .frame import body_acceleration
 from .guard import merge_worst
 from .neighbors import layout, uses_cell_list
 from .pairs import batched_pair_pass, pair_list, pair_pass, with_static
-from .state import inertia, replace
+from .state import Cadence, inertia, replace
 from .wall_lists import allocate_wall_lists, build_wall_lists
 from .wall_pass import wall_pass
 
@@ -223,14 +223,7 @@ def correct(spec, params, st, pair_out=None):
 
 def step(spec, params, st):
     """One velocity-Verlet step of a single scene (pure)."""
-    st = predict(spec, params, st)
-    if uses_cell_list(spec):
-        st = maybe_rebuild(spec, st, needs_rebuild(spec, st), params=params)
-    st = correct(spec, params, st)
-    if spec.exits is not None:
-        with jax.named_scope("exits"):
-            st = ex.exits_stage(spec, params, st)
-    return st
+    return _step(spec, params, st, "every", True)
 
 
 def batched_step(spec, params, st):
@@ -239,19 +232,124 @@ def batched_step(spec, params, st):
     Under vmap a per-copy ``lax.cond`` turns into a select that rebuilds every copy
     every step; here the test is an ``any`` over the whole batch outside the vmap, and
     then (on a CPU) only the copies that need it rebuild (:func:`maybe_rebuild`)."""
-    st = jax.vmap(predict, in_axes=(None, 0, 0))(spec, params, st)
-    if uses_cell_list(spec):
-        need = jax.vmap(needs_rebuild, in_axes=(None, 0))(spec, st)
-        st = maybe_rebuild(spec, st, need, batched=True, params=params)
+    return _step(spec, params, st, "every", True, batched=True)
+
+
+def _step(spec, params, st, check, insert, batched=False):
+    """One step.  ``check``: "every" (rebuild if a grain moved skin/2), "bound" (the
+    check step of a block: rebuild if one could before the block ends), or None (no
+    rebuild decision: a path length accumulates instead); ``insert``: run the
+    re-insertion (exits are counted either way)."""
+    vm = (lambda f, *ax: jax.vmap(f, in_axes=ax)) if batched else (lambda f, *ax: f)  # noqa: E731
+    st = vm(predict, None, 0, 0)(spec, params, st)
+    cell = uses_cell_list(spec)
+    if cell and check == "every":
+        need = vm(needs_rebuild, None, 0)(spec, st)
+        st = maybe_rebuild(spec, st, need, batched=batched, params=params)
+    elif cell and check == "bound":
+        need = vm(_bound_need, None, 0, 0)(spec, params, st)
+        st = maybe_rebuild(spec, st, need, batched=batched, params=params)
+        st = vm(_block_start, None, 0)(spec, st)
+    elif cell:
+        st = vm(_add_path, None, 0, 0)(spec, params, st)
     pair_out = None
-    if spec.has_pairs:
+    if batched and spec.has_pairs:
         # the pair pass of all copies as one flattened half list (not vmapped)
         with jax.named_scope("pairs"):
             v_pred, w_pred = jax.vmap(predicted_velocities, in_axes=(None, 0, 0))(spec, params, st)
             pair_out = batched_pair_pass(spec, params, st, st.pos, v_pred, w_pred)
-    st = jax.vmap(correct, in_axes=(None, 0, 0, 0))(spec, params, st, pair_out)
+    if batched:
+        st = jax.vmap(correct, in_axes=(None, 0, 0, 0))(spec, params, st, pair_out)
+    else:
+        st = correct(spec, params, st)
     if spec.exits is not None:
-        st = ex.batched_exits_stage(spec, params, st)
+        with jax.named_scope("exits"):
+            if batched:
+                st = ex.batched_exits_stage(spec, params, st) if insert else jax.vmap(ex.count_exits, (None, 0))(spec, st)
+            else:
+                st = ex.exits_stage(spec, params, st) if insert else ex.count_exits(spec, st)
+    return st
+
+
+# ----------------------------------------------------------------------------------
+# checks at a cadence (spec.check_every = k > 1)
+# ----------------------------------------------------------------------------------
+#
+# A block of k steps: the check step (the rebuild decision, made with a bound on the
+# motion until the next check), k - 2 plain steps, and a last step that re-inserts.
+# The pair and wall lists hold while no grain has moved skin/2 since their build
+# (jax-md's criterion, checked every step by :func:`needs_rebuild`).  At the check step
+# each grain i has moved d_i since the build; the check rebuilds now if
+#     d_i + max(2 [(k-1) dt |v_i| + ((k-1) dt)^2 |a_i| / 2],  2 s_i)  >  skin/2
+# for some grain, with s_i its path over the previous block: twice what constant
+# acceleration would carry it, and twice what it ran last time.  Through the block
+# each grain's path p_i accumulates, and at its end the flag ``cadence.broken`` is
+# raised (sticky) if d_i + p_i ever passed skin/2: the lists may then have missed a
+# contact, and the host reruns the chunk checking every step (jaxdem.run.simulate,
+# jaxdem.sweep.run_batch).  Exits are counted every step, so none is missed; a grain
+# that waits for re-insertion waits for the block's last step (up to k - 1 steps).
+
+
+def _bound_need(spec, params, st):
+    """The check step's rebuild decision (see above); stores each grain's d_i."""
+    lay = layout(spec)
+    p = nb.box_positions(lay, st.pos, st.active)
+    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
+    h = (spec.check_every - 1) * params.dt
+    v = jnp.sqrt(jnp.sum(st.vel * st.vel, axis=1))
+    a = jnp.sqrt(jnp.sum(st.force * st.force, axis=1)) / st.mass
+    reach = 2.0 * jnp.maximum(h * v + 0.5 * h * h * a, st.cadence.path)
+    return jnp.any(st.active & (d + reach > 0.5 * lay.skin)) | jnp.any(d > 0.5 * lay.skin)
+
+
+def _block_start(spec, st):
+    """After the check step's rebuild decision: d_i (0 where the lists were just built)
+    and a new path."""
+    lay = layout(spec)
+    p = nb.box_positions(lay, st.pos, st.active)
+    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
+    c = st.cadence
+    return replace(st, cadence=type(c)(base=d, path=jnp.zeros_like(c.path), broken=c.broken))
+
+
+def _add_path(spec, params, st):
+    """A step without a rebuild decision: each grain's path grows by its drift (inactive
+    grains do not move)."""
+    c = st.cadence
+    path = c.path + jnp.where(st.active, params.dt * jnp.sqrt(jnp.sum(st.vel * st.vel, axis=1)), 0.0)
+    return replace(st, cadence=type(c)(base=c.base, path=path, broken=c.broken))
+
+
+def _block_end(spec, st):
+    """The flag goes up if some grain's bound d_i + p_i passed skin/2 in the block (p_i
+    only grows, so its end is its largest), or is not finite."""
+    c = st.cadence
+    broken = c.broken | ~jnp.all(c.base + c.path <= 0.5 * layout(spec).skin)
+    return replace(st, cadence=type(c)(base=c.base, path=c.path, broken=broken))
+
+
+def uses_cadence(spec) -> bool:
+    """Does a chunk of this scene check at a cadence (``check_every`` > 1, a cell list)?"""
+    return spec.check_every > 1 and uses_cell_list(spec)
+
+
+def cadence_rollout(spec, params, st, n, batched=False):
+    """``n`` steps as blocks of ``spec.check_every`` (see above), the remainder as
+    ordinary steps; ``st.cadence`` must be set (:func:`prepare` does it)."""
+    k = spec.check_every
+    blocks, rest = divmod(n, k)
+
+    def block(s, _):
+        s = _step(spec, params, s, "bound", False, batched)
+        if k > 2:
+            s = lax.scan(lambda q, _: (_step(spec, params, q, None, False, batched), None), s, None, length=k - 2)[0]
+        s = _step(spec, params, s, None, True, batched)
+        return (jax.vmap(_block_end, in_axes=(None, 0)) if batched else _block_end)(spec, s), None
+
+    if blocks:
+        st = lax.scan(block, st, None, length=blocks)[0]
+    if rest:
+        st = lax.scan(lambda q, _: (_step(spec, params, q, "every", True, batched), None), st, None, length=rest)[0]
     return st
 
 
@@ -273,11 +371,21 @@ def prepare(spec, params, st, extra_capacity=0):
                 "the neighbour cutoff: contacts would be missed; raise spec.max_radius (scene.max_radius)"
             )
         st = allocate(spec, st, extra_capacity, params)  # a continued run keeps its springs
+    st = with_cadence(spec, st)
     if spec.history and spec.has_pairs:
         C = pair_list(spec, st).i.shape[0]
         if st.history is None or st.history.shape != (C, 3):
             st = replace(st, history=jnp.zeros((C, 3), st.pos.dtype))
     return init_forces(spec, params, st)
+
+
+def with_cadence(spec, st):
+    """st with a fresh cadence record if its chunks check at a cadence (flag down)."""
+    if uses_cadence(spec):
+        lead = st.pos.shape[:-1]  # (N,) or (B, N) for a batch
+        z = jnp.zeros(lead, st.pos.dtype)
+        st = replace(st, cadence=Cadence(base=z, path=z, broken=jnp.zeros(lead[:-1], bool)))
+    return st
 
 
 def allocate(spec, st, extra_capacity=0, params=None):

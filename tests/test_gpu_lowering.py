@@ -78,3 +78,17 @@ def test_critical_objective_and_its_derivatives_lower_for_cuda(scene):
     _check(lower_for_cuda(f, x0))
     _check(lower_for_cuda(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)), x0))
     _check(lower_for_cuda(jax.grad(f), x0))
+
+
+def test_checks_at_a_cadence_and_the_reorder_lower_for_cuda(scene):
+    """The blocks of jaxdem.step.cadence_rollout (one scene and a batch) and the cell-order
+    permutation of jaxdem.reorder lower for CUDA as well."""
+    from jaxdem import reorder as ro
+
+    spec, params, st = scene
+    k = spec.replace(check_every=5, reorder=True)
+    sk = stp.with_cadence(k, st)
+    _check(lower_for_cuda(rn.run_chunk, k, params, sk, 2, 10, OBSERVABLES))
+    params_b, st_b = _stack([params, params]), _stack([sk, sk])
+    _check(lower_for_cuda(_batch_chunk_fn(), k, params_b, st_b, 2, 10))
+    _check(lower_for_cuda(lambda p, s: ro.to_cell_order(k, p, s), params, sk))

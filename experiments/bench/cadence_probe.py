@@ -1,17 +1,16 @@
-"""Checks at a cadence (issue 16), tried and dropped: the micro-sorter step with the
-neighbour-rebuild check and the insertion run every k steps instead of every step.
+"""Checks at a cadence (issue 16): the micro-sorter step with ``spec.check_every`` = k,
+the engine's blocks (jaxdem.step.cadence_rollout): the rebuild decision, with its
+early-rebuild bound, and the re-insertion once per k steps; exits counted every step;
+each grain's path accumulated; a sticky flag if a bound broke (simulate would rerun).
 
-    taskset -c 1 python experiments/bench/cadence_probe.py
+    taskset -c 1 python experiments/bench/cadence_probe.py [--ks 1,5,10,25] [--hz 8]
 
-The block of k steps: k - 1 steps with no rebuild decision and no insertion (exits are
-still counted every step, so none is missed), each grain's path length accumulated,
-then one full step whose check rebuilds early enough for the next block (displacement +
-max(2 k dt |v|, 2 x the last block's path) > skin/2) and raises a sticky flag if the
-bound (displacement at the last check + path since) ever exceeded skin/2 (the chunk would
-then be rerun checking every step).  Interleaved, best of 4, one core, compile excluded;
-writes out/cadence_probe.json.
+One chunk of --steps steps (records every --every steps, a multiple of each k) from the
+same poured state, compiled first, then interleaved, best of --repeats; one core.
+Writes out/cadence_probe.json.
 """
 
+import argparse
 import json
 import sys
 import time
@@ -19,73 +18,52 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 import scenes  # noqa: E402
-scenes.enable_x64()
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-from jax import lax  # noqa: E402
-
-from jaxdem import exits as ex  # noqa: E402
-from jaxdem import neighbors as nb  # noqa: E402
-from jaxdem import step as stp  # noqa: E402
-
-spec, params, st = scenes.sorter(250, log=lambda *a: None)
-n = 4000
-lay = nb.layout(spec)
 
 
-def full(s, _):
-    return stp.step(spec, params, s), None
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ks", default="1,5,10,25")
+    ap.add_argument("--hz", type=float, default=8.0)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--every", type=int, default=500)
+    ap.add_argument("--repeats", type=int, default=4)
+    a = ap.parse_args()
+    scenes.enable_x64()
+    import jax
+    import numpy as np
+
+    from jaxdem import run
+    from jaxdem import step as stp
+
+    ks = [int(k) for k in a.ks.split(",")]
+    spec, params, st = scenes.sorter(250, frequency_hz=a.hz, dt=8e-4, log=lambda *x: None)
+    st = stp.prepare(spec.replace(check_every=max(ks)), params, st, extra_capacity=scenes.EXTRA)
+    n_rec = a.steps // a.every
+
+    def chunk(k):
+        return run.run_chunk(spec.replace(check_every=k), params, st, n_rec, a.every, ("t", "flow"))
+
+    outs = {k: jax.block_until_ready(chunk(k)) for k in ks}
+    ts = {k: [] for k in ks}
+    for _ in range(a.repeats):
+        for k in ks:
+            t0 = time.perf_counter()
+            jax.block_until_ready(chunk(k))
+            ts[k].append(time.perf_counter() - t0)
+    rec = dict(scenes.device_info(), N=250, frequency_hz=a.hz, steps=a.steps, us_per_step={}, all_us={}, broken={},
+               flow={})
+    for k in ks:
+        s, r = outs[k]
+        rec["us_per_step"][k] = 1e6 * min(ts[k]) / a.steps
+        rec["all_us"][k] = [round(1e6 * t / a.steps, 2) for t in ts[k]]
+        rec["broken"][k] = None if k == 1 else bool(s.cadence.broken)
+        rec["flow"][k] = np.asarray(r["flow"][-1]).tolist()
+        print(f"k = {k:3d}: {rec['us_per_step'][k]:6.1f} us/step (all {rec['all_us'][k]}), bound broken: "
+              f"{rec['broken'][k]}, [up, down, inserted] = {rec['flow'][k]}")
+    out = Path(__file__).parent / "out"
+    out.mkdir(exist_ok=True)
+    (out / "cadence_probe.json").write_text(json.dumps(rec, indent=2))
 
 
-def make_block(k):
-    def fast(c, _):
-        s, S = c
-        s = stp.predict(spec, params, s)
-        S = S + params.dt * jnp.sqrt(jnp.sum(s.vel * s.vel, axis=1))
-        s = stp.correct(spec, params, s)
-        s = ex.count_exits(spec, s)
-        return (s, S), None
-    def block(c, _):
-        s, d0, broken = c
-        (s, S), _ = lax.scan(fast, (s, jnp.zeros(spec.n, s.pos.dtype)), None, length=k - 1)
-        broken = broken | jnp.any(d0 + S > 0.5 * lay.skin)
-        s = stp.predict(spec, params, s)
-        s = ex._maybe_insert(spec, params, s, ex._waiting(spec, s), False)
-        p = nb.box_positions(lay, s.pos, s.active)
-        d = jnp.sqrt(jnp.sum((p - s.nbrs.reference_position) ** 2, axis=-1))
-        v = jnp.sqrt(jnp.sum(s.vel * s.vel, axis=1))
-        need = jnp.any(d + jnp.maximum(2 * k * params.dt * v, 2 * S) > 0.5 * lay.skin)
-        s = stp.maybe_rebuild(spec, s, need, params=params)
-        d0 = jnp.where(need, 0.0, d)
-        s = stp.correct(spec, params, s)
-        s = ex.count_exits(spec, s)
-        return (s, d0, broken), None
-    return block
-
-
-fns = {"every_step": jax.jit(lambda s: lax.scan(full, s, None, length=n)[0])}
-for k in (4, 10, 20):
-    b = make_block(k)
-    fns[f"k={k}"] = jax.jit(lambda s, b=b, k=k: lax.scan(b, (s, jnp.zeros(spec.n, s.pos.dtype), jnp.asarray(False)),
-                                                          None, length=n // k)[0])
-outs = {}
-for name, f in fns.items():
-    outs[name] = jax.block_until_ready(f(st))
-ts = {k: [] for k in fns}
-for _ in range(4):
-    for name, f in fns.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(st))
-        ts[name].append(time.perf_counter() - t0)
-rec = dict(scenes.device_info(), N=250, steps=n, us_per_step={}, all_us={}, broken={})
-for name in fns:
-    o = outs[name]
-    s = o if name == "every_step" else o[0]
-    rec["us_per_step"][name] = 1e6 * min(ts[name]) / n
-    rec["all_us"][name] = [1e6 * t / n for t in ts[name]]
-    rec["broken"][name] = None if name == "every_step" else bool(o[2])
-    print(f"{name:10s} {rec['us_per_step'][name]:7.1f} us/step  (all {[round(x, 1) for x in rec['all_us'][name]]}) "
-          f"broken={rec['broken'][name]}")
-out = Path(__file__).parent / "out"
-out.mkdir(exist_ok=True)
-(out / "cadence_probe.json").write_text(json.dumps(rec, indent=2))
+if __name__ == "__main__":
+    main()

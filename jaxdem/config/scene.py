@@ -203,15 +203,15 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
             walls=tuple(w[0] for w in built), frame=sc["frame"], neighbor=sc["neighbor"],
             domain_lo=None if not has_domain else tuple(sc["domain_lo"]),
             domain_hi=None if not has_domain else tuple(sc["domain_hi"]),
-            max_radius=max_radius, skin=sc["skin"], capacity_multiplier=sc["capacity_multiplier"], n_materials=M,
+            max_radius=max_radius, skin=sc["skin"], capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"], n_materials=M,
             dtype=sc["dtype"], max_overlap=gd["max_overlap"], check_domain=gd["check_domain"],
             **({"exits": exits} if exits is not None else {}),
         )
     except ValueError as err:
         raise ConfigError(f"invalid scene: {err}") from None
     sc["neighbor_resolved"] = spec.resolved_neighbor
-    if spec.resolved_neighbor == "all_pairs" and N > 1 and any(k in cfg["scene"] for k in ("skin", "capacity_multiplier")):
-        warn("scene.skin / scene.capacity_multiplier have no effect with the all-pairs neighbour search")
+    if spec.resolved_neighbor == "all_pairs" and N > 1 and any(k in cfg["scene"] for k in ("skin", "capacity_multiplier", "check_every", "reorder")):
+        warn("scene.skin / scene.capacity_multiplier / scene.check_every / scene.reorder have no effect with the all-pairs neighbour search")
 
     as_arr = lambda v: np.asarray(v, float)
     try:

@@ -68,6 +68,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "neighbor": Key('"auto" | "cell" | "all_pairs"', '"auto"', "-", "neighbour search; auto: all pairs up to 48 grains or without a domain, else the cell list"),
         "skin": Key("number > 0", "0.3", "length", "Verlet skin of the cell list (rebuild after a move of skin/2)"),
         "capacity_multiplier": Key("number >= 1", "1.5", "-", "spare room of the cell/neighbour list buffers"),
+        "check_every": Key("integer >= 1", "1", "steps", "the rebuild check and the re-insertion once per this many steps (a bound rebuilds early; a broken bound reruns the chunk); exits are counted every step"),
+        "reorder": Key("true | false", "false", "-", "grains in cell order through each chunk (locality of the pair pass; outputs keep the grains' own order)"),
         "max_radius": Key("number > 0", "largest particle radius", "length", "largest radius the scene will hold (sets the cutoff)"),
         "domain_lo": Key("3-vector", "none", "length", "lower corner of the domain box (cell list, domain guard); give with domain_hi"),
         "domain_hi": Key("3-vector", "none", "length", "upper corner of the domain box"),
@@ -306,7 +308,7 @@ SCHEMA["critical"] = {
 
 #: The keys a channel scene file's [scene] takes (the builder sets the domain and radius).
 CHANNEL_SCENE_KEYS = ("name", "dtype", "dt", "duration", "time_unit_s", "neighbor", "skin", "capacity_multiplier",
-                      "frame", "seed")
+                      "check_every", "reorder", "frame", "seed")
 
 #: Default values read by the loaders, for every scene.
 DEFAULTS = {

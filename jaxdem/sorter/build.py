@@ -111,7 +111,7 @@ def build(cfg: dict):
         n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"], onset=co["onset"],
         walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
-        capacity_multiplier=sc["capacity_multiplier"], exits=channel.exits, max_overlap=gd["max_overlap"],
+        capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"], exits=channel.exits, max_overlap=gd["max_overlap"],
         check_domain=gd["check_domain"], **mix,
     )
     drive = jd.Motion(A=ch["A"], nu=nu, phase=0.0, direction=channel.vib_direction)

@@ -123,6 +123,7 @@ def prepare_batch(spec, params_b, st_b, extra_capacity=0):
 
     if stp.uses_cell_list(spec):
         st_b = _with_lists(spec, st_b, extra_capacity, params_b)
+    st_b = stp.with_cadence(spec, st_b)
     if spec.history and spec.has_pairs:
         C = stp.pair_list(spec, jax.tree_util.tree_map(lambda x: x[0], st_b)).i.shape[0]
         B = st_b.pos.shape[0]
@@ -163,7 +164,10 @@ def _batch_chunk_fn():
         body = lambda s, _: (stp.batched_step(spec, params_b, s), None)  # forward only: no remat
 
         def outer(s, _):
-            s = lax.scan(body, s, None, length=every)[0]
+            if stp.uses_cadence(spec):
+                s = stp.cadence_rollout(spec, params_b, s, every, batched=True)
+            else:
+                s = lax.scan(body, s, None, length=every)[0]
             return s, _observe_b(s)
 
         return lax.scan(outer, st_b, None, length=n_rec)
@@ -227,6 +231,7 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
     extra_capacity)`` after each chunk too (to save a checkpoint)."""
     import jax
 
+    from .. import reorder as ro
     from .. import run as rn
     from ..state import ERR_NONE
 
@@ -243,18 +248,27 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
     n_rec_total = n_steps // every
     done = start_chunk * per
     recs = list(records or [])
-    n_realloc = 0
+    n_realloc = n_reruns = 0
+    reorder = ro.uses_reorder(spec)
     while done < n_rec_total:
         n_rec = min(per, n_rec_total - done)
-        start = st_b
+        # in cell order through the chunk (jaxdem.reorder), one order per copy
+        start, perm = ro.to_cell_order(spec, params_b, st_b, batched=True) if reorder else (st_b, None)
+        chunk_spec = spec
         while True:
-            new, out = fn(spec, params_b, start, n_rec, every)
+            new, out = fn(chunk_spec, params_b, start, n_rec, every)
             seen = local(new) if multi else new  # the whole batch, on this host
+            if chunk_spec is spec and rn.cadence_broken(spec, seen):
+                chunk_spec = spec.replace(check_every=1)  # as in run.simulate: this chunk again, checking every step
+                n_reruns += 1
+                continue
             if batch_overflowed(seen):
                 extra_capacity = rn.grow_extra(extra_capacity)
                 if multi:
                     start_host = reallocate_batch(spec, start_host, extra_capacity, params_host)
                     start = shard(start_host, B)
+                    if reorder:  # the host copy is in the grains' own order
+                        start = ro.to_cell_order(spec, params_b, start, batched=True)[0]
                 else:
                     start = shard(reallocate_batch(spec, start, extra_capacity, params_b), B)
                 n_realloc += 1
@@ -265,8 +279,11 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             b = int(np.argmax(codes != ERR_NONE))
             one = jax.tree_util.tree_map(lambda x: x[b], seen)
             msg, *_ = rn._guard_error(spec, one, float(np.asarray((params_host if multi else params_b).dt)[b]))
-            raise rn.SimulationError(f"batch copy {b}: {msg}", state=start_host if multi else start, records=recs)
-        st_b = new
+            raise rn.SimulationError(f"batch copy {b}: {msg}", state=start_host if multi else (st_b if reorder else start),
+                                     records=recs)
+        st_b = ro.back(spec, params_b, new, perm, batched=True) if reorder else new
+        if reorder:
+            seen = local(st_b) if multi else st_b
         if multi:
             start_host = seen
         recs.append(to_host(out) if multi else {k: np.asarray(v) for k, v in out.items()})
@@ -275,4 +292,4 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             on_checkpoint(seen, recs, done // per if done < n_rec_total else -(-done // per), extra_capacity)
         if callback is not None:
             callback(done * every)
-    return st_b, recs, {"reallocations": n_realloc, "extra_capacity": extra_capacity}
+    return st_b, recs, {"reallocations": n_realloc, "extra_capacity": extra_capacity, "cadence_reruns": n_reruns}
