@@ -280,6 +280,8 @@ def simulate(
     if every <= 0 or n_steps % every:
         raise ValueError(f"n_steps ({n_steps}) must be a multiple of record_every ({every})")
     per_chunk = max(1, chunk_steps // every)
+    if spec.check_every == "auto":
+        spec = spec.replace(check_every=resolve_check_every(spec, params, st, every, v_impact))
     if stp.uses_cadence(spec) and every % spec.check_every:
         warnings.warn(f"spec.check_every = {spec.check_every} does not divide the record interval ({every} steps): "
                       f"the last {every % spec.check_every} steps of each interval check every step; choose a "
@@ -335,11 +337,21 @@ def simulate(
             callback(st, out, done * every)
     if info is not None:
         info.update(reallocations=n_realloc, wall_reallocations=n_wall_realloc, extra_capacity=extra_capacity,
-                    cadence_reruns=n_reruns)
+                    cadence_reruns=n_reruns, check_every=spec.check_every)
         if st.pairs is not None and spec.resolved_neighbor == "cell":
             info.update(pair_capacity=int(st.pairs.i.shape[-1]), dense_width=int(st.nbrs.idx.shape[-1]),
                         cell_capacity=st.nbrs.cell_list_capacity)
     return st, _stack(recs)
+
+
+def resolve_check_every(spec, params, st, every, v_impact=None) -> int:
+    """k for ``check_every = "auto"``: :func:`jaxdem.step.auto_check_every` at ``v_impact``
+    or at the fastest speed the scene's drive, walls and fall can give
+    (:func:`expected_impact_speed` with the grains at rest: the same k for every chunk
+    of a run, whatever the grains do)."""
+    if v_impact is None:
+        v_impact = expected_impact_speed(spec, params, _replace(st, vel=jnp.zeros_like(st.vel)))
+    return stp.auto_check_every(spec, params.dt, v_impact, every)
 
 
 def cadence_broken(spec, st) -> bool:

@@ -114,14 +114,9 @@ class SceneSpec:
     domain_lo / domain_hi: the box the cell list covers (required for ``"cell"``).
     max_radius: the largest grain radius the scene will hold (sets the cutoff).
     skin: Verlet skin; the list is rebuilt when a grain moved more than skin/2.
-    check_every: k: the rebuild decision and the re-insertion run once per block of k
-      steps instead of every step (LAMMPS's ``neigh_modify every k check yes``, made
-      safe): the check rebuilds early when a grain could pass skin/2 before the next
-      check, and a sticky flag makes the host rerun a chunk whose bound broke, checking
-      every step (jaxdem.step.cadence_rollout).  Exits are still counted every step.
-    reorder: the grains in cell order for the length of each chunk, for locality of the
-      pair pass's gathers and scatters (jaxdem.reorder); the host sees them in their own
-      order.
+    check_every: k: the rebuild decision and the re-insertion once per k steps, with a
+      bound and a rerun if it broke (jaxdem.cadence); ``"auto"``: k from the skin.
+    reorder: the grains in cell order through each chunk (jaxdem.reorder).
     n_materials: number of materials (pair constants may be (M, M) matrices).
     max_overlap: runtime guard: stop when an overlap exceeds this fraction of the
       smaller diameter (None: off).
@@ -145,7 +140,7 @@ class SceneSpec:
     max_radius: float = 0.5
     skin: float = 0.3
     capacity_multiplier: float = 1.5
-    check_every: int = 1
+    check_every: int | str = 1
     reorder: bool = False
     n_materials: int = 1
     dtype: str = "float64"
@@ -190,9 +185,10 @@ class SceneSpec:
                 "spec.neighbor='cell' needs spec.domain_lo and spec.domain_hi (the box the "
                 "cell list covers); give them, or use neighbor='all_pairs'"
             )
-        if isinstance(self.check_every, bool) or not isinstance(self.check_every, int) or self.check_every < 1:
-            raise ValueError(f"spec.check_every (steps per rebuild check) must be an integer >= 1, got "
-                             f"{self.check_every!r}; 1 checks every step")
+        k = self.check_every
+        if k != "auto" and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+            raise ValueError(f"spec.check_every (steps per rebuild check) must be an integer >= 1 or \"auto\", got "
+                             f"{k!r}; 1 checks every step")
         if not isinstance(self.reorder, bool):
             raise ValueError(f"spec.reorder must be True or False, got {self.reorder!r}")
         if not self.max_radius > 0:

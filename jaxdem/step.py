@@ -4,7 +4,8 @@ with the neighbour-list rebuild decision and the host-side set-up of a run.
 One step, for translation and rotation alike:
 
 1. half kick and drift:  v' = v + dt/2 F/m,  x(t+dt) = x + dt v'          (3.27)
-2. neighbour list: rebuilt only if a grain moved more than skin/2
+2. neighbour list: rebuilt only if a grain moved more than skin/2 (checked every step,
+   or once per block of ``spec.check_every`` steps with a bound: :mod:`jaxdem.cadence`)
 3. forces at t+dt.  Velocity-dependent forces (damping, friction) use the predicted
    velocity v* = v' + dt/2 F(t)/m = v(t+dt) + O(dt^2) (v' alone lags by dt/2).  For
    laws that vanish at first touch (Tsuji, Brilliantov) the restitution error is then
@@ -42,7 +43,9 @@ from .frame import body_acceleration
 from .guard import merge_worst
 from .neighbors import layout, uses_cell_list
 from .pairs import batched_pair_pass, pair_list, pair_pass, with_static
-from .state import Cadence, inertia, replace
+from .cadence import add_path, block_end, block_start, bound_need, with_cadence
+from .cadence import auto_check_every, uses_cadence  # noqa: F401  (reached as step.auto_check_every, step.uses_cadence)
+from .state import inertia, replace
 from .wall_lists import allocate_wall_lists, build_wall_lists
 from .wall_pass import wall_pass
 
@@ -247,11 +250,11 @@ def _step(spec, params, st, check, insert, batched=False):
         need = vm(needs_rebuild, None, 0)(spec, st)
         st = maybe_rebuild(spec, st, need, batched=batched, params=params)
     elif cell and check == "bound":
-        need = vm(_bound_need, None, 0, 0)(spec, params, st)
+        need = vm(bound_need, None, 0, 0)(spec, params, st)
         st = maybe_rebuild(spec, st, need, batched=batched, params=params)
-        st = vm(_block_start, None, 0)(spec, st)
+        st = vm(block_start, None, 0)(spec, st)
     elif cell:
-        st = vm(_add_path, None, 0, 0)(spec, params, st)
+        st = vm(add_path, None, 0, 0)(spec, params, st)
     pair_out = None
     if batched and spec.has_pairs:
         # the pair pass of all copies as one flattened half list (not vmapped)
@@ -272,71 +275,17 @@ def _step(spec, params, st, check, insert, batched=False):
 
 
 # ----------------------------------------------------------------------------------
-# checks at a cadence (spec.check_every = k > 1)
+# checks at a cadence (spec.check_every = k > 1): the bound in jaxdem.cadence
 # ----------------------------------------------------------------------------------
-#
-# A block of k steps: the check step (the rebuild decision, made with a bound on the
-# motion until the next check), k - 2 plain steps, and a last step that re-inserts.
-# The pair and wall lists hold while no grain has moved skin/2 since their build
-# (jax-md's criterion, checked every step by :func:`needs_rebuild`).  At the check step
-# each grain i has moved d_i since the build; the check rebuilds now if
-#     d_i + max(2 [(k-1) dt |v_i| + ((k-1) dt)^2 |a_i| / 2],  2 s_i)  >  skin/2
-# for some grain, with s_i its path over the previous block: twice what constant
-# acceleration would carry it, and twice what it ran last time.  Through the block
-# each grain's path p_i accumulates, and at its end the flag ``cadence.broken`` is
-# raised (sticky) if d_i + p_i ever passed skin/2: the lists may then have missed a
-# contact, and the host reruns the chunk checking every step (jaxdem.run.simulate,
-# jaxdem.sweep.run_batch).  Exits are counted every step, so none is missed; a grain
-# that waits for re-insertion waits for the block's last step (up to k - 1 steps).
-
-
-def _bound_need(spec, params, st):
-    """The check step's rebuild decision (see above); stores each grain's d_i."""
-    lay = layout(spec)
-    p = nb.box_positions(lay, st.pos, st.active)
-    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
-    h = (spec.check_every - 1) * params.dt
-    v = jnp.sqrt(jnp.sum(st.vel * st.vel, axis=1))
-    a = jnp.sqrt(jnp.sum(st.force * st.force, axis=1)) / st.mass
-    reach = 2.0 * jnp.maximum(h * v + 0.5 * h * h * a, st.cadence.path)
-    return jnp.any(st.active & (d + reach > 0.5 * lay.skin)) | jnp.any(d > 0.5 * lay.skin)
-
-
-def _block_start(spec, st):
-    """After the check step's rebuild decision: d_i (0 where the lists were just built)
-    and a new path."""
-    lay = layout(spec)
-    p = nb.box_positions(lay, st.pos, st.active)
-    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
-    c = st.cadence
-    return replace(st, cadence=type(c)(base=d, path=jnp.zeros_like(c.path), broken=c.broken))
-
-
-def _add_path(spec, params, st):
-    """A step without a rebuild decision: each grain's path grows by its drift (inactive
-    grains do not move)."""
-    c = st.cadence
-    path = c.path + jnp.where(st.active, params.dt * jnp.sqrt(jnp.sum(st.vel * st.vel, axis=1)), 0.0)
-    return replace(st, cadence=type(c)(base=c.base, path=path, broken=c.broken))
-
-
-def _block_end(spec, st):
-    """The flag goes up if some grain's bound d_i + p_i passed skin/2 in the block (p_i
-    only grows, so its end is its largest), or is not finite."""
-    c = st.cadence
-    broken = c.broken | ~jnp.all(c.base + c.path <= 0.5 * layout(spec).skin)
-    return replace(st, cadence=type(c)(base=c.base, path=c.path, broken=broken))
-
-
-def uses_cadence(spec) -> bool:
-    """Does a chunk of this scene check at a cadence (``check_every`` > 1, a cell list)?"""
-    return spec.check_every > 1 and uses_cell_list(spec)
 
 
 def cadence_rollout(spec, params, st, n, batched=False):
     """``n`` steps as blocks of ``spec.check_every`` (see above), the remainder as
     ordinary steps; ``st.cadence`` must be set (:func:`prepare` does it)."""
     k = spec.check_every
+    if k == "auto":
+        raise ValueError('spec.check_every = "auto" is resolved by the host loop (run.simulate, sweep.run_batch); '
+                         "for a chunk of your own, give k: spec.replace(check_every=step.auto_check_every(...))")
     blocks, rest = divmod(n, k)
 
     def block(s, _):
@@ -344,7 +293,7 @@ def cadence_rollout(spec, params, st, n, batched=False):
         if k > 2:
             s = lax.scan(lambda q, _: (_step(spec, params, q, None, False, batched), None), s, None, length=k - 2)[0]
         s = _step(spec, params, s, None, True, batched)
-        return (jax.vmap(_block_end, in_axes=(None, 0)) if batched else _block_end)(spec, s), None
+        return (jax.vmap(block_end, in_axes=(None, 0)) if batched else block_end)(spec, s), None
 
     if blocks:
         st = lax.scan(block, st, None, length=blocks)[0]
@@ -377,15 +326,6 @@ def prepare(spec, params, st, extra_capacity=0):
         if st.history is None or st.history.shape != (C, 3):
             st = replace(st, history=jnp.zeros((C, 3), st.pos.dtype))
     return init_forces(spec, params, st)
-
-
-def with_cadence(spec, st):
-    """st with a fresh cadence record if its chunks check at a cadence (flag down)."""
-    if uses_cadence(spec):
-        lead = st.pos.shape[:-1]  # (N,) or (B, N) for a batch
-        z = jnp.zeros(lead, st.pos.dtype)
-        st = replace(st, cadence=Cadence(base=z, path=z, broken=jnp.zeros(lead[:-1], bool)))
-    return st
 
 
 def allocate(spec, st, extra_capacity=0, params=None):

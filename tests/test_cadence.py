@@ -35,18 +35,25 @@ def _run(spec, params, st, n, every, **kw):
 def test_a_config_sets_the_cadence_and_bad_values_name_the_key():
     spec = _scene(check_every=10)[0]
     assert spec.check_every == 10 and stp.uses_cadence(spec)
-    with pytest.raises(ConfigError, match=r"scene\.check_every must be >= 1"):
+    with pytest.raises(ConfigError, match=r"scene\.check_every must be >= 1.* or \"auto\""):
         _scene(check_every=0)
-    with pytest.raises(ValueError, match=r"spec\.check_every .* integer >= 1"):
+    with pytest.raises(ConfigError, match=r"scene\.check_every must be an integer.* or \"auto\""):
+        _scene(check_every="often")
+    with pytest.raises(ValueError, match=r"spec\.check_every .* integer >= 1 or \"auto\""):
         spec.replace(check_every=2.5)
+    assert _scene(check_every="auto")[0].check_every == "auto"
 
 
 def test_checking_at_a_cadence_loses_no_step():
-    """k = 10 and k = 1 over 2 000 steps of falling grains (before any exit): the same
-    positions to round-off, with the lists rebuilt at other steps, and no bound broken."""
+    """check_every = "auto" and k = 1 over 2 000 steps (before any exit): the same
+    positions to round-off, with the lists rebuilt at other steps, and no bound broken.
+    "auto" is k = floor(skin / (2 v dt)) at the fastest expected speed (the drive's, 4.6
+    d/tau at 8 Hz: 40), cut to 25, the largest divisor of the 500-step record interval."""
     spec, params, st = _scene()
     a, ra, _ = _run(spec, params, st, 2000, 500)
-    b, rb, ib = _run(spec.replace(check_every=10), params, st, 2000, 500)
+    b, rb, ib = _run(spec.replace(check_every="auto"), params, st, 2000, 500)
+    v = run.expected_impact_speed(spec, params, st)
+    assert int(0.5 * spec.skin / (v * float(params.dt))) in range(26, 51) and ib["check_every"] == 25
     assert ib["cadence_reruns"] == 0 and not bool(b.cadence.broken)
     assert int(np.asarray(a.flow.up) + np.asarray(a.flow.down)) == 0  # no insertion to time differently
     # the grains moved several times skin/2 (so the lists were rebuilt, at other steps than

@@ -16,7 +16,7 @@ MAX_LINES = 400
 ENGINE = {"spec", "state", "pytree", "contact", "contact.geometry", "contact.table", "contact.normal",
           "contact.damping", "contact.tangential", "walls", "neighbors", "pairs", "wall_lists", "wall_pass",
           "guard", "frame", "energy", "step", "exits", "run", "geometry", "_xla", "analytic",
-          "analytic.closed_forms", "analytic.impact", "_jaxmd", "zigzag"}
+          "analytic.closed_forms", "analytic.impact", "_jaxmd", "zigzag", "cadence", "reorder"}
 # the scene, sweep and command-line layers, built on the engine
 SCENE = {"config", "sorter", "sweep", "critical", "cli", "cache", "checkpoint", "observe", "flowstats", "io", "progress", "__main__",
          "trajectory", "animate", "verify", "geometry_plot", "segregation"}

@@ -43,7 +43,7 @@ def _scene(t: _T):
     t.choice("neighbor", NEIGHBOR_MODES, "auto")
     t.num("skin", 0.3, gt=0)
     t.num("capacity_multiplier", 1.5, ge=1)
-    t.int("check_every", 1, ge=1)
+    t.int_or_auto("check_every", 1, ge=1)
     t.bool("reorder", False)
     t.choice("frame", FRAMES, d("frame"))
     t.int("seed", 0, ge=0)

@@ -168,6 +168,16 @@ class _T:
         self.out[k] = v
         return v
 
+    def int_or_auto(self, k, default=_REQ, ge=None):
+        """An integer, or the string "auto"."""
+        if self.raw(k, default) == "auto":
+            self.out[k] = "auto"
+            return "auto"
+        try:
+            return self.int(k, default, ge)
+        except ConfigError as err:
+            raise ConfigError(f"{err} or \"auto\"") from None
+
     def bool(self, k, default=_REQ):
         v = self.raw(k, default)
         if not isinstance(v, bool):

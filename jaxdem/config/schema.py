@@ -68,7 +68,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "neighbor": Key('"auto" | "cell" | "all_pairs"', '"auto"', "-", "neighbour search; auto: all pairs up to 48 grains or without a domain, else the cell list"),
         "skin": Key("number > 0", "0.3", "length", "Verlet skin of the cell list (rebuild after a move of skin/2)"),
         "capacity_multiplier": Key("number >= 1", "1.5", "-", "spare room of the cell/neighbour list buffers"),
-        "check_every": Key("integer >= 1", "1", "steps", "the rebuild check and the re-insertion once per this many steps (a bound rebuilds early; a broken bound reruns the chunk); exits are counted every step"),
+        "check_every": Key('integer >= 1 | "auto"', "1", "steps", "the rebuild check and the re-insertion once per this many steps (a bound rebuilds early; a broken bound reruns the chunk); exits are counted every step; auto: the steps the fastest expected grain takes to cross skin/2, cut to a divisor of the record interval"),
         "reorder": Key("true | false", "false", "-", "grains in cell order through each chunk (locality of the pair pass; outputs keep the grains' own order)"),
         "max_radius": Key("number > 0", "largest particle radius", "length", "largest radius the scene will hold (sets the cutoff)"),
         "domain_lo": Key("3-vector", "none", "length", "lower corner of the domain box (cell list, domain guard); give with domain_hi"),

@@ -34,7 +34,7 @@ def _scene(t: _T, default_name):
     t.choice("neighbor", NEIGHBOR_MODES, "auto")
     t.num("skin", 0.3, gt=0)
     t.num("capacity_multiplier", 1.5, ge=1)
-    t.int("check_every", 1, ge=1)
+    t.int_or_auto("check_every", 1, ge=1)
     t.bool("reorder", False)
     t.num("max_radius", None, gt=0)
     lo, hi = t.vec3("domain_lo", None), t.vec3("domain_hi", None)

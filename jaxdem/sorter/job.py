@@ -157,10 +157,13 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     ck_path = out / "checkpoint.npz"
     fp = _fingerprint(rcfg)
     st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log)
+    if spec.check_every == "auto":  # once for the run (each chunk's simulate would compile its own k)
+        spec = spec.replace(check_every=rn.resolve_check_every(spec, params, st, every, gd["impact_velocity"]))
+        log(f"check_every auto: rebuild check and insertion every {spec.check_every} steps")
     if gd["check_dt"]:
         tc, steps = rn.check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
         log(f"dt check: t_c = {tc:.4g} at the fastest expected impact, {steps:.0f} steps per contact")
-    rows, done, n_realloc, meta = [], 0, 0, None
+    rows, done, n_realloc, n_reruns, meta = [], 0, 0, 0, None
     extra = slack0 = known_slack(rcfg)
     st = stp.prepare(spec, params, st, extra_capacity=extra)
     if resume:
@@ -194,6 +197,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                                   observables=obs + (("vel", "omega") if traj else ()),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
+            n_reruns += info["cadence_reruns"]
             if extra > slack0:
                 remember_slack(rcfg, extra)
                 slack0 = extra
@@ -222,7 +226,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         log(f"warning: {flow_warning}")
         summary["warnings"] = list(summary["warnings"]) + [flow_warning]
     run_steps = done - steps_at_start
-    lists.update(reallocations=n_realloc, extra_capacity=extra)
+    lists.update(reallocations=n_realloc, extra_capacity=extra, cadence_reruns=n_reruns, check_every=spec.check_every)
     summary.update(status=status, error=err, simulated_time=done * dt, steps=done, wall_time_s=wall,
                    resumed_at_step=steps_at_start if resume else None,
                    particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None,

@@ -238,6 +238,11 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
     fn = _batch_chunk_fn()
     B = st_b.pos.shape[0]
     multi = multi_process()
+    if spec.check_every == "auto":  # one k for the batch: the fastest copy's
+        ph, sh = to_host(params_b), to_host(st_b)
+        one = lambda tree, b: jax.tree_util.tree_map(lambda x: x[b], tree)  # noqa: E731
+        spec = spec.replace(check_every=min(rn.resolve_check_every(spec, one(ph, b), one(sh, b), every)
+                                            for b in range(B)))
     if not prepared:  # over several processes: prepared here, on the whole batch, then sharded
         st_b = prepare_batch(spec, local(params_b) if multi else params_b, local(st_b) if multi else st_b,
                              extra_capacity)
@@ -292,4 +297,5 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             on_checkpoint(seen, recs, done // per if done < n_rec_total else -(-done // per), extra_capacity)
         if callback is not None:
             callback(done * every)
-    return st_b, recs, {"reallocations": n_realloc, "extra_capacity": extra_capacity, "cadence_reruns": n_reruns}
+    return st_b, recs, {"reallocations": n_realloc, "extra_capacity": extra_capacity, "cadence_reruns": n_reruns,
+                        "check_every": spec.check_every}
