@@ -25,9 +25,9 @@ def _scene(hz=8.0, N=60, seed=0, **scene):
     return spec, params, st
 
 
-def _run(spec, params, st, n, every, **kw):
+def _run(spec, params, st, n, every, obs=("t", "flow"), **kw):
     info = {}
-    out, rec = run.simulate(spec, params, st, n, record_every=every, chunk_steps=1000, observables=("t", "flow"),
+    out, rec = run.simulate(spec, params, st, n, record_every=every, chunk_steps=1000, observables=obs,
                             check_dt_first=False, info=info, **kw)
     return out, rec, info
 
@@ -48,12 +48,12 @@ def test_checking_at_a_cadence_loses_no_step():
     """check_every = "auto" and k = 1 over 2 000 steps (before any exit): the same
     positions to round-off, with the lists rebuilt at other steps, and no bound broken.
     "auto" is k = floor(skin / (2 v dt)) at the fastest expected speed (the drive's, 4.6
-    d/tau at 8 Hz: 40), cut to 25, the largest divisor of the 500-step record interval."""
+    d/tau at 8 Hz: 40), cut to 10, the largest divisor of the 10-step record interval."""
     spec, params, st = _scene()
-    a, ra, _ = _run(spec, params, st, 2000, 500)
-    b, rb, ib = _run(spec.replace(check_every="auto"), params, st, 2000, 500)
+    a, ra, _ = _run(spec, params, st, 2000, 10, obs=("t", "flow", "n_active"))
+    b, rb, ib = _run(spec.replace(check_every="auto"), params, st, 2000, 10, obs=("t", "flow", "n_active"))
     v = run.expected_impact_speed(spec, params, st)
-    assert int(0.5 * spec.skin / (v * float(params.dt))) in range(26, 51) and ib["check_every"] == 25
+    assert int(0.5 * spec.skin / (v * float(params.dt))) in range(26, 51) and ib["check_every"] == 10
     assert ib["cadence_reruns"] == 0 and not bool(b.cadence.broken)
     assert int(np.asarray(a.flow.up) + np.asarray(a.flow.down)) == 0  # no insertion to time differently
     # the grains moved several times skin/2 (so the lists were rebuilt, at other steps than
@@ -70,10 +70,9 @@ def test_checking_at_a_cadence_misses_no_exit():
     """Every exit is counted at the step it happens (the records every 10 steps agree with
     the every-step run's until the first re-insertion, which waits for the block's end),
     and grains are conserved: N_active + waiting = N, up + down = inserted + waiting."""
-    spec, params, st = _scene(hz=10.0)
-    kw = dict(record_every=10, chunk_steps=2000, observables=("t", "flow", "n_active"), check_dt_first=False)
-    a, ra = run.simulate(spec, params, st, 6000, **kw)
-    b, rb = run.simulate(spec.replace(check_every=10), params, st, 6000, **kw)
+    spec, params, st = _scene()  # the scene, interval and chunk of the test above: its programs
+    a, ra, _ = _run(spec, params, st, 6000, 10, obs=("t", "flow", "n_active"))
+    b, rb, _ = _run(spec.replace(check_every=10), params, st, 6000, 10, obs=("t", "flow", "n_active"))
     fa, fb = ra["flow"], rb["flow"]
     first = int(np.argmax(fa[:, 0] + fa[:, 1] > 0))
     assert fa[-1, 0] + fa[-1, 1] > 0 and first > 0  # some grain left, after the start
@@ -99,43 +98,40 @@ def test_a_broken_bound_reruns_the_chunk_checking_every_step():
     assert 1.0 + spec.skin < np.linalg.norm(gap) < 1.1  # out of each other's lists at the start
     st = replace(st, vel=st.vel.at[0].set(5.0 * gap / np.linalg.norm(gap)))
     k50 = spec.replace(check_every=50)
-    a, ra, ia = _run(spec, params, st, 100, 50)
-    b, rb, ib = _run(k50, params, st, 100, 50)
+    a, ra, ia = _run(spec, params, st, 100, 50, extra_capacity=8)
+    b, rb, ib = _run(k50, params, st, 100, 50, extra_capacity=8)
     assert ib["cadence_reruns"] >= 1 and ia["cadence_reruns"] == 0
     np.testing.assert_array_equal(np.asarray(b.pos), np.asarray(a.pos))
     np.testing.assert_array_equal(np.asarray(b.vel), np.asarray(a.vel))
-    # the first chunk without the rerun: the flag is up and the collision was missed
-    s0 = stp.prepare(k50, params, st, extra_capacity=ia["extra_capacity"])
-    new, _ = run.run_chunk(k50, params, s0, 1, 50, ("t",))
-    ref, _, _ = _run(spec, params, st, 50, 50, extra_capacity=ia["extra_capacity"])
+    # the chunk without the rerun (simulate's first try): the flag is up and the collision
+    # was missed
+    assert ia["reallocations"] == ib["reallocations"] == 0
+    s0 = stp.prepare(k50, params, st, extra_capacity=8)
+    new, _ = run.run_chunk(k50, params, s0, 2, 50, ("t", "flow"))
     assert not (jd.neighbors.overflowed(new.nbrs) or jd.neighbors.overflowed_pairs(new.pairs))
     assert bool(new.cadence.broken)
-    assert np.max(np.abs(np.asarray(new.vel[0]) - np.asarray(ref.vel[0]))) > 1.0  # it flew on through
+    assert np.max(np.abs(np.asarray(new.vel[0]) - np.asarray(a.vel[0]))) > 1.0  # it flew on through
 
 
 def test_a_batch_checks_at_a_cadence_as_its_scenes_alone():
-    """Two frequencies as one batch with k = 10 against two single runs with k = 10: the
-    same exits, the positions to round-off; a broken bound reruns the batch's chunk."""
-    hz = [6.0, 10.0]
-    built = [_scene(hz=h, check_every=10) for h in hz]
-    spec = built[0][0]
-    plist, states = [b[1] for b in built], [b[2] for b in built]
-    st_b, recs, info = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000,
-                                       extra_capacity=8)
-    assert info["cadence_reruns"] == 0 and st_b.cadence.broken.shape == (2,)
-    for b in range(2):
-        s1, r1 = run.simulate(spec, plist[b], states[b], 2000, record_every=500, chunk_steps=1000,
-                              observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
-        np.testing.assert_allclose(np.asarray(st_b.pos[b]), np.asarray(s1.pos), atol=1e-9)
-        np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, b], r1["flow"])
-    # copy 1's grain 0 sent at its neighbour (as in the test above): the batch's chunk reruns
+    """Two copies (6 and 8 Hz) as one batch with the 0.02 skin and k = 50 of the test
+    above, copy 1's grain 0 sent at its neighbour: the batch's chunk reruns checking every
+    step, and each copy equals its scene run alone (positions to round-off, the same
+    exits)."""
     from jaxdem.state import replace
 
-    tight = spec.replace(skin=0.02, check_every=50)
+    built = [_scene(hz=h, skin=0.02) for h in (6.0, 8.0)]
+    spec = built[0][0].replace(check_every=50)
+    plist, states = [b[1] for b in built], [b[2] for b in built]
     gap = np.asarray(states[1].pos[1] - states[1].pos[0])
     states[1] = replace(states[1], vel=states[1].vel.at[0].set(5.0 * gap / np.linalg.norm(gap)))
-    _, _, info = sweep.run_batch(tight, sweep._stack(plist), sweep._stack(states), 100, 50, 100, extra_capacity=8)
-    assert info["cadence_reruns"] >= 1
+    st_b, recs, info = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 100, 50, 1000,
+                                       extra_capacity=8)
+    assert info["cadence_reruns"] >= 1 and st_b.cadence.broken.shape == (2,)
+    for b in range(2):
+        s1, r1, _ = _run(spec, plist[b], states[b], 100, 50, extra_capacity=8)
+        np.testing.assert_allclose(np.asarray(st_b.pos[b]), np.asarray(s1.pos), rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, b], r1["flow"])
 
 
 def test_float32_smoke_at_a_cadence_and_an_interval_that_k_does_not_divide_is_said():

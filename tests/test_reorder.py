@@ -95,15 +95,16 @@ def test_springs_follow_their_pairs_when_every_pair_swaps():
 
 
 def test_a_batch_in_cell_order_is_the_same_batch():
-    hz = [6.0, 10.0]
-    built = [_scene(hz=h) for h in hz]
+    """Two copies (8 and 10 Hz), each in its own cell order, as one batch: each equals its
+    scene run alone without the reorder (the program of the test above), to round-off."""
+    built = [_scene(hz=h) for h in (8.0, 10.0)]
     spec = built[0][0]
     pb, sb = sweep._stack([b[1] for b in built]), sweep._stack([b[2] for b in built])
-    a, ra, _ = sweep.run_batch(spec, pb, sb, 1000, 250, 500, extra_capacity=4)
-    b, rb, _ = sweep.run_batch(spec.replace(reorder=True), pb, sb, 1000, 250, 500, extra_capacity=4)
-    np.testing.assert_allclose(np.asarray(b.pos), np.asarray(a.pos), rtol=0, atol=1e-9)
-    for x, y in zip(ra, rb):
-        np.testing.assert_array_equal(x["flow"], y["flow"])
+    st_b, recs, _ = sweep.run_batch(spec.replace(reorder=True), pb, sb, 1000, 250, 500, extra_capacity=4)
+    for k, (_, p, s) in enumerate(built):
+        one, r1 = _run(spec, p, s)
+        np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(one.pos), rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, k], r1["flow"])
 
 
 def test_a_config_turns_the_reorder_on_and_bad_values_name_the_key():
