@@ -20,6 +20,7 @@ it, eq. 3.18, and changes sign with the roles)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -97,6 +98,13 @@ def back(spec, params, st, perm, batched=False):
         inv = jax.vmap(inv_of)(perm)
         return jax.vmap(lambda p, s, q: permute(spec, p, s, q))(params, st, inv)
     return permute(spec, params, st, inv_of(perm))
+
+
+def guard_back(guard, perm):
+    """The runtime guard's record with its grain named by its own index, not its index in
+    cell order."""
+    p = int(guard.particle)
+    return dataclasses.replace(guard, particle=int(np.asarray(perm)[p]) if p >= 0 else p)
 
 
 def records_back(out, perm):

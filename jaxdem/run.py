@@ -290,6 +290,8 @@ def simulate(
         check_dt(spec, params, st, v_impact)
     if not prepared:
         st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
+    elif st.cadence is None:  # prepared for a spec that checked every step
+        st = stp.with_cadence(spec, st)
     n_rec_total = n_steps // every
     n_realloc = n_wall_realloc = n_reruns = 0
     done = 0
@@ -323,6 +325,8 @@ def simulate(
                 continue
             break
         if int(new.guard.code) != ERR_NONE:
+            if reorder:  # name the grain as the caller knows it
+                new = _replace(new, guard=ro.guard_back(new.guard, perm))
             records = _stack(recs)
             msg, code, step, p, val = _guard_error(spec, new, float(params.dt))
             raise SimulationError(msg, state=st if reorder else start, records=records, code=code, step=step,

@@ -115,3 +115,17 @@ def test_a_config_turns_the_reorder_on_and_bad_values_name_the_key():
         _scene(reorder="yes")
     with pytest.raises(ValueError, match=r"spec\.reorder must be True or False"):
         _scene()[0].replace(reorder=1)
+
+
+def test_a_guard_error_in_cell_order_names_the_grain_by_its_own_index():
+    """Two grains started 0.3 diameters into each other: the runtime guard stops the run
+    and names one of them by the index the caller gave it, not its index in cell order."""
+    from jaxdem.state import replace
+
+    spec, params, st = _scene(reorder=True)
+    pos = st.pos.at[5].set(st.pos[7] + np.array([0.7, 0.0, 0.0]))
+    with pytest.raises(run.SimulationError, match="overlap") as err:
+        _run(spec, params, replace(st, pos=pos), n=250, every=250)
+    assert err.value.particle in (5, 7)
+    perm = np.asarray(ro.cell_order(spec, stp.prepare(spec, params, replace(st, pos=pos), extra_capacity=4)))
+    assert {int(np.argmax(perm == 5)), int(np.argmax(perm == 7))} != {5, 7}  # the two orders differ here

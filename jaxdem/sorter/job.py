@@ -86,7 +86,9 @@ def modelling_choices(cfg, channel):
         "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"], "lid": cfg["channel"]["lid"],
         "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
         "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
-                            "velocity": "at rest in the lab frame"},
+                            "velocity": "at rest in the lab frame",
+                            # scene.check_every = k > 1: a waiting grain waits for the next k-th step
+                            "every_steps": cfg["scene"].get("check_every", 1)},
     }
 
 

@@ -233,7 +233,8 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
 
     from .. import reorder as ro
     from .. import run as rn
-    from ..state import ERR_NONE
+    from .. import step as stp
+    from ..state import ERR_NONE, replace
 
     fn = _batch_chunk_fn()
     B = st_b.pos.shape[0]
@@ -246,6 +247,8 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
     if not prepared:  # over several processes: prepared here, on the whole batch, then sharded
         st_b = prepare_batch(spec, local(params_b) if multi else params_b, local(st_b) if multi else st_b,
                              extra_capacity)
+    elif st_b.cadence is None:  # prepared for a spec that checked every step
+        st_b = stp.with_cadence(spec, st_b)
     if multi:  # host-side work (checks, reallocation, records, checkpoints) sees the whole batch
         params_host, start_host = local(params_b), local(st_b)
         params_b, st_b = shard(params_host, B), shard(start_host, B)
@@ -283,6 +286,8 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
         if np.any(codes != ERR_NONE):
             b = int(np.argmax(codes != ERR_NONE))
             one = jax.tree_util.tree_map(lambda x: x[b], seen)
+            if reorder:  # name the grain as the caller knows it
+                one = replace(one, guard=ro.guard_back(one.guard, np.asarray(perm)[b]))
             msg, *_ = rn._guard_error(spec, one, float(np.asarray((params_host if multi else params_b).dt)[b]))
             raise rn.SimulationError(f"batch copy {b}: {msg}", state=start_host if multi else (st_b if reorder else start),
                                      records=recs)
