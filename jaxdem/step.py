@@ -280,8 +280,8 @@ def _step(spec, params, st, check, insert, batched=False):
 
 
 def cadence_rollout(spec, params, st, n, batched=False):
-    """``n`` steps as blocks of ``spec.check_every`` (see above), the remainder as
-    ordinary steps; ``st.cadence`` must be set (:func:`prepare` does it)."""
+    """``n`` steps as blocks of ``spec.check_every`` (:mod:`jaxdem.cadence`), the
+    remainder as ordinary steps; ``st.cadence`` must be set (:func:`prepare` does it)."""
     k = spec.check_every
     if k == "auto":
         raise ValueError('spec.check_every = "auto" is resolved by the host loop (run.simulate, sweep.run_batch); '
