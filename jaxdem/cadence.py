@@ -26,11 +26,16 @@ from .neighbors import layout, uses_cell_list
 from .state import Cadence, replace
 
 
-def bound_need(spec, params, st):
-    """The check step's rebuild decision (see above), for one scene."""
+def _displacement(spec, st):
+    """(layout, each grain's displacement since the lists' build, in the cell box)."""
     lay = layout(spec)
     p = nb.box_positions(lay, st.pos, st.active)
-    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
+    return lay, jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
+
+
+def bound_need(spec, params, st):
+    """The check step's rebuild decision (see above), for one scene."""
+    lay, d = _displacement(spec, st)
     h = (spec.check_every - 1) * params.dt
     v = jnp.sqrt(jnp.sum(st.vel * st.vel, axis=1))
     a = jnp.sqrt(jnp.sum(st.force * st.force, axis=1)) / st.mass
@@ -40,10 +45,9 @@ def bound_need(spec, params, st):
 
 def block_start(spec, st):
     """After the check step's rebuild decision: d_i (0 where the lists were just built)
-    and a new path."""
-    lay = layout(spec)
-    p = nb.box_positions(lay, st.pos, st.active)
-    d = jnp.sqrt(jnp.sum((p - st.nbrs.reference_position) ** 2, axis=-1))
+    and a new path.  (Measured again after the rebuild, whichever copies of a batch it
+    rebuilt: once per block.)"""
+    _, d = _displacement(spec, st)
     c = st.cadence
     return replace(st, cadence=type(c)(base=d, path=jnp.zeros_like(c.path), broken=c.broken))
 

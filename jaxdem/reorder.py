@@ -59,7 +59,7 @@ def permute(spec, params, st, perm):
     from . import step as stp
 
     N = spec.n
-    inv = jnp.zeros(N, jnp.int32).at[perm].set(jnp.arange(N, dtype=jnp.int32))
+    inv = _inverse(perm)
     take = lambda a: None if a is None else a[perm]  # noqa: E731
     cad = st.cadence
     if cad is not None:
@@ -93,11 +93,14 @@ def to_cell_order(spec, params, st, batched=False):
 
 def back(spec, params, st, perm, batched=False):
     """The state put back in the order it had before :func:`to_cell_order`."""
-    inv_of = lambda q: jnp.zeros_like(q).at[q].set(jnp.arange(q.shape[-1], dtype=q.dtype))  # noqa: E731
     if batched:
-        inv = jax.vmap(inv_of)(perm)
-        return jax.vmap(lambda p, s, q: permute(spec, p, s, q))(params, st, inv)
-    return permute(spec, params, st, inv_of(perm))
+        return jax.vmap(lambda p, s, q: permute(spec, p, s, q))(params, st, jax.vmap(_inverse)(perm))
+    return permute(spec, params, st, _inverse(perm))
+
+
+def _inverse(perm):
+    """inv with inv[perm[k]] = k."""
+    return jnp.zeros_like(perm).at[perm].set(jnp.arange(perm.shape[-1], dtype=perm.dtype))
 
 
 def guard_back(guard, perm):
