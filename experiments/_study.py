@@ -11,7 +11,7 @@ import copy
 import json
 from pathlib import Path
 
-from jaxdem import sweep
+from jaxdem.studies import sweep
 
 FULL_FREQS = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
 QUICK_FREQS = [2.0, 4.0, 6.0, 8.0, 10.0]
@@ -50,7 +50,7 @@ TABLE_5_2 = [(0.0, 105), (15.0, 168), (30.0, 250), (45.0, 360), (60.0, 540)]
 def taper_study(name, theta_deg, argv=None):
     """Sec. 5.4: one sweep per (phi, N) of Table 5.2 (each changes static shapes: its own
     group), then one figure set across phi.  phi = 0 is the parallel channel."""
-    from jaxdem import sweep as sw
+    from jaxdem.studies import sweep as sw
 
     rows = []
     for phi, N in TABLE_5_2:

@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 import jaxdem as jd
-from jaxdem import run, step as stp, walls as wl
+from jaxdem.engine import run, step as stp, walls as wl
 
 
 def scene(tangential, N, seed=0):

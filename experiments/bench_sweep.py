@@ -21,7 +21,11 @@ import jax
 import numpy as np
 
 import jaxdem as jd
-from jaxdem import run, sorter, sweep
+from jaxdem.engine import run
+from jaxdem.scene.build import build
+from jaxdem.scene.pour import pour
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
 
 
 def main():
@@ -35,10 +39,10 @@ def main():
     ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
     a = ap.parse_args()
     freqs = [float(f) for f in np.linspace(1.0, 10.0, a.batch)]
-    cfgs = [sorter.resolve({"channel": {"N": a.n, "frequency_hz": f}}) for f in freqs]
-    built = [sorter.build(c) for c in cfgs]
+    cfgs = [resolve({"channel": {"N": a.n, "frequency_hz": f}}) for f in freqs]
+    built = [build(c) for c in cfgs]
     spec = built[0][0]
-    pos, vel, om = sorter.pour(cfgs[0], spec, built[0][1], built[0][2], a.n)
+    pos, vel, om = pour(cfgs[0], spec, built[0][1], built[0][2], a.n)
     st0 = jd.make_state(spec, pos=pos, vel=vel, omega=om)
     plist = [b[1] for b in built]
     every = 1000
@@ -57,8 +61,8 @@ def main():
             t += time.perf_counter() - t0
         return t
 
-    pb = sweep._stack(plist)
-    sb0 = sweep.prepare_batch(spec, pb, sweep._stack([st0] * len(plist)), extra)
+    pb = sweep.stack_trees(plist)
+    sb0 = sweep.prepare_batch(spec, pb, sweep.stack_trees([st0] * len(plist)), extra)
 
     def batched():
         t0 = time.perf_counter()

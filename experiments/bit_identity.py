@@ -38,11 +38,14 @@ def _grab(st, prefix, out):
 
 def _sorter(out, n_steps):
     import jaxdem
-    from jaxdem import run, sorter
+    from jaxdem.engine import run
+    from jaxdem.scene.build import build
+    from jaxdem.scene.pour import pour
+    from jaxdem.scene.channel import resolve
 
-    cfg = sorter.resolve(tomllib.load(open("configs/baseline.toml", "rb")))
-    spec, params, ch, N, nu = sorter.build(cfg)
-    pos, vel, om = sorter.pour(cfg, spec, params, ch, N, log=lambda *a: None)
+    cfg = resolve(tomllib.load(open("configs/baseline.toml", "rb")))
+    spec, params, ch, N, nu = build(cfg)
+    pos, vel, om = pour(cfg, spec, params, ch, N, log=lambda *a: None)
     out["sorter.pour_pos"] = np.asarray(pos)
     st = jaxdem.make_state(spec, pos=pos, vel=vel, omega=om, seed=int(cfg["scene"]["seed"]))
     st, rec = run.simulate(spec, params, st, n_steps, record_every=500, observables=("flow", "energy"))
@@ -63,7 +66,7 @@ def _bed(n_side=6, layers=4, spacing=0.995, seed=0):
 
 def _box(mu=0.5):
     import jaxdem as jd
-    from jaxdem import walls as wl
+    from jaxdem.engine import walls as wl
 
     pos, vel, om = _bed()
     walls = wl.box_walls(LO, HI)
@@ -75,7 +78,7 @@ def _box(mu=0.5):
 
 
 def _box_run(out, n_steps):
-    from jaxdem import run
+    from jaxdem.engine import run
 
     spec, p, st = _box()
     st, rec = run.simulate(spec, p, st, n_steps, record_every=500, observables=("energies", "wall_force"),
@@ -88,8 +91,8 @@ def _box_run(out, n_steps):
 
 def _twomat(out, n_steps):
     import jaxdem as jd
-    from jaxdem import run
-    from jaxdem import walls as wl
+    from jaxdem.engine import run
+    from jaxdem.engine import walls as wl
 
     pos, vel, om = _bed(n_side=4, layers=3, seed=1)
     walls = wl.box_walls(LO, HI)
@@ -108,7 +111,7 @@ def _batch(out, n_steps):
     import jax
     import jax.numpy as jnp
 
-    from jaxdem import step as stp
+    from jaxdem.engine import step as stp
 
     copies = []
     for mu in (0.2, 0.6):

@@ -39,10 +39,10 @@ def main():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxdem import step as stp
-    from jaxdem.config.channel import resolve
-    from jaxdem.critical.estimators import lyapunov, pathwise_running, smoothed, surrogate
-    from jaxdem.critical.walkers import Scene, Walkers
+    from jaxdem.engine import step as stp
+    from jaxdem.scene.channel import resolve
+    from jaxdem.studies.critical.estimators import lyapunov, pathwise_running, smoothed, surrogate
+    from jaxdem.studies.critical.walkers import Scene, Walkers
 
     cfg = tomllib.loads((HERE.parent / "configs" / "baseline.toml").read_text())
     rcfg = resolve(cfg)

@@ -19,7 +19,7 @@ def _load(d):
         return None
     r = json.loads(p.read_text())
     if r.get("strategy") == "adaptive" and r.get("region_hz") and r.get("nu_c_hz") is not None:
-        from jaxdem.critical.search import reanalyse
+        from jaxdem.studies.critical.search import reanalyse
 
         a = reanalyse(r)
         r["as_run"] = {k: r[k] for k in ("nu_c_hz", "interval_hz", "halfwidth_hz")}
@@ -38,7 +38,7 @@ def _load(d):
 def grid_quadratic(res, D=None, level=0.95):
     """The dense grid's root from a parabola through the grid points within two spacings
     of the sign change (as ``strategy = "grid"`` now fits it), from its saved samples."""
-    from jaxdem.critical import stats
+    from jaxdem.studies.critical import stats
 
     s = res["samples"]
     nu = np.array([x["frequency_hz"] for x in s])
@@ -111,7 +111,7 @@ def report(out):
                           "shift_se_hz": math.hypot(r["halfwidth_hz"], base["halfwidth_hz"]) / 1.96,
                           "status": r["status"], "simulated_time": r["simulated_time"]}
     rep["modelling"] = mods
-    from jaxdem.critical.sensitivity import ift
+    from jaxdem.studies.critical.sensitivity import ift
 
     sens = {}
     shifted = {"A": [("A2.5", 0.5), ("A1.5", -0.5)], "theta_deg": [("theta1.5", 0.5), ("theta0.5", -0.5)],

@@ -65,14 +65,14 @@ def run_search(name, over, crit, out=OUT, samples_from=None):
     """One search into out/name (skipped when its result is there and converged; an
     unconverged one carries on from its samples).  ``samples_from``: another search's
     critical.json to start from (its samples are reused)."""
-    from jaxdem.critical import find
+    from jaxdem.studies.critical import find
 
     d = out / name
     cfg = config(over)
     cfg["critical"] = {**cfg.get("critical", {}), **crit}
     prior = None
     if (d / "critical.json").exists() and json.loads((d / "critical.json").read_text())["status"] != "interrupted":
-        from jaxdem.critical.search import reanalyse
+        from jaxdem.studies.critical.search import reanalyse
 
         old = json.loads((d / "critical.json").read_text())
         a = reanalyse(old) if old.get("region_hz") else None
@@ -91,7 +91,7 @@ def run_search(name, over, crit, out=OUT, samples_from=None):
 
 
 def run_slope(param, delta, rounds):
-    from jaxdem.critical.sensitivity import slope
+    from jaxdem.studies.critical.sensitivity import slope
 
     d = OUT / f"slope_{param}"
     if (d / "slope.json").exists():

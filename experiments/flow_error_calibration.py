@@ -8,8 +8,8 @@ should be 0.68 +- sqrt(0.68 * 0.32 / n) (binomial).
         [--out experiments/out/flow_error_calibration]
 
 Estimators compared on the same flow.csv files: the new one
-(:func:`jaxdem.observe.flow_rates`: whole drive periods, blocking, t factor, Poisson
-fallback) and the previous one (:func:`jaxdem.flowstats.equal_block_rates`: 10 equal
+(:func:`jaxdem.observe.flows.flow_rates`: whole drive periods, blocking, t factor, Poisson
+fallback) and the previous one (:func:`jaxdem.observe.flowstats.equal_block_rates`: 10 equal
 blocks of the window, std / sqrt(10)).  The scene is configs/baseline.toml at ``--freq``
 Hz (N = 250, A = 2, theta = 1 deg).  Seeds run in ``--workers`` processes, each pinned
 to one CPU core; a seed whose summary.json says completed is not run again, so an
@@ -37,7 +37,7 @@ Results (seeds 1000-1019, 9 Hz, N = 250; 2 shared CPU cores):
   estimate is 2 tau_int <= 1.1 and blocking finds a plateau at 4 periods in 15 of 20.  Windows 110:160 to 200:300
   give R_net 0.40-0.65, R_up 0.25-0.50 for both estimators.  Single-run errors are
   therefore too small by ~1.2x (R_net) to ~1.5x (R_up) in steady state; only the scatter
-  over seeds (:func:`jaxdem.observe.combine_seeds`) is calibrated there.
+  over seeds (:func:`jaxdem.observe.flows.combine_seeds`) is calibrated there.
 """
 
 import argparse
@@ -82,17 +82,17 @@ def _worker(core, jobs, queue):
         os.sched_setaffinity(0, {core})
     sys.path.insert(0, str(ROOT))
     import jaxdem  # noqa: F401
-    from jaxdem import sorter
+    from jaxdem.studies.sorter import run_sorter
 
     try:
-        from jaxdem.cache import use_compile_cache
+        from jaxdem.engine.cache import use_compile_cache
 
         use_compile_cache()
     except Exception:  # pragma: no cover - cache is an optimisation only
         pass
     for seed, cfg, d in jobs:
         t0 = time.time()
-        sorter.run_sorter(cfg, d, log=lambda *a, **k: None)
+        run_sorter(cfg, d, log=lambda *a, **k: None)
         queue.put((seed, time.time() - t0))
 
 
@@ -103,11 +103,13 @@ def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, 
     todo = [(s, scene_cfg(s, freq, duration, warmup, N, pour_seed), str(dirs[s])) for s in seeds if not _done(dirs[s])]
     if todo and pour_seed is not None:  # pour once, before the workers share it through the cache
         sys.path.insert(0, str(ROOT))
-        from jaxdem import sorter
+        from jaxdem.scene.build import build
+        from jaxdem.scene.pour import pour
+        from jaxdem.scene.channel import resolve
 
-        rc = sorter.resolve(todo[0][1])
-        spec, params, channel, n, _ = sorter.build(rc)
-        sorter.pour(rc, spec, params, channel, n, log=log)
+        rc = resolve(todo[0][1])
+        spec, params, channel, n, _ = build(rc)
+        pour(rc, spec, params, channel, n, log=log)
     if todo:
         cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
         K = max(1, min(workers, len(todo)))
@@ -148,7 +150,7 @@ def analyse(dirs, N, period, warmup, t_max=None):
     """Both estimators on every seed's flow.csv (records up to ``t_max``), and their
     coverage."""
     sys.path.insert(0, str(ROOT))
-    from jaxdem import flowstats, observe
+    from jaxdem.observe import flowstats, flows as observe
 
     per_seed, new, old = [], [], []
     for s, d in sorted(dirs.items()):

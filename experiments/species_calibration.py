@@ -1,7 +1,7 @@
 """Are the per-species flow-rate errors calibrated?  The binary mixture of
 experiments/species_study.py at one frequency, run with S seeds (their own insertion
 streams and their own pours), each giving R_net per species with its error
-(:func:`jaxdem.observe.flow_rates`, as for the totals).  Calibrated errors have
+(:func:`jaxdem.observe.flows.flow_rates`, as for the totals).  Calibrated errors have
 mean(err) ~ std over the seeds of R_net; the ratio std / mean(err) and the coverage (the
 fraction of seeds whose R_net +- err holds the seeds' mean) are written to
 results/species/calibration.json.  Runs as ``jaxdem sweep --workers 2`` does.
@@ -32,7 +32,7 @@ def main(argv=None):
     from critical_study import config  # noqa: PLC0415
     from species_study import MIX  # noqa: PLC0415
 
-    from jaxdem import sweep
+    from jaxdem.studies import sweep
 
     cfg = config(MIX)
     cfg["channel"]["frequency_hz"] = a.hz

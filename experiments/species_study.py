@@ -88,9 +88,9 @@ def report():
 
     base = get(HERE / "results" / "critical" / "A2.0")
     res = {"baseline": base, "searches": {n: get(OUT / n) for n, *_ in SEARCHES}}
-    # the paired contrast of the mixture's two searches (jaxdem.critical.outputs.species_contrast)
-    from jaxdem.critical.outputs import species_contrast
-    from jaxdem.critical.search import reanalyse
+    # the paired contrast of the mixture's two searches (jaxdem.studies.critical.outputs.species_contrast)
+    from jaxdem.studies.critical.outputs import species_contrast
+    from jaxdem.studies.critical.search import reanalyse
 
     res["contrast"] = {}
     for n in ("mix_wheat", "mix_chaff"):

@@ -52,11 +52,11 @@ def cost(ks, n_steps):
     the bed fall in, then n_steps timed (rn.advance: the step alone, no host checks)."""
     import jax
 
-    from jaxdem import geometry as geo
-    from jaxdem import run as rn
-    from jaxdem import step as stp
-    from jaxdem.config.channel import resolve
-    from jaxdem.sorter.build import build, channel_state, max_radius
+    from jaxdem.scene import geometry as geo
+    from jaxdem.engine import run as rn
+    from jaxdem.engine import step as stp
+    from jaxdem.scene.channel import resolve
+    from jaxdem.scene.build import build, channel_state, max_radius
 
     rows = []
     for k in ks:
@@ -99,8 +99,8 @@ def cost(ks, n_steps):
 
 
 def separate(nus, k, tau, window):
-    from jaxdem.animate import render_frames
-    from jaxdem.sorter import run_sorter
+    from jaxdem.output.animate import render_frames
+    from jaxdem.studies.sorter import run_sorter
 
     runs = {}
     for nu in nus:

@@ -13,9 +13,9 @@ import tempfile
 import jax
 import pytest
 
-import jaxdem  # noqa: F401  (first: its XLA:CPU flags must precede the backend)
+import jaxdem
 
-jax.config.update("jax_enable_x64", True)
+jaxdem.setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the backend starts
 # one XLA compilation cache for the session, set before the first compile (jax decides
 # once whether to use it): a test that compiles what an earlier one did (the same scene
 # and shapes, other parameter values) loads it instead

@@ -1,6 +1,6 @@
 """An independent reference for the contact tests: scipy's adaptive DOP853 integral of the
 1D normal-contact equation, sharing no code with jaxdem (neither the engine nor
-jaxdem.analytic's RK4).
+jaxdem.verify.analytic's RK4).
 
     m_eff xi'' = m_eff g - F(xi, xi'),   xi(0) = 0,  xi'(0) = v0 > 0   (approach)
 

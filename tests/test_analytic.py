@@ -1,9 +1,9 @@
-"""Tests of the reference solutions in :mod:`jaxdem.analytic` (pure numpy, float64).
+"""Tests of the reference solutions in :mod:`jaxdem.verify.analytic` (pure numpy, float64).
 
 The RK4 integrator is checked against the exact linear spring-dashpot (unclamped and
 clamped) and the Hertz impact formulas; the wrappers against scale invariance
 (Tsuji) and the small-damping series of Schwager & Poschel (Brilliantov).  The Tsuji
-alpha(e) polynomial (the engine's, jaxdem.contact.damping) is checked against an
+alpha(e) polynomial (the engine's, jaxdem.engine.contact.damping) is checked against an
 independent scipy integral of the contact equation (tests/ode_reference.py)."""
 
 from __future__ import annotations
@@ -18,14 +18,14 @@ from scipy.integrate import quad
 from scipy.special import gamma
 
 try:
-    from jaxdem import analytic as A
+    from jaxdem.verify import analytic as A
 except ImportError:  # running without the package installed
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from jaxdem import analytic as A
+    from jaxdem.verify import analytic as A
 import jax.numpy as jnp
 
-from jaxdem.contact import damping
-from jaxdem.contact.geometry import Contact
+from jaxdem.engine.contact import damping
+from jaxdem.engine.contact.geometry import Contact
 
 import ode_reference as ode
 
@@ -134,7 +134,7 @@ def test_user_dt_and_t_max():
 
 def _engine_tsuji_coefficient(e):
     """c in the engine's Tsuji force F = -c xi^{1/4} v_n for m_eff = K = 1, read off the
-    law itself (jaxdem.contact.damping.tsuji) at an arbitrary overlap and speed."""
+    law itself (jaxdem.engine.contact.damping.tsuji) at an arbitrary overlap and speed."""
     xi, vn = 2.5e-3, -0.3
     one = jnp.ones(())
     c = Contact(xi=xi * one, r=one, sigma=one, R_eff=one, m_eff=one, n=jnp.zeros((3,)), vn=vn * one, mask=one > 0)
@@ -150,7 +150,7 @@ def _tsuji_ode_e(c, clamp=False):
 
 def test_tsuji_alpha_returns_the_target_restitution():
     """The engine's Tsuji law, F = -alpha(e) sqrt(2 m_eff K) xi^{1/4} v_n, integrated
-    by scipy (independent of the engine and of jaxdem.analytic), returns the target e:
+    by scipy (independent of the engine and of jaxdem.verify.analytic), returns the target e:
     to 1.2e-3 over e in [0.1, 0.99] (the polynomial fit's accuracy; measured largest
     error 1.10e-3, at e = 0.81 and 0.95) and to 1e-4 at e = 0.7 (measured 5.6e-5), the
     value the validation scenes use.  alpha(1) = 0 to the fit's accuracy (no damping at
@@ -163,7 +163,7 @@ def test_tsuji_alpha_returns_the_target_restitution():
     print("target e:", targets, "\nachieved:", e_out)
     np.testing.assert_allclose(e_out, targets, rtol=0, atol=1.2e-3)
     assert abs(e_out[3] - 0.7) < 1e-4
-    # jaxdem.analytic's RK4 of the same equation agrees with scipy's integral
+    # jaxdem.verify.analytic's RK4 of the same equation agrees with scipy's integral
     np.testing.assert_allclose(A.restitution_hertz_tsuji(1.0, 1.0, 1.0, targets, clamp=False).e, e_out,
                                rtol=0, atol=1e-9)
 
@@ -183,7 +183,7 @@ def test_tsuji_velocity_independent():
 def test_tsuji_lammps_prefactor_returns_another_restitution():
     """With LAMMPS's prefactor sqrt(m_eff K) (no factor 2) the same polynomial damps
     less: scipy's integral gives e well above the target (0.616, 0.778, 0.928 for 0.5,
-    0.7, 0.9 - at least 25x the fit's accuracy above it), jaxdem.analytic's mass_factor=1
+    0.7, 0.9 - at least 25x the fit's accuracy above it), jaxdem.verify.analytic's mass_factor=1
     agrees with that integral, and clamping the force raises e further (the contact ends
     when the total force returns to zero)."""
     targets = np.array([0.5, 0.7, 0.9])

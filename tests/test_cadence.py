@@ -1,4 +1,4 @@
-"""Checks at a cadence (``spec.check_every`` = k > 1, jaxdem.step.cadence_rollout): the
+"""Checks at a cadence (``spec.check_every`` = k > 1, jaxdem.engine.step.cadence_rollout): the
 rebuild decision and the re-insertion once per block of k steps, with a bound that
 rebuilds early and a sticky flag that makes the host rerun a chunk checking every step.
 
@@ -10,16 +10,21 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo
-from jaxdem import run, sorter, sweep
-from jaxdem import step as stp
-from jaxdem.config import ConfigError
+from jaxdem.scene import geometry as geo
+from jaxdem.engine import neighbors as nb
+from jaxdem.engine import run
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
+from jaxdem.engine import step as stp
+from jaxdem.engine.cadence import uses_cadence
+from jaxdem.scene import ConfigError
 
 
 def _scene(hz=8.0, N=60, seed=0, **scene):
     """The micro-sorter's grains dropped from a lattice just above the base: they settle
     and the shaken channel moves them about (many rebuilds)."""
-    spec, params, ch = sorter.build(sorter.resolve({"channel": {"N": N, "frequency_hz": hz},
+    spec, params, ch = build(resolve({"channel": {"N": N, "frequency_hz": hz},
                                                     "scene": {"seed": seed, **scene}}))[:3]
     st = jd.make_state(spec, pos=geo.pour_lattice(ch, N, z0=0.6, seed=seed), seed=seed)
     return spec, params, st
@@ -34,7 +39,7 @@ def _run(spec, params, st, n, every, obs=("t", "flow"), **kw):
 
 def test_a_config_sets_the_cadence_and_bad_values_name_the_key():
     spec = _scene(check_every=10)[0]
-    assert spec.check_every == 10 and stp.uses_cadence(spec)
+    assert spec.check_every == 10 and uses_cadence(spec)
     with pytest.raises(ConfigError, match=r"scene\.check_every must be >= 1.* or \"auto\""):
         _scene(check_every=0)
     with pytest.raises(ConfigError, match=r"scene\.check_every must be an integer.* or \"auto\""):
@@ -90,7 +95,7 @@ def test_a_broken_bound_reruns_the_chunk_checking_every_step():
     list, built at the check, does not hold.  The chunk alone misses that contact and
     its flag is up; simulate reruns the chunk checking every step, and the result is the
     every-step run's, bit for bit."""
-    from jaxdem.state import replace
+    from jaxdem.engine.state import replace
 
     spec, params, st = _scene(skin=0.02)
     p = np.asarray(st.pos)
@@ -108,7 +113,7 @@ def test_a_broken_bound_reruns_the_chunk_checking_every_step():
     assert ia["reallocations"] == ib["reallocations"] == 0
     s0 = stp.prepare(k50, params, st, extra_capacity=8)
     new, _ = run.run_chunk(k50, params, s0, 2, 50, ("t", "flow"))
-    assert not (jd.neighbors.overflowed(new.nbrs) or jd.neighbors.overflowed_pairs(new.pairs))
+    assert not (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs))
     assert bool(new.cadence.broken)
     assert np.max(np.abs(np.asarray(new.vel[0]) - np.asarray(a.vel[0]))) > 1.0  # it flew on through
 
@@ -118,14 +123,14 @@ def test_a_batch_checks_at_a_cadence_as_its_scenes_alone():
     above, copy 1's grain 0 sent at its neighbour: the batch's chunk reruns checking every
     step, and each copy equals its scene run alone (positions to round-off, the same
     exits)."""
-    from jaxdem.state import replace
+    from jaxdem.engine.state import replace
 
     built = [_scene(hz=h, skin=0.02) for h in (6.0, 8.0)]
     spec = built[0][0].replace(check_every=50)
     plist, states = [b[1] for b in built], [b[2] for b in built]
     gap = np.asarray(states[1].pos[1] - states[1].pos[0])
     states[1] = replace(states[1], vel=states[1].vel.at[0].set(5.0 * gap / np.linalg.norm(gap)))
-    st_b, recs, info = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 100, 50, 1000,
+    st_b, recs, info = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 100, 50, 1000,
                                        extra_capacity=8)
     assert info["cadence_reruns"] >= 1 and st_b.cadence.broken.shape == (2,)
     for b in range(2):

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxdem import config as C
-from jaxdem.config import ConfigError, ConfigWarning, resolve_channel
+from jaxdem import scene as C
+from jaxdem.scene import ConfigError, ConfigWarning, resolve_channel
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = tomllib.loads((REPO / "configs" / "baseline.toml").read_text())

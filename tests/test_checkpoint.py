@@ -1,4 +1,4 @@
-"""jaxdem.checkpoint: a State saved mid-run and restored continues bit for bit."""
+"""jaxdem.output.checkpoint: a State saved mid-run and restored continues bit for bit."""
 
 import json
 
@@ -6,16 +6,21 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import checkpoint, geometry as geo, run, sorter, step as stp, sweep
+from jaxdem.output import checkpoint
+from jaxdem.scene import geometry as geo
+from jaxdem.engine import run, step as stp
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
 
 
 def _scene(seed=0):
     """A 60-grain micro-sorter with Cundall-Strack springs; the grains near the bottom end
     are sent out through it, so grains exit and are re-inserted (drawing on the state's
     PRNG key) in both halves of the run."""
-    cfg = sorter.resolve({"channel": {"N": 60, "frequency_hz": 10.0}, "contact": {"tangential": "history"},
+    cfg = resolve({"channel": {"N": 60, "frequency_hz": 10.0}, "contact": {"tangential": "history"},
                           "scene": {"seed": seed}})
-    spec, params, ch, N, _ = sorter.build(cfg)
+    spec, params, ch, N, _ = build(cfg)
     pos = geo.pour_lattice(ch, N, z0=0.6, seed=seed)
     vel = np.zeros_like(pos)
     vel[pos[:, 0] < 4.0, 0] = -4.0
@@ -67,11 +72,11 @@ def test_a_run_saved_and_restored_mid_way_continues_bit_for_bit(tmp_path):
 def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refused(tmp_path):
     spec, params, st0 = _scene()
     _, _, st1 = _scene(seed=1)
-    pb = sweep._stack([params, params])
-    st_b = sweep.prepare_batch(spec, pb, sweep._stack([st0, st1]))
+    pb = sweep.stack_trees([params, params])
+    st_b = sweep.prepare_batch(spec, pb, sweep.stack_trees([st0, st1]))
     recs = [{"t": np.arange(4.0), "flow": {"up": np.ones((4, 2), np.int32)}}, {"t": np.arange(1.0), "flow": None}]
     path = checkpoint.save(tmp_path / "c.npz", st_b, recs, {"fingerprint": [1, "x"], "chunk": 3})
-    back, recs_back, meta = checkpoint.load(path, sweep.prepare_batch(spec, pb, sweep._stack([st0, st0])))
+    back, recs_back, meta = checkpoint.load(path, sweep.prepare_batch(spec, pb, sweep.stack_trees([st0, st0])))
     assert meta == {"fingerprint": [1, "x"], "chunk": 3}
     a, b = _arrays(st_b), _arrays(back)
     assert a.keys() == b.keys()
@@ -87,6 +92,6 @@ def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refuse
     with pytest.raises(checkpoint.CheckpointError, match="state.pos.*batched template"):
         checkpoint.load(path, stp.prepare(spec, params, st0))
     with pytest.raises(checkpoint.CheckpointError, match="in the checkpoint only: .*nbrs.idx"):
-        checkpoint.load(path, sweep._stack([st0, st0]))  # not prepared: no lists
+        checkpoint.load(path, sweep.stack_trees([st0, st0]))  # not prepared: no lists
     checkpoint.remove(path)
     assert list(tmp_path.iterdir()) == []

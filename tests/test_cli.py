@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jaxdem import cli
-from jaxdem.io import load_trajectory, save_trajectory
+from jaxdem.output.io import load_trajectory, save_trajectory
 
 REPO = Path(__file__).resolve().parents[1]
 VALIDATION = REPO / "configs" / "validation"
@@ -119,7 +119,7 @@ def test_ctrl_c_writes_partial_output(tmp_path, monkeypatch, capsys):
         if len(calls) == 2:
             raise KeyboardInterrupt
 
-    from jaxdem.progress import Progress
+    from jaxdem.output.progress import Progress
 
     monkeypatch.setattr(Progress, "update", interrupt)
     out = tmp_path / "int"
@@ -150,7 +150,7 @@ def test_trajectory_roundtrip(tmp_path):
 
 
 def test_channel_file_goes_to_the_sorter(tmp_path, capsys):
-    pytest.importorskip("jaxdem.sorter")
+    pytest.importorskip("jaxdem.studies.sorter")
     p = tmp_path / "channel.toml"
     p.write_text('[channel]\nkind = "micro_sorter"\nN = 40\nfrequency_hz = 10\n[scene]\nduration = 120.0\n[run]\nwarmup = 10.0\n')
     assert cli.main(["validate", str(p)]) == 0

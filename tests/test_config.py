@@ -1,4 +1,4 @@
-"""Scene files (jaxdem.config): every validation scene loads and runs; every error names
+"""Scene files (jaxdem.scene): every validation scene loads and runs; every error names
 its key path and the fix; defaults, conversions and generators do what the key
 reference (configs/README.md) says."""
 
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import jaxdem
-from jaxdem import config as C
-from jaxdem.config import ConfigError, ConfigWarning, load_scene
-from jaxdem.run import TimeStepError
+from jaxdem import scene as C
+from jaxdem.scene import ConfigError, ConfigWarning, load_scene
+from jaxdem.engine.run import TimeStepError
 
 REPO = Path(__file__).resolve().parents[1]
 VALIDATION = REPO / "configs" / "validation"
@@ -371,7 +371,7 @@ def test_dt_too_large_raises_time_step_error():
 
 
 def test_exits_section():
-    pytest.importorskip("jaxdem.exits")
+    pytest.importorskip("jaxdem.engine.exits")
     ex = {"axis": "x", "lo": -3.0, "hi": 3.0, "insert_lo": [-1, -1, 2], "insert_hi": [1, 1, 3], "max_insert": 2}
     s = load_scene(cfg(exits=ex))
     assert s.spec.exits.axis == 0 and s.spec.exits.hi == 3.0 and s.spec.exits.max_insert == 2

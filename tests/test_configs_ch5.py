@@ -6,7 +6,9 @@ from pathlib import Path
 import pytest
 import tomllib
 
-from jaxdem import geometry as geo, sorter
+from jaxdem.scene import geometry as geo
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = sorted((ROOT / "configs" / "ch5").glob("*.toml")) + [ROOT / "configs" / "baseline.toml"]
@@ -16,12 +18,12 @@ FILES = sorted((ROOT / "configs" / "ch5").glob("*.toml")) + [ROOT / "configs" / 
 def test_channel_config_builds(path):
     import warnings
 
-    from jaxdem.config import ConfigWarning
+    from jaxdem.scene import ConfigWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConfigWarning)
-        cfg = sorter.resolve(tomllib.loads(path.read_text()))
-    spec, params, ch, N, nu = sorter.build(cfg)
+        cfg = resolve(tomllib.loads(path.read_text()))
+    spec, params, ch, N, nu = build(cfg)
     assert spec.n == N == cfg["channel"]["N"]
     assert ch.H == pytest.approx(19.05, abs=0.01)
     eta = geo.area_fraction(N, ch.U, ch.L, ch.phi, H=ch.H)

@@ -11,14 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdem import run as rn
-from jaxdem import step as stp
-from jaxdem.config.channel import resolve
-from jaxdem.critical import CriticalError, find, window_rhat, with_values
-from jaxdem.critical import settings, stats
-from jaxdem.critical.estimators import pathwise, surrogate
-from jaxdem.critical.sampling import Scene, run_one
-from jaxdem.config.reader import ConfigError
+from jaxdem.engine import run as rn
+from jaxdem.engine import step as stp
+from jaxdem.scene.channel import resolve
+from jaxdem.studies.critical import CriticalError, find, window_rhat, with_values
+from jaxdem.studies.critical import settings, stats
+from jaxdem.studies.critical.estimators import pathwise, surrogate
+from jaxdem.studies.critical.sampling import Scene, run_one
+from jaxdem.scene.reader import ConfigError
 
 TINY = {"channel": {"N": 24, "frequency_hz": 8.0}, "scene": {"name": "tiny", "dt": 5e-4},
         "run": {"warmup": 1.0, "chunk_time": 0.5, "pour_max_time": 2.0}}
@@ -258,7 +258,7 @@ def test_resume_after_a_kill_keeps_every_sample(tmp_path):
 
 
 def test_a_search_says_that_it_writes_no_frames(tmp_path):
-    from jaxdem.config import ConfigWarning
+    from jaxdem.scene import ConfigWarning
 
     cfg = _cfg(max_time=500.0)
     cfg["run"] = {**cfg.get("run", {}), "trajectory": "vtk"}
@@ -291,7 +291,7 @@ def _tiny_cfg(**crit):
 def test_batch_walkers_equal_serial_walkers():
     """Two walkers as one vmapped batch (one neighbour and one insertion decision for the
     batch) give the samples of the same walkers run one by one."""
-    from jaxdem.critical.walkers import Walkers
+    from jaxdem.studies.critical.walkers import Walkers
 
     rc = resolve(_tiny_cfg())
     pts = [{"frequency_hz": 6.0}, {"frequency_hz": 10.0}]

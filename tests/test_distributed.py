@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from jaxdem import sweep
-from jaxdem.sweep import distributed
+from jaxdem.studies import sweep
+from jaxdem.studies.sweep import distributed
 
 # SMALL of test_sweep.py, shorter: 2 frequencies x 2 seeds = 4 points, 2 chunks
 CFG = """
@@ -32,7 +32,7 @@ seed = [0, 1]
 
 # `jaxdem sweep FILE --out DIR --batch --no-progress`, keeping the last checkpoint (the
 # final state of the batch and all its records) to compare beyond the rates in sweep.csv
-_CMD = ("import sys; from jaxdem import checkpoint; checkpoint.remove = lambda path: None; "
+_CMD = ("import sys; from jaxdem.output import checkpoint; checkpoint.remove = lambda path: None; "
         "from jaxdem.cli import main; sys.exit(main(['sweep', *sys.argv[1:], '--batch', '--no-progress']))")
 
 

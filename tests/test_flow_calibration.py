@@ -9,7 +9,7 @@ its own state: 944 s with 20 fresh pours on a busy host against 199 s with them 
 20 independent seeds of the baseline micro-sorter at 9 Hz (N = 250, A = 2, theta = 1
 deg), 90 time units with 40 of warm-up, run and analysed by
 experiments/flow_error_calibration.py.  Each seed's R_net from
-:func:`jaxdem.observe.flow_rates` must lie within its own stated 68 % error of the seed
+:func:`jaxdem.observe.flows.flow_rates` must lie within its own stated 68 % error of the seed
 mean for a fraction of the seeds inside the binomial 2-sigma band around 68.27 %
 ([0.475, 0.891] for 20 seeds).  The old estimator's coverage on the same runs is
 printed (0.80 here: inside the band too).

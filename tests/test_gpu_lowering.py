@@ -1,6 +1,6 @@
 """GPU readiness without a GPU: the step, the run chunk and the vmapped batch chunk of a
 small micro-sorter lower for the CUDA platform on this CPU-only jax, with no CPU-only
-custom call in them (jaxdem._xla.lower_for_cuda; the critical-frequency objective can
+custom call in them (jaxdem.engine.backend.lower_for_cuda; the critical-frequency objective can
 be added the same way).  Nothing is compiled or run for CUDA; lowering is what fails
 when an op has no GPU rule or a CPU-only kernel (LAPACK, a host callback) creeps in."""
 
@@ -11,15 +11,17 @@ import jax.numpy as jnp
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo
-from jaxdem import run as rn
-from jaxdem import step as stp
-from jaxdem._xla import cpu_only_calls, lower_for_cuda
-from jaxdem.config.channel import resolve
-from jaxdem.sorter.build import build
-from jaxdem.sorter.job import OBSERVABLES
-from jaxdem.state import replace
-from jaxdem.sweep.batch import _batch_chunk_fn, _stack
+from jaxdem.scene import geometry as geo
+from jaxdem.engine import run as rn
+from jaxdem.engine import step as stp
+from jaxdem.engine.cadence import with_cadence
+from jaxdem.engine.neighbors import uses_cell_list
+from jaxdem.engine.backend import cpu_only_calls, lower_for_cuda
+from jaxdem.scene.channel import resolve
+from jaxdem.scene.build import build
+from jaxdem.studies.sorter import OBSERVABLES
+from jaxdem.engine.state import replace
+from jaxdem.studies.sweep.batch import _batch_chunk_fn, stack_trees
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +53,7 @@ def test_the_checker_sees_a_cpu_only_call():
 
 def test_step_and_run_chunk_lower_for_cuda(scene):
     spec, params, st = scene
-    assert spec.exits is not None and stp.uses_cell_list(spec) and spec.friction
+    assert spec.exits is not None and uses_cell_list(spec) and spec.friction
     _check(lower_for_cuda(stp.step, spec, params, st, static_argnums=0))
     _check(lower_for_cuda(rn.run_chunk, spec, params, st, 2, 5, OBSERVABLES))
 
@@ -59,14 +61,14 @@ def test_step_and_run_chunk_lower_for_cuda(scene):
 def test_batched_chunk_lowers_for_cuda(scene):
     spec, params, st = scene
     # two copies of the prepared scene: the lists already share their capacities
-    params_b, st_b = _stack([params, params]), _stack([st, st])
+    params_b, st_b = stack_trees([params, params]), stack_trees([st, st])
     _check(lower_for_cuda(_batch_chunk_fn(), spec, params_b, st_b, 2, 5))
 
 
 def test_critical_objective_and_its_derivatives_lower_for_cuda(scene):
     """The critical-frequency objective (window R̂), its forward-mode slope and its
     gradient through the checkpointed segments lower for CUDA too."""
-    from jaxdem.critical import window_rhat, with_values
+    from jaxdem.studies.critical import window_rhat, with_values
 
     spec, params, st = scene
 
@@ -81,14 +83,14 @@ def test_critical_objective_and_its_derivatives_lower_for_cuda(scene):
 
 
 def test_checks_at_a_cadence_and_the_reorder_lower_for_cuda(scene):
-    """The blocks of jaxdem.step.cadence_rollout (one scene and a batch) and the cell-order
-    permutation of jaxdem.reorder lower for CUDA as well."""
-    from jaxdem import reorder as ro
+    """The blocks of jaxdem.engine.step.cadence_rollout (one scene and a batch) and the cell-order
+    permutation of jaxdem.engine.reorder lower for CUDA as well."""
+    from jaxdem.engine import reorder as ro
 
     spec, params, st = scene
     k = spec.replace(check_every=5, reorder=True)
-    sk = stp.with_cadence(k, st)
+    sk = with_cadence(k, st)
     _check(lower_for_cuda(rn.run_chunk, k, params, sk, 2, 10, OBSERVABLES))
-    params_b, st_b = _stack([params, params]), _stack([sk, sk])
+    params_b, st_b = stack_trees([params, params]), stack_trees([sk, sk])
     _check(lower_for_cuda(_batch_chunk_fn(), k, params_b, st_b, 2, 10))
     _check(lower_for_cuda(lambda p, s: ro.to_cell_order(k, p, s), params, sk))

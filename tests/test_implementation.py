@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import run, walls as wl
-from jaxdem import neighbors as nb
-from jaxdem import pairs as prs
-from jaxdem import step as stp
-from jaxdem import wall_lists as wls
-from jaxdem import wall_pass as wps
+from jaxdem.engine.state import replace as replace_state
+from jaxdem.engine import run, walls as wl
+from jaxdem.engine import neighbors as nb
+from jaxdem.engine import pairs as prs
+from jaxdem.engine import step as stp
+from jaxdem.engine import wall_lists as wls
+from jaxdem.engine import wall_pass as wps
 
 LO, HI = (0.0, 0.0, 0.0), (9.0, 9.0, 9.0)
 
@@ -406,7 +407,7 @@ def test_half_list_static_part_matches_the_grains_and_the_step():
         np.testing.assert_allclose(np.asarray(ps.sqrt_R_eff)[ok], np.sqrt(R[i] * R[j] / (R[i] + R[j])), rtol=1e-15)
         np.testing.assert_allclose(np.asarray(ps.m_eff)[ok], m[i] * m[j] / (m[i] + m[j]), rtol=1e-15)
     a = stp.step(spec, p, st2)
-    b = stp.step(spec, p, jd.state.replace(st2, pairs=st2.pairs._replace(static=None)))
+    b = stp.step(spec, p, replace_state(st2, pairs=st2.pairs._replace(static=None)))
     np.testing.assert_allclose(np.asarray(a.force), np.asarray(b.force), rtol=0, atol=1e-13)
     assert float(np.max(np.abs(np.asarray(a.force)))) > 1.0
 
@@ -426,7 +427,7 @@ def test_wall_lists_give_the_forces_of_every_grain_against_every_wall():
     assert any(0 < k for k in n_listed) and any(i.shape[0] < spec.n for i in lists)
     args = (spec, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, st.wall_history)
     a = wps.wall_pass(*args)
-    b = wps.wall_pass(spec, p, jd.state.replace(st, wall_lists=None), *args[3:])
+    b = wps.wall_pass(spec, p, replace_state(st, wall_lists=None), *args[3:])
     scale = float(np.max(np.abs(np.asarray(b[0]))))
     assert scale > 1.0
     for x, y in ((a[0], b[0]), (a[1], b[1]), (a[3], b[3])):

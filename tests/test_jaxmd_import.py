@@ -1,4 +1,4 @@
-"""jaxdem/_jaxmd.py: jax-md's partition and space without jax_md/__init__ (which imports
+"""jaxdem/engine/jaxmd_light.py: jax-md's partition and space without jax_md/__init__ (which imports
 flax and e3nn-jax), the rest of jax-md on first use, and the full import as fallback.
 
 Each case runs in a fresh interpreter (an import can be seen only once per process).
@@ -31,7 +31,8 @@ def test_light_path_imports_no_flax_and_builds_a_cell_list():
         import sys
         import numpy as np, jax.numpy as jnp
         import jaxdem as jd
-        from jaxdem import _jaxmd, neighbors as nb
+        from jaxdem.engine import jaxmd_light as _jaxmd, neighbors as nb
+        jd.setup_jax()
         spec = jd.SceneSpec(n=40, neighbor="cell", domain_lo=(0.0,) * 3, domain_hi=(6.0,) * 3)
         pos = jnp.asarray(np.random.default_rng(0).uniform(0.5, 5.5, (40, 3)))
         lst = nb.allocate(nb.layout(spec), pos, jnp.ones(40, bool))
@@ -64,7 +65,7 @@ def _fake_jax_md(tmp_path, partition_fails=False):
 def test_light_path_then_the_rest_of_the_package_on_first_use(tmp_path):
     out = _python("""
         import sys
-        from jaxdem import _jaxmd
+        from jaxdem.engine import jaxmd_light as _jaxmd
         partition, space = _jaxmd.modules()
         assert _jaxmd.PATH["used"] == "light" and partition.LIGHT
         assert not hasattr(sys, "FULL_INIT_RAN")
@@ -83,7 +84,7 @@ def test_fallback_to_the_full_import(tmp_path):
     JAXDEM_FULL_JAX_MD=1 asks for it directly."""
     code = """
         import sys
-        from jaxdem import _jaxmd
+        from jaxdem.engine import jaxmd_light as _jaxmd
         try:
             _jaxmd._light()
             print("light worked")
@@ -106,12 +107,12 @@ def test_fallback_to_the_full_import(tmp_path):
 
 
 def test_versions_outside_the_tested_set_take_the_full_import(tmp_path):
-    from jaxdem import _jaxmd
+    from jaxdem.engine import jaxmd_light as _jaxmd
 
     assert _jaxmd._version() in _jaxmd.TESTED  # the installed jax-md is one the light path was tested on
     out = _python("""
         import sys
-        from jaxdem import _jaxmd
+        from jaxdem.engine import jaxmd_light as _jaxmd
         _jaxmd._version = lambda: (9, 9)
         _jaxmd.modules()
         print(_jaxmd.PATH["used"], getattr(sys, "FULL_INIT_RAN", False))

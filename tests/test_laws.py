@@ -34,9 +34,9 @@ import pytest
 
 import jaxdem as jd
 import ode_reference as ode
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
 
 PHASE = 0.3  # first touch at 0.3 of a step
 WCA_CUT = 2.0 ** (1.0 / 6.0)

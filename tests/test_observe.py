@@ -1,4 +1,4 @@
-"""Flow-rate statistics (jaxdem.observe, jaxdem.flowstats) against known answers on
+"""Flow-rate statistics (jaxdem.observe.flows, jaxdem.observe.flowstats) against known answers on
 synthetic exit series: coverage of the stated 68 % errors, block length against a known
 correlation time, whole-period windows, Garwood and Student-t closed forms, MSER-5 on a
 known transient.  numpy only, float64, no simulations."""
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxdem import flowstats as fs
-from jaxdem import observe
+from jaxdem.observe import flowstats as fs
+from jaxdem.observe import flows as observe
 
 P = 1 / (9 * 0.018)  # the 9 Hz drive period in time units (6.17: not a whole number of records)
 DT = 0.5  # record interval

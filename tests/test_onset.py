@@ -1,4 +1,4 @@
-"""Second-order contact onset (``spec.onset = "touch"``, jaxdem.contact.table.onset_weights).
+"""Second-order contact onset (``spec.onset = "touch"``, jaxdem.engine.contact.table.onset_weights).
 
 A linear dashpot jumps to -gamma_n m_eff v_n when a contact closes, and the friction to
 -gamma_t v_t.  Velocity Verlet applies the force at t over the window [t - dt/2, t + dt/2];
@@ -7,7 +7,7 @@ LAMMPS does) the jump's impulse is misplaced by up to dt/2 and the restitution e
 first order in dt.  Weighted by the share of the window in contact it is second order.
 
 Known answers: the restitution of a head-on Hertz + dashpot impact from the fine RK4
-integral of the contact equation (jaxdem.analytic), at several impact speeds and touch
+integral of the contact equation (jaxdem.verify.analytic), at several impact speeds and touch
 phases; for oblique impacts with friction, the run at 3200 steps per contact (the
 convergence order is what is tested).  Measured (this file's scenes, max over speeds and
 phases): Hertz + dashpot on a wall, clamped, at 50 / 100 / 200 steps per contact:
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.config import ConfigError
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.scene import ConfigError
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 R = 0.5
 HERTZ_K = 1e5
@@ -162,7 +162,7 @@ def test_onset_is_validated():
     """A bad onset names the field and the choices, in the spec and in a scene file."""
     with pytest.raises(ValueError, match="spec.onset"):
         jd.SceneSpec(n=2, onset="midpoint")
-    from jaxdem.sorter import resolve
+    from jaxdem.scene.channel import resolve
 
     ch = {"N": 250, "frequency_hz": 5.0}
     with pytest.raises(ConfigError, match=r"contact\.onset.*'touch', 'step'"):

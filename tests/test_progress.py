@@ -1,9 +1,9 @@
-"""One progress bar (jaxdem.progress, over tqdm): shown on a terminal with the ETA, quiet
+"""One progress bar (jaxdem.output.progress, over tqdm): shown on a terminal with the ETA, quiet
 off a terminal and with --no-progress."""
 
 import io
 
-from jaxdem.progress import Progress
+from jaxdem.output.progress import Progress
 
 
 class Terminal(io.StringIO):

@@ -1,4 +1,4 @@
-"""Locality (``spec.reorder``, jaxdem.reorder): the grains in cell order through each
+"""Locality (``spec.reorder``, jaxdem.engine.reorder): the grains in cell order through each
 chunk.  The run is the same run (to round-off: the sums run in another order), and
 everything the host sees keeps the grains' own order."""
 
@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo
-from jaxdem import reorder as ro
-from jaxdem import run, sorter, sweep
-from jaxdem import step as stp
+from jaxdem.scene import geometry as geo
+from jaxdem.engine import reorder as ro
+from jaxdem.engine import run
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
+from jaxdem.engine import step as stp
 
 
 def _scene(hz=8.0, N=60, seed=0, tangential=None, **scene):
@@ -19,7 +22,7 @@ def _scene(hz=8.0, N=60, seed=0, tangential=None, **scene):
     cfg = {"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed, **scene}}
     if tangential:
         cfg["contact"] = {"tangential": tangential}
-    spec, params, ch = sorter.build(sorter.resolve(cfg))[:3]
+    spec, params, ch = build(resolve(cfg))[:3]
     sites = geo.pour_lattice(ch, 400, z0=0.6, seed=seed)
     pos = []
     for z in np.unique(np.round(sites[:, 2], 6))[:2]:
@@ -99,7 +102,7 @@ def test_a_batch_in_cell_order_is_the_same_batch():
     scene run alone without the reorder (the program of the test above), to round-off."""
     built = [_scene(hz=h) for h in (8.0, 10.0)]
     spec = built[0][0]
-    pb, sb = sweep._stack([b[1] for b in built]), sweep._stack([b[2] for b in built])
+    pb, sb = sweep.stack_trees([b[1] for b in built]), sweep.stack_trees([b[2] for b in built])
     st_b, recs, _ = sweep.run_batch(spec.replace(reorder=True), pb, sb, 1000, 250, 500, extra_capacity=4)
     for k, (_, p, s) in enumerate(built):
         one, r1 = _run(spec, p, s)
@@ -108,7 +111,7 @@ def test_a_batch_in_cell_order_is_the_same_batch():
 
 
 def test_a_config_turns_the_reorder_on_and_bad_values_name_the_key():
-    from jaxdem.config import ConfigError
+    from jaxdem.scene import ConfigError
 
     assert _scene(reorder=True)[0].reorder is True
     with pytest.raises(ConfigError, match=r"scene\.reorder"):
@@ -120,7 +123,7 @@ def test_a_config_turns_the_reorder_on_and_bad_values_name_the_key():
 def test_a_guard_error_in_cell_order_names_the_grain_by_its_own_index():
     """Two grains started 0.3 diameters into each other: the runtime guard stops the run
     and names one of them by the index the caller gave it, not its index in cell order."""
-    from jaxdem.state import replace
+    from jaxdem.engine.state import replace
 
     spec, params, st = _scene(reorder=True)
     pos = st.pos.at[5].set(st.pos[7] + np.array([0.7, 0.0, 0.0]))

@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxdem import sorter
-from jaxdem.config import ConfigError
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies.sorter import run_sorter
+from jaxdem.scene import ConfigError
 
 SMALL = {"channel": {"N": 40, "frequency_hz": 8.0}, "scene": {"duration": 6.0},
          "run": {"warmup": 1.0, "chunk_time": 1.0, "record_interval": 0.5, "pour_max_time": 4.0, "progress": False}}
@@ -31,10 +33,10 @@ def _same_outputs(a, b):
 
 def test_interrupted_run_resumes_bit_for_bit(tmp_path, monkeypatch):
     full = tmp_path / "full"
-    s_full = sorter.run_sorter(SMALL, full, log=_quiet)
+    s_full = run_sorter(SMALL, full, log=_quiet)
     assert not (full / "checkpoint.npz").exists()  # removed on completion
 
-    from jaxdem.progress import Progress
+    from jaxdem.output.progress import Progress
 
     calls = {"n": 0}
     real_update = Progress.update
@@ -48,51 +50,51 @@ def test_interrupted_run_resumes_bit_for_bit(tmp_path, monkeypatch):
     part = tmp_path / "part"
     monkeypatch.setattr(Progress, "update", boom)
     with pytest.raises(KeyboardInterrupt):
-        sorter.run_sorter(SMALL, part, log=_quiet)
+        run_sorter(SMALL, part, log=_quiet)
     monkeypatch.setattr(Progress, "update", real_update)
     assert (part / "checkpoint.npz").exists() and not (part / "state.npz").exists()
     # the checkpoint holds 3 chunks; flow.csv may hold more rows than it (a kill between
     # the flush and the checkpoint): the resumed run rewrites them
     with open(part / "flow.csv", "a") as fh:
         fh.write("9.5,99,99,99,40,0\n")
-    s_res = sorter.run_sorter(SMALL, part, log=_quiet, resume=True)
+    s_res = run_sorter(SMALL, part, log=_quiet, resume=True)
     _same_outputs(full, part)
-    chunk = round(SMALL["run"]["chunk_time"] / sorter.resolve(SMALL)["scene"]["dt"])  # steps per chunk
+    chunk = round(SMALL["run"]["chunk_time"] / resolve(SMALL)["scene"]["dt"])  # steps per chunk
     assert s_res["counts"] == s_full["counts"] and s_res["resumed_at_step"] == 3 * chunk
     # a finished run has no checkpoint left; another scene's checkpoint is refused
     with pytest.raises(ConfigError, match="no checkpoint"):
-        sorter.run_sorter(SMALL, part, log=_quiet, resume=True)
+        run_sorter(SMALL, part, log=_quiet, resume=True)
     with pytest.raises(KeyboardInterrupt):
         monkeypatch.setattr(Progress, "update", boom)
         calls["n"] = 0
-        sorter.run_sorter(SMALL, tmp_path / "other", log=_quiet)
+        run_sorter(SMALL, tmp_path / "other", log=_quiet)
     monkeypatch.setattr(Progress, "update", real_update)
     other = {**SMALL, "channel": {**SMALL["channel"], "frequency_hz": 9.0}}
     with pytest.raises(ConfigError, match="different run"):
-        sorter.run_sorter(other, tmp_path / "other", log=_quiet, resume=True)
+        run_sorter(other, tmp_path / "other", log=_quiet, resume=True)
 
 
 def test_from_starts_at_another_runs_final_state(tmp_path):
     a = tmp_path / "a"
-    sorter.run_sorter(SMALL, a, log=_quiet)
+    run_sorter(SMALL, a, log=_quiet)
     logs = []
     cfg = {**SMALL, "channel": {**SMALL["channel"], "frequency_hz": 4.0}, "scene": {"duration": 2.0}}
-    rc = sorter.resolve(cfg)
-    spec, params, ch, N, nu = sorter.build(rc)
-    from jaxdem.sorter.job import _start_state
+    rc = resolve(cfg)
+    spec, params, ch, N, nu = build(rc)
+    from jaxdem.studies.sorter import _start_state
 
     st, src = _start_state(spec, params, ch, N, rc, a, logs.append)
     saved = np.load(a / "state.npz")
     assert np.array_equal(np.asarray(st.pos), saved["pos"]) and np.array_equal(np.asarray(st.vel), saved["vel"])
     assert float(st.t) == 0.0 and int(st.flow.up) + int(st.flow.down) == 0  # a new run: its own clock and counts
     assert src.endswith("state.npz") and any("from:" in m for m in logs)
-    s = sorter.run_sorter(cfg, tmp_path / "b", log=logs.append, from_dir=a)
+    s = run_sorter(cfg, tmp_path / "b", log=logs.append, from_dir=a)
     assert s["from"] == src and s["status"] == "completed"
     assert not any("pour:" in m for m in logs)  # no pour
     with pytest.raises(ConfigError, match="channel.N = 41"):
-        sorter.run_sorter({**cfg, "channel": {**cfg["channel"], "N": 41}}, tmp_path / "c", log=_quiet, from_dir=a)
+        run_sorter({**cfg, "channel": {**cfg["channel"], "N": 41}}, tmp_path / "c", log=_quiet, from_dir=a)
     with pytest.raises(ConfigError, match="no state.npz"):
-        sorter.run_sorter(cfg, tmp_path / "c", log=_quiet, from_dir=tmp_path / "nowhere")
+        run_sorter(cfg, tmp_path / "c", log=_quiet, from_dir=tmp_path / "nowhere")
 
 
 TOML = """[channel]

@@ -6,17 +6,18 @@ import json
 import numpy as np
 import pytest
 
-from jaxdem import sorter
-from jaxdem import trajectory as tr
-from jaxdem.animate import have_ffmpeg
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.output import trajectory as tr
+from jaxdem.output.animate import have_ffmpeg
 from jaxdem.cli import main
-from jaxdem.config.reader import dir_name, name_with_overrides
+from jaxdem.scene.reader import dir_name, name_with_overrides
 
 CH = {"channel": {"N": 12, "frequency_hz": 8.0}, "run": {"trajectory": "vtk"}}
 
 
 def _trajectory(d, n_frames, fmt):
-    spec, params, channel, N, nu = sorter.build(sorter.resolve(CH))
+    spec, params, channel, N, nu = build(resolve(CH))
     rng = np.random.default_rng(0)
     w = tr.TrajectoryWriter(d, fmt, spec, params, {"radius": np.full(N, 0.5), "mass": np.ones(N),
                                                    "material": np.arange(N) % 2}, channel.domain_lo, channel.domain_hi)
@@ -51,7 +52,7 @@ def test_animate_writes_every_frame(tmp_path, fmt, capsys):
 def test_species_colours_have_a_legend_with_the_species_names(tmp_path):
     """--color species: a legend names each species from the run's summary.json (species
     k is material k), else the material index."""
-    from jaxdem.animate import render_frames, species_labels
+    from jaxdem.output.animate import render_frames, species_labels
 
     _trajectory(tmp_path, 2, "xyz")
     assert species_labels(tmp_path, [0, 1]) == ["material 0", "material 1"]

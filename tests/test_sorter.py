@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo
-from jaxdem import observe, run, sorter
-from jaxdem import step as stp
-from jaxdem import walls as wl
+from jaxdem.scene import geometry as geo
+from jaxdem.observe import flows as observe
+from jaxdem.engine import run
+from jaxdem.scene.reader import ConfigError
+from jaxdem.scene.build import build
+from jaxdem.scene.pour import pour, pour_key
+from jaxdem.scene.channel import resolve
+from jaxdem.studies.sorter import run_sorter
+from jaxdem.engine import step as stp
+from jaxdem.engine import walls as wl
 
 
 def test_area_fraction_table_5_1():
@@ -50,9 +56,9 @@ def test_side_walls_follow_the_taper():
 
 
 def _sorter_scene(N=120, hz=8.0, theta_deg=1.0, frame="drive", duration=None, seed=0, A=2.0):
-    cfg = sorter.resolve({"channel": {"N": N, "frequency_hz": hz, "theta_deg": theta_deg, "A": A},
+    cfg = resolve({"channel": {"N": N, "frequency_hz": hz, "theta_deg": theta_deg, "A": A},
                           "scene": {"frame": frame, "seed": seed}})
-    spec, params, ch, N, nu = sorter.build(cfg)
+    spec, params, ch, N, nu = build(cfg)
     pos = geo.pour_lattice(ch, N, z0=0.6, seed=seed)
     st = jd.make_state(spec, pos=pos, seed=seed)
     return cfg, spec, params, ch, st
@@ -151,12 +157,12 @@ def test_flow_rates_block_errors():
 
 
 def test_bad_channel_config_names_the_field():
-    with pytest.raises(sorter.ConfigError, match="channel.frequncy_hz.*frequency_hz"):
-        sorter.resolve({"channel": {"frequncy_hz": 5, "N": 10}})
-    with pytest.raises(sorter.ConfigError, match="channel.N"):
-        sorter.resolve({"channel": {"frequency_hz": 5}})
-    with pytest.raises(sorter.ConfigError, match="run.warmup"):
-        sorter.resolve({"channel": {"frequency_hz": 5, "N": 10}, "scene": {"duration": 50}, "run": {"warmup": 100}})
+    with pytest.raises(ConfigError, match="channel.frequncy_hz.*frequency_hz"):
+        resolve({"channel": {"frequncy_hz": 5, "N": 10}})
+    with pytest.raises(ConfigError, match="channel.N"):
+        resolve({"channel": {"frequency_hz": 5}})
+    with pytest.raises(ConfigError, match="run.warmup"):
+        resolve({"channel": {"frequency_hz": 5, "N": 10}, "scene": {"duration": 50}, "run": {"warmup": 100}})
 
 
 def _flow(N, hz, theta_deg, duration, warmup, kind="micro_sorter", L=8.0, H=None, seed=0, A=2.0, tmp=None):
@@ -165,7 +171,7 @@ def _flow(N, hz, theta_deg, duration, warmup, kind="micro_sorter", L=8.0, H=None
            "run": {"warmup": warmup, "progress": False, "pour_max_time": 10.0, "n_blocks": 8}}
     if H is not None:
         cfg["channel"]["H"] = H
-    s = sorter.run_sorter(cfg, out_dir=tmp, log=lambda *a: None)
+    s = run_sorter(cfg, out_dir=tmp, log=lambda *a: None)
     return s["flow"]
 
 
@@ -218,19 +224,19 @@ def test_default_insertion_block_stays_inside_the_walls_at_every_phase():
 
 def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
     monkeypatch.setenv("JAXDEM_CACHE_DIR", str(tmp_path / "c"))
-    cfg = sorter.resolve({"channel": {"N": 40, "frequency_hz": 5.0}, "run": {"pour_max_time": 6.0}})
-    spec, params, ch, N, nu = sorter.build(cfg)
+    cfg = resolve({"channel": {"N": 40, "frequency_hz": 5.0}, "run": {"pour_max_time": 6.0}})
+    spec, params, ch, N, nu = build(cfg)
     logs = []
-    p1 = sorter.pour(cfg, spec, params, ch, N, log=logs.append)
-    p2 = sorter.pour(cfg, spec, params, ch, N, log=logs.append)
+    p1 = pour(cfg, spec, params, ch, N, log=logs.append)
+    p2 = pour(cfg, spec, params, ch, N, log=logs.append)
     assert "reusing" in logs[-1] and "reusing" not in logs[0]
     np.testing.assert_array_equal(p1[0], p2[0])
     assert len(list((tmp_path / "c").glob("pour_*.npz"))) == 1
     # a different scene content gets its own entry; the frequency does not matter
-    cfg2 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 9.0}, "run": {"pour_max_time": 6.0}})
-    assert sorter.pour_key(cfg2, N) == sorter.pour_key(cfg, N)
-    cfg3 = sorter.resolve({"channel": {"N": 40, "frequency_hz": 5.0, "theta_deg": 2.0}, "run": {"pour_max_time": 6.0}})
-    assert sorter.pour_key(cfg3, N) != sorter.pour_key(cfg, N)
+    cfg2 = resolve({"channel": {"N": 40, "frequency_hz": 9.0}, "run": {"pour_max_time": 6.0}})
+    assert pour_key(cfg2, N) == pour_key(cfg, N)
+    cfg3 = resolve({"channel": {"N": 40, "frequency_hz": 5.0, "theta_deg": 2.0}, "run": {"pour_max_time": 6.0}})
+    assert pour_key(cfg3, N) != pour_key(cfg, N)
     # settled: grains rest on the base inside the chamber
     pos = p1[0]
     assert (pos[:, 2] < 1.6).all() and (pos[:, 0] > 0).all() and (pos[:, 0] < ch.H).all()
@@ -246,13 +252,13 @@ def test_ctrl_c_keeps_what_was_computed(tmp_path, monkeypatch):
         if calls["n"] == 2:
             raise KeyboardInterrupt
 
-    from jaxdem.progress import Progress
+    from jaxdem.output.progress import Progress
 
     monkeypatch.setattr(Progress, "update", boom)
     cfg = {"channel": {"N": 40, "frequency_hz": 8.0}, "scene": {"duration": 6.0},
            "run": {"warmup": 1.0, "chunk_time": 1.0, "record_interval": 0.5, "pour_max_time": 4.0}}
     with pytest.raises(KeyboardInterrupt):
-        sorter.run_sorter(cfg, out_dir=tmp_path, log=lambda *a: None)
+        run_sorter(cfg, out_dir=tmp_path, log=lambda *a: None)
     import csv
     import json
 

@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run as rn
-from jaxdem import step as stp
-from jaxdem.config.channel import resolve
-from jaxdem.config.reader import ConfigError
-from jaxdem.sorter.build import build, channel_state, grains
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run as rn
+from jaxdem.engine import step as stp
+from jaxdem.scene.channel import resolve
+from jaxdem.scene.reader import ConfigError
+from jaxdem.scene.build import build, channel_state, grains
 
 BASE = {
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "N": 40, "A": 2.0,
@@ -90,7 +90,7 @@ def test_bad_species_name_the_field(species, msg):
 
 
 def test_critical_species_must_name_a_species(tmp_path):
-    from jaxdem.critical import find
+    from jaxdem.studies.critical import find
 
     for c, msg in [(_cfg(), "is not a species of the scene (wheat, chaff); did you mean 'wheat'"),
                    (_cfg(species=None), "the scene is no mixture")]:
@@ -184,7 +184,7 @@ def test_mixed_gas_with_friction_conserves_momentum():
 
 
 def _rollout(cfg, n=1500, start=None):
-    from jaxdem.sorter.pour import pour
+    from jaxdem.scene.pour import pour
 
     r = resolve(cfg)
     spec, params, ch, N, _ = build(r)
@@ -197,7 +197,7 @@ def _rollout(cfg, n=1500, start=None):
 
 def test_one_species_is_no_mixture():
     """One [[species]] counts no species apart: no per-species records, flows or R̂."""
-    from jaxdem.critical.sampling import Scene
+    from jaxdem.studies.critical.sampling import Scene
 
     r = resolve(_cfg(species=[{"name": "g", "fraction": 1.0, "diameter": 1.4}], N=20))
     spec, *_ = build(r)
@@ -221,7 +221,7 @@ def test_density_scales_out_with_the_stiffness():
     force per mass is unchanged, so from one start the positions agree to round-off.
     (Not from their own pours: the pour stops on the kinetic energy per grain, which
     scales with the mass.)"""
-    from jaxdem.sorter.pour import pour
+    from jaxdem.scene.pour import pour
 
     heavy = [{"name": "h", "fraction": 1.0, "density": 4.0, "hertz_k": 4e5}]
     c = _cfg(species=heavy)
@@ -237,7 +237,7 @@ def test_density_scales_out_with_the_stiffness():
 
 
 def test_mixture_run_writes_per_species_flows(tmp_path):
-    from jaxdem.sorter import run_sorter
+    from jaxdem.studies.sorter import run_sorter
 
     c = _cfg(N=40)
     c["species"][1].pop("hertz_k")  # (3e5 at this mass would need a smaller dt)
@@ -310,7 +310,7 @@ def test_zigzag_channel_from_the_schema_feeds_at_its_rate():
     # eta counts the k chambers' base
     one = resolve(_cfg(N=60))
     assert r["channel"]["eta_resolved"] == pytest.approx(one["channel"]["eta_resolved"] / 2)
-    from jaxdem.sorter.pour import start
+    from jaxdem.scene.pour import start
 
     pos, vel, om, act = start(r, spec, params, ch, N)
     assert not act.any()
@@ -345,7 +345,7 @@ def test_search_targets_the_named_species(tmp_path):
     7 Hz, chaff's at 9 Hz, the total's between)."""
     from test_critical import FakeWalkers
 
-    from jaxdem.critical import find
+    from jaxdem.studies.critical import find
 
     class Two(FakeWalkers):
         def run(self, points, warm, window):
@@ -374,7 +374,7 @@ def test_search_targets_the_named_species(tmp_path):
 def test_sweep_rows_carry_each_species_and_a_seed_only_sweep_plots(tmp_path):
     """point_result adds R_*_NAME per species (per grain of that species); a sweep over
     seeds alone writes its figures (its rows against the seed)."""
-    from jaxdem.sweep.outputs import point_result, rows_of, write_outputs
+    from jaxdem.studies.sweep.outputs import point_result, rows_of, write_outputs
 
     r = resolve(_cfg(N=40))
     spec, *_ = build(r)

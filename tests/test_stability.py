@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run, step as stp, walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
-from jaxdem.state import ERR_OVERLAP
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run, step as stp, walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.engine.state import ERR_OVERLAP
 
 BOX = (6.0, 6.0, 6.0)
 R = 0.5

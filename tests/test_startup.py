@@ -8,9 +8,9 @@ import os
 import subprocess
 import sys
 
-from jaxdem.config import read_toml
-from jaxdem.config.channel import resolve
-from jaxdem.sorter import job
+from jaxdem.scene import read_toml
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sorter as job
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -50,7 +50,7 @@ def test_the_compile_cache_keeps_every_program(tmp_path):
     env = dict(os.environ, JAXDEM_CACHE_DIR=str(tmp_path))
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     env["PYTHONPATH"] = REPO + os.pathsep + env.get("PYTHONPATH", "")
-    code = ("import jax, jaxdem; from jaxdem.cache import use_compile_cache; use_compile_cache(); "
+    code = ("import jax, jaxdem; from jaxdem.engine.cache import use_compile_cache; use_compile_cache(); "
             "print(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs); "
             "jax.jit(lambda x: x * 2.0)(1.0).block_until_ready()")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)

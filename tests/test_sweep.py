@@ -14,7 +14,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo, run, sorter, sweep
+from jaxdem.scene import geometry as geo
+from jaxdem.engine import run
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,25 +64,25 @@ def test_bad_sweep_files_name_the_field(bad, match):
 def test_a_sweep_says_that_it_writes_no_frames():
     """run.trajectory is valid in a sweep file but a sweep writes no frames: a
     ConfigWarning names the key and the command that writes them (not silence)."""
-    from jaxdem.config import ConfigWarning
-    from jaxdem.sweep.points import _checked_points
+    from jaxdem.scene import ConfigWarning
+    from jaxdem.studies.sweep.points import checked_points
 
     cfg = {"channel": {"N": 10}, "run": {"trajectory": "xyz"}, "sweep": {"frequency_hz": [1.0, 2.0]}}
     with pytest.warns(ConfigWarning, match=r"run.trajectory = 'xyz' has no effect in a sweep.*jaxdem run") as rec:
-        _checked_points(cfg)
+        checked_points(cfg)
     assert sum("run.trajectory" in str(w.message) for w in rec) == 1  # once, not once per point
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConfigWarning)
-        _checked_points({"channel": {"N": 10}, "sweep": {"frequency_hz": [1.0, 2.0]}})
+        checked_points({"channel": {"N": 10}, "sweep": {"frequency_hz": [1.0, 2.0]}})
 
 
 def test_seeds_combined_keep_each_species_rates():
     """sweep_seeds_combined.csv's rows: a mixture's per-species rates are averaged over
     the seeds with their error across seeds, like the totals (they used to be dropped)."""
-    from jaxdem.observe import t_factor
-    from jaxdem.sweep.outputs import ROW_KEYS, combined_over_seeds
+    from jaxdem.observe.flows import t_factor
+    from jaxdem.studies.sweep.outputs import ROW_KEYS, combined_over_seeds
 
     def row(seed, up, up_w):
         r = {"frequency_hz": 5.0, "seed": seed, **{k: 0.0 for k in ROW_KEYS}}
@@ -99,8 +103,8 @@ def test_seeds_combined_keep_each_species_rates():
 
 
 def _batch(hz_list, N=60, seed=0):
-    cfgs = [sorter.resolve({"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed}}) for hz in hz_list]
-    built = [sorter.build(c) for c in cfgs]
+    cfgs = [resolve({"channel": {"N": N, "frequency_hz": hz}, "scene": {"seed": seed}}) for hz in hz_list]
+    built = [build(c) for c in cfgs]
     spec = built[0][0]
     assert all(b[0] == spec for b in built)
     ch = built[0][2]
@@ -112,7 +116,7 @@ def _batch(hz_list, N=60, seed=0):
 def test_batch_of_one_equals_the_single_run():
     spec, plist, states = _batch([8.0])
     # extra_capacity=8 as in the next test, so the compiled batch-of-one chunk is shared
-    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000, extra_capacity=8)
+    st_b, recs, _ = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 2000, 500, 1000, extra_capacity=8)
     s1, r1 = run.simulate(spec, plist[0], states[0], 2000, record_every=500, chunk_steps=1000,
                           observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
     np.testing.assert_allclose(np.asarray(st_b.pos[0]), np.asarray(s1.pos), atol=1e-10)
@@ -121,16 +125,16 @@ def test_batch_of_one_equals_the_single_run():
 
 @pytest.mark.parametrize("each", [True, False])
 def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
-    """jaxdem.step.maybe_rebuild on a batch with one need per copy: with ``each`` (a
+    """jaxdem.engine.step.maybe_rebuild on a batch with one need per copy: with ``each`` (a
     CPU's default) only copy 0, whose grain moved past skin/2, gets new lists; without
     it every copy is rebuilt when one needs it (the vectorised rebuild)."""
-    from jaxdem import step as stp
-    from jaxdem.state import replace
+    from jaxdem.engine import step as stp
+    from jaxdem.engine.state import replace
 
     spec, plist, states = _batch([4.0, 8.0], N=250)
     assert spec.resolved_neighbor == "cell"
-    pb = sweep._stack(plist)
-    st_b = sweep.prepare_batch(spec, pb, sweep._stack(states), 0)
+    pb = sweep.stack_trees(plist)
+    st_b = sweep.prepare_batch(spec, pb, sweep.stack_trees(states), 0)
     # every grain of both copies moves by 0.1 skin, and one of copy 0 by 0.6 skin: only
     # copy 0 needs new lists, but a rebuild of copy 1 would show (new reference positions)
     pos = (st_b.pos + 0.1 * spec.skin * st_b.active[..., None]).at[0, 3, 0].add(0.5 * spec.skin)
@@ -152,7 +156,7 @@ def test_each_copy_of_a_batch_runs_as_its_scene_alone():
     """Three frequencies as one batch against three single runs: the same exits, and
     the positions to round-off (the batch's arithmetic is vectorised differently)."""
     spec, plist, states = _batch([4.0, 8.0, 12.0])
-    st_b, recs, _ = sweep.run_batch(spec, sweep._stack(plist), sweep._stack(states), 2000, 500, 1000, extra_capacity=8)
+    st_b, recs, _ = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 2000, 500, 1000, extra_capacity=8)
     for b in range(3):
         s1, r1 = run.simulate(spec, plist[b], states[b], 2000, record_every=500, chunk_steps=1000,
                               observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
@@ -164,7 +168,7 @@ def test_list_slack_changes_shapes_not_numbers():
     """Extra list capacity adds padding slots only: the same run, bit for bit (what lets
     --workers start a point with the slack an earlier point grew to)."""
     spec, plist, states = _batch([8.0])
-    pb, sb = sweep._stack(plist), sweep._stack(states)
+    pb, sb = sweep.stack_trees(plist), sweep.stack_trees(states)
     a, ra, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
     b, rb, ib = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=1)
     assert a.pairs.i.shape[-1] > b.pairs.i.shape[-1] and a.nbrs.idx.shape[-1] > b.nbrs.idx.shape[-1]
@@ -178,11 +182,11 @@ def test_batched_copies_follow_their_own_parameters_without_retracing():
     horizon (one shared rebuild decision changes only round-off), and new parameter
     values reuse the compiled chunk."""
     spec, plist, states = _batch([3.0, 9.0])
-    pb, sb = sweep._stack(plist), sweep._stack(states)
+    pb, sb = sweep.stack_trees(plist), sweep.stack_trees(states)
 
     def check_copies(pb):
         st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
-        ones = [sweep.run_batch(spec, jax.tree_util.tree_map(lambda x: x[k:k + 1], pb), sweep._stack([states[k]]),
+        ones = [sweep.run_batch(spec, jax.tree_util.tree_map(lambda x: x[k:k + 1], pb), sweep.stack_trees([states[k]]),
                                 1000, 500, 1000, extra_capacity=8)[0].pos[0] for k in range(2)]
         for k in range(2):
             np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(ones[k]), atol=1e-8, rtol=0)
@@ -346,7 +350,7 @@ def test_workers_option_errors_name_the_option(tmp_path, capsys):
     assert cli.main(["sweep", str(cfg), "--workers", "2", "--batch"]) == 2
     assert "--batch and --workers do not combine" in capsys.readouterr().err
     # with neither, a CPU with several cores runs small scenes one process per core, and says so
-    if len(os.sched_getaffinity(0)) >= 2 and not __import__("jaxdem")._xla._has_accelerator_plugin():
+    if len(os.sched_getaffinity(0)) >= 2 and not __import__("jaxdem.engine.backend", fromlist=["backend"]).has_accelerator_plugin():
         assert cli.auto_workers(_small_cfg()) == 2
         assert "mode: 2 worker processes" in capsys.readouterr().err
         big = _small_cfg()  # (6000 grains fit in a zigzag of 30 chambers)

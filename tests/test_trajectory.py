@@ -1,4 +1,4 @@
-"""Trajectory files for OVITO and ParaView (jaxdem.trajectory, `jaxdem run --trajectory`):
+"""Trajectory files for OVITO and ParaView (jaxdem.output.trajectory, `jaxdem run --trajectory`):
 written as the run goes, read back with the library that wrote them (ASE for extended
 XYZ, meshio for VTK), in the lab frame, waiting grains left out, walls at their phase."""
 
@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from ase import io as aseio
 
-from jaxdem import sorter
-from jaxdem import trajectory as tr
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies.sorter import run_sorter
+from jaxdem.output import trajectory as tr
 from jaxdem.cli import main
 
 TINY = {"channel": {"N": 12, "frequency_hz": 8.0}, "scene": {"duration": 1.0, "dt": 5e-4},  # records: 250 steps
@@ -23,7 +25,7 @@ def _quiet(*a):
 
 
 def _scene():
-    spec, params, channel, N, nu = sorter.build(sorter.resolve({**TINY, "run": {**TINY["run"], "trajectory": "xyz"}}))
+    spec, params, channel, N, nu = build(resolve({**TINY, "run": {**TINY["run"], "trajectory": "xyz"}}))
     return spec, params, channel, N
 
 
@@ -128,7 +130,7 @@ def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkey
     assert s["trajectory"]["frames"] == 5 and s["trajectory"]["frame"] == "lab"
     assert s["config"]["scene"]["name"] == "micro_sorter[warmup=0.3]"  # the name follows the overrides
 
-    from jaxdem.progress import Progress
+    from jaxdem.output.progress import Progress
 
     def boom(self, done, note=None):
         raise KeyboardInterrupt
@@ -137,12 +139,12 @@ def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkey
     monkeypatch.setattr(Progress, "update", boom)
     part = tmp_path / "part"
     with pytest.raises(KeyboardInterrupt):
-        sorter.run_sorter({**TINY, "run": {**TINY["run"], "trajectory": "vtk"}}, part, log=_quiet)
+        run_sorter({**TINY, "run": {**TINY["run"], "trajectory": "vtk"}}, part, log=_quiet)
     got = tr.read_frames(part)  # one chunk (0.5): frames at 0, 0.25, 0.5
     assert [f["t"] for f in got] == pytest.approx([0.0, 0.25, 0.5])
     assert len(tr.read_walls(part)) == 3
     monkeypatch.setattr(Progress, "update", real)
-    sorter.run_sorter({**TINY, "run": {**TINY["run"], "trajectory": "vtk"}}, part, log=_quiet, resume=True)
+    run_sorter({**TINY, "run": {**TINY["run"], "trajectory": "vtk"}}, part, log=_quiet, resume=True)
     got = tr.read_frames(part)  # carried on where the checkpoint was, as the full run
     assert [f["t"] for f in got] == pytest.approx([f["t"] for f in frames])
     np.testing.assert_allclose(got[-1]["pos"], frames[-1]["pos"], atol=1e-7)
@@ -158,6 +160,6 @@ def _toml(tmp_path):
 
 def test_trajectory_options_are_checked(tmp_path, capsys):
     with pytest.raises(Exception, match="run.trajectory = 'pdb'"):
-        sorter.resolve({**TINY, "run": {**TINY["run"], "trajectory": "pdb"}})
+        resolve({**TINY, "run": {**TINY["run"], "trajectory": "pdb"}})
     assert main(["run", "--trajectory", "xyz", "--out", str(tmp_path / "g")]) == 2
     assert "--trajectory is for channel scene files" in capsys.readouterr().err

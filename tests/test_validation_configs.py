@@ -1,5 +1,5 @@
 """The shipped validation scenes (configs/validation/*.toml), each run as a user runs it
-(``jaxdem.config.load_scene(path).run()``) and asserted against its analytic answer, so
+(``jaxdem.scene.load_scene(path).run()``) and asserted against its analytic answer, so
 that a wrong constant in a file (or in the loader) shows.
 
 * drop_elastic: the flight invariant z + v_z^2 / 2g equals the release height in every
@@ -40,8 +40,8 @@ import numpy as np
 import pytest
 
 import ode_reference as ode
-from jaxdem.config import load_scene
-from jaxdem.contact.damping import tsuji_alpha
+from jaxdem.scene import load_scene
+from jaxdem.engine.contact.damping import tsuji_alpha
 
 VALIDATION = Path(__file__).resolve().parents[1] / "configs" / "validation"
 R = 0.5

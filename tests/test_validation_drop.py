@@ -32,10 +32,10 @@ the ratio of rebound to impact speeds, both taken at the first-touch height.
 import numpy as np
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 R = 0.5
 G = 1.0
@@ -112,7 +112,7 @@ def test_zero_damping_same_height_and_same_peak_force():
 
 
 def _restitution_with_gravity(v, K, gamma_n):
-    """Fine-dt RK4 (jaxdem.analytic.integrate_normal_impact) of the clamped Hertz-dashpot
+    """Fine-dt RK4 (jaxdem.verify.analytic.integrate_normal_impact) of the clamped Hertz-dashpot
     contact with gravity acting during the contact; xi from first touch back to xi = 0."""
 
     def el(xi):

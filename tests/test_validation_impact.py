@@ -3,8 +3,8 @@
 Sphere-sphere (two unit grains, m_eff = 1/2, R_eff = 1/4, K = hertz_k) and sphere-wall
 (m_eff = m = 1, R_eff = R = 1/2, K = hertz_k sqrt(2)), no gravity, no damping:
 
-    t_c    = 3.2181 (m_eff^2 / (K^2 v0))^{1/5}       (jaxdem.analytic.hertz_contact_duration)
-    xi_max = (5 m_eff v0^2 / (4 K))^{2/5}             (jaxdem.analytic.hertz_peak_overlap)
+    t_c    = 3.2181 (m_eff^2 / (K^2 v0))^{1/5}       (jaxdem.verify.analytic.hertz_contact_duration)
+    xi_max = (5 m_eff v0^2 / (4 K))^{2/5}             (jaxdem.verify.analytic.hertz_peak_overlap)
 
 Measurement: the overlap is recorded at every step; the contact's start and end are the
 zero crossings of xi(t), linearly interpolated between steps (near xi = 0 the motion is
@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 R = 0.5
 HERTZ_K = 1e5

@@ -4,7 +4,7 @@ A single grain (d = m = g = 1, R = 1/2) rests on the plane z = 0 of the incline 
 gravity ``jd.gravity_incline(10 deg)`` = (-sin, 0, -cos): downhill is -x.
 
 * mu = 0: no tangential force, the grain slides at a = g sin(theta)
-  (:func:`jaxdem.analytic.incline_acceleration` with rolling=False).
+  (:func:`jaxdem.verify.analytic.incline_acceleration` with rolling=False).
 * Friction (viscous law, Cundall-Strack history law): after the slipping transient it
   rolls.  For a rigid sphere a = (5/7) g sin(theta).  The engine resolves the contact
   with a soft Hertz overlap: the contact point sits at distance R - xi from the centre
@@ -28,10 +28,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 THETA = np.deg2rad(10.0)
 R = 0.5

@@ -7,7 +7,7 @@ so the friction force is mu F_n all along and its impulse is mu times the normal
 
     vt' = vt - mu (1 + e) vn,     omega' = (5/2) mu (1 + e) vn / R
 
-(:func:`jaxdem.analytic.oblique_sliding`), with e = vn'/vn the normal restitution
+(:func:`jaxdem.verify.analytic.oblique_sliding`), with e = vn'/vn the normal restitution
 measured in the same run.  omega is about +y (rolling forward along +x over a floor).
 Tangential laws: viscous with gamma_t = 1000, so that gamma_t |u| > mu F_n at every
 step (the Coulomb cap is active throughout: asserted), and the Cundall-Strack history
@@ -40,10 +40,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 R = 0.5
 VN, VT, MU = 1.0, 3.0, 0.2
@@ -63,7 +63,7 @@ def _oblique(tangential, damping="none", gamma_n=0.0, gamma_t=0.0, k_t=0.0, hert
     )
     # first touch 0.3 of a step into the third step: a contact that closes within the first
     # half step of a run is placed to first order (the first half kick uses the force at
-    # t = 0 over [0, dt/2], not a whole step window; jaxdem.contact.table.onset_weights)
+    # t = 0 over [0, dt/2], not a whole step window; jaxdem.engine.contact.table.onset_weights)
     st = jd.make_state(spec, pos=[[0.0, 0.0, R + 2.3 * VN * dt]], vel=[[VT, 0.0, -VN]])
     n = int(1.5 * N_PER_CONTACT)
     st, rec = run.simulate(spec, p, st, n, record_every=1, observables=("vel", "omega", "pos", "wall_force"))

@@ -4,7 +4,7 @@ Head-on impacts, no gravity, no friction.  A grain hits the plane z = 0 (m_eff =
 K_wall = hertz_k sqrt(2)); several grains, far apart (3 diameters) so that they never
 touch each other, run in one scene to cover several impact speeds at one dt.  After the
 contact the velocity is constant, so e = v_z(end) / v0 exactly as defined by the 1D
-contact equation m_eff xi'' = -F(xi, xi') (jaxdem.analytic).  One test uses a head-on
+contact equation m_eff xi'' = -F(xi, xi') (jaxdem.verify.analytic).  One test uses a head-on
 pair of unlike grains (R = 0.5 and 0.35) for an m_eff other than 1.
 
 Accuracy of the engine, measured below (float64 round-off ~1e-15 is irrelevant).  The
@@ -33,11 +33,11 @@ import pytest
 
 import jaxdem as jd
 import ode_reference as ode
-from jaxdem import analytic as an
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact import damping as damping_laws
-from jaxdem.contact.geometry import Contact, hertz_prefactor
+from jaxdem.verify import analytic as an
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact import damping as damping_laws
+from jaxdem.engine.contact.geometry import Contact, hertz_prefactor
 
 R = 0.5
 K_N = 1e5  # linear spring
@@ -71,7 +71,7 @@ def _wall_impacts(v0s, dt, n, normal, damping, clamp, **kw):
 
 def _engine_dashpot_e_rate(e, k_n, m_eff):
     """gamma_n of the engine's dashpot_e law, F = -gamma_n m_eff v_n, read off the law
-    (jaxdem.contact.damping.dashpot_e) at one contact."""
+    (jaxdem.engine.contact.damping.dashpot_e) at one contact."""
     one = jnp.ones(())
     vn = -0.7
     c = Contact(xi=1e-3 * one, r=one, sigma=one, R_eff=0.5 * one, m_eff=m_eff * one, n=jnp.zeros((3,)),

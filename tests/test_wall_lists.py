@@ -1,4 +1,4 @@
-"""Near-wall lists that overflow are regrown alone (jaxdem.run.regrow_wall_lists).
+"""Near-wall lists that overflow are regrown alone (jaxdem.engine.run.regrow_wall_lists).
 
 A layer of grains 1.5 d apart falls onto a base plane: no pair ever forms, but the grains
 near the base go from none to all.  The base's list (sized for 0 grains at the start)
@@ -9,9 +9,9 @@ static Hertz overlap (m g / K_wall)^(2/3)."""
 import numpy as np
 
 import jaxdem as jd
-from jaxdem import run
-from jaxdem import walls as wl
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 R = 0.5
 

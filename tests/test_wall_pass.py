@@ -1,4 +1,4 @@
-"""The one-pass wall contact (jaxdem.wall_pass._flat_walls_pass) against the pass that
+"""The one-pass wall contact (jaxdem.engine.wall_pass._flat_walls_pass) against the pass that
 runs each wall on its own: two implementations of the same forces.
 
 Grains are scattered near every wall of a box (overlapping, touching, or within the
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import step as stp
-from jaxdem import walls as wl
-from jaxdem.state import replace
-from jaxdem.wall_pass import wall_pass
+from jaxdem.engine import step as stp
+from jaxdem.engine import walls as wl
+from jaxdem.engine.state import replace
+from jaxdem.engine.wall_pass import wall_pass
 
 L = 8.0  # box side
 

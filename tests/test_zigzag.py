@@ -1,5 +1,5 @@
-"""The zigzag (Christmas tree) channel of Fig. 1.1 (jaxdem.zigzag) and the segregation
-measures (jaxdem.segregation): known answers for the geometry, the feed block, one
+"""The zigzag (Christmas tree) channel of Fig. 1.1 (jaxdem.scene.zigzag) and the segregation
+measures (jaxdem.observe.segregation): known answers for the geometry, the feed block, one
 shoulder contact through the engine, and the measures on synthetic records."""
 
 import math
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem import geometry as geo
-from jaxdem import segregation as sg
-from jaxdem import walls as wl
-from jaxdem import zigzag as zz
-from jaxdem.contact.geometry import hertz_prefactor
+from jaxdem.scene import geometry as geo
+from jaxdem.observe import segregation as sg
+from jaxdem.engine import walls as wl
+from jaxdem.scene import zigzag as zz
+from jaxdem.engine.contact.geometry import hertz_prefactor
 
 jax.config.update("jax_enable_x64", True)
 

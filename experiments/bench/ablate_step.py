@@ -40,12 +40,14 @@ def main():
     import numpy as np
     from jax import lax
 
-    from jaxdem import exits as ex
-    from jaxdem import pairs as prs
-    from jaxdem import step as stp
-    from jaxdem import wall_pass as wps
-    from jaxdem import sweep
-    from jaxdem.state import replace
+    from jaxdem.engine import exits as ex
+    from jaxdem.engine import pairs as prs
+    from jaxdem.engine import step as stp
+    from jaxdem.engine.pairs import pair_pass
+    from jaxdem.engine.wall_pass import wall_pass
+    from jaxdem.engine import wall_pass as wps
+    from jaxdem.studies import sweep
+    from jaxdem.engine.state import replace
 
     spec, params, st = scenes.sorter(250, log=lambda *x: None)
     n = a.steps
@@ -58,11 +60,11 @@ def main():
 
     def single(rebuild, exits, drop=None):
         def body(s, _):
-            saved = stp.pair_pass, stp.wall_pass  # the names step.forces calls
+            saved = pair_pass, wall_pass  # the names step.forces calls
             if drop == "pairs":  # swapped in at trace time only
-                stp.pair_pass = no_pairs
+                pair_pass = no_pairs
             if drop == "walls":
-                stp.wall_pass = no_walls
+                wall_pass = no_walls
             try:
                 s = stp.predict(spec, params, s)
                 if rebuild:
@@ -71,7 +73,7 @@ def main():
                 if exits:
                     s = ex.exits_stage(spec, params, s)
             finally:
-                stp.pair_pass, stp.wall_pass = saved
+                pair_pass, wall_pass = saved
             return s, None
         return body
 
@@ -86,8 +88,8 @@ def main():
     B = a.batch
     if B:
         ps = [params.replace(drive=params.drive.replace(nu=jnp.asarray(0.018 * f))) for f in np.linspace(1, 10, B)]
-        pb = sweep._stack(ps)
-        st = sweep.prepare_batch(spec, pb, sweep._stack([st] * B), scenes.EXTRA)
+        pb = sweep.stack_trees(ps)
+        st = sweep.prepare_batch(spec, pb, sweep.stack_trees([st] * B), scenes.EXTRA)
 
         def batched(rebuild, exits):
             def body(s, _):

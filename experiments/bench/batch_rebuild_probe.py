@@ -2,7 +2,7 @@
 
     taskset -c 1 python experiments/bench/batch_rebuild_probe.py [--batch 10] [--steps 8000] [--repeats 3]
 
-B micro-sorters (N = 250, 1..10 Hz, dt 8e-4) stepped by ``jaxdem.step.batched_step`` in
+B micro-sorters (N = 250, 1..10 Hz, dt 8e-4) stepped by ``jaxdem.engine.step.batched_step`` in
 one process, with ``maybe_rebuild(..., each=True)`` (a CPU's default: only the copies past
 skin/2 are rebuilt, in a loop of real conds) and ``each=False`` (one vectorised rebuild of
 every copy whenever any needs it), and one scene alone (``run.rollout``); interleaved,
@@ -35,14 +35,15 @@ def main():
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxdem import run, sweep
-    from jaxdem import step as stp
+    from jaxdem.engine import run
+    from jaxdem.studies import sweep
+    from jaxdem.engine import step as stp
 
     spec, params, st = scenes.sorter(250, log=lambda *x: None, dt=8e-4)
     B, n = a.batch, a.steps
     ps = [params.replace(drive=params.drive.replace(nu=jnp.asarray(0.018 * f))) for f in np.linspace(1, 10, B)]
-    pb = sweep._stack(ps)
-    sb = sweep.prepare_batch(spec, pb, sweep._stack([st] * B), scenes.EXTRA)
+    pb = sweep.stack_trees(ps)
+    sb = sweep.prepare_batch(spec, pb, sweep.stack_trees([st] * B), scenes.EXTRA)
     orig = stp.maybe_rebuild
 
     def batch_fn(each, count=False):

@@ -1,5 +1,5 @@
 """Checks at a cadence (issue 16): the micro-sorter step with ``spec.check_every`` = k,
-the engine's blocks (jaxdem.step.cadence_rollout): the rebuild decision, with its
+the engine's blocks (jaxdem.engine.step.cadence_rollout): the rebuild decision, with its
 early-rebuild bound, and the re-insertion once per k steps; exits counted every step;
 each grain's path accumulated; a sticky flag if a bound broke (simulate would rerun).
 
@@ -32,8 +32,8 @@ def main():
     import jax
     import numpy as np
 
-    from jaxdem import run
-    from jaxdem import step as stp
+    from jaxdem.engine import run
+    from jaxdem.engine import step as stp
 
     ks = [int(k) for k in a.ks.split(",")]
     spec, params, st = scenes.sorter(250, frequency_hz=a.hz, dt=8e-4, log=lambda *x: None)

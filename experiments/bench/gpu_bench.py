@@ -3,7 +3,7 @@
 * the N = 250 micro-sorter step (exits, re-insertion; batched_step over B copies),
 * a granular bed (scenes.bed) at N = 2000 and N = 20 000,
 
-at batch sizes 1, 8, 64 (B copies stacked on a leading axis, jaxdem.step.batched_step
+at batch sizes 1, 8, 64 (B copies stacked on a leading axis, jaxdem.engine.step.batched_step
 under jit + lax.scan, as throughput.py), float32 and float64.  Steady state (the first
 call compiles and is reported apart), best of --repeats, block_until_ready.  A time
 budget (--budget, seconds) stops starting new cases once spent; the JSON is rewritten
@@ -49,7 +49,7 @@ def main():
     from jax import lax
 
     import jaxdem  # noqa: F401
-    from jaxdem import step as stp
+    from jaxdem.engine import step as stp
 
     cpu = jax.default_backend() == "cpu" or a.cpu_sizes
     bed_n = a.bed_n or ([300] if cpu else [2000, 20000])

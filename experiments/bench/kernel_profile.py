@@ -58,7 +58,7 @@ def main():
     scenes.enable_x64()
     import jax
 
-    from jaxdem import run
+    from jaxdem.engine import run
 
     if a.scene == "sorter":
         spec, p, st = scenes.sorter(a.n, log=lambda *x: None, dt=a.dt)

@@ -95,18 +95,20 @@ def chamber(N=250, extra=0):
 
     scenes.enable_x64()
     import jaxdem as jd
-    from jaxdem import sorter as so
-    from jaxdem import step as stp
-    from jaxdem import walls as wl
-    from jaxdem.spec import _cast_tree
+    from jaxdem.scene.build import build
+    from jaxdem.scene.pour import pour
+    from jaxdem.scene.channel import resolve
+    from jaxdem.engine import step as stp
+    from jaxdem.engine import walls as wl
+    from jaxdem.engine.spec import cast_tree
 
-    cfg = so.resolve(scenes.sorter_cfg(N, 5.0, DT, "float64", "cell"))
-    spec, params, ch, N, nu = so.build(cfg)
-    pos, vel, om = so.pour(cfg, spec, params, ch, N, log=lambda *a: None)
+    cfg = resolve(scenes.sorter_cfg(N, 5.0, DT, "float64", "cell"))
+    spec, params, ch, N, nu = build(cfg)
+    pos, vel, om = pour(cfg, spec, params, ch, N, log=lambda *a: None)
     ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"),
             wl.plane((ch.H, 0.0, 0.0), (-1.0, 0.0, 0.0), name="end+")]
     cspec = spec.replace(exits=None, walls=tuple(spec.walls) + tuple(e[0] for e in ends))
-    cparams = dataclasses.replace(params, walls=tuple(params.walls) + tuple(_cast_tree(e[1], spec.float_dtype)
+    cparams = dataclasses.replace(params, walls=tuple(params.walls) + tuple(cast_tree(e[1], spec.float_dtype)
                                                                             for e in ends))
     st = jd.make_state(cspec, pos=pos, vel=np.zeros_like(pos), omega=np.zeros_like(pos))
     st = stp.prepare(cspec, cparams, st, extra_capacity=extra)
@@ -186,7 +188,7 @@ def run_lammps(lmp, d, env):
 def jaxdem_child(steps, chunk, extra):
     import jax
 
-    from jaxdem import run
+    from jaxdem.engine import run
 
     spec, p, st, _, geo = chamber(extra=extra)
     stamps = []

@@ -8,7 +8,7 @@ Scene (both codes): 5 head-on pairs of unit grains (d = m = 1), relative speed 1
 gravity, Hertz K = 1e5 for the pair (LAMMPS ``hertz 2e5``), dashpot gamma_n = 15
 (``damping mass_velocity``), total normal force clamped at >= 0 (``limit_damping``); pair
 k first touches PHASES[k] of a step into the third step.  Error: the worst |e - e_RK4|
-over the 5 phases, e_RK4 from jaxdem.analytic.restitution_hertz_dashpot (the same
+over the 5 phases, e_RK4 from jaxdem.verify.analytic.restitution_hertz_dashpot (the same
 reference as work_precision.py's ``e_hertz_dashpot``).  jaxdem's errors are read from
 out/work_precision.json (float64, cell list; onsets "touch" and "step"); LAMMPS runs
 here, one process, at 10 .. 6400 steps per contact.
@@ -94,7 +94,7 @@ def spc_for(err_by_spc, target):
 
 
 def main():
-    from jaxdem import analytic as an
+    from jaxdem.verify import analytic as an
 
     lmp = lc.find_lammps()
     if lmp is None:

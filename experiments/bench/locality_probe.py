@@ -1,5 +1,5 @@
 """Locality (issue 16): does the grains' order in memory matter for the step, and what
-does ``scene.reorder`` (jaxdem.reorder: the grains in cell order through each chunk) win?
+does ``scene.reorder`` (jaxdem.engine.reorder: the grains in cell order through each chunk) win?
 
     taskset -c 1 python experiments/bench/locality_probe.py [--n 20000] [--steps 200]
 
@@ -7,7 +7,7 @@ The bed of scenes.bed(N) starts in lattice order (grains that are neighbours in 
 mostly neighbours in memory, as a reorder by cell at each rebuild would keep them).  The
 same bed with its grains randomly permuted is what a flowing scene drifts towards
 without a reorder; "random, in cell order" is that bed put in cell order by
-jaxdem.reorder.to_cell_order, as simulate does at each chunk's start.  All run the same
+jaxdem.engine.reorder.to_cell_order, as simulate does at each chunk's start.  All run the same
 steps (run.advance), interleaved, best of --repeats, one core.  The cost of putting a
 state in cell order and back (once per chunk) is timed too.  Writes
 out/locality_probe_N<N>.json.
@@ -35,14 +35,14 @@ def main():
     import jax
 
     import jaxdem as jd
-    from jaxdem import run
-    from jaxdem import step as stp
+    from jaxdem.engine import run
+    from jaxdem.engine import step as stp
 
     spec, p, st = scenes.bed(a.n)
     perm = np.random.default_rng(1).permutation(a.n)
     st_r = jd.make_state(spec, pos=np.asarray(st.pos)[perm], vel=np.asarray(st.vel)[perm])
     st_r = stp.prepare(spec, p, st_r, extra_capacity=scenes.EXTRA)
-    from jaxdem import reorder as ro
+    from jaxdem.engine import reorder as ro
 
     st_c, perm = ro.to_cell_order(spec, p, st_r)
     states = {"lattice order": st, "random order": st_r, "random, in cell order": st_c}

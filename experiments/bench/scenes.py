@@ -1,6 +1,6 @@
 """Scenes shared by the benchmarks in experiments/bench/.
 
-* ``sorter(N)``: the micro-sorter channel of jaxdem.sorter (5 Hz, A = 2, exits and
+* ``sorter(N)``: the micro-sorter channel of jaxdem.studies.sorter (5 Hz, A = 2, exits and
   re-insertion), poured once and cached (JAXDEM_CACHE_DIR).
 * ``bed(N)``: a granular bed in a box of six planes, random velocities; the box grows
   with N (about 3 layers deep), so N = 20 000 has a 82 x 82 footprint.
@@ -52,11 +52,13 @@ def sorter(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", p
     spec, params, channel, N, nu = so.build(cfg)
     if poured is None:
         # pour with the main package at the default dt / dtype (cached on disk)
-        from jaxdem import sorter as so_main
+        from jaxdem.scene.build import build
+        from jaxdem.scene.pour import pour
+        from jaxdem.scene.channel import resolve
 
-        c0 = so_main.resolve(sorter_cfg(N, frequency_hz))
-        s0, p0, ch0, _, _ = so_main.build(c0)
-        poured = so_main.pour(c0, s0, p0, ch0, N, log=log)
+        c0 = resolve(sorter_cfg(N, frequency_hz))
+        s0, p0, ch0, _, _ = build(c0)
+        poured = pour(c0, s0, p0, ch0, N, log=log)
     pos, vel, om = poured
     st = pkg.make_state(spec, pos=pos, vel=vel, omega=om, seed=0)
     st = stp.prepare(spec, params, st, extra_capacity=EXTRA)

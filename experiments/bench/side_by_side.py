@@ -181,7 +181,7 @@ fix integ all nve/sphere
 
 
 def production_cfg(time_units):
-    from jaxdem.config import apply_overrides, read_toml
+    from jaxdem.scene import apply_overrides, read_toml
 
     sets = [s.format(T=time_units) for s in PROD_SETS]
     return apply_overrides(read_toml(str(REPO / CONFIG)), sets), sets
@@ -190,12 +190,13 @@ def production_cfg(time_units):
 def production_scene(time_units, log=print):
     """The resolved config, the channel and the start state jaxdem run uses (the cached
     pour of this config; poured once, minutes, if it is not cached)."""
-    from jaxdem import sorter as so
-    from jaxdem.sorter.pour import start
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+    from jaxdem.scene.pour import start
 
     cfg, sets = production_cfg(time_units)
-    rcfg = so.resolve(cfg)
-    spec, params, ch, N, nu = so.build(rcfg)
+    rcfg = resolve(cfg)
+    spec, params, ch, N, nu = build(rcfg)
     pos, vel, om, act = start(rcfg, spec, params, ch, N, log=log)
     if not np.all(act):
         raise RuntimeError("production: the start state has waiting grains; this script expects a full pour")
@@ -319,8 +320,8 @@ run {steps}
 def jaxdem_child(scene, N, steps, chunk):
     import jax
 
-    from jaxdem import run
-    from jaxdem.cache import use_compile_cache
+    from jaxdem.engine import run
+    from jaxdem.engine.cache import use_compile_cache
 
     use_compile_cache()
     if scene == "closed":  # as lammps_compare.jaxdem_child (no list slack: run.simulate's default)

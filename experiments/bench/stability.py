@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import jaxdem  # noqa: E402,F401
-from jaxdem import run  # noqa: E402
+from jaxdem.engine import run  # noqa: E402
 import test_stability as T  # noqa: E402  (scene builder and the outcome check)
 
 RATIOS = (100, 50, 30, 20, 15, 10, 7, 5, 3, 2, 1.5, 1, 0.5, 0.25)

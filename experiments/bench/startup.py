@@ -13,7 +13,7 @@ Every measurement is a fresh Python process (``PYTHONPATH`` set to the checkout)
 
 Times are from the parent's ``Popen`` (so the interpreter's own start is included) to:
 ``import`` (``import jaxdem.cli`` done), ``first step`` (the first jitted chunk has been
-compiled or loaded and launched: the first call of ``jaxdem.run.run_chunk`` returned)
+compiled or loaded and launched: the first call of ``jaxdem.engine.run.run_chunk`` returned)
 and ``total`` (``jaxdem run`` returned; its outputs written).  No timing is asserted
 anywhere: the machine is shared and noisy, so compare the ratios within one run of this
 script, where both checkouts ran side by side in time.  Writes ``startup.json`` and
@@ -42,7 +42,7 @@ import json, sys, time
 marks = {}
 import jaxdem.cli as cli
 marks["import"] = time.time()
-import jaxdem.run as rn
+import jaxdem.engine.run as rn
 _orig = rn.run_chunk
 def _first(*a, **k):
     out = _orig(*a, **k)
@@ -77,7 +77,7 @@ def import_times(tree, cache, full_jax_md=False):
     light = (Path(tree) / "jaxdem" / "_jaxmd.py").exists()  # an older checkout imports all of jax-md
     cases = [("python", "pass"), ("jax", "import jax"), ("jaxdem", "import jaxdem"),
              ("jaxdem + jax-md as it imports it",
-              "import jaxdem, jaxdem._jaxmd as m; m.modules()" if light else "import jaxdem, jax_md")]
+              "import jaxdem, jaxdem.engine.jaxmd_light as m; m.modules()" if light else "import jaxdem, jax_md")]
     if full_jax_md:
         cases.append(("jax + the full jax_md", "import jax, jax_md"))
     for name, code in cases:

@@ -28,7 +28,7 @@ def main():
     scenes.enable_x64()
     import jax
 
-    from jaxdem import run
+    from jaxdem.engine import run
 
     variants = {"float64 touch": dict(dtype="float64", onset="touch"),
                 "float64 step": dict(dtype="float64", onset="step"),

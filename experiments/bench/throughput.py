@@ -7,7 +7,7 @@
 Scene: a granular bed in a box of six planes (experiments/bench/scenes.py: bed), about
 3 layers deep, so the box grows with N (N = 20 000: 82 x 82 footprint), Hertz + dashpot +
 viscous friction, cell list.  Also the micro-sorter (N = 250, exits) for reference.
-Batches: jaxdem.step.batched_step under jit + lax.scan, params/state stacked along a
+Batches: jaxdem.engine.step.batched_step under jit + lax.scan, params/state stacked along a
 leading axis (as tests/test_implementation.py::test_batched_step_equals_single_steps).
 Every record has the device, dtype, jax version and XLA_FLAGS; compile time
 (first call, includes one run) is reported apart from the best steady-state time
@@ -40,7 +40,7 @@ def main():
     from jax import lax
 
     import jaxdem  # noqa: F401  (sets XLA flags before the backend starts)
-    from jaxdem import run, step as stp
+    from jaxdem.engine import run, step as stp
 
     Ns = a.n or ([250, 2000, 20000] if a.full else [250, 2000])
     Bs = a.batch or ([1, 8, 64] if a.full else [1, 8])

@@ -10,15 +10,15 @@ Quantities (error measure in brackets):
 
 * ``e_hertz_dashpot``: the production law, Hertz (hertz_k = 1e5) + linear dashpot
   (gamma_n = 15), clamped, pairs, v0 = 1 [max |e_sim - e_RK4| over 5 touch phases against
-  jaxdem.analytic.restitution_hertz_dashpot].  Run with both contact onsets:
+  jaxdem.verify.analytic.restitution_hertz_dashpot].  Run with both contact onsets:
   ``"touch"`` (jaxdem's default, second order) and ``"step"`` (LAMMPS's scheme: the
   dashpot's jump applied over whole steps, first order).
 * ``e_linear``: linear spring + dashpot_e (k_n = 1e5, e = 0.7), unclamped, head-on pairs
   of unit grains, v0 = 1 [max over 5 touch phases of |e_sim - e|; the exact e of the
   unclamped linear law is the target itself].  t_c = pi sqrt(m_eff / k_n).  Both onsets.
 * ``e_tsuji``: Hertz (hertz_k = 1e5) + Tsuji damping, e = 0.7, unclamped, pairs, v0 = 1
-  [max |e_sim - e_RK4| against jaxdem.analytic.restitution_hertz_tsuji].
-  t_c = jaxdem.analytic.hertz_contact_duration.
+  [max |e_sim - e_RK4| against jaxdem.verify.analytic.restitution_hertz_tsuji].
+  t_c = jaxdem.verify.analytic.hertz_contact_duration.
 * ``tc_hertz`` / ``ximax_hertz``: elastic Hertz pair, v0 = 1 [max relative error of the
   contact duration / peak overlap against hertz_contact_duration(exact=True) /
   hertz_peak_overlap; measured as in tests/test_validation_impact.py].
@@ -27,7 +27,7 @@ Quantities (error measure in brackets):
   lever-corrected 5/7 g sin(theta), tests/test_validation_incline.py].  t_c here is the
   half period pi sqrt(m / k_eff) of the resting contact, k_eff = 1.5 K xi_static^{1/2}.
   Three grains far apart (so the pair pass runs, with no contacts).
-* ``R_net`` / ``ke_channel``: the micro-sorter (jaxdem.sorter, N = 250, 5 Hz, A = 2),
+* ``R_net`` / ``ke_channel``: the micro-sorter (jaxdem.studies.sorter, N = 250, 5 Hz, A = 2),
   started from one common warm state (cached pour + one drive period at dt = 5e-4,
   float64), run for a short window; R_net = (up - down) / (N T) and the mean kinetic
   (+ rotational) energy per grain over the window, against a float64 run at
@@ -64,11 +64,11 @@ scenes.enable_x64()
 import jax  # noqa: E402
 
 import jaxdem as jd  # noqa: E402
-from jaxdem import analytic as an  # noqa: E402
-from jaxdem import run  # noqa: E402
-from jaxdem import step as stp  # noqa: E402
-from jaxdem import walls as wl  # noqa: E402
-from jaxdem.contact.geometry import hertz_prefactor  # noqa: E402
+from jaxdem.verify import analytic as an  # noqa: E402
+from jaxdem.engine import run  # noqa: E402
+from jaxdem.engine import step as stp  # noqa: E402
+from jaxdem.engine import walls as wl  # noqa: E402
+from jaxdem.engine.contact.geometry import hertz_prefactor  # noqa: E402
 
 R = 0.5
 PHASES = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -106,7 +106,7 @@ def _pairs(normal, damping, neighbor, dtype, dt, n, v0=1.0, record=False, onset=
     for k, ph in enumerate(PHASES):
         # first touch PHASES[k] of a step into the third step: a contact that closes in the
         # first half step of a run is placed to first order (its first half kick uses the
-        # force at t = 0; jaxdem.contact.table.onset_weights)
+        # force at t = 0; jaxdem.engine.contact.table.onset_weights)
         x = R + 0.5 * (2.0 + ph) * v0 * dt
         pos[2 * k], pos[2 * k + 1] = (-x, 3.0 * k, 0.0), (x, 3.0 * k, 0.0)
         vel[2 * k, 0], vel[2 * k + 1, 0] = 0.5 * v0, -0.5 * v0
@@ -260,7 +260,7 @@ def _warm_state(out, log):
 
 
 def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0, onset="touch"):
-    from jaxdem.state import replace
+    from jaxdem.engine.state import replace
 
     pos = np.array(warm["pos"], np.float64)
     if perturb:

@@ -10,7 +10,7 @@
 
 ``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
 ``jaxdem/data/drop_elastic.toml``).  A scene file with a ``[channel]`` section (the
-vibrated micro-sorter and its channels) is run by :mod:`jaxdem.sorter`.  Exit codes: 0
+vibrated micro-sorter and its channels) is run by :mod:`jaxdem.studies.sorter`.  Exit codes: 0
 success, 1 the simulation stopped (runtime guard), 2 invalid scene / time step, 130
 interrupted (Ctrl-C); on 1 and 130 what was recorded so far is written.
 
@@ -21,14 +21,30 @@ commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
 from __future__ import annotations
 
 import argparse
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
 
-from ..cache import use_compile_cache
-from . import critical as _critical
-from .common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
-from .info import cmd_keys, cmd_validate
-from .run import cmd_run
-from .see import add_parsers as add_see_parsers
-from .sweep import auto_workers, cmd_sweep
+from jaxdem.engine.backend import setup_jax
+from jaxdem.engine.cache import use_compile_cache
+from jaxdem.cli import critical as _critical
+from jaxdem.cli.common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
+from jaxdem.cli.info import cmd_keys, cmd_validate
+from jaxdem.cli.run import cmd_run
+from jaxdem.cli.see import add_parsers as add_see_parsers
+from jaxdem.cli.sweep import auto_workers, cmd_sweep
+
+
+def version_line() -> str:
+    """``jaxdem X (jax Y, jax-md Z)``, read from the installed distributions (nothing is imported)."""
+    from jaxdem.version import __version__
+
+    def dist(name):
+        try:
+            return _dist_version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return f"jaxdem {__version__} (jax {dist('jax')}, jaxlib {dist('jaxlib')}, jax-md {dist('jax-md')})"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="jaxdem: a JAX discrete element (DEM) simulator for granular matter.",
         epilog="Scene file keys: configs/README.md (or `jaxdem keys`).  Example: jaxdem run configs/baseline.toml --out runs/baseline",
     )
+    p.add_argument("--version", action="version", version=version_line(),
+                   help="print jaxdem's version and those of jax and jax-md, and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     def overrides(q):
@@ -99,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the backend starts
     if not getattr(args, "command", None):
         parser.print_help()
         return 2

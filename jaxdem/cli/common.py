@@ -28,7 +28,7 @@ def default_config() -> Path:
 def read_file(args):
     """(parsed TOML with the --set overrides applied, its path); the default scene when
     CONFIG is not given."""
-    from ..config import apply_overrides, read_toml
+    from jaxdem.scene import apply_overrides, read_toml
 
     path = args.config
     if path is None:
@@ -42,7 +42,7 @@ def resolve_channel(cfg, strict):
     """Resolve a channel scene file; its warnings are printed (errors with --strict)."""
     import warnings
 
-    from ..config import ConfigWarning, resolve_channel
+    from jaxdem.scene import ConfigWarning, resolve_channel
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConfigWarning)  # printed below instead
@@ -56,7 +56,7 @@ def load_general(path, overrides, strict):
     """Load a general scene file; its warnings are printed."""
     import warnings
 
-    from ..config import ConfigWarning, load_scene
+    from jaxdem.scene import ConfigWarning, load_scene
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConfigWarning)  # printed below instead
@@ -68,17 +68,17 @@ def load_general(path, overrides, strict):
 
 def apply_cores(args, n_grains):
     """Apply --cores before the jax backend starts: a number, 'all', or 'auto' (one core
-    for a scene of fewer than jaxdem._xla.SMALL_SCENE grains on a CPU-only machine)."""
-    from .. import _xla
+    for a scene of fewer than jaxdem.engine.backend.SMALL_SCENE grains on a CPU-only machine)."""
+    from jaxdem.engine import backend
 
     c = getattr(args, "cores", "auto")
     if c == "all":
         return
     if c == "auto":
         if isinstance(n_grains, int) and not isinstance(n_grains, bool):
-            _xla.auto_cores(n_grains)
+            backend.auto_cores(n_grains)
         return
-    _xla.use_cores(int(c))
+    backend.use_cores(int(c))
 
 
 def count_arg(value, option, words=()):
@@ -108,8 +108,8 @@ def guarded(job, out_dir, again) -> int:
     """Run ``job()`` and turn what it raises into the exit code: 2 invalid input, 1 the
     simulation stopped, 130 Ctrl-C; the message says where the partial outputs are and
     the command (``again``) that carries on."""
-    from ..config import ConfigError
-    from ..run import SimulationError, TimeStepError
+    from jaxdem.scene import ConfigError
+    from jaxdem.engine.run import SimulationError, TimeStepError
 
     try:
         job()

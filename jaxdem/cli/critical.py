@@ -5,19 +5,19 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import err, guarded
+from jaxdem.cli.common import err, guarded
 
 #: command-line options that set [critical] keys
 OPTIONS = ("tol_hz", "strategy", "walkers", "workers", "mode", "max_time", "window", "warm", "observable")
 
 
 def cmd_critical(args) -> int:
-    from ..config import ConfigError, apply_overrides, read_toml
+    from jaxdem.scene import ConfigError, apply_overrides, read_toml
 
     try:
         cfg = apply_overrides(read_toml(args.config), args.set)
-        from ..critical import settings
-        from ..config.channel import resolve
+        from jaxdem.studies.critical import settings
+        from jaxdem.scene.channel import resolve
 
         resolve(cfg)  # invalid input stops here, before any process starts
         kw = {k: getattr(args, k) for k in OPTIONS if getattr(args, k, None) is not None}
@@ -30,7 +30,7 @@ def cmd_critical(args) -> int:
     res = {}
 
     def job():
-        from ..critical import find
+        from jaxdem.studies.critical import find
 
         res.update(find(cfg, out_dir, resume=args.resume, progress=not args.no_progress,
                         log=lambda m: print(f"jaxdem: {m}", file=sys.stderr), **kw))

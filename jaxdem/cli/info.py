@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from .common import err, load_general, read_file, resolve_channel
+from jaxdem.cli.common import err, load_general, read_file, resolve_channel
 
 
 def _validate_channel(args, cfg, src) -> int:
     import numpy as np
 
-    from .. import make_state
-    from ..config import ConfigError
-    from ..run import TimeStepError, check_dt
-    from ..sorter import build
+    from jaxdem import make_state
+    from jaxdem.scene import ConfigError
+    from jaxdem.engine.run import TimeStepError, check_dt
+    from jaxdem.scene.build import build
 
     try:
         rcfg = resolve_channel(cfg, args.strict)
@@ -26,7 +26,7 @@ def _validate_channel(args, cfg, src) -> int:
         err(e)
         return 2
     ch = rcfg["channel"]
-    print(f"{src}: OK (channel scene file, run by jaxdem.sorter)\n"
+    print(f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)\n"
           f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, U = {channel.U:.4g}, "
           f"L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), A = {ch['A']:g}, {len(spec.walls)} wall(s)\n"
           f"  contact      {msg}")
@@ -34,8 +34,8 @@ def _validate_channel(args, cfg, src) -> int:
 
 
 def cmd_validate(args) -> int:
-    from ..config import ConfigError
-    from ..run import TimeStepError
+    from jaxdem.scene import ConfigError
+    from jaxdem.engine.run import TimeStepError
 
     try:
         cfg, src = read_file(args)
@@ -65,7 +65,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_keys(args) -> int:
-    from ..config import key_reference
+    from jaxdem.scene import key_reference
 
     print(key_reference())
     return 0

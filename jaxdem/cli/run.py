@@ -8,15 +8,15 @@ import sys
 import time
 from pathlib import Path
 
-from ..progress import Progress
-from ..io import versions
-from .common import apply_cores, err, guarded, load_general, read_file, resolve_channel
+from jaxdem.output.progress import Progress
+from jaxdem.output.io import versions
+from jaxdem.cli.common import apply_cores, err, guarded, load_general, read_file, resolve_channel
 
 
 def run_channel(args, cfg, src) -> int:
-    from ..config import ConfigError
-    from ..config.reader import dir_name, name_with_overrides
-    from ..config.schema import CHANNEL_DEFAULTS
+    from jaxdem.scene import ConfigError
+    from jaxdem.scene.reader import dir_name, name_with_overrides
+    from jaxdem.scene.schema import CHANNEL_DEFAULTS
 
     sc = cfg.setdefault("scene", {})
     if isinstance(sc, dict):  # the name follows the overrides (a bad [scene] is reported below)
@@ -29,14 +29,14 @@ def run_channel(args, cfg, src) -> int:
         err(e)
         return 2
     apply_cores(args, rcfg["channel"]["N_resolved"])
-    from .. import sorter
+    from jaxdem.studies.sorter import run_sorter
 
     if args.no_progress:
         cfg.setdefault("run", {})["progress"] = False
     name = rcfg["scene"]["name"]
     out_dir = Path(args.out) if args.out else Path("runs") / dir_name(name)
     again = f"jaxdem run {src} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
-    code = guarded(lambda: sorter.run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
+    code = guarded(lambda: run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
                                              log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again)
     if code:
         return code
@@ -46,17 +46,17 @@ def run_channel(args, cfg, src) -> int:
 
 def _energy(scene, state):
     try:
-        from .. import step as stp
+        from jaxdem.engine.energy import energy
 
-        return {k: float(v) for k, v in stp.energy(scene.spec, scene.params, state).items()}
+        return {k: float(v) for k, v in energy(scene.spec, scene.params, state).items()}
     except Exception as e:  # never lose a summary over an energy evaluation
         return {"error": str(e)}
 
 
 def cmd_run(args) -> int:
-    from ..config import ConfigError
-    from ..config.reader import dir_name, name_with_overrides
-    from ..run import SimulationError, TimeStepError
+    from jaxdem.scene import ConfigError
+    from jaxdem.scene.reader import dir_name, name_with_overrides
+    from jaxdem.engine.run import SimulationError, TimeStepError
 
     t_start = time.perf_counter()
     try:
@@ -68,7 +68,7 @@ def cmd_run(args) -> int:
                               "a general scene runs in one go")
         if getattr(args, "trajectory", None):
             raise ConfigError("--trajectory is for channel scene files (with [channel]); a general scene writes "
-                              "its records to output.trajectory (.npz, jaxdem.io.load_trajectory)")
+                              "its records to output.trajectory (.npz, jaxdem.output.io.load_trajectory)")
         sc = cfg.get("scene")
         base = sc.get("name", Path(src).stem) if isinstance(sc, dict) else Path(src).stem
         named = name_with_overrides(str(base), args.set)
@@ -80,7 +80,7 @@ def cmd_run(args) -> int:
     import jax
     import numpy as np
 
-    from ..io import save_trajectory, to_json
+    from jaxdem.output.io import save_trajectory, to_json
 
     out_dir = Path(args.out) if args.out else Path("runs") / dir_name(scene.name)
     out_dir.mkdir(parents=True, exist_ok=True)

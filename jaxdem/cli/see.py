@@ -6,11 +6,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import err
+from jaxdem.cli.common import err
 
 
 def cmd_animate(args) -> int:
-    from ..animate import animate
+    from jaxdem.output.animate import animate
 
     d = Path(args.dir)
     if not d.is_dir():
@@ -27,7 +27,7 @@ def cmd_animate(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from ..verify import table, verify
+    from jaxdem.verify import table, verify
 
     cases = [c.strip() for c in args.cases.split(",") if c.strip()] if args.cases else None
     try:
@@ -41,7 +41,7 @@ def cmd_verify(args) -> int:
 
 
 def add_parsers(sub):
-    from ..verify import CASES
+    from jaxdem.verify import CASES
 
     a = sub.add_parser("animate", help="render a run's trajectory (top and side view) to mp4 or gif",
                        description="Render the trajectory a run wrote (jaxdem run CONFIG --trajectory xyz|vtk --out DIR): "

@@ -6,14 +6,14 @@ import os
 import sys
 from pathlib import Path
 
-from .common import apply_cores, err, guarded
+from jaxdem.cli.common import apply_cores, err, guarded
 
 
 def cmd_sweep(args) -> int:
-    from ..config import ConfigError, apply_overrides, read_toml
+    from jaxdem.scene import ConfigError, apply_overrides, read_toml
 
     try:
-        from .. import sweep
+        from jaxdem.studies import sweep
 
         cfg = apply_overrides(read_toml(args.config), args.set)
     except (ConfigError, OSError) as e:
@@ -68,21 +68,22 @@ def auto_workers(cfg, log=None):
     runs as one process per core (K = min(cores, points) workers; a vmapped batch costs
     more per copy there: 2.9x slower than --workers 2 on the 2-core CPU of the README),
     else as one vmapped batch (None).  The choice is printed on stderr."""
-    from .. import _xla, sweep
+    from jaxdem.engine import backend
+    from jaxdem.studies import sweep
 
     say = log or (lambda m: print(m, file=sys.stderr))
     try:
-        _, _, pts, cfgs = sweep._checked_points(cfg)
+        _, _, pts, cfgs = sweep.checked_points(cfg)
         ns = [c["channel"].get("N_resolved", c["channel"].get("N")) for c in cfgs]
     except Exception:  # the run reports it
         return None
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    if len(pts) < 2 or cores < 2 or None in ns or max(ns) >= _xla.SMALL_SCENE or _xla._has_accelerator_plugin():
-        why = ("an accelerator" if _xla._has_accelerator_plugin() else f"{cores} core(s)" if cores < 2
+    if len(pts) < 2 or cores < 2 or None in ns or max(ns) >= backend.SMALL_SCENE or backend.has_accelerator_plugin():
+        why = ("an accelerator" if backend.has_accelerator_plugin() else f"{cores} core(s)" if cores < 2
                else f"{len(pts)} point(s)" if len(pts) < 2 else f"scenes of up to {max(n or 0 for n in ns)} grains")
         say(f"jaxdem: mode: one vmapped batch in this process ({why}); --workers K for one process per core")
         return None
     k = min(cores, len(pts))
     say(f"jaxdem: mode: {k} worker processes, one core each (a CPU-only host with {cores} cores and scenes under "
-        f"{_xla.SMALL_SCENE} grains, where a vmapped batch costs more per copy); --batch for one vmapped batch")
+        f"{backend.SMALL_SCENE} grains, where a vmapped batch costs more per copy); --batch for one vmapped batch")
     return k

@@ -15,8 +15,8 @@ import json
 import time
 from pathlib import Path
 
-from .cases import CASES
-from .plots import plot_all
+from jaxdem.verify.cases import CASES
+from jaxdem.verify.plots import plot_all
 
 
 def validation_dir(configs=None) -> Path:
@@ -32,7 +32,7 @@ def validation_dir(configs=None) -> Path:
 def verify(out_dir, cases=None, configs=None, log=print) -> dict:
     """Run ``cases`` (names of :data:`CASES`; default all), write the table and the
     figures to ``out_dir``; returns the verify.json content."""
-    from ..config import load_scene
+    from jaxdem.scene import load_scene
 
     names = list(CASES) if not cases else list(cases)
     bad = [n for n in names if n not in CASES]
@@ -62,7 +62,7 @@ def verify(out_dir, cases=None, configs=None, log=print) -> dict:
     body = {"passed": all(r["passed"] for r in results), "n_checks": sum(len(r["checks"]) for r in results),
             "n_failed": sum(not c["passed"] for r in results for c in r["checks"]),
             "wall_time_s": time.perf_counter() - t_all, "configs": str(src), "figures": figures, "cases": results}
-    from ..io import versions
+    from jaxdem.output.io import versions
 
     body["versions"] = versions()
     (out / "verify.json").write_text(json.dumps(body, indent=2))

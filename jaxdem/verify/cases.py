@@ -1,9 +1,9 @@
 """The validation cases of ``jaxdem verify``: each runs one shipped scene file of
-``configs/validation/`` as a user runs it (:func:`jaxdem.config.load_scene`), measures
+``configs/validation/`` as a user runs it (:func:`jaxdem.scene.load_scene`), measures
 what its analytic answer predicts, and returns the checks and the series to plot.
 
 The measurements are those of tests/test_validation_*.py (which assert them with the
-same tolerances); the answers come from :mod:`jaxdem.analytic`.  Overrides only record
+same tolerances); the answers come from :mod:`jaxdem.verify.analytic`.  Overrides only record
 more (every step, the wall force) or run longer (more bounces): the physics is the file's.
 """
 
@@ -65,7 +65,7 @@ def _window(t, xi):
 
 def _k_wall(scene, r_eff=R):
     """The Hertz K of a contact with R_eff (a wall: R; a pair of unit grains: 1/4)."""
-    from ..contact.geometry import hertz_prefactor
+    from jaxdem.engine.contact.geometry import hertz_prefactor
 
     return float(hertz_prefactor(scene.params, 0, 0, r_eff))
 
@@ -99,9 +99,9 @@ def drop_elastic(run):
 def drop_damped(run):
     """Sec. 4.2.2, Figs. 4.4-4.6: Tsuji damping, e = 0.7 (unclamped): each bounce's
     restitution is that of the contact equation with gravity during the contact
-    (jaxdem.analytic.integrate_normal_impact), and the heights fall by e^2 per bounce."""
-    from .. import analytic as an
-    from ..contact.damping import tsuji_alpha
+    (jaxdem.verify.analytic.integrate_normal_impact), and the heights fall by e^2 per bounce."""
+    from jaxdem.verify import analytic as an
+    from jaxdem.engine.contact.damping import tsuji_alpha
 
     scene, st, rec = run("drop_damped", ["scene.duration=9.0", "output.every=1",
                                          "output.observables=['t','pos','vel','wall_force']"])
@@ -152,7 +152,7 @@ def incline_roll(run):
 
 
 def _hertz(run, name, m_eff, pair):
-    from .. import analytic as an
+    from jaxdem.verify import analytic as an
 
     scene, st, rec = run(name, [])
     K = _k_wall(scene, R / 2 if pair else R)
@@ -175,7 +175,7 @@ def hertz_impact_pair(run):
 
 def restitution_linear(run):
     """Linear spring-dashpot from e = 0.8 (eq. 3.13), unclamped: e and t_c exactly."""
-    from .. import analytic as an
+    from jaxdem.verify import analytic as an
 
     scene, st, rec = run("restitution_linear", ["output.every=1"])
     v = np.asarray(st.vel)[:, 0]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def _fig(ax_n=1, w=6.0, h=3.6):
-    from ..io import agg_unless_notebook
+    from jaxdem.output.io import agg_unless_notebook
 
     agg_unless_notebook()
     import matplotlib.pyplot as plt

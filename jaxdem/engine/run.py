@@ -1,0 +1,398 @@
+"""The chunked host loop: jitted ``lax.scan`` chunks, with checks between them.
+
+Between chunks, and only there, the host
+
+* checks the neighbour list's overflow bits; on overflow it reallocates with more room
+  and reruns the chunk from its saved start state, so no step is lost and the result is
+  the one a run with that capacity from the start gives;
+* checks the runtime guard (NaN/Inf, overlap past ``spec.max_overlap``, a grain outside
+  the domain) and stops with :class:`SimulationError`, which carries the last good
+  state and every record made before the failing chunk;
+* hands the chunk's records to a callback (I/O, progress, checkpoints).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from typing import Callable, Sequence
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from jaxdem.engine import neighbors as nb
+from jaxdem.engine import reorder as ro
+from jaxdem.engine import step as stp
+from jaxdem.engine.cadence import auto_check_every, uses_cadence, with_cadence
+from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.engine.energy import energy
+from jaxdem.engine.state import ERR_NAMES, ERR_NONE
+from jaxdem.engine.state import replace as _replace
+from jaxdem.engine.wall_lists import allocate_wall_lists, overflowed_walls, wall_counts
+
+TRACE_COUNT = {"chunk": 0}  # incremented at trace time; tests use it to detect retracing
+
+
+class SimulationError(RuntimeError):
+    """The runtime guard stopped the run.  ``.state`` is the last good state (start of
+    the failing chunk); ``.records`` holds everything recorded before it."""
+
+    def __init__(self, msg, state=None, records=None, code=None, step=None, particle=None, value=None):
+        super().__init__(msg)
+        self.state = state
+        self.records = records
+        self.code, self.step, self.particle, self.value = code, step, particle, value
+
+
+class TimeStepError(ValueError):
+    """dt is too large for the fastest expected contact."""
+
+
+# ----------------------------------------------------------------------------------
+# observables recorded during a run
+# ----------------------------------------------------------------------------------
+
+
+def _observe(spec, params, st, names):
+    out = {}
+    for n in names:
+        if n == "t":
+            out[n] = st.t
+        elif n in ("pos", "vel", "omega", "force", "torque", "active"):
+            out[n] = getattr(st, n)
+        elif n == "wall_force":
+            out[n] = st.wall_force
+        elif n == "energy":
+            out[n] = energy(spec, params, st)["total"]
+        elif n == "energies":
+            out[n] = energy(spec, params, st)
+        elif n == "flow":
+            f = st.flow
+            out[n] = jnp.stack([f.up, f.down, f.inserted])
+        elif n == "flow_species":  # (S, 3) per species [up, down, inserted]
+            out[n] = st.flow.species
+        elif n == "species_vx":  # (S,) sum of v_x over each species' active grains
+            out[n] = jnp.zeros(spec.n_species, st.vel.dtype).at[st.material].add(
+                jnp.where(st.active, st.vel[:, 0], 0.0), mode="drop")
+        elif n == "n_active_species":
+            out[n] = jnp.zeros(spec.n_species, jnp.int32).at[st.material].add(st.active.astype(jnp.int32), mode="drop")
+        elif n == "n_active":
+            out[n] = jnp.sum(st.active, dtype=jnp.int32)
+        elif n == "mean_vx":
+            na = jnp.maximum(jnp.sum(st.active), 1)
+            out[n] = jnp.sum(jnp.where(st.active, st.vel[:, 0], 0.0)) / na
+        elif n == "momentum":
+            out[n] = jnp.sum(jnp.where(st.active[:, None], st.mass[:, None] * st.vel, 0.0), axis=0)
+        else:
+            raise ValueError(f"unknown observable {n!r}; choose from {OBSERVABLES}")
+    return out
+
+
+OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies",
+               "momentum", "flow", "n_active", "mean_vx", "flow_species", "species_vx", "n_active_species")
+
+
+def rollout(spec, params, st, n, remat=False, blocks=False):
+    """``n`` steps by ``lax.scan`` (traceable: jit it, or differentiate through it).
+
+    ``remat=True`` wraps each step in ``jax.checkpoint``: reverse mode then stores only
+    the state between steps and recomputes a step's intermediates on the way back, so a
+    gradient's memory grows with the state, not with everything a step computes.  Ask
+    for it where a gradient is taken through a long rollout.  A forward run gains nothing
+    from it (undifferentiated, the step is inlined: the micro-sorter's numbers came out
+    bit for bit the same with and without, experiments/bit_identity.py), so the forward
+    paths here (:func:`run_chunk`, :func:`advance`) leave it off.
+
+    ``blocks=True``: with ``spec.check_every`` > 1, the steps run as blocks that check
+    at that cadence (:func:`jaxdem.engine.step.cadence_rollout`); only :func:`run_chunk` asks
+    for it, since only :func:`simulate` reads the flag that says a bound broke."""
+    if blocks and uses_cadence(spec):
+        return stp.cadence_rollout(spec, params, st, n)
+    body = lambda s, _: (stp.step(spec, params, s), None)  # noqa: E731
+    if remat:
+        body = jax.checkpoint(body)
+    st, _ = lax.scan(body, st, None, length=n)
+    return st
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3, 4, 5))
+def run_chunk(spec, params, st, n_records, every, observables):
+    """``n_records * every`` steps; records the observables every ``every`` steps."""
+    TRACE_COUNT["chunk"] += 1
+
+    def outer(s, _):
+        s = rollout(spec, params, s, every, blocks=True)
+        return s, _observe(spec, params, s, observables)
+
+    return lax.scan(outer, st, None, length=n_records)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def advance(spec, params, st, n_steps):
+    """``n_steps`` steps with no records (the neighbour list must not overflow: use
+    :func:`simulate` for checked runs)."""
+    return rollout(spec, params, st, n_steps)
+
+
+# ----------------------------------------------------------------------------------
+# time-step check
+# ----------------------------------------------------------------------------------
+
+
+def contact_time(spec, params, st, v_impact) -> float:
+    """Shortest contact duration in the scene at relative impact speed v_impact.
+
+    Hertz: t_c = 3.2181 (m_eff^2 / (K^2 v))^{1/5}; linear: pi sqrt(m_eff / k_n); WCA:
+    pi sqrt(m_eff / k) with k the WCA stiffness at the mean overlap of the impact.
+    Takes every kind of grain (radius, mass, material; waiting grains included: they
+    will be inserted), every pair of kinds, and each kind against every wall."""
+    kinds = np.unique(np.stack([np.asarray(st.radius, np.float64), np.asarray(st.mass, np.float64),
+                                np.asarray(st.material, np.float64)], axis=1), axis=0)
+    if len(kinds) > 16:  # polydisperse: the lightest and the smallest grain of each material
+        keep = []
+        for mt in np.unique(kinds[:, 2]):
+            kk = kinds[kinds[:, 2] == mt]
+            keep += [kk[np.argmin(kk[:, 1])], kk[np.argmin(kk[:, 0])]]
+        kinds = np.unique(np.array(keep), axis=0)
+    cases = []  # (m_eff, R_eff, mat_i, mat_j)
+    for a, (Ra, ma, mta) in enumerate(kinds):
+        if spec.has_pairs:
+            for Rb, mb, mtb in kinds[a:]:
+                cases.append((ma * mb / (ma + mb), Ra * Rb / (Ra + Rb), int(mta), int(mtb)))
+        for w in spec.walls:
+            cases.append((ma, Ra, int(mta), w.material))
+    v = max(float(v_impact), 1e-12)
+    best = math.inf
+    for m_eff, R_eff, mi, mj in cases:
+        if spec.normal == "hertz":
+            K = float(hertz_prefactor(params, mi, mj, R_eff))
+            tc = 3.2181 * (m_eff**2 / (K**2 * v)) ** 0.2
+        elif spec.normal == "linear":
+            k = float(params.k_n if np.ndim(params.k_n) == 0 else params.k_n[mi, mj])
+            tc = math.pi * math.sqrt(m_eff / k)
+        else:  # wca: harmonic estimate at the turning point of a head-on impact
+            eps = float(params.epsilon if np.ndim(params.epsilon) == 0 else params.epsilon[mi, mj])
+            sigma = 2 * R_eff * 2  # ~ R_i + R_j
+            kk = 57.15 * eps / sigma**2 * max(1.0, (m_eff * v * v / eps) ** (7.0 / 6.0))
+            tc = math.pi * math.sqrt(m_eff / kk)
+        best = min(best, tc)
+    return best
+
+
+def expected_impact_speed(spec, params, st) -> float:
+    """A conservative estimate of the fastest impact: twice the fastest grain now, or
+    the free-fall speed across the domain's extent along gravity, or the fastest
+    wall/drive speed, plus 1."""
+    v = 2.0 * float(np.max(np.linalg.norm(np.asarray(st.vel), axis=1), initial=0.0))
+    g = float(np.linalg.norm(np.asarray(params.gravity)))
+    if spec.domain_lo is not None:
+        ext = np.asarray(spec.domain_hi) - np.asarray(spec.domain_lo)
+    else:  # the extent of the grains and the walls' reference points
+        pts = [np.asarray(st.pos)] + [np.asarray(wp.origin)[None] for wp in params.walls]
+        pts = np.concatenate(pts)
+        ext = pts.max(axis=0) - pts.min(axis=0)
+    # the largest drop along gravity within the box (a long, slightly inclined channel
+    # drops by its length times sin(theta), not by its length)
+    gh = np.abs(np.asarray(params.gravity, np.float64)) / g if g > 0 else np.ones(3)
+    h = float(np.sum(gh * ext)) if g > 0 else float(np.max(ext))
+    v = max(v, math.sqrt(2 * g * h))
+    drives = [params.drive] if spec.frame == "drive" else []
+    drives += [wp.motion for ws, wp in zip(spec.walls, params.walls) if ws.moving]
+    for mo in drives:
+        v = max(v, 2.0 * abs(float(mo.A)) * 2 * math.pi * abs(float(mo.nu)))
+    return v + 1.0
+
+
+def check_dt(spec, params, st, v_impact=None, min_steps=20):
+    """Raise TimeStepError if dt resolves the fastest expected contact with fewer than
+    ``min_steps`` steps.  Returns (t_c, steps per contact)."""
+    if v_impact is None:
+        v_impact = expected_impact_speed(spec, params, st)
+    tc = contact_time(spec, params, st, v_impact)
+    dt = float(params.dt)
+    if not dt > 0:
+        raise TimeStepError(f"dt must be > 0, got {dt}")
+    if tc / dt < min_steps:
+        raise TimeStepError(
+            f"dt = {dt:.4g} is too large: the contact time at the fastest expected impact "
+            f"(v = {v_impact:.3g}) is t_c = {tc:.4g}, only {tc / dt:.1f} steps per contact "
+            f"(need >= {min_steps}).  Use dt <= {tc / min_steps:.3g}, or override with "
+            "guard.check_dt = false (scene file) / check_dt=False."
+        )
+    return tc, tc / dt
+
+
+# ----------------------------------------------------------------------------------
+# the host loop
+# ----------------------------------------------------------------------------------
+
+
+def guard_error(spec, st, dt):
+    g = st.guard
+    code = int(g.code)
+    step = int(g.step)
+    p = int(g.particle)
+    val = float(g.value)
+    what = ERR_NAMES.get(code, str(code))
+    if code == 2:
+        detail = f"overlap {val:.4g} of the diameter exceeds spec.max_overlap = {spec.max_overlap}"
+        hint = "reduce dt, soften or stiffen the contact, or check the initial configuration"
+    elif code == 3:
+        ax = int(g.axis) if g.axis is not None else -1
+        name = "xyz"[ax] if 0 <= ax < 3 else "?"
+        lim = f"domain_lo[{ax}] = {spec.domain_lo[ax]}" if ax >= 0 and val < spec.domain_lo[ax] else (
+            f"domain_hi[{ax}] = {spec.domain_hi[ax]}" if ax >= 0 else f"{spec.domain_lo}..{spec.domain_hi}")
+        detail = f"pos[{name}] = {val:.4g} is outside the domain ({lim})"
+        hint = "a grain tunnelled through a wall or escaped: reduce dt or close the domain"
+    else:
+        detail = "position or velocity became NaN/Inf"
+        hint = "reduce dt (see check_dt) or check the contact constants"
+    msg = f"simulation stopped at step {step} (t = {step * dt:.6g}): {what} for particle {p}: {detail}; {hint}"
+    return msg, code, step, p, val
+
+
+def simulate(
+    spec,
+    params,
+    st,
+    n_steps: int,
+    *,
+    record_every: int | None = None,
+    observables: Sequence[str] = ("t",),
+    chunk_steps: int = 2000,
+    callback: Callable | None = None,
+    check_dt_first: bool = True,
+    v_impact: float | None = None,
+    extra_capacity: int = 0,
+    prepared: bool = False,
+    info: dict | None = None,
+):
+    """Run ``n_steps`` steps in checked, jitted chunks.
+
+    Records the observables every ``record_every`` steps (default: once per chunk).
+    Returns (final state, records: dict of stacked numpy arrays).  ``callback(state,
+    records_of_chunk, steps_done)`` runs after each chunk.
+    """
+    observables = tuple(observables)
+    every = int(record_every or min(chunk_steps, n_steps))
+    if every <= 0 or n_steps % every:
+        raise ValueError(f"n_steps ({n_steps}) must be a multiple of record_every ({every})")
+    per_chunk = max(1, chunk_steps // every)
+    if spec.check_every == "auto":
+        spec = spec.replace(check_every=resolve_check_every(spec, params, st, every, v_impact))
+    if uses_cadence(spec) and every % spec.check_every:
+        warnings.warn(f"spec.check_every = {spec.check_every} does not divide the record interval ({every} steps): "
+                      f"the last {every % spec.check_every} steps of each interval check every step; choose a "
+                      "divisor of the interval", stacklevel=2)
+    if check_dt_first:
+        check_dt(spec, params, st, v_impact)
+    if not prepared:
+        st = stp.prepare(spec, params, st, extra_capacity=extra_capacity)
+    elif st.cadence is None:  # prepared for a spec that checked every step
+        st = with_cadence(spec, st)
+    n_rec_total = n_steps // every
+    n_realloc = n_wall_realloc = n_reruns = 0
+    done = 0
+    recs = []
+    reorder = ro.uses_reorder(spec)
+    while done < n_rec_total:
+        n_rec = min(per_chunk, n_rec_total - done)
+        start, perm = ro.to_cell_order(spec, params, st) if reorder else (st, None)
+        walls_regrown = False
+        chunk_spec = spec
+        while True:
+            new, out = run_chunk(chunk_spec, params, start, n_rec, every, observables)
+            if chunk_spec is spec and cadence_broken(spec, new):
+                # a grain could have passed skin/2 between two checks: this chunk again,
+                # checking every step (no contact missed; one more compile, rarely)
+                chunk_spec = spec.replace(check_every=1)
+                n_reruns += 1
+                continue
+            if nb.uses_cell_list(spec) and (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)
+                                            or overflowed_walls(new.wall_lists)):
+                if not walls_regrown and not (nb.overflowed(new.nbrs) or nb.overflowed_pairs(new.pairs)):
+                    # only a wall list: resize the wall lists from the grains near each wall at
+                    # the end of the chunk (more than at its start), not every list's slack
+                    start = regrow_wall_lists(spec, params, start, new, extra_capacity)
+                    walls_regrown = True
+                    n_wall_realloc += 1
+                    continue
+                extra_capacity = grow_extra(extra_capacity)
+                start = reallocate(spec, params, start, extra_capacity)
+                n_realloc += 1
+                continue
+            break
+        if int(new.guard.code) != ERR_NONE:
+            if reorder:  # name the grain as the caller knows it
+                new = _replace(new, guard=ro.guard_back(new.guard, perm))
+            records = _stack(recs)
+            msg, code, step, p, val = guard_error(spec, new, float(params.dt))
+            raise SimulationError(msg, state=st if reorder else start, records=records, code=code, step=step,
+                                  particle=p, value=val)
+        st = ro.back(spec, params, new, perm) if reorder else new
+        out = jax.tree_util.tree_map(np.asarray, out)
+        if reorder:
+            out = ro.records_back(out, perm)
+        recs.append(out)
+        done += n_rec
+        if callback is not None:
+            callback(st, out, done * every)
+    if info is not None:
+        info.update(reallocations=n_realloc, wall_reallocations=n_wall_realloc, extra_capacity=extra_capacity,
+                    cadence_reruns=n_reruns, check_every=spec.check_every)
+        if st.pairs is not None and spec.resolved_neighbor == "cell":
+            info.update(pair_capacity=int(st.pairs.i.shape[-1]), dense_width=int(st.nbrs.idx.shape[-1]),
+                        cell_capacity=st.nbrs.cell_list_capacity)
+    return st, _stack(recs)
+
+
+def resolve_check_every(spec, params, st, every, v_impact=None) -> int:
+    """k for ``check_every = "auto"``: :func:`jaxdem.engine.step.auto_check_every` at ``v_impact``
+    or at the fastest speed the scene's drive, walls and fall can give
+    (:func:`expected_impact_speed` with the grains at rest: the same k for every chunk
+    of a run, whatever the grains do)."""
+    if v_impact is None:
+        v_impact = expected_impact_speed(spec, params, _replace(st, vel=jnp.zeros_like(st.vel)))
+    return auto_check_every(spec, params.dt, v_impact, every)
+
+
+def cadence_broken(spec, st) -> bool:
+    """Host side: did a chunk that checked at a cadence break its bound (any copy)?"""
+    return uses_cadence(spec) and st.cadence is not None and bool(np.any(np.asarray(st.cadence.broken)))
+
+
+def grow_extra(extra_capacity: int) -> int:
+    """The list slack after an overflow: 4, 8, 16, ... units (a unit: one Dense column,
+    one cell slot, N/8 half-list slots, 2 slots per wall list).  Growing from 1 instead
+    was measured worse: a 150-grain cloud falling onto a base needed 4 reallocations
+    (each a recompile) instead of 2 and still ended at 8 units."""
+    return max(4, 2 * int(extra_capacity))
+
+
+def regrow_wall_lists(spec, params, start, end, extra_capacity):
+    """``start`` with wall lists sized for the larger of the per-wall counts at ``start``
+    and at ``end`` (the state whose wall list overflowed), the other lists unchanged.
+
+    A wall list overflows when grains gather at a wall (a pour settling, a pile against a
+    shoulder); growing every list's slack for it (:func:`grow_extra`) would also widen the
+    neighbour and half lists, whose cost every step pays.  The wall lists' capacities do not
+    change the numbers (each grain's wall forces are summed wall by wall)."""
+    c0 = wall_counts(spec, params, start.pos, start.radius, start.active)
+    c1 = wall_counts(spec, params, end.pos, end.radius, end.active)
+    counts = [None if a is None else max(a, b) for a, b in zip(c0, c1)]
+    wlists = allocate_wall_lists(spec, params, start.pos, start.radius, start.active, extra_capacity, counts=counts)
+    return _replace(start, wall_lists=wlists)
+
+
+def reallocate(spec, params, st, extra_capacity):
+    """A new, larger neighbour list at st's positions; the history follows its slots."""
+    return stp.allocate(spec, st, extra_capacity, params)
+
+
+def _stack(recs):
+    if not recs:
+        return {}
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *recs)

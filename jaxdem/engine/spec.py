@@ -1,0 +1,400 @@
+"""The static scene spec and the dynamic parameters.
+
+The rule for which is which (see DESIGN.md):
+
+* :class:`SceneSpec` holds everything that changes the *shape* or the *code* of the
+  computation: which laws, friction and rotation on or off, the walls' kinds, the
+  particle capacity, the neighbour mode, the dtype.  It is frozen and hashable and is
+  the static argument of every jitted function.  Changing it recompiles.
+* :class:`Params` holds every number a sweep may vary or differentiate: dt, gravity,
+  material constants, the walls' geometry and motion, the drive (frequency ``nu``,
+  amplitude ``A``) and the seed.  It is a pytree of arrays; changing a value never
+  recompiles (tested in ``tests/test_implementation.py``).
+
+Units are dimensionless: grain diameter d = 1, grain mass m = 1, g = 1, so one time
+unit is sqrt(d/g) (about 0.018 s for the thesis's 3.2 mm grains; see
+:mod:`jaxdem.scene` for ``time_unit_s``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import jax.numpy as jnp
+
+from jaxdem.engine.backend import require_x64
+from jaxdem.engine.pytree import pytree_dataclass
+
+NORMAL_LAWS = ("hertz", "linear", "wca")
+DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
+TANGENTIAL_LAWS = ("none", "viscous", "history")
+NEIGHBOR_MODES = ("auto", "cell", "all_pairs")
+FRAMES = ("lab", "drive")
+ONSETS = ("touch", "step")
+WALL_KINDS = ("plane", "polygon")
+DTYPES = ("float32", "float64")
+
+AUTO_ALL_PAIRS_MAX_N = 48  # below it `neighbor="auto"` takes all pairs (the cell list wins from N ~ 64)
+
+
+@dataclass(frozen=True)
+class WallSpec:
+    """Static description of one wall.
+
+    kind: ``"plane"`` (infinite, one-sided: its normal points into the domain) or
+      ``"polygon"`` (a finite, planar, convex polygon; two-sided).
+    n_vertices: number of polygon vertices (0 for a plane).
+    moving: whether the wall follows its own prescribed motion (Params.walls[k]).
+    material: material index of the wall (default: the grains' material 0).
+    rectangle: a 4-vertex polygon whose edges meet at right angles (set by
+      :func:`jaxdem.engine.walls.polygon`): its closest point is a clamp in the rectangle's own
+      axes, not a search over edges.  Params that change its vertices must keep it one.
+    """
+
+    kind: str = "plane"
+    n_vertices: int = 0
+    moving: bool = False
+    material: int = 0
+    name: str = ""
+    rectangle: bool = False
+
+
+@dataclass(frozen=True)
+class ExitSpec:
+    """Open ends along one axis, with masked re-insertion (static).
+
+    A grain whose centre crosses coordinate ``axis`` below ``lo`` exits "down", above
+    ``hi`` "up".  It is counted, masked out, and re-inserted at a random free spot in the
+    lab-frame block ``insert_lo..insert_hi`` (at rest in the lab frame), drawing
+    ``n_candidates`` candidate points; at most ``max_insert`` grains are placed per step
+    (the rest wait, masked out, and try again next step).  ``feed_rate`` (grains per
+    time unit, None: no limit) caps the insertions: by time t at most floor(feed_rate t)
+    grains have been inserted in all (the feed of the zigzag channel).
+    """
+
+    axis: int = 0
+    lo: float = 0.0
+    hi: float = 1.0
+    insert_lo: tuple = (0.0, 0.0, 0.0)
+    insert_hi: tuple = (1.0, 1.0, 1.0)
+    n_candidates: int = 16
+    max_insert: int = 4
+    feed_rate: float | None = None
+
+    def __post_init__(self):
+        if self.feed_rate is not None and not self.feed_rate > 0:
+            raise ValueError(f"exits.feed_rate must be > 0 grains per time unit (or None: no limit), got {self.feed_rate}")
+        if self.axis not in (0, 1, 2):
+            raise ValueError(f"exits.axis must be 0, 1 or 2, got {self.axis}")
+        if not self.hi > self.lo:
+            raise ValueError(f"exits.hi ({self.hi}) must exceed exits.lo ({self.lo})")
+        if any(h <= l for l, h in zip(self.insert_lo, self.insert_hi)):
+            raise ValueError(f"exits.insert_hi {self.insert_hi} must exceed exits.insert_lo {self.insert_lo}")
+        if self.n_candidates < 1 or self.max_insert < 1:
+            raise ValueError("exits.n_candidates and exits.max_insert must be >= 1")
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """Static, hashable description of a scene: the jit static argument.
+
+    n: particle capacity (arrays are never resized; see State.active).
+    normal / damping / tangential: names from :mod:`jaxdem.engine.contact.table`.
+    clamp_normal: clamp the total normal force at >= 0 (the thesis's choice, Sec. 3.4);
+      LAMMPS's ``limit_damping`` is off by default, so compare with LAMMPS with this off.
+    onset: ``"touch"``: the dashpot's and friction's jump at first touch is weighted by
+      the step's share in contact (second order; jaxdem.engine.contact.table.onset_weights);
+      ``"step"``: over whole steps, as LAMMPS (first order).
+    walls: tuple of :class:`WallSpec`.
+    frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with
+      ``Params.drive`` (the vibrating channel's frame).  Every grain then feels the
+      uniform pseudo-force -m x_drive''(t); walls attached to the channel are static.
+    neighbor: ``"auto"``, ``"cell"`` (jax-md cell list + Verlet list) or ``"all_pairs"``.
+    domain_lo / domain_hi: the box the cell list covers (required for ``"cell"``).
+    max_radius: the largest grain radius the scene will hold (sets the cutoff).
+    skin: Verlet skin; the list is rebuilt when a grain moved more than skin/2.
+    check_every: k: the rebuild decision and the re-insertion once per k steps, with a
+      bound and a rerun if it broke (jaxdem.engine.cadence); ``"auto"``: k from the skin.
+    reorder: the grains in cell order through each chunk (jaxdem.engine.reorder).
+    n_materials: number of materials (pair constants may be (M, M) matrices).
+    max_overlap: runtime guard: stop when an overlap exceeds this fraction of the
+      smaller diameter (None: off).
+    check_domain: runtime guard: stop when an active grain leaves the domain box.
+    exits: open ends with masked re-insertion (:class:`ExitSpec`), or None.
+    n_species: grain species whose exits are counted apart (a grain's species is its
+      material index, < n_species; walls take the materials after them).  1: one count.
+    """
+
+    n: int
+    normal: str = "hertz"
+    damping: str = "dashpot"
+    tangential: str = "viscous"
+    clamp_normal: bool = True
+    onset: str = "touch"
+    walls: tuple = ()
+    frame: str = "lab"
+    neighbor: str = "auto"
+    domain_lo: tuple | None = None
+    domain_hi: tuple | None = None
+    max_radius: float = 0.5
+    skin: float = 0.3
+    capacity_multiplier: float = 1.5
+    check_every: int | str = 1
+    reorder: bool = False
+    n_materials: int = 1
+    dtype: str = "float64"
+    max_overlap: float | None = 0.05
+    check_domain: bool = True
+    exits: ExitSpec | None = None
+    n_species: int = 1
+
+    def __post_init__(self):
+        _check_choice("spec.normal", self.normal, NORMAL_LAWS)
+        _check_choice("spec.damping", self.damping, DAMPING_LAWS)
+        _check_choice("spec.tangential", self.tangential, TANGENTIAL_LAWS)
+        _check_choice("spec.neighbor", self.neighbor, NEIGHBOR_MODES)
+        _check_choice("spec.frame", self.frame, FRAMES)
+        _check_choice("spec.onset", self.onset, ONSETS)
+        _check_choice("spec.dtype", self.dtype, DTYPES)
+        if not isinstance(self.n, int) or self.n < 1:
+            raise ValueError(f"spec.n (particle capacity) must be an integer >= 1, got {self.n!r}")
+        if self.normal == "wca" and self.damping in ("tsuji", "brilliantov", "dashpot_e"):
+            raise ValueError(
+                f"spec.damping={self.damping!r} needs an overlap-based elastic law; "
+                "with normal='wca' use damping='none' or 'dashpot'"
+            )
+        if self.damping == "dashpot_e" and self.normal != "linear":
+            raise ValueError(
+                "spec.damping='dashpot_e' (gamma_n from e, eq. 3.13) is exact only for "
+                "normal='linear'; for Hertz use damping='tsuji'"
+            )
+        for k, w in enumerate(self.walls):
+            if not isinstance(w, WallSpec):
+                raise TypeError(f"spec.walls[{k}] must be a WallSpec, got {type(w).__name__}")
+            _check_choice(f"spec.walls[{k}].kind", w.kind, WALL_KINDS)
+            if w.kind == "polygon" and w.n_vertices < 3:
+                raise ValueError(f"spec.walls[{k}]: a polygon needs >= 3 vertices")
+            if not 0 <= w.material < self.n_materials:
+                raise ValueError(
+                    f"spec.walls[{k}].material={w.material} is out of range "
+                    f"[0, {self.n_materials}); add materials or fix the index"
+                )
+        if self.resolved_neighbor == "cell" and (self.domain_lo is None or self.domain_hi is None):
+            raise ValueError(
+                "spec.neighbor='cell' needs spec.domain_lo and spec.domain_hi (the box the "
+                "cell list covers); give them, or use neighbor='all_pairs'"
+            )
+        k = self.check_every
+        if k != "auto" and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+            raise ValueError(f"spec.check_every (steps per rebuild check) must be an integer >= 1 or \"auto\", got "
+                             f"{k!r}; 1 checks every step")
+        if not isinstance(self.reorder, bool):
+            raise ValueError(f"spec.reorder must be True or False, got {self.reorder!r}")
+        if not self.max_radius > 0:
+            raise ValueError(f"spec.max_radius must be > 0, got {self.max_radius}")
+        if not isinstance(self.n_species, int) or not 1 <= self.n_species <= self.n_materials:
+            raise ValueError(f"spec.n_species = {self.n_species!r} must be an integer in [1, n_materials = "
+                             f"{self.n_materials}]: a species is a material")
+        if self.domain_lo is not None and self.domain_hi is not None:
+            if any(h <= l for l, h in zip(self.domain_lo, self.domain_hi)):
+                raise ValueError(
+                    f"spec.domain_hi {self.domain_hi} must exceed spec.domain_lo "
+                    f"{self.domain_lo} in every coordinate"
+                )
+
+    # -- derived, static --------------------------------------------------------------
+    @property
+    def friction(self) -> bool:
+        return self.tangential != "none"
+
+    @property
+    def rotation(self) -> bool:
+        """Rotation is integrated only when there is a tangential force to drive it."""
+        return self.friction
+
+    @property
+    def touch_onset(self) -> bool:  # WCA has no jump at its cut
+        return self.onset == "touch" and self.normal != "wca"
+
+    @property
+    def history(self) -> bool:
+        return self.tangential == "history"
+
+    @property
+    def has_pairs(self) -> bool:
+        return self.n > 1
+
+    @property
+    def resolved_neighbor(self) -> str:
+        if self.neighbor != "auto":
+            return self.neighbor
+        if self.domain_lo is None or self.domain_hi is None or self.n <= AUTO_ALL_PAIRS_MAX_N:
+            return "all_pairs"
+        return "cell"
+
+    @property
+    def float_dtype(self):
+        return jnp.float64 if self.dtype == "float64" else jnp.float32
+
+    def replace(self, **kw) -> "SceneSpec":
+        return dataclasses.replace(self, **kw)
+
+
+def _check_choice(name, value, choices):
+    if value not in choices:
+        raise ValueError(f"{name}={value!r} is not one of {choices}")
+
+
+# ----------------------------------------------------------------------------------
+# Params
+# ----------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class Motion:
+    """Sinusoidal translation x(t) = x0 + A sin(2 pi nu t + phase) * direction.
+
+    nu is in cycles per time unit (convert Hz with ``config.hz_to_nu``).
+    """
+
+    A: Any
+    nu: Any
+    phase: Any
+    direction: Any
+
+    def displacement(self, t):
+        w = 2.0 * jnp.pi * self.nu
+        return self.A * jnp.sin(w * t + self.phase) * self.direction
+
+    def velocity(self, t):
+        w = 2.0 * jnp.pi * self.nu
+        return self.A * w * jnp.cos(w * t + self.phase) * self.direction
+
+    def acceleration(self, t):
+        w = 2.0 * jnp.pi * self.nu
+        return -self.A * w * w * jnp.sin(w * t + self.phase) * self.direction
+
+
+@pytree_dataclass
+class WallParams:
+    """Geometry and motion of one wall.
+
+    Plane: ``origin`` is a point on it and ``normal`` its unit normal into the domain;
+    ``vertices`` is unused (shape (0, 3)).  Polygon: ``vertices`` (V, 3) in order,
+    coplanar and convex; ``origin`` = vertices[0] and ``normal`` their plane's unit
+    normal.
+    """
+
+    origin: Any
+    normal: Any
+    vertices: Any
+    motion: Motion
+
+
+@pytree_dataclass
+class Params:
+    """Everything a sweep may vary or differentiate.
+
+    Pair constants (``k_n``, ``gamma_n``, ``e``, ``A_visc``, ``gamma_t``, ``mu``, ``k_t``,
+    ``epsilon``) are scalars or symmetric (M, M) matrices indexed by material.
+    ``Y`` (Young's modulus) and ``poisson`` are per-material vectors (M,).
+    """
+
+    dt: Any
+    gravity: Any  # (3,)
+    Y: Any  # (M,)
+    poisson: Any  # (M,)
+    k_n: Any  # linear spring (3.6)
+    gamma_n: Any  # dashpot (3.11)
+    e: Any  # restitution for dashpot_e (3.13) and tsuji
+    A_visc: Any  # Brilliantov dissipative constant (3.14)
+    epsilon: Any  # WCA energy scale (3.10)
+    gamma_t: Any  # tangential damping (3.17)
+    mu: Any  # Coulomb friction coefficient
+    k_t: Any  # Cundall-Strack tangential stiffness (3.19)
+    walls: tuple  # of WallParams
+    drive: Motion  # the frame's motion when spec.frame == "drive"
+    seed: Any
+
+
+def make_params(spec: SceneSpec, *, dt=1e-4, gravity=(0.0, 0.0, -1.0), Y=None, poisson=0.3, hertz_k=None, k_n=1e5,
+                gamma_n=0.0, e=1.0, A_visc=0.0, epsilon=1.0, gamma_t=0.0, mu=0.0, k_t=0.0, walls=(), drive=None,
+                seed=0) -> Params:
+    """Build Params with the spec's dtype.
+
+    ``hertz_k`` is a convenience: the Hertz prefactor K in F = K xi^{3/2} for a pair of
+    unit-diameter grains of material 0 (R_eff = 1/4).  By eq. 3.7 that is
+    K = 2 Y sqrt(R_eff) / (3 (1 - poisson^2)), so Y = 3 K (1 - poisson^2).
+    """
+    dtype = spec.float_dtype
+    require_x64(dtype, "this scene (SceneSpec.dtype float64)")
+    M = spec.n_materials
+    poisson = jnp.broadcast_to(jnp.asarray(poisson, dtype), (M,))
+    if Y is None:
+        if hertz_k is None:
+            hertz_k = 1e5
+        Y = 3.0 * jnp.asarray(hertz_k, dtype) * (1.0 - poisson**2)
+    Y = jnp.broadcast_to(jnp.asarray(Y, dtype), (M,))
+
+    def pair(v, name):
+        a = jnp.asarray(v, dtype)
+        if a.ndim not in (0, 2) or (a.ndim == 2 and a.shape != (M, M)):
+            raise ValueError(f"params.{name} must be a scalar or a ({M}, {M}) matrix, got shape {a.shape}")
+        return a
+
+    if len(walls) != len(spec.walls):
+        raise ValueError(
+            f"params.walls has {len(walls)} entries but spec.walls has {len(spec.walls)}; "
+            "build them together (see jaxdem.engine.walls.plane / polygon)"
+        )
+    walls = tuple(cast_tree(w, dtype) for w in walls)
+    if drive is None:
+        drive = Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0))
+    drive = cast_tree(drive, dtype)
+    return Params(
+        dt=jnp.asarray(dt, dtype),
+        gravity=_vec3_param(gravity, dtype, "gravity"),
+        Y=Y,
+        poisson=poisson,
+        k_n=pair(k_n, "k_n"),
+        gamma_n=pair(gamma_n, "gamma_n"),
+        e=pair(e, "e"),
+        A_visc=pair(A_visc, "A_visc"),
+        epsilon=pair(epsilon, "epsilon"),
+        gamma_t=pair(gamma_t, "gamma_t"),
+        mu=pair(mu, "mu"),
+        k_t=pair(k_t, "k_t"),
+        walls=walls,
+        drive=drive,
+        seed=jnp.asarray(seed, jnp.uint32),
+    )
+
+
+def _vec3_param(v, dtype, name):
+    a = jnp.asarray(v, dtype)
+    if a.shape != (3,):
+        raise ValueError(f"params.{name} must be a 3-vector, got shape {a.shape}")
+    return a
+
+
+def cast_tree(tree, dtype):
+    """Cast every field of a Motion / WallParams to an array of dtype (tuples become
+    vectors, not pytrees of scalars)."""
+    if isinstance(tree, (Motion, WallParams)):
+        vals = {f.name: cast_tree(getattr(tree, f.name), dtype) for f in dataclasses.fields(tree)}
+        return type(tree)(**vals)
+    return jnp.asarray(tree, dtype)
+
+
+def gravity_incline(theta, g=1.0, axis="x"):
+    """Gravity in the frame of a plane inclined by theta (radians), the plane's normal z.
+
+    Returns (-g sin theta, 0, -g cos theta): downhill is -x (Sec. 4.1 and the micro-sorter
+    issue's channel frame).
+    """
+    theta = jnp.asarray(theta)
+    if axis != "x":
+        raise ValueError("gravity_incline: only axis='x' (downhill is -x) is supported")
+    return jnp.stack([-g * jnp.sin(theta), jnp.zeros_like(theta), -g * jnp.cos(theta)])

@@ -1,0 +1,255 @@
+"""The grain-wall contact pass: each wall acts as a virtual grain at the foot point
+(thesis Fig. 3.7), with the same normal, damping and tangential laws as a pair.
+
+Component-first like the pair pass (:mod:`jaxdem.engine.pairs`): pos, vel, omega enter (3, N).
+A static wall with a near-wall list (:mod:`jaxdem.engine.wall_lists`) is evaluated for its
+listed grains only.  The planes and rectangles of a scene run as one pass over all
+their slots (:func:`_flat_walls_pass`), each other wall on its own."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxdem.engine import walls as wl
+from jaxdem.engine.contact.geometry import Constants, Contact, cross, dot, take
+from jaxdem.engine.contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
+from jaxdem.engine.guard import merge_worst, worst
+
+
+def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
+    """Contacts of every grain with one wall; pos, vel component-first (3, N).  With
+    ``g`` (K,), the grains g only: pos and vel are then theirs, (3, K).  Returns
+    (contact, constants, distance to the foot point, velocity relative to the wall).
+
+    The general polygons run through this one wall at a time; the planes and rectangles
+    run together through :func:`_flat_walls_pass`.  (Computing the geometry of all walls
+    as one (W, N) batch was measured 1.6x slower: XLA:CPU recomputed the batched geometry
+    in each consumer fusion.)"""
+    wspec = spec.walls[k_wall]
+    wp = params.walls[k_wall]
+    shift, vw = wl.offset(wspec, wp, t)
+    _, n, d = wl.foot_point_t(wspec, wp, pos, shift)
+    sub = (lambda a: a) if g is None else (lambda a: a[g])
+    R = sub(st.radius)
+    v_rel = vel - vw[:, None]
+    c = _contact(spec, params.dt, d, n, v_rel, R, sub(st.mass), sub(st.active))
+    k = Constants(params, sub(st.material), wspec.material, R)
+    return c, k, d, v_rel
+
+
+def _contact(spec, dt, d, n, v_rel, R, m, mask):
+    """The grain-wall contacts of slots at distance d (normal n, velocity v_rel relative
+    to the wall) from their foot points: a virtual grain of radius R_eff = R and mass
+    m_eff = m (Fig. 3.7).  ``mask``: the slots that count (active grains)."""
+    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
+    vn = dot(v_rel, n)
+    if not spec.touch_onset:
+        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
+    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=m, n=n, vn=vn, mask=mask)
+    if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
+        c = c._replace(mask=touch_mask(c, dt))
+    return c
+
+
+def _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, h, half=None):
+    """The friction at the wall (eq. 3.16 with the wall's spin zero): v_t = v_rel -
+    (n.v_rel) n - w x (x - foot).  ``half``: the half-step (velocity relative to the
+    wall, spin) for a history spring's increment (pairs.py).  Returns (f_t, history,
+    lever x - foot)."""
+    lever = d * c.n  # x - foot
+    v_t = v_rel - c.vn * c.n - cross(w, lever)
+    extra = {} if onset is None else {"onset": onset}
+    if half is not None:
+        vr, wh = half
+        extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
+    f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt, **extra)
+    return f_t, h, lever
+
+
+def _flat_wall(wspec):
+    """A wall the one-pass path handles: a plane or a rectangle (one foot-point formula)."""
+    return wspec.kind == "plane" or (wspec.kind == "polygon" and wspec.rectangle)
+
+
+def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
+    """Forces and torques from all walls (a virtual grain at the foot point, Fig. 3.7).
+
+    pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
+    (force (3,N), torque (3,N) or None, wall history, force on each wall (W,3), worst
+    overlap (largest xi / (2R), its grain)).
+
+    The planes and rectangles run as ONE pass over their slots together (every grain for
+    a wall without a near-wall list, the listed grains for one with):
+    :func:`_flat_walls_pass`.  Each other wall (a general polygon) runs on its own.
+    ``one_pass=False`` runs every wall on its own (the reference the tests compare with)."""
+    N = pos.shape[1]
+    W = len(spec.walls)
+    lists = None if st.wall_lists is None else st.wall_lists.idx
+    flat = [kw for kw in range(W) if one_pass and _flat_wall(spec.walls[kw])]
+    F = jnp.zeros_like(pos)
+    T = jnp.zeros_like(pos) if spec.friction else None
+    on_wall = [None] * W
+    hists = [None] * W
+    rel = jnp.zeros(N, pos.dtype)
+    worst_listed = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
+    if flat:
+        with jax.named_scope("flat_walls"):
+            F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
+        for a, kw in enumerate(flat):
+            on_wall[kw] = fw[a]
+            hists[kw] = None if hw is None else hw[a]
+    for kw in range(W):
+        if kw in flat:
+            continue
+        with jax.named_scope(f"wall_{kw}"):
+            idx = None if lists is None else lists[kw]
+            listed = idx is not None and idx.shape[0] < N
+            if listed:  # the grains near the wall only (padding: grain N-1, masked out)
+                ok = idx < N
+                g = jnp.where(ok, idx, N - 1).astype(jnp.uint32)
+                x, v, w = take(pos, g), take(vel, g), take(omega, g)
+                c, k, d, v_rel = wall_contact(spec, params, st, kw, x, v, t, g)
+                c = c._replace(mask=c.mask & ok)
+                put = lambda a, g=g: jnp.zeros((a.shape[0], N), a.dtype).at[:, g].add(a)
+            else:
+                w = omega
+                c, k, d, v_rel = wall_contact(spec, params, st, kw, pos, vel, t)
+                put = lambda a: a
+            fn, onset = normal_forces(spec, c, k, params.dt)
+            f = fn * c.n
+            if spec.friction:
+                h = whist[:, kw, :].T if spec.history else None
+                half = None
+                if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
+                    vh, wh = st.vel.T, st.omega.T
+                    if listed:
+                        vh, wh = take(vh, g), take(wh, g)
+                    _, vw_k = wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * params.dt)
+                    half = (vh - vw_k[:, None], wh)
+                f_t, h, lever = _tangential(spec, params.dt, c, k, fn, onset, d, v_rel, w, h, half)
+                if spec.history:
+                    hists[kw] = h.T
+                f = f + f_t
+                T = T - put(cross(lever, f_t))
+            F = F + put(f)
+            on_wall[kw] = -jnp.sum(f, axis=1)
+            r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+            if listed:
+                worst_listed = merge_worst(worst_listed, worst(r_k, g))
+            else:
+                rel = jnp.maximum(rel, r_k)
+    if spec.history:
+        whist = jnp.stack(hists, axis=1)
+    return F, T, whist, jnp.stack(on_wall), merge_worst(worst(rel, jnp.arange(N)), worst_listed)
+
+
+def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
+    """The planes and rectangles ``ks`` as one contact pass over their slots.
+
+    The slots are the walls' in turn: every grain for a wall without a near-wall list
+    (no gather), the listed grains for a wall with one (one gather per run of such
+    walls).  Each wall's foot point is computed on its own slots with its own formula
+    (plane: foot of the perpendicular, signed distance; rectangle: the grain's
+    coordinates along the two edges clamped: :func:`jaxdem.engine.walls.foot_point_t`)
+    and the results are concatenated; the laws, the scatter onto the grains and the
+    worst overlap then run once for all the slots.  The walls' forces reach a grain in
+    the same order as one wall at a time, so the forces agree with that path to
+    round-off, and mostly to the bit (tests/test_wall_pass.py; XLA may contract the two
+    programs' arithmetic differently by an ulp).
+
+    Why: one at a time, the micro-sorter's four walls took 87 XLA:CPU kernels a step
+    (44 in one pass, experiments/bench/kernel_profile.py); the step is 1.12-1.2x faster
+    (experiments/bench/README.md).  Batching
+    the walls with a per-slot select between the formulas was slower (every slot paid for
+    both).
+
+    Returns (force (3,N), torque (3,N) or None, force on each wall (len(ks),3),
+    history per wall (len(ks) of (N,3)) or None, worst overlap)."""
+    N = pos.shape[1]
+    dt = params.dt
+    dtype = pos.dtype
+    full = lambda kw: lists is None or lists[kw] is None or lists[kw].shape[0] >= N
+    order = list(ks)  # the slots in wall order: the forces reach a grain in that order
+    sizes = [N if full(kw) else lists[kw].shape[0] for kw in order]
+    # runs of consecutive walls alike: a run without lists reads the grains as they are
+    # (no gather), a run with lists reads its grains through one gather and is summed
+    # back by one scatter
+    runs = []
+    for kw in order:
+        if runs and runs[-1][0] == full(kw):
+            runs[-1][1].append(kw)
+        else:
+            runs.append((full(kw), [kw]))
+    gathers = {}
+    for r, (is_full, kws) in enumerate(runs):
+        if not is_full:
+            idx = jnp.concatenate([lists[kw] for kw in kws])
+            gathers[r] = (idx < N, jnp.where(idx < N, idx, N - 1).astype(jnp.uint32))
+    per_slot = lambda vecs: jnp.concatenate([jnp.broadcast_to(jnp.asarray(u, dtype)[:, None], (3, m))  # (3,) each
+                                             for u, m in zip(vecs, sizes)], axis=-1)
+
+    def slots(a):  # a per-grain array ((3, N) or (N,)) at every slot
+        return jnp.concatenate([a[..., gathers[r][1]] if r in gathers else jnp.concatenate([a] * len(kws), axis=-1)
+                                for r, (_, kws) in enumerate(runs)], axis=-1)
+
+    x, v, w = slots(pos), slots(vel), slots(omega)
+    R, m, act = slots(st.radius), slots(st.mass), slots(st.active)
+    ok = act & jnp.concatenate([gathers[r][0] if r in gathers else jnp.ones(N * len(kws), bool)
+                                for r, (_, kws) in enumerate(runs)]) if gathers else act
+    # each wall's foot point on its own slots, with its own formula (walls.foot_point_t),
+    # concatenated
+    cut = np.cumsum([0] + sizes)
+    offsets = [wl.offset(spec.walls[kw], params.walls[kw], t) for kw in order]
+    ds, ns = [], []
+    for a, kw in enumerate(order):
+        _, n_a, d_a = wl.foot_point_t(spec.walls[kw], params.walls[kw], x[:, cut[a]:cut[a + 1]], offsets[a][0])
+        ds.append(d_a)
+        ns.append(n_a)
+    d, nrm = jnp.concatenate(ds), jnp.concatenate(ns, axis=1)
+    moving = any(spec.walls[kw].moving for kw in order)
+    v_rel = v - per_slot([vw for _, vw in offsets]) if moving else v
+    c = _contact(spec, dt, d, nrm, v_rel, R, m, ok)
+    mats = {spec.walls[kw].material for kw in order}
+    mat_w = mats.pop() if len(mats) == 1 else jnp.concatenate(
+        [jnp.full((mm,), spec.walls[kw].material, jnp.int32) for kw, mm in zip(order, sizes)])
+    k = Constants(params, slots(st.material), mat_w, R)
+    fn, onset = normal_forces(spec, c, k, dt)
+    f = fn * c.n
+    hist_out = None
+    tq = None
+    if spec.friction:
+        # with a history law no wall has a list (wall_lists._listable): every slot set is all N
+        hs = jnp.concatenate([whist[:, kw, :].T for kw in order], axis=1) if spec.history else None
+        half = None
+        if spec.history and spec.touch_onset:  # the spring's increment at the half step (pairs.py)
+            vh, wh = slots(st.vel.T), slots(st.omega.T)
+            vwh = per_slot([wl.offset(spec.walls[kw], params.walls[kw], t - 0.5 * dt)[1] for kw in order])
+            half = (vh - vwh if moving else vh, wh)
+        f_t, hs, lever = _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, hs, half)
+        if spec.history:
+            hist_out = [hs[:, cut[a]:cut[a + 1]].T for a in range(len(order))]
+        f = f + f_t
+        tq = -cross(lever, f_t)
+
+    def back(a):  # per-slot (3, K) summed onto the grains (3, N), wall after wall
+        out = jnp.zeros((3, N), dtype)
+        s0 = 0
+        for r, (_, kws) in enumerate(runs):
+            s1 = s0 + sum(sizes[order.index(kw)] for kw in kws)
+            if r in gathers:
+                out = out.at[:, gathers[r][1]].add(a[:, s0:s1])
+            else:
+                for a0 in range(s0, s1, N):
+                    out = out + a[:, a0:a0 + N]
+            s0 = s1
+        return out
+
+    F = back(f)
+    T = back(tq) if spec.friction else None
+    fw = [-jnp.sum(f[:, cut[a]:cut[a + 1]], axis=1) for a in range(len(order))]
+    r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+    who = jnp.concatenate([gathers[r][1].astype(jnp.int32) if r in gathers else
+                           jnp.tile(jnp.arange(N, dtype=jnp.int32), len(kws)) for r, (_, kws) in enumerate(runs)])
+    return F, T, fw, hist_out, worst(r_k, who)

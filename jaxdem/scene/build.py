@@ -1,0 +1,138 @@
+"""A resolved channel scene -> the engine's spec and params (and the chamber geometry)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxdem.engine.spec import Motion, SceneSpec, make_params
+from jaxdem.engine.state import make_state
+
+from jaxdem.scene.channel import PARALLEL_H
+from jaxdem.scene.reader import ConfigError
+
+
+def pour_seed(cfg) -> int:
+    """``run.pour_seed``, or ``scene.seed`` when it is not given."""
+    ps = cfg["run"].get("pour_seed")
+    return int(cfg["scene"]["seed"] if ps is None else ps)
+
+
+def mixture(cfg):
+    """The [[species]] of a mixture (two or more: exits, flows and R̂ are then counted per
+    species), or None (one species, or none given)."""
+    sp = cfg.get("species")
+    return sp if sp and len(sp) > 1 else None
+
+
+def max_radius(cfg) -> float:
+    """The largest grain radius of the scene (the neighbour cells and the insertion
+    clearance follow it)."""
+    sp = cfg.get("species")
+    return 0.5 * max(s["diameter"] for s in sp) if sp else 0.5
+
+
+def grains(cfg, N=None):
+    """Per-grain radius, mass and material (= species index) of a channel scene, as
+    :func:`jaxdem.make_state` takes them.  Species are dealt to the grain slots in a
+    random order drawn from the pour seed, so re-insertion (lowest waiting slot first)
+    feeds the mixture in its fractions.  One species: the unit grain (scalars)."""
+    sp = cfg.get("species")
+    if not sp:  # make_state's defaults (the unit grain's mass is (6/pi)(4/3)pi/8 in floating point:
+        return {}  # runs without [[species]] keep their numbers bit for bit)
+    counts = cfg["channel"]["N_species"]
+    mat = np.repeat(np.arange(len(sp), dtype=np.int32), counts)
+    np.random.default_rng(10_007 + pour_seed(cfg)).shuffle(mat)
+    d = np.array([s["diameter"] for s in sp])[mat]
+    m = np.array([s["mass"] for s in sp])[mat]
+    return {"radius": 0.5 * d, "mass": m, "material": mat}
+
+
+def channel_state(cfg, spec, pos, **kw):
+    """:func:`jaxdem.make_state` with the scene's grains (:func:`grains`)."""
+
+    return make_state(spec, pos=pos, **grains(cfg), **kw)
+
+
+def _mu_matrix(sp, mu_walls):
+    """(S+1, S+1) Coulomb coefficients: like pairs mu_s, unlike pairs the mean, grain-wall
+    mu_wall_s (the last row and column; wall-wall unused)."""
+    S = len(sp)
+    mu = np.full((S + 1, S + 1), float(mu_walls))
+    for a in range(S):
+        for b in range(S):
+            mu[a, b] = 0.5 * (sp[a]["mu"] + sp[b]["mu"])
+        mu[a, S] = mu[S, a] = sp[a]["mu_wall"]
+    return mu
+
+
+def _chamber(geo, ch, R=0.5):
+    kw = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"], insert_hi=ch["insert_hi"],
+              n_candidates=ch["n_candidates"], max_insert=ch["max_insert"], A=ch["A"], R=R)
+    if ch["kind"] == "zigzag":
+        from jaxdem.scene.zigzag import zigzag_channel
+
+        return zigzag_channel(k=ch["k"], variant=ch["variant"], U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"],
+                              theta_deg=ch["theta_deg"], H=ch["H"], **kw)
+    if ch["kind"] == "micro_sorter":
+        return geo.micro_sorter(U=ch["U"], L=ch["L"], phi_deg=ch["phi_deg"], theta_deg=ch["theta_deg"], H=ch["H"], **kw)
+    if ch["kind"] == "parallel":
+        return geo.parallel_channel(L=ch["L"], H=ch["H"] or PARALLEL_H, theta_deg=ch["theta_deg"], **kw)
+    # vibrated along the incline: the block need not clear the side walls by A
+    return geo.inclined_channel(L=ch["L"], H=ch["H"] or PARALLEL_H, theta_deg=ch["theta_deg"], **{**kw, "A": 0.0})
+
+
+def build(cfg: dict):
+    """(spec, params, channel, N, nu) from a resolved channel config
+    (:func:`jaxdem.scene.resolve_channel`)."""
+    from jaxdem.scene import geometry as geo
+    from jaxdem.engine import walls as wl
+
+    ch, sc, co, gd = cfg["channel"], cfg["scene"], cfg["contact"], cfg["guard"]
+    sp = cfg.get("species")
+    R = max_radius(cfg)
+    try:
+        channel = _chamber(geo, ch, R)
+    except ValueError as err:
+        raise ConfigError(f"channel: {err}") from None
+    if ch.get("feed_rate") is not None:  # the feed caps the insertions (ExitSpec.feed_rate)
+        channel.exits = dataclasses.replace(channel.exits, feed_rate=float(ch["feed_rate"]))
+    N = int(ch["N_resolved"])
+    nu = ch["nu_resolved"]
+    walls = tuple(w[0] for w in channel.walls)
+    mix = {}
+    mu = co["mu"]
+    if sp:  # materials: one per species, the walls' last
+        S = len(sp)
+        walls = tuple(dataclasses.replace(w, material=S) for w in walls)
+        mix = dict(n_materials=S + 1, n_species=S, max_radius=R)
+        mu = _mu_matrix(sp, co["mu"])
+    spec = SceneSpec(
+        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"], onset=co["onset"],
+        walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
+        domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
+        capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"], exits=channel.exits, max_overlap=gd["max_overlap"],
+        check_domain=gd["check_domain"], **mix,
+    )
+    drive = Motion(A=ch["A"], nu=nu, phase=0.0, direction=channel.vib_direction)
+    wparams = [w[1] for w in channel.walls]
+    if sc["frame"] == "lab":  # the walls move instead of the frame
+        spec = spec.replace(walls=tuple(dataclasses.replace(s, moving=True) for s in spec.walls))
+        wparams = [p.replace(motion=wl.motion(ch["A"], nu, channel.vib_direction)) for p in wparams]
+    params = make_params(
+        spec, dt=sc["dt"], gravity=channel.gravity, hertz_k=co["hertz_k"], poisson=co["poisson"], k_n=co["k_n"],
+        gamma_n=co["gamma_n"], e=co["e"], A_visc=co["A_visc"], epsilon=co["epsilon"], gamma_t=co["gamma_t"],
+        mu=mu, k_t=co["k_t"], walls=tuple(wparams), drive=drive, seed=sc["seed"],
+    )
+    return spec, params, channel, N, nu
+
+
+def area_fraction(channel, N, d2=1.0):
+    """eta of N grains on the channel's base (eq. 5.4; a zigzag's base is k chambers);
+    ``d2``: the fraction-weighted squared diameter of a mixture."""
+    from jaxdem.scene import geometry as geo
+
+    k = getattr(channel, "k", 1) or 1
+    Hc = channel.chamber_H if getattr(channel, "chamber_H", None) else channel.H
+    return geo.area_fraction(N, channel.U, channel.L, channel.phi, H=Hc) * d2 / k

@@ -1,0 +1,283 @@
+"""A channel scene file (one with ``[channel]``) -> its resolved configuration.
+
+The same schema, readers and errors as a general scene: unknown keys get their closest
+match, out-of-range values name the field and the fix, keys with no effect warn
+(:class:`~.reader.ConfigWarning`; errors with ``strict=True``).  Sections: ``[channel]``
+(the builder: geometry, grains, drive), ``[scene]``, ``[contact]`` and ``[guard]`` (as for
+general scenes, with a channel scene's defaults: the thesis's constants) and ``[run]``
+(the flow measurement).  :func:`jaxdem.scene.build.build` turns the result into the engine's
+spec and params.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, warner
+from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default
+from jaxdem.scene.sections import contact_section, guard_section
+
+CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
+#: channel.start: the pour (every grain in the chamber) or an empty channel the feed fills
+STARTS = ("poured", "empty")
+#: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
+PARALLEL_H = 19.05
+#: run.trajectory: no frames, extended XYZ (OVITO, ASE) or VTK (ParaView)
+TRAJECTORY_FORMATS = ("none", "xyz", "vtk")
+
+
+def _scene(t: Table):
+    from jaxdem.engine.spec import DTYPES, FRAMES, NEIGHBOR_MODES
+
+    d = lambda k: default("scene", k, True)
+    t.str("name", d("name"))
+    t.choice("dtype", DTYPES, "float64")
+    dt = t.num("dt", d("dt"), gt=0)
+    dur = t.num("duration", d("duration"), gt=0)
+    if dur < dt:
+        raise ConfigError(f"scene.duration = {dur:g} is shorter than one step (scene.dt = {dt:g})")
+    t.num("time_unit_s", DEFAULT_TIME_UNIT_S, gt=0)
+    t.choice("neighbor", NEIGHBOR_MODES, "auto")
+    t.num("skin", 0.3, gt=0)
+    t.num("capacity_multiplier", 1.5, ge=1)
+    t.int_or_auto("check_every", 1, ge=1)
+    t.bool("reorder", False)
+    t.choice("frame", FRAMES, d("frame"))
+    t.int("seed", 0, ge=0)
+    return t.out
+
+
+def _species(lst):
+    """[[species]] -> a list of resolved species (name, fraction, diameter, density, mass,
+    mu, mu_wall, hertz_k); one unit species when the file has none."""
+    if lst is None:
+        return None
+    if not isinstance(lst, list) or not all(isinstance(m, dict) for m in lst) or not lst:
+        raise ConfigError("species must be an array of tables: write one [[species]] header per species "
+                          "(name, fraction, diameter, density), or leave it out for one unit species")
+    out, names = [], {}
+    for i, m in enumerate(lst):
+        t = Table(m, f"species[{i}]", "species")
+        nm = t.str("name", None)
+        if nm is None:
+            raise ConfigError(f"species[{i}].name is required (e.g. name = \"wheat\"): outputs are labelled by it")
+        if nm in names:
+            raise ConfigError(f"species[{i}].name = {nm!r} is already used by species[{names[nm]}]; give each species its own name")
+        names[nm] = i
+        t.num("fraction", None, gt=0, le=1)
+        d = t.num("diameter", 1.0, gt=0)
+        rho = t.num("density", 1.0, gt=0)
+        t.num("mu", None, ge=0)
+        t.num("mu_wall", None, ge=0)
+        t.num("hertz_k", None, gt=0)
+        t.out["mass"] = rho * d**3
+        out.append(t.out)
+    missing = [i for i, s in enumerate(out) if s["fraction"] is None]
+    given = sum(s["fraction"] for s in out if s["fraction"] is not None)
+    if len(missing) > 1:
+        raise ConfigError(f"species[{missing[1]}].fraction is missing: give every species its number fraction "
+                          "(one species may leave it out and take the rest)")
+    if missing:
+        rest = 1.0 - given
+        if not rest > 1e-9:
+            raise ConfigError(f"species[{missing[0]}].fraction is left to take the rest, but the others already sum to {given:g}")
+        out[missing[0]]["fraction"] = rest
+    elif abs(given - 1.0) > 1e-6:
+        raise ConfigError(f"the species fractions sum to {given:g}, not 1: fix species[*].fraction "
+                          "(or leave one out to take the rest)")
+    dmax, dmin = max(s["diameter"] for s in out), min(s["diameter"] for s in out)
+    if dmax / dmin > 2.0 + 1e-9:
+        raise ConfigError(f"species diameters span a ratio of {dmax / dmin:g}: at most 2 is supported (the neighbour "
+                          "cells follow the largest grain, so a wider ratio wastes most of each cell); narrow the sizes")
+    return out
+
+
+def species_counts(species, N):
+    """Grains per species: round(fraction N), the largest fraction taking the remainder;
+    every species gets at least one grain (else an error naming channel.N)."""
+    n = [int(round(s["fraction"] * N)) for s in species]
+    big = max(range(len(species)), key=lambda i: species[i]["fraction"])
+    n[big] += N - sum(n)
+    for s, k in zip(species, n):
+        if k < 1:
+            raise ConfigError(f"species {s['name']!r} (fraction {s['fraction']:g}) gets no grain of channel.N = {N}; "
+                              "raise channel.N or its fraction")
+    return n
+
+
+def _channel(t: Table, tu, warn, species=None):
+    from jaxdem.scene import geometry as geo
+
+    d = lambda k: default("channel", k, True)
+    kind = t.choice("kind", CHANNEL_KINDS, d("kind"))
+    taper = kind in ("micro_sorter", "zigzag")
+    n_ch = 1
+    if kind == "zigzag":
+        from jaxdem.scene.zigzag import VARIANTS
+
+        n_ch = t.int("k", 10, ge=1)
+        t.choice("variant", VARIANTS, "tree")
+        if t.num("phi_deg", d("phi_deg"), ge=0, lt=90) == 0:
+            raise ConfigError("channel.phi_deg = 0 gives a zigzag with no teeth: give phi_deg > 0, or use kind = 'parallel'")
+    else:
+        for key in ("k", "variant"):
+            if t.has(key):
+                raise ConfigError(f"channel.{key} is for channel.kind = 'zigzag' (the full channel of Fig. 1.1); "
+                                  f"remove it or set kind = 'zigzag'")
+    fr = t.num("feed_rate", None, gt=0)
+    st = t.choice("start", STARTS, "empty" if kind == "zigzag" else "poured")
+    L = t.num("L", d("L"), gt=0)
+    U = t.num("U", d("U"), gt=0)
+    phi_deg = t.num("phi_deg", d("phi_deg"), ge=0, lt=90)
+    t.num("theta_deg", d("theta_deg"), gt=-90, lt=90)
+    H = t.num("H", None, gt=0)
+    if not taper:
+        for k in ("U", "phi_deg"):
+            if t.has(k):
+                warn(f"channel.{k} has no effect with channel.kind = {kind!r} (a parallel channel of width channel.L); remove it")
+        H = H if H is not None else PARALLEL_H
+        U, phi_deg = L, 0.0
+    elif H is not None and phi_deg > 0:
+        if t.has("U"):
+            warn("channel.U has no effect when channel.H is given: U follows from H, L and phi_deg (Table 5.2); remove one")
+        U = geo.upper_width_for_length(H, L, math.radians(phi_deg))
+    elif H is None:
+        if phi_deg == 0:
+            raise ConfigError("channel.phi_deg = 0 makes a parallel chamber whose length does not follow from U and L: "
+                              "give channel.H, or use channel.kind = 'parallel'")
+        if not U > L:
+            raise ConfigError(f"channel.U ({U:g}) must exceed channel.L ({L:g}): the chamber widens from L to U")
+        H = geo.sorter_length(U, L, math.radians(phi_deg))
+    else:  # H given, phi = 0
+        U = L
+    t.out.update(U_resolved=U, H_resolved=H)
+    t.num("A", d("A"), ge=0)
+    if t.has("frequency_hz") and t.has("nu"):
+        raise ConfigError("give either channel.frequency_hz or channel.nu (cycles per time unit), not both")
+    if t.has("frequency_hz"):
+        t.out["nu_resolved"] = hz_to_nu(t.num("frequency_hz", ge=0), tu)
+        t.out["nu"] = None
+    elif t.has("nu"):
+        t.out["frequency_hz"] = None
+        t.out["nu_resolved"] = t.num("nu", ge=0)
+    else:
+        raise ConfigError("channel.frequency_hz (Hz) or channel.nu (cycles per time unit) is required, e.g. frequency_hz = 5")
+    t.out["frequency_hz_resolved"] = nu_to_hz(t.out["nu_resolved"], tu)
+    if t.has("N") and t.has("eta"):
+        raise ConfigError("give either channel.N (number of grains) or channel.eta (area fraction, eq. 5.4), not both")
+    phi = math.radians(phi_deg)
+    # the base area one grain covers, in unit-grain areas: the fraction-weighted d^2
+    d2 = sum(s["fraction"] * s["diameter"] ** 2 for s in species) if species else 1.0
+    one = geo.area_fraction(1, U, L, phi, H=H) * d2 / n_ch  # (a zigzag's base is k chambers)
+    nmax = int(ETA_MAX_2D / one)
+    if t.has("N"):
+        N = t.int("N", ge=1)
+        t.out["eta"] = None
+    elif t.has("eta"):
+        eta = t.num("eta", gt=0, le=round(ETA_MAX_2D, 3))
+        N = int(round(eta / one))
+        if N < 1:
+            raise ConfigError(f"channel.eta = {eta:g} is less than one grain in this chamber (one grain is eta = {one:.3g})")
+        t.out["N"] = None
+    else:
+        raise ConfigError("channel.N (number of grains) or channel.eta (base area fraction, eq. 5.4) is required, e.g. N = 250")
+    if N > nmax:
+        raise ConfigError(
+            f"channel.N = {N} gives an area fraction eta = {N * one:.3g} (eq. 5.4), more than the {ETA_MAX_2D:.3f} of the "
+            f"densest packing on the base: the chamber holds at most N = {nmax}; lower channel.N or enlarge the chamber")
+    t.out.update(N_resolved=N, eta_resolved=N * one)
+    h = t.num("wall_height", d("wall_height"), gt=0)
+    t.bool("lid", d("lid"))
+    lo, hi = t.vec3("insert_lo", None), t.vec3("insert_hi", None)
+    if lo is not None and hi is not None and any(b <= a for a, b in zip(lo, hi)):
+        raise ConfigError(f"channel.insert_hi {hi} must exceed channel.insert_lo {lo} in every coordinate")
+    if st == "empty" and fr is None:
+        warn("channel.start = 'empty' without channel.feed_rate: the channel fills as fast as channel.max_insert "
+             "allows (grains per step); give feed_rate (grains per time unit) for a steady feed")
+    t.int("n_candidates", d("n_candidates"), ge=1)
+    t.int("max_insert", d("max_insert"), ge=1)
+    dmax = max(s["diameter"] for s in species) if species else 1.0
+    if h < dmax:
+        raise ConfigError(f"channel.wall_height = {h:g} is lower than one grain diameter ({dmax:g}): raise it (default 6)")
+    if species:
+        t.out["N_species"] = species_counts(species, N)
+    return t.out
+
+
+def _run(t: Table, duration, warn, dt=None):
+    d = lambda k: default("run", k, True)
+    w = t.num("warmup", d("warmup"), ge=0)
+    if not w < duration:
+        raise ConfigError(f"run.warmup ({w:g}) must be shorter than scene.duration ({duration:g}): no data would be "
+                          "left to measure the flow; lengthen scene.duration or shorten run.warmup")
+    ri = t.num("record_interval", d("record_interval"), gt=0)
+    if ri > duration - w:
+        raise ConfigError(f"run.record_interval = {ri:g} is longer than the measured window ({duration - w:g}); shorten it")
+    k = ri / dt if dt else 1.0
+    if abs(k - round(k)) > 1e-6 * max(k, 1.0):
+        kk = max(1, round(k))
+        warn(f"run.record_interval = {ri:g} is {k:g} steps of scene.dt = {dt:g}: records come every {kk} steps "
+             f"({kk * dt:g} time units); give a whole number of steps (e.g. {kk * dt:g}) for exact record times")
+    t.int("n_blocks", None, ge=2)
+    t.num("chunk_time", d("chunk_time"), gt=0)
+    t.num("pour_ke", d("pour_ke"), gt=0)
+    t.num("pour_max_time", d("pour_max_time"), gt=0)
+    t.int("pour_seed", None, ge=0)
+    t.num("segregation_window", 50.0, gt=0)
+    t.bool("progress", d("progress"))
+    t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
+    t.num("trajectory_interval", d("trajectory_interval"), gt=0)
+    if t.out["trajectory"] == "none" and t.has("trajectory_interval"):
+        warn("run.trajectory_interval has no effect with run.trajectory = 'none'; set run.trajectory = 'xyz' or 'vtk' "
+             "(or jaxdem run --trajectory FORMAT)")
+    return t.out
+
+
+def resolve(cfg: dict, strict: bool = False) -> dict:
+    """Validate a channel scene file (parsed TOML) and fill every default.
+
+    Returns {"channel", "scene", "contact", "guard", "run"} with the keys as given or
+    defaulted, plus the derived ``*_resolved`` values of [channel] (U, H, N, eta, nu,
+    frequency_hz) and a ``warnings`` list.  Raises :class:`ConfigError` on invalid input.
+    """
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"a channel scene must be a table, got {type(cfg).__name__}")
+    cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k not in ("sweep", "critical")}
+    species_in = cfg.pop("species", None)
+    warn, msgs = warner(strict)
+    top = Table(cfg, "", "channel file")
+    if "channel" not in cfg:
+        raise ConfigError("a channel scene file needs a [channel] section (e.g. [channel] N = 250, frequency_hz = 5)")
+    sc = _scene(Table(cfg.get("scene", {}), "scene", "scene", allowed=CHANNEL_SCENE_KEYS))
+    sp = _species(species_in)
+    ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn, sp)
+    # materials: one per species, then the walls' (the contact's constants)
+    mats = [{"hertz_k": s["hertz_k"]} for s in sp] + [{}] if sp else []
+    ct = contact_section(top.table("contact", "contact", {}), mats, len(mats) or 1, warn, channel=True)
+    if sp is not None:
+        if np.ndim(ct["mu"]) != 0:
+            raise ConfigError("contact.mu as a matrix does not go with [[species]]: give species[*].mu and species[*].mu_wall")
+        for s in sp:  # the contact's mu where a species gives none
+            s["mu"] = float(ct["mu"]) if s["mu"] is None else s["mu"]
+            s["mu_wall"] = float(ct["mu"]) if s["mu_wall"] is None else s["mu_wall"]
+    gd = guard_section(top.table("guard", "guard", {}), True, warn)
+    ru = _run(top.table("run", "run", {}), sc["duration"], warn, sc["dt"])
+    out = {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}
+    if sp is not None:
+        out["species"] = sp
+    return out
+
+
+def frames_unused(rcfg: dict, command: str) -> list:
+    """The :class:`ConfigWarning` messages for ``run.trajectory`` in a command that writes
+    no frames (``jaxdem sweep``, ``jaxdem critical``): the key is valid, but it would
+    otherwise be ignored without a word.  ``rcfg``: a resolved config."""
+    fmt = rcfg["run"]["trajectory"]
+    if fmt == "none":
+        return []
+    return [f"run.trajectory = {fmt!r} has no effect in {command}: it writes flows and statistics, no frames; "
+            f"run the point you want to see with `jaxdem run FILE --trajectory {fmt} --set ...` "
+            f"(or drop run.trajectory from this file)"]
