@@ -32,8 +32,8 @@ jax.numpy.zeros(1).block_until_ready()
 def _drop_compiled_programs():
     """Drop the compiled programs held in memory after each test module.  With the whole
     suite (359 tests) in one process, XLA aborted inside a compile, or inside serialising
-    an executable for the cache, in the sweep tests late in the session (three local
-    clean-clone runs this session; each of those tests passes alone): the executables of
+    an executable for the cache, in the sweep tests late in the session (on clean clones;
+    each of those tests passes alone): the executables of
     every earlier module were still alive.  Later modules load what they share from the
     session's XLA cache instead."""
     yield

@@ -53,7 +53,7 @@ def test_unknown_keys_and_sections_get_their_closest_match():
         resolve_channel(_with(channel={"frequenzy_hz": 5}))
     with pytest.raises(ConfigError, match=r"unknown key 'contct'; did you mean 'contact'"):
         resolve_channel(dict(BASELINE, contct={}))
-    # a key moved to [guard] says where it lives now
+    # a [guard] key in another section says where it belongs
     with pytest.raises(ConfigError, match=r"'max_overlap' is a key of \[guard\]"):
         resolve_channel(_with(scene={"max_overlap": 0.1}))
     # the builder sets the domain: a general scene's domain key is not a channel scene's
@@ -84,7 +84,7 @@ def test_one_table_of_defaults_with_the_thesis_constants_for_channel_scenes():
         assert r["contact"][k] == v
     for k, v in C.CHANNEL_DEFAULTS["channel"].items():
         assert r["channel"][k] == v
-    assert (r["scene"]["dt"], r["scene"]["frame"]) == (8e-4, "drive")  # 5e-4 before issue 16
+    assert (r["scene"]["dt"], r["scene"]["frame"]) == (8e-4, "drive")  # 22 steps per contact (configs/baseline.toml)
     # a general scene reads the same table without the channel entries
     g = C.load_scene({"scene": {"dt": 1e-4, "duration": 0.01}, "particles": {"pos": [[0, 0, 0]]}}, check_dt=False)
     for k, v in C.DEFAULTS["contact"].items():

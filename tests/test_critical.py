@@ -93,7 +93,7 @@ def test_forward_mode_matches_finite_differences(tiny):
         assert J[i] == pytest.approx(_fd(f, i), rel=1e-4)
 
 
-@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
+@pytest.mark.slow  # 19-42 s: marked slow to keep the default run under ~10 min
 def test_reverse_mode_through_checkpointed_segments():
     """jax.grad through the two-level checkpointed window (segments of 7 steps, 60 steps:
     a remainder too) equals forward mode and the central differences.  Without exits:

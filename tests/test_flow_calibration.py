@@ -3,21 +3,21 @@
 Cost: 20 runs of 180 000 steps on two workers, from ONE pour (``run.pour_seed``: the seeds
 differ in their insertion streams only; with the largest Lyapunov exponent ~6 per time
 unit, experiments/results/critical/estimators.json, two runs from one state part within a
-few time units, long before the 40-unit warm-up ends).  Until 2026-12-17 each seed poured
-its own state: 944 s with 20 fresh pours on a busy host against 199 s with them cached.
+few time units, long before the 40-unit warm-up ends).  A pour per seed instead costs
+944 s with 20 fresh pours on a busy host against 199 s with them cached.
 
 20 independent seeds of the baseline micro-sorter at 9 Hz (N = 250, A = 2, theta = 1
 deg), 90 time units with 40 of warm-up, run and analysed by
 experiments/flow_error_calibration.py.  Each seed's R_net from
 :func:`jaxdem.observe.flows.flow_rates` must lie within its own stated 68 % error of the seed
 mean for a fraction of the seeds inside the binomial 2-sigma band around 68.27 %
-([0.475, 0.891] for 20 seeds).  The old estimator's coverage on the same runs is
+([0.475, 0.891] for 20 seeds).  The equal-block estimator's coverage on the same runs is
 printed (0.80 here: inside the band too).
 
 What this does and does not check (experiments/flow_error_calibration.py has the
 numbers): at 9 Hz the start-up transient lasts ~100 time units, so this 50-unit window
 is inside it, and the shared decline inflates the errors of a single run (coverage
-0.70 new, 0.80 old, in the experiment's runs with a pour per seed).
+0.70 flow_rates, 0.80 equal blocks, in the experiment's runs with a pour per seed).
 With 20 seeds the band is wide: re-analysing the same runs with the stated R_net errors
 scaled, the coverage is 0.50-0.65 for errors 3x to 1.3x too small (a pass) and 0.90 and
 0.95 for errors 1.5x and 2x too large (a fail).  So the coverage catches errors that are

@@ -83,7 +83,7 @@ def _falling_cloud(seed=1):
     return spec, p, jd.make_state(spec, pos=pos)
 
 
-@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
+@pytest.mark.slow  # 19-42 s: marked slow to keep the default run under ~10 min
 def test_overflow_rerun_equals_run_that_never_overflowed():
     spec, p, st0 = _falling_cloud()
     info = {}
@@ -214,7 +214,7 @@ def test_batched_step_equals_single_steps():
 
 def test_continuing_a_run_keeps_the_contact_springs():
     """prepare() on a running state reallocates the list and carries each spring to its
-    pair's new slot (it used to zero or misalign them)."""
+    pair's new slot (neither zeroed nor misaligned)."""
     pos, vel, om = _bed()
     spec, p, st = _scene("cell", "history", pos, vel, om)
     st, _ = run.simulate(spec, p, st, 300, chunk_steps=300, check_dt_first=False)
@@ -382,7 +382,7 @@ def test_rectangle_wall_clamp_equals_the_polygon_edge_search():
     assert not wl.polygon([(0, 0, 0), (1, 0, 0), (1.2, 1, 0), (0, 1, 0)])[0].rectangle
 
 
-@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
+@pytest.mark.slow  # 19-42 s: marked slow to keep the default run under ~10 min
 def test_half_list_static_part_matches_the_grains_and_the_step():
     """The per-slot data carried with the half list (radii, sigma, R_eff, sqrt R_eff,
     m_eff, clamped indices) equals what the grains give, after allocation and after a

@@ -38,7 +38,7 @@ def _texts(nb):
             for c in nb.cells]
 
 
-@pytest.mark.slow  # 19-42 s (issue 16: the default run under ~10 min)
+@pytest.mark.slow  # 19-42 s: marked slow to keep the default run under ~10 min
 def test_notebook_runs_top_to_bottom(tmp_path, monkeypatch, kernel_env):
     import nbclient
     import nbformat

@@ -94,8 +94,8 @@ def test_low_counts_fall_back_to_garwood_and_cover():
 
 def test_old_estimator_undercovers_period_correlated_exits():
     """Exits whose rate is correlated over ~6 drive periods (AR(1), phi = 0.7) in a
-    128-period window: the old 10-equal-block estimator's coverage falls below the band;
-    the new one (whole periods, blocking, t factor) stays inside it."""
+    128-period window: the 10-equal-block estimator's coverage falls below the band;
+    flow_rates (whole periods, blocking, t factor) stays inside it."""
     rng = np.random.default_rng(3)
     r_up, r_down = 4.0, 2.0
     true = {"R_net": (r_up - r_down) / N}
@@ -160,7 +160,7 @@ def test_fixed_number_of_blocks_is_whole_periods():
 
 def test_window_is_whole_periods_for_bunched_exits():
     """Exits in bunches at one phase of each period (3 up at phase 0.3, 1 down at 0.7):
-    over whole periods every rate is exact with zero error; the old estimator's window
+    over whole periods every rate is exact with zero error; the equal-block estimator's window
     (warm-up to end, 9.4 periods here, one more up bunch than down bunches) is biased by
     the partial period and reports a large spurious error."""
     period = P

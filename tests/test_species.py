@@ -153,7 +153,7 @@ def test_unlike_pair_damped_restitution_matches_the_ode():
     ref = an.restitution_hertz_dashpot(v0, r["m_eff"], r["K"], r["gamma_n"], clamp=True)
     out = np.asarray(r["st"].vel)[:, 0]
     e = (out[1] - out[0]) / v0
-    # first-order onset error of the dashpot (2-4e-3 at 200 steps per contact; issue 16)
+    # first-order onset error of the dashpot (2-4e-3 at 200 steps per contact)
     assert e == pytest.approx(float(ref.e), abs=5e-3)
     assert 0.3 < float(ref.e) < 0.95  # the damping acts
 

@@ -80,7 +80,7 @@ def test_a_sweep_says_that_it_writes_no_frames():
 
 def test_seeds_combined_keep_each_species_rates():
     """sweep_seeds_combined.csv's rows: a mixture's per-species rates are averaged over
-    the seeds with their error across seeds, like the totals (they used to be dropped)."""
+    the seeds with their error across seeds, like the totals."""
     from jaxdem.observe.flows import t_factor
     from jaxdem.studies.sweep.outputs import ROW_KEYS, combined_over_seeds
 

@@ -6,7 +6,7 @@ Energy.  An elastic, frictionless gas of 27 Hertz grains (hertz_k = 1e5, damping
 include -m g.x).  Velocity Verlet is symplectic: E(t) does not drift, it oscillates
 about the conserved shadow energy with an amplitude O(dt^2) (largest during contacts).
 The test measures max_t |E(t) - E0| over a fixed window for dt = t_c/25 ... t_c/200
-(t_c the pair contact time at v = 3) and fits the log-log slope: 2 +- 0.3 (the issue's
+(t_c the pair contact time at v = 3) and fits the log-log slope: 2 +- 0.3 (the acceptance
 figure; measured 2.06 without gravity over 4 dt, 1.91 with gravity over 3 dt; the
 relative error at t_c/100 is 1.8e-5 and 9.6e-6).  A gas is chaotic, so the runs at
 different dt diverge after a few collisions; the window (t = 3, ~ 2-3 collisions per

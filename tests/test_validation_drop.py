@@ -10,7 +10,7 @@ v_R = sqrt(v_z^2 + 2 g (z - R)).  A bounce's restitution is v_R(after) / v_R(bef
 the ratio of rebound to impact speeds, both taken at the first-touch height.
 
 * Zero damping (4.2.1): the grain rebounds to the same height and the peak wall force
-  is the same at every bounce, to 1e-3 relative (the issue's figure; measured: apex
+  is the same at every bounce, to 1e-3 relative (the acceptance figure; measured: apex
   heights within 1.0e-5 of h after 3 bounces, peak forces within 8.7e-6 of the first).
   The peak force also matches the Hertz peak at that impact speed to 1e-3 (energy
   balance including gravity's work over the overlap, which shifts it by 0.4%; measured

@@ -11,7 +11,7 @@ zero crossings of xi(t), linearly interpolated between steps (near xi = 0 the mo
 uniform, xi ~ v0 t, so linear interpolation is exact to O((t/t_c)^{7/2})).  The peak
 overlap / force is the largest sample refined by a parabola through its neighbours.
 
-dt = t_c / 100 (>= 50 steps per contact, as the issue asks).  Tolerance 1e-3 relative
+dt = t_c / 100 (>= 50 steps per contact, the acceptance figure).  Tolerance 1e-3 relative
 on t_c, xi_max and F_max (float64); the measured errors are -6.1e-5, 4.2e-5 and 6.2e-5
 (velocity Verlet's O(dt^2) error: -2.1e-4 / -6.3e-5 / -2.4e-5 on t_c at 50 / 100 / 200
 steps, plus the rounded constant 3.2181 vs 3.2180655..., a 1.1e-5 shift).  The float32

@@ -17,7 +17,7 @@ gravity ``jd.gravity_incline(10 deg)`` = (-sin, 0, -cos): downhill is -x.
   law is checked with a stiff contact (hertz_k = 1e7, xi/R = 3.4e-5, a 1.9e-5 shift)
   and the lever-corrected law with the soft one.
 
-Tolerance: 1e-4 relative on the fitted acceleration (the issue's figure).  With a
+Tolerance: 1e-4 relative on the fitted acceleration (the acceptance figure).  With a
 constant force velocity Verlet is exact, so what is measured here is the physics of the
 contact model, not the integrator; float64 round-off (~1e-13 on the slope) is far below
 the tolerance.  The fit is a least-squares line through v_x(t) over t in [1, 2], long

@@ -24,7 +24,7 @@ hold for both:
 * Tsuji damping vanishes at xi = 0 (F ~ xi^{1/4} xi'): no jump, the error is small at
   200 - 317 steps per contact already (<= 2e-4).
 
-Tolerances: 1e-3 absolute on e (the issue's figure) everywhere.
+Tolerances: 1e-3 absolute on e (the acceptance figure) everywhere.
 """
 
 import jax.numpy as jnp

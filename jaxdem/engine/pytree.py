@@ -31,7 +31,7 @@ def replace_cast(self, **kw):
     """dataclasses.replace that casts new array values to the old leaf's dtype.
 
     A Python float passed as ``jnp.asarray(0.3)`` is *weakly typed*; putting it in the
-    pytree would change the jit signature and recompile (MuJoCo MJX issue 2306).  Casting
+    pytree would change the jit signature and recompile (MuJoCo MJX, google-deepmind/mujoco#2306).  Casting
     to the existing leaf's dtype keeps the signature, so sweeps never retrace."""
     for name, new in kw.items():
         old = getattr(self, name)

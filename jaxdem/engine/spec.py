@@ -391,8 +391,8 @@ def cast_tree(tree, dtype):
 def gravity_incline(theta, g=1.0, axis="x"):
     """Gravity in the frame of a plane inclined by theta (radians), the plane's normal z.
 
-    Returns (-g sin theta, 0, -g cos theta): downhill is -x (Sec. 4.1 and the micro-sorter
-    issue's channel frame).
+    Returns (-g sin theta, 0, -g cos theta): downhill is -x (Sec. 4.1 and the micro-sorter's
+    channel frame).
     """
     theta = jnp.asarray(theta)
     if axis != "x":

@@ -177,7 +177,7 @@ def mser(x, batch=5, max_frac=0.5):
 
 
 def equal_block_rates(t, up, down, N, warmup=100.0, n_blocks=10):
-    """The previous estimator, kept for comparison (experiments/flow_error_calibration.py):
+    """The equal-block estimator, kept for comparison (experiments/flow_error_calibration.py):
     the window after ``warmup`` cut into ``n_blocks`` equal runs of records, errors
     std(block rates) / sqrt(n_blocks), no period alignment, no t factor."""
     t = np.asarray(t, dtype=float)

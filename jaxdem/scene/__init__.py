@@ -19,7 +19,7 @@ from it (:func:`key_reference`, ``jaxdem keys``).  The rules, everywhere:
 * a key that is valid but has no effect with the chosen options (``contact.k_n`` with
   ``normal = "hertz"``) is a :class:`ConfigWarning` (an error with ``strict=True``).
 
-We kept a table-driven reader rather than pydantic v2 or attrs/cattrs: the files are
+The reader is table-driven rather than pydantic v2 or attrs/cattrs: the files are
 TOML tables whose rules cross keys (alternatives such as nu / frequency_hz and N / eta,
 keys that only some laws read, material matrices sized by another section), and the
 errors must name the fix; with a model library those would all be custom validators,

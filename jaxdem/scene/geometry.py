@@ -1,6 +1,6 @@
 """Scene geometries: the vibrated micro-sorter chamber and the channels of Secs. 4.3-4.4.
 
-Coordinates (the micro-sorter issue, thesis Fig. 5.1): the channel axis x runs from the
+Coordinates (the micro-sorter, thesis Fig. 5.1): the channel axis x runs from the
 narrow end (width L, at x = 0) to the wide end (width U, at x = H); y runs across the
 channel; z is normal to the flat base.  Side walls: y = +-(L/2 + x tan(phi)), so
 H = (U - L) / (2 tan(phi)).  The channel is inclined by theta with the narrow end lower,

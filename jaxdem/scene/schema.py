@@ -323,8 +323,8 @@ DEFAULTS = {
 #: What a channel scene uses instead: the thesis's set-up and constants for soft 3.2 mm grains
 #: (Hertz K = 1e5, gamma_n = 15, gamma_t = 7.5, mu = 0.5; README, "Contact defaults").
 CHANNEL_DEFAULTS = {
-    # dt 8e-4 (issue 16): with the second-order contact onset the baseline's R_net at 8e-4 is
-    # within 0.6 s.e. of 5e-4's over 5 seeds (experiments/dt_study.py); 5e-4 before
+    # dt 8e-4: with the second-order contact onset the baseline's R_net at 8e-4 is
+    # within 0.6 s.e. of 5e-4's over 5 seeds (experiments/dt_study.py)
     "scene": {"name": "micro_sorter", "dt": 8e-4, "duration": 300.0, "frame": "drive"},
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,

@@ -12,8 +12,8 @@ the table carries one.
 Vectors are component-first: v_t, n, F_t and hist have shape (3, *S) for a batch of
 contacts of shape S, and scalars have shape S (so a scalar broadcasts against a vector
 with no added axis).  The contact passes lay their arrays out this way because the
-innermost axis is then the contact axis, which the CPU vectorises; with (S, 3) it was the
-axis of length 3.
+innermost axis is then the contact axis, which the CPU vectorises; with (S, 3) it would be
+the axis of length 3.
 """
 
 from __future__ import annotations
