@@ -261,7 +261,7 @@ SCHEMA["run"] = {
     "warmup": Key("number >= 0, < scene.duration", "", "time", "time discarded before the flow is measured (compared with the transient found from the data)"),
     "record_interval": Key("number > 0", "", "time", "time between records of the exit counts"),
     "n_blocks": Key("integer >= 2", "none: blocks of whole drive periods, their length chosen from the data", "-",
-                    "a fixed number of equal blocks for the flow-rate error instead (the old estimator's way; not calibrated)"),
+                    "a fixed number of equal blocks for the flow-rate error instead (equal-block error bars, not calibrated against the scatter over seeds)"),
     "chunk_time": Key("number > 0", "", "time", "simulated time per jitted chunk (flush of flow.csv, checkpoint, progress)"),
     "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
