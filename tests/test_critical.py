@@ -17,7 +17,7 @@ from jaxdem.scene.channel import resolve
 from jaxdem.studies.critical import CriticalError, find, window_rhat, with_values
 from jaxdem.studies.critical import settings, stats
 from jaxdem.studies.critical.estimators import pathwise, surrogate
-from jaxdem.studies.critical.sampling import Scene, run_one
+from jaxdem.studies.critical.sampling import WalkerScene, run_one
 from jaxdem.scene.reader import ConfigError
 
 TINY = {"channel": {"N": 24, "frequency_hz": 8.0}, "scene": {"name": "tiny", "dt": 5e-4},
@@ -38,7 +38,7 @@ def _tiny(dtype="float64", exits=True):
 
     cfg = json.loads(json.dumps(TINY))
     cfg["scene"]["dtype"] = dtype
-    sc = Scene(resolve(cfg))
+    sc = WalkerScene(resolve(cfg))
     if not exits:
         sc.spec = sc.spec.replace(exits=None)
     ch = sc.channel
@@ -182,7 +182,7 @@ class FakeWalkers:
     stop_after = None
 
     def __init__(self, rcfg, n, mode=None, workers=None, restore=None, log=print):
-        self.scene = Scene(rcfg)
+        self.scene = WalkerScene(rcfg)
         self.n = n
         self.rng = np.random.default_rng(0 if restore is None else int(restore[0]["calls"]))
         self.calls = 0 if restore is None else int(restore[0]["calls"])

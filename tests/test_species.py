@@ -197,12 +197,12 @@ def _rollout(cfg, n=1500, start=None):
 
 def test_one_species_is_no_mixture():
     """One [[species]] counts no species apart: no per-species records, flows or R̂."""
-    from jaxdem.studies.critical.sampling import Scene
+    from jaxdem.studies.critical.sampling import WalkerScene
 
     r = resolve(_cfg(species=[{"name": "g", "fraction": 1.0, "diameter": 1.4}], N=20))
     spec, *_ = build(r)
     assert spec.n_species == 1 and spec.n_materials == 2 and spec.max_radius == 0.7
-    sc = Scene(r)
+    sc = WalkerScene(r)
     assert sc.species == [] and "flow_species" not in sc.observables
 
 

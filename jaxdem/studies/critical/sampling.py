@@ -37,7 +37,7 @@ def values_y(samples, c, observable=None):
     return np.array([target(s, c)[key] for s in samples])
 
 
-class Scene:
+class WalkerScene:
     """A resolved channel config, built: spec, params, geometry and the step schedule."""
 
     def __init__(self, rcfg, record_interval=0.05):
@@ -156,7 +156,7 @@ class Serial:
 
         self.n = int(n)
         ids = list(range(self.n)) if ids is None else list(ids)
-        sc = self.scene = Scene(rcfg)
+        sc = self.scene = WalkerScene(rcfg)
         states, self.params = sc.initial(ids, restore, log)
         self.states = [stp.prepare(sc.spec, p, s) for p, s in zip(self.params, states)]
         self.extra = [0] * self.n

@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from jaxdem.studies.critical.objective import with_values
-from jaxdem.studies.critical.sampling import OBSERVABLES, Scene, Serial, snapshot, window_sample
+from jaxdem.studies.critical.sampling import OBSERVABLES, WalkerScene, Serial, snapshot, window_sample
 
-__all__ = ["OBSERVABLES", "Scene", "Walkers", "snapshot", "window_sample"]
+__all__ = ["OBSERVABLES", "WalkerScene", "Walkers", "snapshot", "window_sample"]
 
 
 class Walkers:
@@ -39,7 +39,7 @@ class Walkers:
             from jaxdem.studies.critical.worker import Pool
 
             self.pool = Pool(rcfg, self.n, int(workers), restore)
-            self.scene = Scene(rcfg)
+            self.scene = WalkerScene(rcfg)
             return
         if mode == "serial":
             self.serial = Serial(rcfg, self.n, restore=restore, log=log, ids=ids)
@@ -47,7 +47,7 @@ class Walkers:
             return
         from jaxdem.studies.sweep.batch import stack_trees, prepare_batch, shard
 
-        sc = self.scene = Scene(rcfg)
+        sc = self.scene = WalkerScene(rcfg)
         states, self.params = sc.initial(ids, restore, log)
         self.st_b = shard(prepare_batch(sc.spec, stack_trees(self.params), stack_trees(states)), self.n)
         self.extra = 0
