@@ -197,7 +197,7 @@ def test_baseline_net_flow_changes_sign_between_2_and_10_hz(tmp_path):
     more than 3 sigma), with the upward flow grown several-fold.  The incline alone would
     give R_net < 0 at both; a drive, exit or counting error would break the sign change.
     The same poured state and compiled program serve both runs (only the frequency
-    differs).  300-unit runs give -5.5e-3 and +8.4e-3 (README)."""
+    differs).  300-unit runs give -5.5e-3 and +8.4e-3 (docs/results/thesis.md)."""
     f2 = _flow(250, 2.0, 1.0, 60.0, 20.0, tmp=tmp_path / "2hz")
     f10 = _flow(250, 10.0, 1.0, 60.0, 20.0, tmp=tmp_path / "10hz")
     print("2 Hz:", f2, "\n10 Hz:", f10)
