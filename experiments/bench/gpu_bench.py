@@ -20,7 +20,6 @@ sizes (the CPU fallback: --cpu-sizes) so the path can be tested anywhere.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import harness  # noqa: E402
 import scenes  # noqa: E402
 
 
@@ -43,12 +43,11 @@ def main():
     ap.add_argument("--out", default=str(HERE / "out" / "gpu_bench.json"))
     a = ap.parse_args()
     t_start = time.time()
-    scenes.enable_x64()
+    harness.setup()
     import jax
     import jax.numpy as jnp
     from jax import lax
 
-    import jaxdem  # noqa: F401
     from jaxdem.engine import step as stp
 
     cpu = jax.default_backend() == "cpu" or a.cpu_sizes
@@ -63,14 +62,13 @@ def main():
         have_md = False
         print(f"jax_md not importable ({type(e).__name__}: {e}); the cell list is unavailable, only the "
               "all-pairs sorter runs (see gpu_bench.sh for the wheels)", flush=True)
-    info = scenes.device_info()
-    res = {"info": info, "cpu_fallback": cpu, "args": vars(a), "have_jax_md": have_md, "cases": [], "skipped": []}
+    res = { "cpu_fallback": cpu, "args": vars(a), "have_jax_md": have_md, "cases": [], "skipped": []}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def save():
         res["wall_s_total"] = time.time() - t_start
-        out.write_text(json.dumps(res, indent=2, default=str))
+        harness.write_json(out, res)
 
     # order: most wanted first (the budget may cut the tail)
     cases = []
@@ -93,23 +91,16 @@ def main():
                     continue
                 spec, p, st = scenes.bed(N, dtype=dtype)
             build_s = time.perf_counter() - t0
-            pb = jax.tree_util.tree_map(lambda x: jnp.stack([x] * B), p)
-            sb = jax.tree_util.tree_map(lambda x: jnp.stack([x] * B), st)
+            pb, sb = scenes.stacked(p, B), scenes.stacked(st, B)
             S = int(min(2000, max(20, target / (N * B))))
 
             @jax.jit
             def run_b(sb, pb, S=S, spec=spec):
                 return lax.scan(lambda s, _: (stp.batched_step(spec, pb, s), None), sb, None, length=S)[0]
 
-            t0 = time.perf_counter()
-            r = jax.block_until_ready(run_b(sb, pb))
-            first = time.perf_counter() - t0
-            ts = []
-            for _ in range(a.repeats):
-                t0 = time.perf_counter()
-                r = jax.block_until_ready(run_b(sb, pb))
-                ts.append(time.perf_counter() - t0)
-            best = min(ts)
+            t = harness.time_call(lambda sb=sb, pb=pb: jax.block_until_ready(run_b(sb, pb)), a.repeats)
+            first, ts, best = t["first_s"], t["times_s"], t["best_s"]
+            r = run_b(sb, pb)
             over = bool(jnp.any(r.nbrs.did_buffer_overflow != 0)) if getattr(r, "nbrs", None) is not None else None
             guard = int(jnp.max(r.guard.code))
             rec = dict(scene=scene, N=N, batch=B, dtype=dtype, steps=S, neighbor=spec.resolved_neighbor,

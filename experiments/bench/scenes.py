@@ -1,35 +1,31 @@
-"""Scenes shared by the benchmarks in experiments/bench/.
+"""The scenes every benchmark in experiments/bench/ runs.
 
-* ``sorter(N)``: the micro-sorter channel of jaxdem.studies.sorter (5 Hz, A = 2, exits and
+* ``sorter(N)``: the micro-sorter channel (jaxdem.scene: 5 Hz, A = 2, exits and
   re-insertion), poured once and cached (JAXDEM_CACHE_DIR).
+* ``chamber(N)``: the same chamber closed by end walls at x = 0 and x = H, no exits, at
+  rest: the scene LAMMPS runs in lammps_compare.py and side_by_side.py.
 * ``bed(N)``: a granular bed in a box of six planes, random velocities; the box grows
   with N (about 3 layers deep), so N = 20 000 has a 82 x 82 footprint.
 
-``pkg`` lets a benchmark build the same scene with another copy of the package (the
-frozen baseline used for interleaved A/B timings).
+Every function returns a prepared state (forces filled) and calls ``harness.setup()``.
 """
 
 from __future__ import annotations
 
-import os
-import time
+import dataclasses
 
 import numpy as np
 
+import harness
 
 # Slack given to the neighbour lists of the unchecked benchmark runs (run.advance does not
 # reallocate): 2 Dense columns, and N pair slots in the half list.  Each benchmark records
 # whether a list overflowed anyway.
 EXTRA = 2
+DT = 5e-4
 
 
-def enable_x64():
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-
-
-def sorter_cfg(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", onset=None, **scene):
+def sorter_cfg(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", onset=None, **scene):
     sc = {"dt": dt, "dtype": dtype, "neighbor": neighbor}
     sc.update(scene)
     cfg = {"channel": {"N": N, "frequency_hz": frequency_hz}, "scene": sc, "run": {"progress": False}}
@@ -38,76 +34,91 @@ def sorter_cfg(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto
     return cfg
 
 
-def sorter(N=250, frequency_hz=5.0, dt=5e-4, dtype="float64", neighbor="auto", pkg=None, poured=None, log=print,
-           onset=None, **scene):
-    """(spec, params, state) of the micro-sorter, prepared (forces filled)."""
-    import jaxdem as jdm
+def poured(N=250, frequency_hz=5.0, log=print):
+    """(pos, vel, omega) of the sorter's pour at the default dt and dtype (cached on disk)."""
+    harness.setup()
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+    from jaxdem.scene.pour import pour
 
-    pkg = pkg or jdm
-    from importlib import import_module
-
-    so = import_module(pkg.__name__ + ".sorter")
-    stp = import_module(pkg.__name__ + ".step")
-    cfg = so.resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, onset=onset, **scene))
-    spec, params, channel, N, nu = so.build(cfg)
-    if poured is None:
-        # pour with the main package at the default dt / dtype (cached on disk)
-        from jaxdem.scene.build import build
-        from jaxdem.scene.pour import pour
-        from jaxdem.scene.channel import resolve
-
-        c0 = resolve(sorter_cfg(N, frequency_hz))
-        s0, p0, ch0, _, _ = build(c0)
-        poured = pour(c0, s0, p0, ch0, N, log=log)
-    pos, vel, om = poured
-    st = pkg.make_state(spec, pos=pos, vel=vel, omega=om, seed=0)
-    st = stp.prepare(spec, params, st, extra_capacity=EXTRA)
-    return spec, params, st
+    c0 = resolve(sorter_cfg(N, frequency_hz))
+    s0, p0, ch0, n0, _ = build(c0)
+    return pour(c0, s0, p0, ch0, n0, log=log)
 
 
-def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", pkg=None, dt=5e-4, seed=0, layers=3,
-        capacity_multiplier=1.5, skin=0.3):
+def sorter(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", poured_state=None, log=print,
+           onset=None, extra=EXTRA, **scene):
+    """(spec, params, state) of the micro-sorter, prepared."""
+    harness.setup()
+    import jaxdem as jd
+    from jaxdem.engine import step as stp
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+
+    cfg = resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, onset=onset, **scene))
+    spec, params, _, N, _ = build(cfg)
+    pos, vel, om = poured(N, frequency_hz, log) if poured_state is None else poured_state
+    st = jd.make_state(spec, pos=pos, vel=vel, omega=om, seed=0)
+    return spec, params, stp.prepare(spec, params, st, extra_capacity=extra)
+
+
+def chamber(N=250, extra=0, log=lambda *a: None):
+    """(spec, params, state, pos, geo) of the closed chamber (cell list, dt 5e-4, 5 Hz, at
+    rest); the lists get ``extra`` capacity (0: run.simulate's default).  ``geo`` holds the
+    numbers lammps.closed_deck needs."""
+    harness.setup()
+    import jaxdem as jd
+    from jaxdem.engine import step as stp
+    from jaxdem.engine import walls as wl
+    from jaxdem.engine.spec import cast_tree
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+    from jaxdem.scene.pour import pour
+
+    cfg = resolve(sorter_cfg(N, 5.0, DT, "float64", "cell"))
+    spec, params, ch, N, nu = build(cfg)
+    pos, _, _ = pour(cfg, spec, params, ch, N, log=log)
+    ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"),
+            wl.plane((ch.H, 0.0, 0.0), (-1.0, 0.0, 0.0), name="end+")]
+    cspec = spec.replace(exits=None, walls=tuple(spec.walls) + tuple(e[0] for e in ends))
+    cparams = dataclasses.replace(params, walls=tuple(params.walls) + tuple(cast_tree(e[1], spec.float_dtype)
+                                                                            for e in ends))
+    st = jd.make_state(cspec, pos=pos, vel=np.zeros_like(pos), omega=np.zeros_like(pos))
+    st = stp.prepare(cspec, cparams, st, extra_capacity=extra)
+    geo = dict(U=ch.U, L=ch.L, H=ch.H, phi=ch.phi, theta=ch.theta, h=cfg["channel"]["wall_height"], A=cfg["channel"]["A"],
+               nu=nu, N=N)
+    return cspec, cparams, st, np.asarray(pos), geo
+
+
+def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", dt=DT, seed=0, layers=3,
+        capacity_multiplier=1.5, skin=0.3, extra=EXTRA):
     """A granular bed of N grains in a closed box of six planes (prepared)."""
-    import jaxdem as jdm
+    harness.setup()
+    import jaxdem as jd
+    from jaxdem.engine import step as stp
+    from jaxdem.engine import walls as wl
 
-    pkg = pkg or jdm
-    from importlib import import_module
-
-    stp = import_module(pkg.__name__ + ".step")
-    wl = import_module(pkg.__name__ + ".walls")
     side = int(np.ceil(np.sqrt(N / layers)))
     g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(layers + 1), indexing="ij"), -1).reshape(-1, 3)[:N]
     rng = np.random.default_rng(seed)
-    # lattice spacing 1.1: with 0.02 noise per coordinate a spacing of 1.0 started pairs
-    # at up to ~10 % overlap, past spec.max_overlap (the guard tripped at step 1)
+    # lattice spacing 1.1: with 0.02 noise per coordinate a spacing of 1.0 starts pairs
+    # at up to ~10 % overlap, past spec.max_overlap
     a = 1.1
     pos = g * a + 0.7 + rng.normal(0, 0.02, g.shape)
     hi = (a * side + 1.5, a * side + 1.5, a * layers + 4.0)
     walls = wl.box_walls((0, 0, 0), hi)
-    spec = pkg.SceneSpec(n=N, normal="hertz", damping="dashpot", tangential=tangential, neighbor=neighbor,
-                         domain_lo=(0, 0, 0), domain_hi=hi, walls=tuple(w[0] for w in walls), dtype=dtype,
-                         capacity_multiplier=capacity_multiplier, skin=skin)
-    p = pkg.make_params(spec, dt=dt, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
-                        walls=tuple(w[1] for w in walls))
-    st = pkg.make_state(spec, pos=pos, vel=rng.normal(0, 0.3, pos.shape))
-    st = stp.prepare(spec, p, st, extra_capacity=EXTRA)
-    return spec, p, st
+    spec = jd.SceneSpec(n=N, normal="hertz", damping="dashpot", tangential=tangential, neighbor=neighbor,
+                        domain_lo=(0, 0, 0), domain_hi=hi, walls=tuple(w[0] for w in walls), dtype=dtype,
+                        capacity_multiplier=capacity_multiplier, skin=skin)
+    p = jd.make_params(spec, dt=dt, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
+                       walls=tuple(w[1] for w in walls))
+    st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 0.3, pos.shape))
+    return spec, p, stp.prepare(spec, p, st, extra_capacity=extra)
 
 
-def device_info():
+def stacked(tree, B):
+    """``B`` copies of a params or state pytree along a new leading axis."""
     import jax
+    import jax.numpy as jnp
 
-    d = jax.devices()[0]
-    return {"device": str(d), "platform": d.platform, "device_kind": getattr(d, "device_kind", ""),
-            "jax": jax.__version__, "cpu_count": os.cpu_count(),
-            "xla_flags": os.environ.get("XLA_FLAGS", "")}
-
-
-def timeit(fn, repeats=3):
-    """Best-of wall time of fn() (fn must block)."""
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), ts
+    return jax.tree_util.tree_map(lambda x: jnp.stack([x] * B), tree)

@@ -74,7 +74,7 @@ known difference, LAMMPS's 2x wall tangential damping):
 ``--steps`` or ``--time`` sets every selected scene's length (the production job's
 duration is rounded down to whole 0.5-unit records, as ``jaxdem run`` does).  By default
 (``--sync start``) both codes start together.  LAMMPS starts stepping in 0.1-0.3 s and
-jaxdem only after its import and compile (about 10 s here), so LAMMPS is often done
+jaxdem only after its import and compile (seconds), so LAMMPS is often done
 before jaxdem steps at all: each pair records how much the two timed windows overlapped
 (``overlap``).  ``--sync stepping`` starts LAMMPS when jaxdem's first chunk is done
 instead (production: when flow.csv first grows; with a single chunk, --time <= 10, that
@@ -108,12 +108,13 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 
-import lammps_compare as lc  # noqa: E402
+import harness  # noqa: E402
+import lammps  # noqa: E402
+import lammps_compare as lcmp  # noqa: E402
+import scenes  # noqa: E402
 
-DT = lc.DT
-RHO = 6.0 / math.pi
-# the contact law of lammps_compare.write_lammps (the mapping is in its docstring)
-MODEL = "hertz 2e5 15.0 damping mass_velocity tangential linear_nohistory 1.0 0.5 limit_damping"
+DT = lammps.DT
+MODEL = lammps.MODEL
 CONFIG = "configs/baseline.toml"
 PROD_SETS = ("channel.frequency_hz=10", "scene.duration={T:g}", "run.warmup=0", "scene.dt=5e-4")  # LAMMPS's dt
 RECORD_STEPS = 1000  # run.record_interval 0.5 / dt: jaxdem run's step count is a multiple of it
@@ -132,47 +133,8 @@ def _sha(*arrays):
     return h.hexdigest()[:16]
 
 
-def _chunking(steps, max_chunk=2000, min_chunks=4):
-    """(chunk, steps') for the jaxdem child: at least ``min_chunks`` equal chunks (the
-    first is left out of the rate), each at most ``max_chunk``; steps' >= steps."""
-    n = max(min_chunks, -(-steps // max_chunk))
-    chunk = -(-steps // n)
-    return chunk, chunk * n
-
-
 def bed_steps(N):
     return int(min(20000, max(2000, round(2e7 / N / 1000) * 1000)))
-
-
-def write_data(path, pos, lo, hi, vel=None, omega=None, title="jaxdem", types=1):
-    """A LAMMPS data file (atom_style sphere, d = 1, density 6/pi: m = 1) with velocities."""
-    N = len(pos)
-    lines = [f"LAMMPS data: {title}, N = {N}", "", f"{N} atoms", f"{types} atom types", "",
-             f"{lo[0]:.15g} {hi[0]:.15g} xlo xhi", f"{lo[1]:.15g} {hi[1]:.15g} ylo yhi",
-             f"{lo[2]:.15g} {hi[2]:.15g} zlo zhi", "", "Atoms # sphere", ""]
-    lines += [f"{i + 1} 1 1.0 {RHO:.15g} {p[0]:.15g} {p[1]:.15g} {p[2]:.15g}" for i, p in enumerate(pos)]
-    if vel is not None:
-        om = np.zeros_like(vel) if omega is None else omega
-        lines += ["", "Velocities", ""]
-        lines += [f"{i + 1} {v[0]:.15g} {v[1]:.15g} {v[2]:.15g} {w[0]:.15g} {w[1]:.15g} {w[2]:.15g}"
-                  for i, (v, w) in enumerate(zip(vel, om))]
-    Path(path).write_text("\n".join(lines) + "\n")
-
-
-_HEAD = """units lj
-atom_style sphere
-dimension 3
-boundary f f f
-newton off
-comm_modify vel yes
-read_data {data}
-neighbor 0.3 bin
-neigh_modify every 1 delay 0 check yes
-pair_style granular
-pair_coeff * * {model}
-timestep {dt}
-fix integ all nve/sphere
-"""
 
 
 # ---------------------------------------------------------------------------------
@@ -194,6 +156,7 @@ def production_scene(time_units, log=print):
     from jaxdem.scene.channel import resolve
     from jaxdem.scene.pour import start
 
+    harness.setup()
     cfg, sets = production_cfg(time_units)
     rcfg = resolve(cfg)
     spec, params, ch, N, nu = build(rcfg)
@@ -212,72 +175,9 @@ def production_scene(time_units, log=print):
                 n_steps=n_steps)
 
 
-def write_lammps_production(d: Path, sc, every, seed=4242):
-    """The LAMMPS input of the production job (see the module docstring); returns
-    (input path, LAMMPS steps)."""
-    d.mkdir(parents=True, exist_ok=True)
-    g = sc["geo"]
-    N, H, L, h, A = g["N"], g["H"], g["L"], g["h"], g["A"]
-    if not g["lid"]:
-        raise RuntimeError("production: the config has no lid; this input always has one")
-    tphi = math.tan(g["phi"])
-    nrm = math.hypot(tphi, 1.0)
-    w = 2 * math.pi * g["nu"]
-    th = g["theta"]
-    lo, hi = g["domain_lo"], g["domain_hi"]
-    write_data(d / "production.data", sc["pos"], lo, hi, sc["vel"], sc["omega"],
-               title="jaxdem micro-sorter pour (production job)", types=2)
-    nch = -(-sc["n_steps"] // every)
-    ilo, ihi = g["insert_lo"], g["insert_hi"]
-    inp = _HEAD.format(data="production.data", model=MODEL, dt=DT) + f"""# jaxdem micro-sorter with open ends (side_by_side.py): drive frame, base + lid, side walls, no end walls
-fix grav all gravity 1.0 vector {-math.sin(th):.15g} 0.0 {-math.cos(th):.15g}
-variable fy equal {A * w * w:.15g}*sin({w:.15g}*step*{DT})
-fix drive all addforce 0.0 v_fy 0.0
-fix wz all wall/gran granular {MODEL} zplane 0.0 {h:.15g}
-region sidep plane 0.0 {L / 2:.15g} 0.0 {tphi / nrm:.15g} {-1.0 / nrm:.15g} 0.0 side in units box
-region sidem plane 0.0 {-L / 2:.15g} 0.0 {tphi / nrm:.15g} {1.0 / nrm:.15g} 0.0 side in units box
-fix wsp all wall/gran/region granular {MODEL} region sidep
-fix wsm all wall/gran/region granular {MODEL} region sidem
-# exits: x < 0 (down), x > H (up); checked every {every} steps
-region rdn block INF 0.0 INF INF INF INF units box
-region rup block {H:.15g} INF INF INF INF INF units box
-region rout union 2 rdn rup
-variable nup equal count(all,rup)
-variable ndn equal count(all,rdn)
-variable up equal 0
-variable dn equal 0
-# re-insertion: jaxdem's lab-frame block shifted by -x_drive(t), velocity -x_drive'(t)
-variable ylo equal {ilo[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{DT})
-variable yhi equal {ihi[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{DT})
-variable vin equal -{A * w:.15g}*cos({w:.15g}*step*{DT})
-variable miss equal {N}-atoms
-variable sd equal {seed}+v_k
-thermo_style custom step atoms ke
-thermo 0
-variable k loop {nch}
-label chunk
-run {every} post no
-variable up equal ${{up}}+${{nup}}
-variable dn equal ${{dn}}+${{ndn}}
-delete_atoms region rout
-region rins delete
-region rins block {ilo[0]:.15g} {ihi[0]:.15g} ${{ylo}} ${{yhi}} {ilo[2]:.15g} {ihi[2]:.15g} units box
-if "${{miss}} > 0" then &
-  "create_atoms 2 random ${{miss}} ${{sd}} rins overlap 1.0 maxtry 16 units box" &
-  "set type 2 diameter 1.0" &
-  "set type 2 density {RHO:.15g}" &
-  "set type 2 vx 0.0 vy ${{vin}} vz 0.0 omega 0.0 0.0 0.0" &
-  "set type 2 type 1"
-print "LMP_FLOW $(step) ${{up}} ${{dn}} $(atoms)"
-next k
-jump SELF chunk
-print "LMP_EXITS up ${{up}} down ${{dn}} waiting $({N}-atoms)"
-"""
-    # the region rins must exist before its first 'region rins delete'
-    inp = inp.replace("variable k loop", f"region rins block {ilo[0]:.15g} {ihi[0]:.15g} {ilo[1]:.15g} "
-                      f"{ihi[1]:.15g} {ilo[2]:.15g} {ihi[2]:.15g} units box\nvariable k loop", 1)
-    (d / "in.production").write_text(inp)
-    return d / "in.production", nch * every
+def write_lammps_production(d: Path, sc, every):
+    """The LAMMPS deck of the production job (lammps.production_deck); returns (deck, LAMMPS steps)."""
+    return lammps.production_deck(d, sc["pos"], sc["vel"], sc["omega"], sc["geo"], sc["n_steps"], every)
 
 
 # ---------------------------------------------------------------------------------
@@ -285,31 +185,11 @@ print "LMP_EXITS up ${{up}} down ${{dn}} waiting $({N}-atoms)"
 # ---------------------------------------------------------------------------------
 
 
-def bed_state(N):
-    """(pos, vel, box hi) of scenes.bed(N), as jaxdem builds it."""
-    import scenes
-
-    scenes.enable_x64()
-    spec, _, st = scenes.bed(N)
-    return np.asarray(st.pos), np.asarray(st.vel), tuple(float(x) for x in spec.domain_hi)
-
-
 def write_lammps_bed(d: Path, N, steps):
-    d.mkdir(parents=True, exist_ok=True)
-    pos, vel, hi = bed_state(N)
-    write_data(d / "bed.data", pos, (-1.0, -1.0, -1.0), tuple(x + 1.0 for x in hi), vel,
-               title=f"jaxdem scenes.bed({N})")
-    inp = _HEAD.format(data="bed.data", model=MODEL, dt=DT) + f"""# scenes.bed({N}) (side_by_side.py): a box of six planes, gravity -z
-fix grav all gravity 1.0 vector 0.0 0.0 -1.0
-fix wx all wall/gran granular {MODEL} xplane 0.0 {hi[0]:.15g}
-fix wy all wall/gran granular {MODEL} yplane 0.0 {hi[1]:.15g}
-fix wz all wall/gran granular {MODEL} zplane 0.0 {hi[2]:.15g}
-thermo_style custom step ke atoms
-thermo {steps}
-run {steps}
-"""
-    (d / "in.bed").write_text(inp)
-    return d / "in.bed", _sha(pos, vel)
+    """The LAMMPS deck of scenes.bed(N) from jaxdem's own start state; returns (deck, state hash)."""
+    spec, _, st = scenes.bed(N)
+    pos, vel = np.asarray(st.pos), np.asarray(st.vel)
+    return lammps.bed_deck(d, pos, vel, tuple(float(x) for x in spec.domain_hi), steps, N), _sha(pos, vel)
 
 
 # ---------------------------------------------------------------------------------
@@ -318,47 +198,25 @@ run {steps}
 
 
 def jaxdem_child(scene, N, steps, chunk):
-    import jax
-
-    from jaxdem.engine import run
     from jaxdem.engine.cache import use_compile_cache
 
+    harness.setup()
     use_compile_cache()
-    if scene == "closed":  # as lammps_compare.jaxdem_child (no list slack: run.simulate's default)
-        spec, p, st, _, _ = lc.chamber(extra=0)
+    if scene == "closed":  # as lammps_compare.py runs it (no list slack: run.simulate's default)
+        spec, p, st, _, _ = scenes.chamber(extra=0)
         extra = 0
     else:
-        import scenes
-
-        scenes.enable_x64()
         spec, p, st = scenes.bed(N)
         extra = scenes.EXTRA
     sha = _sha(st.pos, st.vel)
-    stamps = []
 
-    def cb(s, r, done):
-        stamps.append((time.time(), done))
-        if len(stamps) == 1:
+    def first(s, r, done):
+        if done <= chunk:
             print("JAXDEM_STEPPING", flush=True)
 
-    info = {}
-    s, _ = run.simulate(spec, p, st, steps, record_every=chunk, chunk_steps=chunk, check_dt_first=False, prepared=True,
-                        callback=cb, info=info, extra_capacity=extra)
-    jax.block_until_ready(s.pos)
-    (t1, d1), (t2, d2) = stamps[0], stamps[-1]
-    act = np.asarray(s.active)
-    ke = float(0.5 * np.sum(np.asarray(s.mass)[act, None] * np.asarray(s.vel)[act] ** 2) / act.sum())
-    us_window = 1e6 * (t2 - t1) / (d2 - d1)
-    # the steady rate: the median chunk after the first (a chunk that overflowed a list is
-    # rerun after a reallocation and a compile, inside its interval; the window mean above
-    # keeps that cost, the median leaves it out)
-    per = [1e6 * (tb - ta) / (db - da) for (ta, da), (tb, db) in zip(stamps[:-1], stamps[1:])]
-    us = float(np.median(per)) if per else us_window
-    print("JAXDEM_RESULT " + json.dumps(dict(
-        us_per_step=us, us_per_step_window=us_window, us_per_chunk_step=per,
-        particle_steps_per_s=spec.n * 1e6 / us, timed_steps=d2 - d1, steps=steps, chunk=chunk,
-        window=[t1, t2], ke_trans_per_grain_end=ke, affinity=sorted(os.sched_getaffinity(0)), state_sha=sha,
-        neighbor=spec.resolved_neighbor, jax=jax.__version__, **info), default=float), flush=True)
+    s, _, r = harness.simulate_timed(spec, p, st, steps, chunk, extra_capacity=extra, callback=first)
+    r.update(ke_trans_per_grain_end=lcmp.ke_per_grain(s), affinity=sorted(os.sched_getaffinity(0)), state_sha=sha)
+    print("JAXDEM_RESULT " + json.dumps(r, default=float), flush=True)
 
 
 # ---------------------------------------------------------------------------------
@@ -439,45 +297,11 @@ def run_pair(lmp_cmd, lmp_cwd, lmp_env, jax_cmd, jax_cwd, jax_env, cores, work, 
                                        "lammps": _read(work / "lmp_stdout.out")})
 
 
-def parse_lammps_log(text):
-    loops = [(float(a), int(b), int(c), int(e)) for a, b, c, e in
-             re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", text)]
-    warn = re.findall(r"^WARNING: (.*)$", text, re.M)
-    errs = re.findall(r"^ERROR.*$", text, re.M)
-    rows = re.findall(r"^\s*(\d+)\s+([0-9.eE+-]+)\s+(\d+)\s*$", text, re.M)
-    uniq = {}
-    for w in warn:
-        k = re.sub(r"[0-9.]+", "#", w)
-        uniq[k] = uniq.get(k, 0) + 1
-    out = dict(loop_s=sum(x[0] for x in loops), runs=len(loops), steps=sum(x[2] for x in loops),
-               procs=loops[0][1] if loops else None, atoms_end=loops[-1][3] if loops else None,
-               errors=errs, lost_atoms="Lost atoms" in text, warnings=uniq,
-               version=(re.search(r"LAMMPS \(([^)]*)\)", text) or [None, None])[1],
-               ke_trans_per_grain_end=float(rows[-1][1]) if rows else None)
-    m = re.search(r"LMP_EXITS up (\d+) down (\d+) waiting (-?\d+)", text)
-    if m:
-        up, dn, wait = map(int, m.groups())
-        out["counts"] = dict(up=up, down=dn, inserted=up + dn - wait, waiting=wait)
-        out["flow"] = [(int(a), int(b), int(c), int(e)) for a, b, c, e in
-                       re.findall(r"^LMP_FLOW (\d+) (\d+) (\d+) (\d+)\s*$", text, re.M)]
-    return out
-
-
-def _lammps_cmd(lmp, inp):
-    return [lmp, "-in", Path(inp).name, "-log", "log.lammps", "-screen", "none", "-nocite"]
-
-
 def _overlap(a, b):
     """Length of the overlap of the time windows a and b over the length of a (0..1)."""
     if not a or not b or a[1] <= a[0]:
         return None
     return max(0.0, min(a[1], b[1]) - max(a[0], b[0])) / (a[1] - a[0])
-
-
-def _check_lammps(lm, rc, where):
-    if rc != 0 or lm["errors"] or lm["lost_atoms"] or not lm["runs"]:
-        raise RuntimeError(f"LAMMPS failed in {where} (rc {rc}): {lm['errors'][:3]}, lost atoms: {lm['lost_atoms']}; "
-                           f"see {where}/log.lammps")
 
 
 def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=False):
@@ -488,10 +312,10 @@ def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=
         raise RuntimeError("no `jaxdem` command next to this Python or on PATH (pip install -e .)")
     jcmd = [jbin, "run", CONFIG] + [a for s in sc["sets"] for a in ("--set", s)] + ["--out", str(out_dir)]
     (d / "log.lammps").unlink(missing_ok=True)
-    r = run_pair(_lammps_cmd(lmp, d / "in.production"), d, env, jcmd, REPO, dict(os.environ), cores, out_dir / "_pair",
+    r = run_pair(lammps.command(lmp, d / "in.production"), d, env, jcmd, REPO, dict(os.environ), cores, out_dir / "_pair",
                  watch=out_dir / "flow.csv", sync=sync, timeout=timeout)
-    lm = parse_lammps_log(_read(d / "log.lammps"))
-    _check_lammps(lm, r["lammps"]["rc"], str(d))
+    lm = lammps.parse_log(_read(d / "log.lammps"))
+    lammps.check(lm, r["lammps"]["rc"], str(d))
     if r["jaxdem"]["rc"] != 0:
         raise RuntimeError(f"jaxdem run failed (rc {r['jaxdem']['rc']}):\n{r['stdout']['jaxdem_stderr'][-3000:]}")
     summ = json.loads(_read(out_dir / "summary.json"))
@@ -539,10 +363,10 @@ def pair_rate(scene, N, lmp, env, d, inp, steps, chunk, cores, work, sync, timeo
             "--chunk", str(chunk)]
     (d / "log.lammps").unlink(missing_ok=True)
     jenv = dict(os.environ)
-    r = run_pair(_lammps_cmd(lmp, inp), d, env, jcmd, REPO, jenv, cores, work, sync=sync, timeout=timeout)
+    r = run_pair(lammps.command(lmp, inp), d, env, jcmd, REPO, jenv, cores, work, sync=sync, timeout=timeout)
     r.pop("stamps")
-    lm = parse_lammps_log(_read(d / "log.lammps"))
-    _check_lammps(lm, r["lammps"]["rc"], str(d))
+    lm = lammps.parse_log(_read(d / "log.lammps"))
+    lammps.check(lm, r["lammps"]["rc"], str(d))
     m = re.search(r"JAXDEM_RESULT (.*)", r["stdout"]["jaxdem"])
     if not m:
         raise RuntimeError(f"jaxdem child failed (rc {r['jaxdem']['rc']}):\n{r['stdout']['jaxdem_stderr'][-3000:]}")
@@ -659,7 +483,7 @@ def plot(res, path):
         ax.legend(fontsize=7)
     la = [p["load_before"][0] for p in _all_pairs(res)] + [p["load_after"][0] for p in _all_pairs(res)]
     fig.suptitle(f"jaxdem (jax {res['versions'].get('jax')}) and LAMMPS ({res['versions'].get('lammps')}) side by side, "
-                 f"one core each; 1-min load {min(la):.2f}-{max(la):.2f} on {res['cpu_count']} cores", fontsize=9)
+                 f"one core each; 1-min load {min(la):.2f}-{max(la):.2f} on {res['meta']['host']['cpu_count']} cores", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -673,14 +497,33 @@ def _all_pairs(res):
     return out
 
 
-def _git():
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "jaxdem"], cwd=REPO, capture_output=True,
-                               text=True).stdout.strip()
-        return {"head": head, "jaxdem_tree_dirty": bool(dirty)}
-    except OSError:
-        return {}
+PAIR_KEYS = ("load_before", "load_after", "cores", "ratio", "overlap", "exits", "same_initial_state")
+SIDE_KEYS = ("process_s", "us_per_step", "us_per_step_window", "particle_steps_per_s", "particle_steps_per_s_process",
+             "particle_steps_per_s_loop", "steady_particle_steps_per_s", "summary_particle_steps_per_s",
+             "first_chunk_done_s", "loop_s", "runs", "steps", "timed_steps", "setup_and_io_s", "counts", "status",
+             "ke_trans_per_grain_end", "reallocations", "neighbor", "version")
+
+
+def compact(res):
+    """The record without per-step arrays, logs and start times: per pair the loads, the
+    cores, both codes' rates, the ratio, the overlap and the exit counts."""
+    def pair(p):
+        out = {k: p[k] for k in PAIR_KEYS if k in p}
+        for side in ("jaxdem", "lammps"):
+            out[side] = {k: p[side][k] for k in SIDE_KEYS if k in p[side]}
+        return out
+
+    sc = {}
+    for name, rec in res["scenes"].items():
+        if "points" in rec:
+            sc[name] = {"points": {n: dict({k: v for k, v in pt.items() if k not in ("pairs", "lammps_input")},
+                                           pairs=[pair(x) for x in pt["pairs"]]) for n, pt in rec["points"].items()}}
+        else:
+            sc[name] = dict({k: v for k, v in rec.items() if k not in ("pairs", "geometry", "lammps_input")},
+                            pairs=[pair(x) for x in rec["pairs"]])
+    keep = ("meta", "cores", "order", "dt", "model_lammps", "sync", "versions", "ratio_definition", "load_start",
+            "load_end", "summary")
+    return dict({k: res[k] for k in keep if k in res}, scenes=sc)
 
 
 def _fmt(x):
@@ -720,13 +563,17 @@ def main():
                          "when flow.csv first grows)")
     ap.add_argument("--timeout", type=float, default=3600, help="per pair, seconds")
     ap.add_argument("--out", default=str(HERE / "out"))
-    ap.add_argument("--no-copy", action="store_true", help="do not copy the JSON and PNG next to this script")
+    ap.add_argument("--no-copy", action="store_true", help="do not write the compact JSON next to this script")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: the closed chamber and the bed of 250, 400 steps, 1 repeat, nothing copied")
     ap.add_argument("--child", choices=("closed", "bed"), help=argparse.SUPPRESS)
     ap.add_argument("--child-n", type=int, default=250, help=argparse.SUPPRESS)
     ap.add_argument("--chunk", type=int, default=2000, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         return jaxdem_child(a.child, a.child_n, a.steps, a.chunk)
+    if a.quick:
+        a.scenes, a.bed_n, a.steps, a.time, a.repeats, a.no_copy = "closed,bed", "250", 400, None, 1, True
     scenes_sel = [s.strip() for s in a.scenes.split(",") if s.strip()]
     bad = [s for s in scenes_sel if s not in SCENES]
     if bad:
@@ -734,11 +581,9 @@ def main():
     if a.repeats < 1:
         ap.error("--repeats must be >= 1")
     bed_ns = [int(x) for x in a.bed_n.split(",") if x.strip()]
-    lmp = lc.find_lammps()
+    lmp = lammps.find()
     if lmp is None:
-        print("LAMMPS not found ($LAMMPS_BIN, /tmp/lmpvenv/bin/lmp, lmp on PATH): install it with\n"
-              "  python3 -m venv /tmp/lmpvenv && /tmp/lmpvenv/bin/pip install 'lammps[mpi]'\n"
-              "skipping the comparison.")
+        print(lammps.MISSING)
         return 0
     if not shutil.which("taskset"):
         print("taskset not found: this benchmark pins each code to its own core; skipping.")
@@ -748,12 +593,11 @@ def main():
         print(f"only {len(cores)} core available: a side-by-side run needs two; skipping.")
         return 0
     cores = cores[:2]
-    env = lc.lammps_env(lmp)
+    env = lammps.env(lmp)
     out = Path(a.out)
     base = out / "side_by_side"
     base.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="sbs_", dir=base))
-    import jax
 
     def steps_for(default):
         if a.steps is not None:
@@ -766,22 +610,14 @@ def main():
         swap = a.order == "jaxdem0" or (a.order == "alternate" and k % 2 == 1)
         return (cores[1], cores[0]) if swap else (cores[0], cores[1])
 
-    res = dict(argv=sys.argv, cwd=str(Path.cwd()), cpu_count=os.cpu_count(), cores=cores, order=a.order, dt=DT,
-               model_lammps=MODEL, lammps_bin=lmp, git=_git(), sync=a.sync,
-               versions={"jax": jax.__version__, "python": sys.version.split()[0]},
-               ratio_definition="jaxdem particle-steps/s divided by LAMMPS particle-steps/s (> 1: jaxdem faster)",
-               load_start=list(os.getloadavg()), scenes={})
-    try:
-        from importlib import metadata
-
-        res["versions"]["jaxdem"] = metadata.version("jaxdem")
-        res["versions"]["jaxlib"] = metadata.version("jaxlib")
-    except Exception:
-        pass
+    res = dict(meta=harness.meta(), cores=cores, order=a.order, dt=DT, model_lammps=MODEL, lammps_bin=lmp,
+               sync=a.sync, versions=harness.versions(), load_start=list(os.getloadavg()), scenes={},
+               ratio_definition="jaxdem particle-steps/s divided by LAMMPS particle-steps/s (> 1: jaxdem faster)")
     json_path = out / "side_by_side.json"
 
     def save():
         res["summary"] = summarise(res)
+        res["meta"]["versions"] = res["versions"]
         json_path.write_text(json.dumps(res, indent=1, default=float))
 
     def strip(r):  # the full stdout is long; keep its tail
@@ -818,11 +654,11 @@ def main():
                   f"   exits jaxdem {ex['jaxdem']}  LAMMPS {ex['lammps']}", flush=True)
             save()
     if "closed" in scenes_sel:
-        chunk, steps = _chunking(steps_for(20000))
-        _, _, st, pos, geo = lc.chamber()
+        chunk, steps = harness.chunking(steps_for(20000))
+        _, _, st, pos, geo = scenes.chamber()
         sha = _sha(st.pos, st.vel)
         d = base / "closed"
-        inp = lc.write_lammps(d, pos, geo, steps)
+        inp = lammps.closed_deck(d, pos, geo, steps)
         rec = res["scenes"]["closed"] = dict(steps=steps, jaxdem_chunk=chunk, lammps_input=str(inp), geometry=geo, pairs=[])
         for k in range(a.repeats):
             r = pair_rate("closed", 250, lmp, env, d, inp, steps, chunk, cores_for(k), work / f"closed{k}",
@@ -835,7 +671,7 @@ def main():
     if "bed" in scenes_sel:
         rec = res["scenes"]["bed"] = dict(points={})
         for N in bed_ns:
-            chunk, steps = _chunking(steps_for(bed_steps(N)))
+            chunk, steps = harness.chunking(steps_for(bed_steps(N)))
             d = base / f"bed{N}"
             inp, sha = write_lammps_bed(d, N, steps)
             pt = rec["points"][str(N)] = dict(N=N, steps=steps, jaxdem_chunk=chunk, lammps_input=str(inp), pairs=[])
@@ -852,8 +688,7 @@ def main():
     print(json.dumps(res["summary"], indent=1, default=float))
     plot(res, out / "side_by_side.png")
     if not a.no_copy:
-        shutil.copy(json_path, HERE / "side_by_side.json")
-        shutil.copy(out / "side_by_side.png", HERE / "side_by_side.png")
+        (HERE / "side_by_side.json").write_text(json.dumps(compact(res), indent=1, default=float) + "\n")
     print(f"wrote {json_path} and {out / 'side_by_side.png'}" + ("" if a.no_copy else f" (copied to {HERE})"))
     shutil.rmtree(work, ignore_errors=True)
     return 0

@@ -19,7 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
-import jaxdem  # noqa: E402,F401
+import jaxdem  # noqa: E402
+
+jaxdem.setup_jax()
 from jaxdem.engine import run  # noqa: E402
 import test_stability as T  # noqa: E402  (scene builder and the outcome check)
 

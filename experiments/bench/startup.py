@@ -27,7 +27,6 @@ import json
 import os
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,6 +34,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
+sys.path.insert(0, str(HERE))
+
+import harness  # noqa: E402
 ARGS = ["--set", "scene.duration=1", "--set", "run.warmup=0", "--no-progress"]
 
 CHILD = r"""
@@ -64,11 +66,8 @@ def _env(tree, cache):
 
 def _timed(cmd, env, cwd):
     t0 = time.time()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd)
-    t1 = time.time()
-    if r.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{r.stdout}\n{r.stderr}")
-    return t0, t1, r.stdout
+    _, r = harness.time_command(cmd, env=env, cwd=cwd)
+    return t0, time.time(), r.stdout
 
 
 def import_times(tree, cache, full_jax_md=False):
@@ -173,7 +172,7 @@ def main():
         print("compare / this:", json.dumps(res["ratios_compare_over_this"], indent=1))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "startup.json").write_text(json.dumps(res, indent=2))
+    harness.write_json(out / "startup.json", res)
     plot(res, out / "startup.png")
     shutil.rmtree(work, ignore_errors=True)
     print(f"wrote {out / 'startup.json'} and {out / 'startup.png'}")

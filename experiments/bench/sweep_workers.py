@@ -2,6 +2,7 @@
 to end through the command line (pours, compiles, checkpoints and outputs included).
 
     python experiments/bench/sweep_workers.py [--points 8] [--duration 15] [--repeats 2]
+    python experiments/bench/sweep_workers.py --quick     # smoke: 2 points x 2 time units, 1 round
 
 Modes: one vmapped batch on all cores (the default), the same batch on one core
 (``--cores 1``), and the grid split over one worker per core (``--workers K``, every
@@ -9,8 +10,8 @@ point alone) and over one worker (``--workers 1``).  Each mode runs ``--repeats`
 the modes interleaved; every run after the first of a mode finds the compile cache and
 the pours warm, so its wall time is mostly stepping.  Particle-steps/s counts the
 steps of every point over the command's wall time.  With LAMMPS installed
-(lammps_compare.py says how) its one-core rate on the closed N = 250 chamber is measured
-in the same run, between the rounds, for the ratio the issue asks about.
+(lammps.py says how) its one-core rate on the closed N = 250 chamber (lammps.closed_deck)
+is measured in the same run, after each repeat of the modes.
 
 Writes out/sweep_workers.json and .png.
 """
@@ -18,14 +19,16 @@ Writes out/sweep_workers.json and .png.
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
+sys.path.insert(0, str(HERE))
+
+import harness  # noqa: E402
+import lammps  # noqa: E402
 
 SWEEP = """
 [channel]
@@ -43,31 +46,23 @@ frequency_hz = {freqs}
 
 
 def run_mode(cfg, out, args, env):
-    t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "jaxdem", "sweep", str(cfg), "--out", str(out), "--no-progress", *args],
-                       env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise SystemExit(f"jaxdem sweep {' '.join(args)} failed:\n{p.stdout}\n{p.stderr}")
-    meta = json.loads((out / "sweep.json").read_text())
-    return wall, meta
+    wall, _ = harness.time_command([sys.executable, "-m", "jaxdem", "sweep", str(cfg), "--out", str(out),
+                                    "--no-progress", *args], env=env)
+    return wall, json.loads((out / "sweep.json").read_text())
 
 
 def lammps_rate(steps):
-    sys.path.insert(0, str(HERE))
-    import lammps_compare as lc
-
-    lmp = lc.find_lammps()
+    lmp = lammps.find()
     if lmp is None:
         return None
     global _CHAMBER
     if _CHAMBER is None:  # the poured chamber (jaxdem, in this process; cached on disk)
-        _CHAMBER = lc.chamber(250)[3:]
+        import scenes
+
+        _CHAMBER = scenes.chamber(250)[3:]
     pos, geo = _CHAMBER
     with tempfile.TemporaryDirectory() as d:
-        d = Path(d)
-        lc.write_lammps(d, pos, geo, steps)
-        res = lc.run_lammps(lmp, d, lc.lammps_env(lmp))
+        res = lammps.run(lmp, lammps.closed_deck(d, pos, geo, steps))
     return 250 * res["steps"] / res["loop_s"]
 
 
@@ -80,8 +75,11 @@ def main():
     ap.add_argument("--duration", type=float, default=15.0, help="simulated time units per point")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--lammps-steps", type=int, default=20000)
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 points x 2 time units, 1 round, 400 LAMMPS steps")
     ap.add_argument("--out", default=str(HERE / "out"))
     a = ap.parse_args()
+    if a.quick:
+        a.points, a.duration, a.repeats, a.lammps_steps = 2, 2.0, 1, 400
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     ncores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -116,7 +114,7 @@ def main():
     if lammps:
         rec["ratio_workers_over_lammps_per_round"] = [
             runs[f"--workers {ncores}"][r]["particle_steps_per_s"] / lammps[r] for r in range(len(lammps))]
-    (out / "sweep_workers.json").write_text(json.dumps(rec, indent=1))
+    harness.write_json(out / "sweep_workers.json", rec)
     import matplotlib
 
     matplotlib.use("Agg")

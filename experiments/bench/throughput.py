@@ -3,25 +3,25 @@
     python experiments/bench/throughput.py                 # small: N in (250, 2000), batch (1, 8)
     python experiments/bench/throughput.py --full          # N in (250, 2000, 20000), batch (1, 8, 64)
     python experiments/bench/throughput.py --dtype float32
+    python experiments/bench/throughput.py --quick         # smoke: N = 250, batch 1 and 2, 50 steps
 
 Scene: a granular bed in a box of six planes (experiments/bench/scenes.py: bed), about
 3 layers deep, so the box grows with N (N = 20 000: 82 x 82 footprint), Hertz + dashpot +
 viscous friction, cell list.  Also the micro-sorter (N = 250, exits) for reference.
 Batches: jaxdem.engine.step.batched_step under jit + lax.scan, params/state stacked along a
 leading axis (as tests/test_implementation.py::test_batched_step_equals_single_steps).
-Every record has the device, dtype, jax version and XLA_FLAGS; compile time
-(first call, includes one run) is reported apart from the best steady-state time
-(block_until_ready).  Writes out/throughput.json and out/throughput.png.
+Timing by harness.time_call: the first call (compile + one run) apart, then the best of
+``--repeats`` (block_until_ready).  Writes out/throughput_<dtype>.json (with the host and
+versions) and out/throughput_<dtype>.png.
 """
 
 import argparse
-import json
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import harness  # noqa: E402
 import scenes  # noqa: E402
 
 
@@ -33,26 +33,25 @@ def main():
     ap.add_argument("--dtype", default="float64")
     ap.add_argument("--steps", type=int, default=0, help="steps per timed call (default: ~5e5 particle-steps)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="smoke run: N = 250, batch 1 and 2, 50 steps, 1 repeat")
     ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
     a = ap.parse_args()
+    if a.quick:
+        a.n, a.batch, a.steps, a.repeats = [250], [1, 2], 50, 1
+    harness.setup()
     import jax
-    import jax.numpy as jnp
     from jax import lax
 
-    import jaxdem  # noqa: F401  (sets XLA flags before the backend starts)
     from jaxdem.engine import run, step as stp
 
     Ns = a.n or ([250, 2000, 20000] if a.full else [250, 2000])
     Bs = a.batch or ([1, 8, 64] if a.full else [1, 8])
-    info = scenes.device_info()
+    info = dict(device=str(jax.devices()[0]))
     recs = []
 
     def timed(fn, arg, n_ps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        first = time.perf_counter() - t0
-        best, ts = scenes.timeit(lambda: jax.block_until_ready(fn(arg)), a.repeats)
-        return first, best, ts
+        t = harness.time_call(lambda: jax.block_until_ready(fn(arg)), a.repeats)
+        return t["first_s"], t["best_s"], t["times_s"]
 
     def steps_for(n_total):
         return a.steps or max(50, int(5e5 / n_total))
@@ -80,8 +79,7 @@ def main():
     N = 250
     spec, p, st = scenes.bed(N, dtype=a.dtype)
     for B in Bs:
-        pb = jax.tree_util.tree_map(lambda x: jnp.stack([x] * B), p)
-        sb = jax.tree_util.tree_map(lambda x: jnp.stack([x] * B), st)
+        pb, sb = scenes.stacked(p, B), scenes.stacked(st, B)
         S = steps_for(N * B)
 
         @jax.jit
@@ -96,7 +94,7 @@ def main():
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"throughput_{a.dtype}.json").write_text(json.dumps(recs, indent=2))
+    harness.write_json(out / f"throughput_{a.dtype}.json", {"records": recs})
     try:
         import matplotlib
 

@@ -1,10 +1,11 @@
 """Work-precision: error against wall time for dt = t_c/10 .. t_c/200, float32/float64,
 cell list against all pairs.
 
-    python experiments/bench/work_precision.py            # default, ~4-5 min on 2 busy cores
+    python experiments/bench/work_precision.py            # default, minutes
     python experiments/bench/work_precision.py --full     # + t_c/200 on the channel, a 20-unit window,
                                                           #   all_pairs on the channel
     python experiments/bench/work_precision.py --only validation   (or: channel)
+    python experiments/bench/work_precision.py --quick    # smoke: the validation at t_c/10, t_c/20
 
 Quantities (error measure in brackets):
 
@@ -48,7 +49,6 @@ the last.  Writes out/work_precision.json and out/work_precision.png.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -57,9 +57,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import harness  # noqa: E402
 import scenes  # noqa: E402
 
-scenes.enable_x64()
+harness.setup()
 
 import jax  # noqa: E402
 
@@ -80,12 +81,17 @@ THETA = np.deg2rad(10.0)
 
 
 def _timed_simulate(spec, p, st, n, **kw):
-    """Run twice (the first call compiles); return (state, records, steady wall time)."""
-    run.simulate(spec, p, st, n, check_dt_first=False, **kw)
-    t0 = time.perf_counter()
-    s, rec = run.simulate(spec, p, st, n, check_dt_first=False, **kw)
-    jax.block_until_ready(s.pos)
-    return s, rec, time.perf_counter() - t0
+    """(state, records, steady wall time): harness.time_call, one warm-up call (compile)
+    and one timed call."""
+    out = {}
+
+    def call():
+        s, rec = run.simulate(spec, p, st, n, check_dt_first=False, **kw)
+        jax.block_until_ready(s.pos)
+        out["r"] = (s, rec)
+
+    t = harness.time_call(call, repeats=1)
+    return (*out["r"], t["best_s"])
 
 
 # ---------------------------------------------------------------------------------
@@ -266,7 +272,7 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0, onset="t
     if perturb:
         rng = np.random.default_rng(seed)
         pos = pos + perturb * rng.normal(size=pos.shape) * warm["active"][:, None]
-    spec, p, st = scenes.sorter(250, dt=dt, dtype=dtype, neighbor=neighbor, poured=(pos, warm["vel"], warm["omega"]),
+    spec, p, st = scenes.sorter(250, dt=dt, dtype=dtype, neighbor=neighbor, poured_state=(pos, warm["vel"], warm["omega"]),
                                 log=lambda *a: None, onset=onset)
     st = replace(st, active=jax.numpy.asarray(warm["active"]), key=jax.numpy.asarray(warm["key"]))
     st = stp.prepare(spec, p, st, extra_capacity=scenes.EXTRA)
@@ -275,15 +281,9 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0, onset="t
     assert abs(every * dt - RECORD) < 1e-9, (dt, RECORD)
     n = int(round(window / dt))
     chunk = int(round(CHUNK / dt))
-    stamps = []
-
-    def cb(s, rec, done):
-        stamps.append((time.perf_counter(), done))
-
-    s, rec = run.simulate(spec, p, st, n, record_every=every, chunk_steps=chunk, callback=cb, check_dt_first=False,
-                          prepared=True, observables=("t", "flow", "energies", "n_active"))
-    (t1, d1), (t2, d2) = stamps[0], stamps[-1]
-    wall_per_step = (t2 - t1) / (d2 - d1)
+    s, rec, r = harness.simulate_timed(spec, p, st, n, chunk, extra_capacity=scenes.EXTRA, record_every=every,
+                                       observables=("t", "flow", "energies", "n_active"))
+    wall_per_step = 1e-6 * r["us_per_step_window"]
     f = rec["flow"]
     N = 250
     R_net = float((f[-1, 0] - f[-1, 1]) / (N * window))
@@ -414,16 +414,19 @@ def main():
     ap.add_argument("--only", choices=("validation", "channel"))
     ap.add_argument("--window", type=float, default=None, help="channel window (time units; default 8, --full 20)")
     ap.add_argument("--replicas", type=int, default=None, help="perturbed float64 replicas (default 2, --full 4)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: the validation at t_c/10 and t_c/20 only")
     ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
     a = ap.parse_args()
+    if a.quick:
+        a.only = "validation"
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     log = lambda *x: print(*x, flush=True)  # noqa: E731
     t0 = time.time()
-    res = {"device": scenes.device_info(), "args": vars(a)}
+    res = {"args": vars(a)}
     val, ch, noise = [], [], {}
     if a.only != "channel":
-        val = validation(STEPS_PER_CONTACT, log)
+        val = validation(STEPS_PER_CONTACT[:2] if a.quick else STEPS_PER_CONTACT, log)
         res["validation"] = val
         log(f"validation done in {time.time() - t0:.0f} s")
     if a.only != "validation":
@@ -436,7 +439,7 @@ def main():
         ch, noise, t_warm = channel(dts, window, nbrs, reps, out, log)
         res.update(channel=ch, channel_noise=noise, channel_warmup=t_warm)
     res["wall_s_total"] = time.time() - t0
-    (out / "work_precision.json").write_text(json.dumps(res, indent=2, default=float))
+    harness.write_json(out / "work_precision.json", res)
     try:
         plot(val, ch, noise, out / "work_precision.png")
     except ImportError:  # pragma: no cover

@@ -1,0 +1,130 @@
+"""Writes docs/benchmarks.md from the benchmark JSON next to this script.
+
+    python experiments/bench/report.py            # writes docs/benchmarks.md
+    python experiments/bench/report.py --check    # exits 1 if the page is not up to date
+
+Sources: side_by_side.json (side_by_side.py, compact), lammps_restitution.json
+(lammps_restitution.py), startup.json (startup.py) and measured.json (measurements whose
+scripts are not kept, each with its command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+PAGE = REPO / "docs" / "benchmarks.md"
+CMD = "python experiments/bench/report.py"
+
+
+def _load(name):
+    return json.loads((HERE / name).read_text())
+
+
+def _e(x):
+    return f"{x:.3g}" if x < 1e3 else f"{x:.2e}".replace("e+0", "e")
+
+
+def _table(cols, rows):
+    out = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+    return out
+
+
+def side_by_side(sbs):
+    s = sbs["summary"]
+    p, c, b = s["production"], s["closed"], s["bed"]
+    cmd = sbs["meta"]["command"]
+    L = ["## jaxdem against LAMMPS, one core each", "",
+         f"`{cmd}` (experiments/bench/side_by_side.py; raw numbers in experiments/bench/side_by_side.json).  "
+         "Each code is pinned to its own core, both started together, {len(sbs['scenes']['closed']['pairs'])} "
+         "repeats with the cores swapped; best of each code over the repeats.  Ratio = jaxdem particle-steps/s ÷ "
+         "LAMMPS particle-steps/s (> 1: jaxdem faster).  The same contact law in both codes (experiments/bench/lammps.py).", ""]
+    rows = [["production job (`jaxdem run configs/baseline.toml` at 10 Hz, 100 time units, exits and re-insertion "
+             "in both): stepping", _e(p["jaxdem_steady"]), _e(p["lammps_loop"]), f"{p['ratio_steady_over_loop']:.2f}"],
+            ["the same, whole process", f"{p['jaxdem_process_s']:.1f} s ({_e(p['jaxdem_process'])})",
+             f"{p['lammps_process_s']:.1f} s ({_e(p['lammps_process'])})", f"{p['ratio_process']:.2f}"],
+            ["closed chamber, N = 250, 5 Hz", _e(c["jaxdem"]), _e(c["lammps"]), f"{c['ratio']:.2f}"]]
+    for n in sorted(b, key=int):
+        rows.append([f"bed of {int(n):,} grains".replace(",", " "), _e(b[n]["jaxdem"]), _e(b[n]["lammps"]),
+                     f"{b[n]['ratio']:.2f}"])
+    L += _table(["scene", "jaxdem", "LAMMPS", "ratio"], rows)
+    ex = p["exits"][0]
+    L += ["", f"Exits over the production job's 100 time units: jaxdem {ex['jaxdem']['up']} up / {ex['jaxdem']['down']} "
+          f"down, LAMMPS {ex['lammps']['up']} / {ex['lammps']['down']} (LAMMPS checks the exits every 100 steps, "
+          "jaxdem every step).  jaxdem's stepping rate is its steady state (the first chunk, with the compile, left "
+          "out); LAMMPS's is its `Loop time`.", ""]
+    return L
+
+
+def restitution(r):
+    L = ["## Accuracy per cost against LAMMPS", "",
+         "`python experiments/bench/lammps_restitution.py` (experiments/bench/lammps_restitution.json): the "
+         "restitution error of head-on Hertz + dashpot impacts (clamped) against steps per contact, priced at each "
+         "code's per-step cost on the production job "
+         f"(jaxdem {r['us_per_step_production']['jaxdem']:.1f} µs, LAMMPS {r['us_per_step_production']['lammps']:.1f} "
+         "µs per step).  LAMMPS's error is first order, jaxdem's second order (contact onset \"touch\").", ""]
+    rows = [[f"{x['target']:.0e}", f"{x['lammps_steps_per_contact']:.0f}", f"{x['jaxdem_steps_per_contact']:.0f}",
+             f"{x['ratio_lammps_over_jaxdem']:.2f}"] for x in r["equal_error"] if x["ratio_lammps_over_jaxdem"]]
+    L += _table(["restitution error", "LAMMPS steps/contact", "jaxdem steps/contact",
+                 "LAMMPS wall time ÷ jaxdem's"], rows)
+    return L + [""]
+
+
+def startup(m, st):
+    s = m["startup"]
+    warm = [w["first_step"] for w in st["trees"]["this"]["warm"]]
+    L = ["## Start-up", "", f"`{s['command']}`: {s['what']}.", "",
+         f"- warm compile cache: first step after {', '.join(f'{x:.2f}' for x in s['warm_first_step_s'])} s, "
+         f"**median {s['warm_first_step_median_s']:.2f} s**; `import jaxdem` {s['import_jaxdem_s']:.1f} s;",
+         f"- cold compile cache: first step after {s['cold_first_step_s']:.1f} s.",
+         f"- experiments/bench/startup.json holds another run of the same command: warm first step "
+         f"{', '.join(f'{w:.2f}' for w in warm)} s (median {statistics.median(warm):.2f} s), cold "
+         f"{st['trees']['this']['cold']['first_step']:.1f} s.", ""]
+    return L
+
+
+def facts(m):
+    L = ["## Measured facts", "",
+         "Settled measurements; the scripts that made them are not kept (the command is the one that produced the "
+         "figure).", ""]
+    for f in m["facts"]:
+        L += [f"### {f['topic']}", "", f"`{f['command']}` ({f['setup']}).", ""]
+        L += _table(f["table"]["columns"], f["table"]["rows"])
+        L += ["", f["conclusion"], ""]
+    return L
+
+
+def render():
+    sbs, rest, st, m = (_load(n) for n in ("side_by_side.json", "lammps_restitution.json", "startup.json",
+                                            "measured.json"))
+    L = [f"_Generated by `{CMD}` from the JSON in experiments/bench/; edit the JSON or the script, not this page._", "",
+         "# Benchmarks", "",
+         "Every figure below comes with the command that produced it; the scripts are in experiments/bench/ "
+         "(README.md there says what each measures).  The machine is shared, so only ratios measured within one "
+         f"run, with the variants interleaved, carry weight.  Machine: {m['machine']}.", ""]
+    L += side_by_side(sbs) + restitution(rest) + startup(m, st) + facts(m)
+    return "\n".join(L).rstrip() + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--check", action="store_true")
+    a = ap.parse_args()
+    txt = render()
+    if a.check:
+        ok = PAGE.exists() and PAGE.read_text() == txt
+        print("docs/benchmarks.md is up to date" if ok else f"docs/benchmarks.md is stale: run {CMD}")
+        return 0 if ok else 1
+    PAGE.write_text(txt)
+    print(f"wrote {PAGE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
