@@ -42,11 +42,11 @@ def main():
     from jaxdem.engine import step as stp
     from jaxdem.scene.channel import resolve
     from jaxdem.studies.critical.estimators import lyapunov, pathwise_running, smoothed, surrogate
-    from jaxdem.studies.critical.walkers import Scene, Walkers
+    from jaxdem.studies.critical.walkers import WalkerScene, Walkers
 
     cfg = tomllib.loads((HERE.parent / "configs" / "baseline.toml").read_text())
     rcfg = resolve(cfg)
-    sc = Scene(rcfg)
+    sc = WalkerScene(rcfg)
     path = OUT / "estimators.json"
     res = json.loads(path.read_text()) if path.exists() else {}
 

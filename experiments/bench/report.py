@@ -42,7 +42,7 @@ def side_by_side(sbs):
     cmd = sbs["meta"]["command"]
     L = ["## jaxdem against LAMMPS, one core each", "",
          f"`{cmd}` (experiments/bench/side_by_side.py; raw numbers in experiments/bench/side_by_side.json).  "
-         "Each code is pinned to its own core, both started together, {len(sbs['scenes']['closed']['pairs'])} "
+         f"Each code is pinned to its own core, both started together, {len(sbs['scenes']['closed']['pairs'])} "
          "repeats with the cores swapped; best of each code over the repeats.  Ratio = jaxdem particle-steps/s ÷ "
          "LAMMPS particle-steps/s (> 1: jaxdem faster).  The same contact law in both codes (experiments/bench/lammps.py).", ""]
     rows = [["production job (`jaxdem run configs/baseline.toml` at 10 Hz, 100 time units, exits and re-insertion "
@@ -91,8 +91,8 @@ def startup(m, st):
 
 def facts(m):
     L = ["## Measured facts", "",
-         "Settled measurements; the scripts that made them are not kept (the command is the one that produced the "
-         "figure).", ""]
+         "Settled measurements.  The probe scripts that made them ship with jaxdem 0.1.0 (its experiments/bench/); "
+         "each command is the one that produced the figure.", ""]
     for f in m["facts"]:
         L += [f"### {f['topic']}", "", f"`{f['command']}` ({f['setup']}).", ""]
         L += _table(f["table"]["columns"], f["table"]["rows"])

@@ -23,7 +23,7 @@ to i and subtracted from j (Newton's third law, as LAMMPS's ``newton on``).
 * Inactive grains are parked on a lattice in an empty layer above the domain, so they
   neither crowd a cell nor become anyone's neighbour.
 * jax-md is imported lazily, only for the cell path, and only its ``partition`` and
-  ``space`` modules (``jaxdem/_jaxmd.py``: ``import jax_md`` costs seconds).
+  ``space`` modules (``jaxdem/engine/jaxmd_light.py``: ``import jax_md`` costs seconds).
 """
 
 from __future__ import annotations

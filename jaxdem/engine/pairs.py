@@ -135,7 +135,7 @@ def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
 
     Under ``vmap`` the pair gathers and scatters become batched gathers and scatters;
     with the copies flattened they are plain ones (a 10-copy sweep on one CPU core: 0.75x
-    the sequential runs' speed vmapped, 0.85x flattened; experiments/bench_sweep.py).  Pair c of copy b reads its constants
+    the sequential runs' speed vmapped, 0.85x flattened; docs/benchmarks.md).  Pair c of copy b reads its constants
     from ``params_b[b]``.  Inputs (B, N, 3); returns (force (B,N,3), torque (B,N,3) or
     None, history (B,C,3) or None, worst overlap per copy ((B,), (B,)))."""
     B, N = st_b.pos.shape[:2]

@@ -3,7 +3,7 @@
 The pair pass gathers each slot's two grains and scatters its forces back; with the
 grains stored in the order of the cells they sit in, a slot's two grains, and the next
 slot's, lie close together in memory.  Scrambled, the N = 20 000 bed ran 9 765 against
-9 081 us/step in lattice order (experiments/bench/locality_probe.py).
+9 081 us/step in lattice order (docs/benchmarks.md).
 
 The host loop (:func:`jaxdem.engine.run.simulate`, :func:`jaxdem.studies.sweep.run_batch`) puts the state
 in cell order at the start of each chunk and back in its own order at its end, so

@@ -155,7 +155,7 @@ def maybe_rebuild(spec, st, need, batched=False, params=None, each=None):
     the micro-sorter needed a rebuild on 559 of 8 000 steps together against 58 each, and
     a batch rebuild cost 12.6 ms (1.3 ms a copy, against 0.77 ms for one scene): per copy
     and step 91 us rebuilding per copy against 124 rebuilding all
-    (experiments/bench/batch_rebuild_probe.py).  Either way the forces are the same: a
+    (docs/benchmarks.md).  Either way the forces are the same: a
     slot a rebuild adds holds no contact and adds an exact zero."""
     pairs = st.pairs
     if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one

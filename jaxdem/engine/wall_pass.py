@@ -160,7 +160,7 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     programs' arithmetic differently by an ulp).
 
     Why: one at a time, the micro-sorter's four walls took 87 XLA:CPU kernels a step
-    (44 in one pass, experiments/bench/kernel_profile.py); the step is 1.12-1.2x faster
+    (44 in one pass; docs/benchmarks.md); the step is 1.12-1.2x faster
     (experiments/bench/README.md).  Batching
     the walls with a per-slot select between the formulas was slower (every slot paid for
     both).
