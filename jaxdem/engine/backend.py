@@ -61,7 +61,7 @@ def setup_jax(x64: bool = True, cpu_flags: bool = True) -> dict:
     flags = _cpu_xla_flags() if cpu_flags else False
     if x64:
         jax.config.update("jax_enable_x64", True)
-    return {"x64": bool(jax.config.jax_enable_x64), "cpu_xla_flags": flags}
+    return {"x64": bool(jax.config.jax_enable_x64), "cpu_xla_flags": flags}  # pyright: ignore[reportAttributeAccessIssue]  # jax.config's flags are dynamic attributes
 
 
 def require_x64(dtype, what: str = "this scene") -> None:
@@ -70,7 +70,7 @@ def require_x64(dtype, what: str = "this scene") -> None:
     import jax
     import numpy as np
 
-    if np.dtype(dtype) == np.float64 and not jax.config.jax_enable_x64:
+    if np.dtype(dtype) == np.float64 and not jax.config.jax_enable_x64:  # pyright: ignore[reportAttributeAccessIssue]  # jax.config's flags are dynamic attributes
         raise X64Error(f"{what} is float64, but jax runs in 32-bit mode (jax_enable_x64 is off), so every array "
                        "would silently be float32: call jaxdem.setup_jax() once before building the scene "
                        "(or jax.config.update('jax_enable_x64', True)), or build the scene with dtype='float32'")

@@ -27,10 +27,11 @@ from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.table import NORMAL
 from jaxdem.engine.frame import body_acceleration, lab_shift
 from jaxdem.engine.pairs import pair_list
-from jaxdem.engine.state import Flow, replace
+from jaxdem.engine.spec import Params, SceneSpec
+from jaxdem.engine.state import Flow, State, replace
 
 
-def count_exits(spec, st):
+def count_exits(spec: SceneSpec, st: State) -> State:
     """Mask out and count the grains that crossed an end."""
     ex = spec.exits
     x = st.pos[:, ex.axis]
@@ -71,7 +72,7 @@ def _free(spec, params, st, cand, R):
     return ok
 
 
-def insert(spec, params, st):
+def insert(spec: SceneSpec, params: Params, st: State) -> State:
     """Re-insert up to ``max_insert`` waiting grains (see module docstring)."""
     ex = spec.exits
     N, K, S = spec.n, ex.n_candidates, ex.max_insert
@@ -163,13 +164,13 @@ def _waiting(spec, st):
     return jnp.any(w)
 
 
-def exits_stage(spec, params, st):
+def exits_stage(spec: SceneSpec, params: Params, st: State) -> State:
     """Count exits, then (only if some grain waits) re-insert - one scene."""
     st = count_exits(spec, st)
     return _maybe_insert(spec, params, st, _waiting(spec, st), False)
 
 
-def batched_exits_stage(spec, params, st):
+def batched_exits_stage(spec: SceneSpec, params: Params, st: State) -> State:
     """The same for a batch, with one insertion decision for the whole batch."""
     st = jax.vmap(count_exits, in_axes=(None, 0))(spec, st)
     return _maybe_insert(spec, params, st, _waiting(spec, st), True)

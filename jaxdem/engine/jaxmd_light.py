@@ -31,7 +31,7 @@ TESTED = ((0, 2),)
 """jax-md (major, minor) versions whose ``partition`` imports only space, dataclasses,
 util (and jraph) of jax-md; the light path was tested on 0.2.29."""
 
-PATH = {"used": None}
+PATH: dict[str, str | None] = {"used": None}
 """Which path loaded jax-md in this process: "light", "full" or "already" (jax_md was
 imported before jaxdem asked for it); None before the first call."""
 

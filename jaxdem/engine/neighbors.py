@@ -157,7 +157,7 @@ def allocate(layout: Layout, pos, active, extra_capacity=0):
     p = box_positions(layout, pos, active)
     N = p.shape[0]
     mult = float(layout.key[3])
-    cap = None if cl_fn is None else int(int(fill(p)) * mult) + extra_capacity
+    cap = None if cl_fn is None else int(int(fill(p)) * mult) + extra_capacity  # pyright: ignore[reportOptionalCall]  # fill exists with cl_fn
     err = partition.PartitionError(jnp.zeros((), jnp.uint8))
     template = partition.NeighborList(jnp.zeros((N, 1), jnp.int32), p, err, cap, N, partition.NeighborListFormat.Dense,
                                       layout.rc + layout.skin, cl_fn, _fns(layout.key).update)

@@ -14,21 +14,29 @@ R_eff, sqrt(R_eff), m_eff) is computed at each rebuild and carried with the list
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
 
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine.contact.geometry import BatchConstants, Constants, Contact, cross, dot, take
 from jaxdem.engine.contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from jaxdem.engine.guard import worst
+from jaxdem.engine.spec import Params, SceneSpec
+from jaxdem.engine.state import State
+
+# the worst overlap of a pass: (largest xi / (2 min(R_i, R_j)), its grain); per copy (B,) for a batch
+Worst = tuple[Float[Array, " *B"], Int[Array, " *B"]]
 
 
-def pair_list(spec, st):
+def pair_list(spec: SceneSpec, st: State) -> nb.Pairs:
     """The half list the pair pass runs over: static in all-pairs mode, else the state's."""
     if spec.resolved_neighbor == "all_pairs":
         return nb.all_pairs(spec.n)
+    assert st.pairs is not None, "a cell-list scene needs its half list: run step.prepare first"
     return st.pairs
 
 
@@ -76,12 +84,14 @@ class PairStatic(NamedTuple):
 
 
 @jax.jit
-def with_static(pairs, radius, mass):
+def with_static(pairs: nb.Pairs, radius: Float[Array, " N"], mass: Float[Array, " N"]) -> nb.Pairs:
     """The half list with its :class:`PairStatic` part computed for these radii and masses."""
     return pairs._replace(static=PairStatic.of(pairs, radius, mass, radius.shape[0]))
 
 
-def pair_contacts(spec, consts, g, pos, vel, pairs, N, dt=None):
+def pair_contacts(spec: SceneSpec, consts: Callable[..., Constants], g: Grains, pos: Float[Array, "3 N"],
+                  vel: Float[Array, "3 N"], pairs: nb.Pairs, N: int, dt: Float[Array, " *C"] | None = None
+                  ) -> tuple[Contact, Constants, PairStatic, Float[Array, "3 C"], Float[Array, "3 C"]]:
     """Contacts over a half list (C,) of N grains; pos, vel component-first (3, N).
     ``consts(mat_i, mat_j, R_eff, sqrt_R_eff)`` gives the pair constants.  With
     ``spec.touch_onset`` (and ``dt``) the contacts include the pairs whose step window
@@ -102,7 +112,7 @@ def pair_contacts(spec, consts, g, pos, vel, pairs, N, dt=None):
     n = jnp.where(mask, dr / r, 0.0)
     vn = dot(vij, n)
     c = Contact(xi=sigma - r, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
-    if touch:  # n and vn stay unmasked by it: every use of them off the mask is masked downstream
+    if touch and dt is not None:  # n and vn stay unmasked by it: every use of them off the mask is masked downstream
         c = c._replace(mask=touch_mask(c, dt))
     k = consts(g.material[i], g.material[j], R_eff, ps.sqrt_R_eff)
     return c, k, ps, dr, vij
@@ -116,7 +126,9 @@ def _scatter_pairs(ps, on_i, on_j, N, i_sorted):
     return out.at[..., ps.j].add(on_j, mode="drop")
 
 
-def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
+def pair_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N"], vel: Float[Array, "3 N"],
+              omega: Float[Array, "3 N"], pairs: nb.Pairs, hist: Float[Array, "C 3"] | None
+              ) -> tuple[Float[Array, "3 N"], Float[Array, "3 N"] | None, Float[Array, "C 3"] | None, Worst]:
     """Forces and torques from grain-grain contacts over the half list: each contact is
     evaluated once, F_ij goes to i and -F_ij to j.
 
@@ -130,7 +142,9 @@ def pair_pass(spec, params, st, pos, vel, omega, pairs, hist):
     return F, T, hist, worst(rel, pairs.i)
 
 
-def batched_pair_pass(spec, params_b, st_b, pos_b, vel_b, omega_b):
+def batched_pair_pass(spec: SceneSpec, params_b: Params, st_b: State, pos_b: Float[Array, "B N 3"],
+                      vel_b: Float[Array, "B N 3"], omega_b: Float[Array, "B N 3"]
+                      ) -> tuple[Float[Array, "B N 3"], Float[Array, "B N 3"] | None, Float[Array, "B C 3"] | None, Worst]:
     """The pair pass of a batch (leading axis B) run as ONE half list over B N grains.
 
     Under ``vmap`` the pair gathers and scatters become batched gathers and scatters;

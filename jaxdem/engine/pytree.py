@@ -5,13 +5,29 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Self, TypeVar, cast, dataclass_transform
 
 import jax
+import jax.core
 import jax.numpy as jnp
 import numpy as np
 
+_C = TypeVar("_C", bound=type)
+_T = TypeVar("_T", bound="DataclassInstance")
 
-def pytree_dataclass(cls):
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+
+class PyTreeNode:
+    """Base of the pytree dataclasses: it declares ``replace`` (:func:`replace_cast`) to a type checker."""
+
+    def replace(self, **kw: Any) -> Self:
+        return replace_cast(cast(Any, self), **kw)  # every subclass is made a dataclass by pytree_dataclass
+
+
+@dataclass_transform(frozen_default=True)
+def pytree_dataclass(cls: _C) -> _C:
     """Register a frozen dataclass whose fields are all pytree children."""
     cls = dataclass(frozen=True)(cls)
     names = [f.name for f in dataclasses.fields(cls)]
@@ -27,7 +43,7 @@ def pytree_dataclass(cls):
     return cls
 
 
-def replace_cast(self, **kw):
+def replace_cast(self: _T, **kw: Any) -> _T:
     """dataclasses.replace that casts new array values to the old leaf's dtype.
 
     A Python float passed as ``jnp.asarray(0.3)`` is *weakly typed*; putting it in the

@@ -29,7 +29,8 @@ from jaxdem.engine import step as stp
 from jaxdem.engine.cadence import auto_check_every, uses_cadence, with_cadence
 from jaxdem.engine.contact.geometry import hertz_prefactor
 from jaxdem.engine.energy import energy
-from jaxdem.engine.state import ERR_NAMES, ERR_NONE
+from jaxdem.engine.spec import Params, SceneSpec
+from jaxdem.engine.state import ERR_NAMES, ERR_NONE, State
 from jaxdem.engine.state import replace as _replace
 from jaxdem.engine.wall_lists import allocate_wall_lists, overflowed_walls, wall_counts
 
@@ -95,7 +96,7 @@ OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_fo
                "momentum", "flow", "n_active", "mean_vx", "flow_species", "species_vx", "n_active_species")
 
 
-def rollout(spec, params, st, n, remat=False, blocks=False):
+def rollout(spec: SceneSpec, params: Params, st: State, n: int, remat: bool = False, blocks: bool = False) -> State:
     """``n`` steps by ``lax.scan`` (traceable: jit it, or differentiate through it).
 
     ``remat=True`` wraps each step in ``jax.checkpoint``: reverse mode then stores only
@@ -119,7 +120,7 @@ def rollout(spec, params, st, n, remat=False, blocks=False):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 3, 4, 5))
-def run_chunk(spec, params, st, n_records, every, observables):
+def run_chunk(spec: SceneSpec, params: Params, st: State, n_records: int, every: int, observables: tuple[str, ...]) -> tuple:
     """``n_records * every`` steps; records the observables every ``every`` steps."""
     TRACE_COUNT["chunk"] += 1
 
@@ -131,7 +132,7 @@ def run_chunk(spec, params, st, n_records, every, observables):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 3))
-def advance(spec, params, st, n_steps):
+def advance(spec: SceneSpec, params: Params, st: State, n_steps: int) -> State:
     """``n_steps`` steps with no records (the neighbour list must not overflow: use
     :func:`simulate` for checked runs)."""
     return rollout(spec, params, st, n_steps)
@@ -142,7 +143,7 @@ def advance(spec, params, st, n_steps):
 # ----------------------------------------------------------------------------------
 
 
-def contact_time(spec, params, st, v_impact) -> float:
+def contact_time(spec: SceneSpec, params: Params, st: State, v_impact: float) -> float:
     """Shortest contact duration in the scene at relative impact speed v_impact.
 
     Hertz: t_c = 3.2181 (m_eff^2 / (K^2 v))^{1/5}; linear: pi sqrt(m_eff / k_n); WCA:
@@ -182,7 +183,7 @@ def contact_time(spec, params, st, v_impact) -> float:
     return best
 
 
-def expected_impact_speed(spec, params, st) -> float:
+def expected_impact_speed(spec: SceneSpec, params: Params, st: State) -> float:
     """A conservative estimate of the fastest impact: twice the fastest grain now, or
     the free-fall speed across the domain's extent along gravity, or the fastest
     wall/drive speed, plus 1."""
@@ -206,7 +207,7 @@ def expected_impact_speed(spec, params, st) -> float:
     return v + 1.0
 
 
-def check_dt(spec, params, st, v_impact=None, min_steps=20):
+def check_dt(spec: SceneSpec, params: Params, st: State, v_impact: float | None = None, min_steps: float = 20) -> tuple:
     """Raise TimeStepError if dt resolves the fastest expected contact with fewer than
     ``min_steps`` steps.  Returns (t_c, steps per contact)."""
     if v_impact is None:
@@ -230,7 +231,7 @@ def check_dt(spec, params, st, v_impact=None, min_steps=20):
 # ----------------------------------------------------------------------------------
 
 
-def guard_error(spec, st, dt):
+def guard_error(spec: SceneSpec, st: State, dt: float) -> tuple[str, int, int, int, float]:
     g = st.guard
     code = int(g.code)
     step = int(g.step)
@@ -255,9 +256,9 @@ def guard_error(spec, st, dt):
 
 
 def simulate(
-    spec,
-    params,
-    st,
+    spec: SceneSpec,
+    params: Params,
+    st: State,
     n_steps: int,
     *,
     record_every: int | None = None,
@@ -269,7 +270,7 @@ def simulate(
     extra_capacity: int = 0,
     prepared: bool = False,
     info: dict | None = None,
-):
+) -> tuple[State, dict[str, np.ndarray]]:
     """Run ``n_steps`` steps in checked, jitted chunks.
 
     Records the observables every ``record_every`` steps (default: once per chunk).
@@ -283,9 +284,10 @@ def simulate(
     per_chunk = max(1, chunk_steps // every)
     if spec.check_every == "auto":
         spec = spec.replace(check_every=resolve_check_every(spec, params, st, every, v_impact))
-    if uses_cadence(spec) and every % spec.check_every:
+    k = spec.check_every
+    if uses_cadence(spec) and k != "auto" and every % k:
         warnings.warn(f"spec.check_every = {spec.check_every} does not divide the record interval ({every} steps): "
-                      f"the last {every % spec.check_every} steps of each interval check every step; choose a "
+                      f"the last {every % k} steps of each interval check every step; choose a "
                       "divisor of the interval", stacklevel=2)
     if check_dt_first:
         check_dt(spec, params, st, v_impact)
@@ -349,7 +351,7 @@ def simulate(
     return st, _stack(recs)
 
 
-def resolve_check_every(spec, params, st, every, v_impact=None) -> int:
+def resolve_check_every(spec: SceneSpec, params: Params, st: State, every: int, v_impact: float | None = None) -> int:
     """k for ``check_every = "auto"``: :func:`jaxdem.engine.step.auto_check_every` at ``v_impact``
     or at the fastest speed the scene's drive, walls and fall can give
     (:func:`expected_impact_speed` with the grains at rest: the same k for every chunk
@@ -359,7 +361,7 @@ def resolve_check_every(spec, params, st, every, v_impact=None) -> int:
     return auto_check_every(spec, params.dt, v_impact, every)
 
 
-def cadence_broken(spec, st) -> bool:
+def cadence_broken(spec: SceneSpec, st: State) -> bool:
     """Host side: did a chunk that checked at a cadence break its bound (any copy)?"""
     return uses_cadence(spec) and st.cadence is not None and bool(np.any(np.asarray(st.cadence.broken)))
 
@@ -372,7 +374,7 @@ def grow_extra(extra_capacity: int) -> int:
     return max(4, 2 * int(extra_capacity))
 
 
-def regrow_wall_lists(spec, params, start, end, extra_capacity):
+def regrow_wall_lists(spec: SceneSpec, params: Params, start: State, end: State, extra_capacity: int) -> State:
     """``start`` with wall lists sized for the larger of the per-wall counts at ``start``
     and at ``end`` (the state whose wall list overflowed), the other lists unchanged.
 
@@ -382,12 +384,12 @@ def regrow_wall_lists(spec, params, start, end, extra_capacity):
     change the numbers (each grain's wall forces are summed wall by wall)."""
     c0 = wall_counts(spec, params, start.pos, start.radius, start.active)
     c1 = wall_counts(spec, params, end.pos, end.radius, end.active)
-    counts = [None if a is None else max(a, b) for a, b in zip(c0, c1)]
+    counts = [None if a is None or b is None else max(a, b) for a, b in zip(c0, c1)]
     wlists = allocate_wall_lists(spec, params, start.pos, start.radius, start.active, extra_capacity, counts=counts)
     return _replace(start, wall_lists=wlists)
 
 
-def reallocate(spec, params, st, extra_capacity):
+def reallocate(spec: SceneSpec, params: Params, st: State, extra_capacity: int) -> State:
     """A new, larger neighbour list at st's positions; the history follows its slots."""
     return stp.allocate(spec, st, extra_capacity, params)
 

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import jax.numpy as jnp
 
+from jaxdem.engine.arraytypes import Array, Float, PairConstant, PairIn, PerMaterialIn, Sequence, UInt32, Vec3In
 from jaxdem.engine.backend import require_x64
-from jaxdem.engine.pytree import pytree_dataclass
+from jaxdem.engine.pytree import PyTreeNode, pytree_dataclass
 
 NORMAL_LAWS = ("hertz", "linear", "wca")
 DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
@@ -141,7 +142,7 @@ class SceneSpec:
     max_radius: float = 0.5
     skin: float = 0.3
     capacity_multiplier: float = 1.5
-    check_every: int | str = 1
+    check_every: int | Literal["auto"] = 1
     reorder: bool = False
     n_materials: int = 1
     dtype: str = "float64"
@@ -235,14 +236,14 @@ class SceneSpec:
         return "cell"
 
     @property
-    def float_dtype(self):
+    def float_dtype(self) -> type[Any]:
         return jnp.float64 if self.dtype == "float64" else jnp.float32
 
-    def replace(self, **kw) -> "SceneSpec":
+    def replace(self, **kw: Any) -> SceneSpec:
         return dataclasses.replace(self, **kw)
 
 
-def _check_choice(name, value, choices):
+def _check_choice(name: str, value: object, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"{name}={value!r} is not one of {choices}")
 
@@ -253,32 +254,32 @@ def _check_choice(name, value, choices):
 
 
 @pytree_dataclass
-class Motion:
+class Motion(PyTreeNode):
     """Sinusoidal translation x(t) = x0 + A sin(2 pi nu t + phase) * direction.
 
     nu is in cycles per time unit (convert Hz with ``config.hz_to_nu``).
     """
 
-    A: Any
-    nu: Any
-    phase: Any
-    direction: Any
+    A: Float[Array, ""]
+    nu: Float[Array, ""]
+    phase: Float[Array, ""]
+    direction: Float[Array, "3"]
 
-    def displacement(self, t):
+    def displacement(self, t: Float[Array, ""]) -> Float[Array, "3"]:
         w = 2.0 * jnp.pi * self.nu
         return self.A * jnp.sin(w * t + self.phase) * self.direction
 
-    def velocity(self, t):
+    def velocity(self, t: Float[Array, ""]) -> Float[Array, "3"]:
         w = 2.0 * jnp.pi * self.nu
         return self.A * w * jnp.cos(w * t + self.phase) * self.direction
 
-    def acceleration(self, t):
+    def acceleration(self, t: Float[Array, ""]) -> Float[Array, "3"]:
         w = 2.0 * jnp.pi * self.nu
         return -self.A * w * w * jnp.sin(w * t + self.phase) * self.direction
 
 
 @pytree_dataclass
-class WallParams:
+class WallParams(PyTreeNode):
     """Geometry and motion of one wall.
 
     Plane: ``origin`` is a point on it and ``normal`` its unit normal into the domain;
@@ -287,14 +288,14 @@ class WallParams:
     normal.
     """
 
-    origin: Any
-    normal: Any
-    vertices: Any
+    origin: Float[Array, "3"]
+    normal: Float[Array, "3"]
+    vertices: Float[Array, "V 3"]
     motion: Motion
 
 
 @pytree_dataclass
-class Params:
+class Params(PyTreeNode):
     """Everything a sweep may vary or differentiate.
 
     Pair constants (``k_n``, ``gamma_n``, ``e``, ``A_visc``, ``gamma_t``, ``mu``, ``k_t``,
@@ -302,26 +303,27 @@ class Params:
     ``Y`` (Young's modulus) and ``poisson`` are per-material vectors (M,).
     """
 
-    dt: Any
-    gravity: Any  # (3,)
-    Y: Any  # (M,)
-    poisson: Any  # (M,)
-    k_n: Any  # linear spring (3.6)
-    gamma_n: Any  # dashpot (3.11)
-    e: Any  # restitution for dashpot_e (3.13) and tsuji
-    A_visc: Any  # Brilliantov dissipative constant (3.14)
-    epsilon: Any  # WCA energy scale (3.10)
-    gamma_t: Any  # tangential damping (3.17)
-    mu: Any  # Coulomb friction coefficient
-    k_t: Any  # Cundall-Strack tangential stiffness (3.19)
-    walls: tuple  # of WallParams
+    dt: Float[Array, ""]
+    gravity: Float[Array, "3"]  # (3,)
+    Y: Float[Array, " M"]  # (M,)
+    poisson: Float[Array, " M"]  # (M,)
+    k_n: PairConstant  # linear spring (3.6)
+    gamma_n: PairConstant  # dashpot (3.11)
+    e: PairConstant  # restitution for dashpot_e (3.13) and tsuji
+    A_visc: PairConstant  # Brilliantov dissipative constant (3.14)
+    epsilon: PairConstant  # WCA energy scale (3.10)
+    gamma_t: PairConstant  # tangential damping (3.17)
+    mu: PairConstant  # Coulomb friction coefficient
+    k_t: PairConstant  # Cundall-Strack tangential stiffness (3.19)
+    walls: tuple[WallParams, ...]  # of WallParams
     drive: Motion  # the frame's motion when spec.frame == "drive"
-    seed: Any
+    seed: UInt32[Array, ""]
 
 
-def make_params(spec: SceneSpec, *, dt=1e-4, gravity=(0.0, 0.0, -1.0), Y=None, poisson=0.3, hertz_k=None, k_n=1e5,
-                gamma_n=0.0, e=1.0, A_visc=0.0, epsilon=1.0, gamma_t=0.0, mu=0.0, k_t=0.0, walls=(), drive=None,
-                seed=0) -> Params:
+def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.0, -1.0), Y: PerMaterialIn | None = None,
+                poisson: PerMaterialIn = 0.3, hertz_k: float | None = None, k_n: PairIn = 1e5, gamma_n: PairIn = 0.0,
+                e: PairIn = 1.0, A_visc: PairIn = 0.0, epsilon: PairIn = 1.0, gamma_t: PairIn = 0.0, mu: PairIn = 0.0,
+                k_t: PairIn = 0.0, walls: Sequence[WallParams] = (), drive: Motion | None = None, seed: int = 0) -> Params:
     """Build Params with the spec's dtype.
 
     ``hertz_k`` is a convenience: the Hertz prefactor K in F = K xi^{3/2} for a pair of
@@ -350,9 +352,7 @@ def make_params(spec: SceneSpec, *, dt=1e-4, gravity=(0.0, 0.0, -1.0), Y=None, p
             "build them together (see jaxdem.engine.walls.plane / polygon)"
         )
     walls = tuple(cast_tree(w, dtype) for w in walls)
-    if drive is None:
-        drive = Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0))
-    drive = cast_tree(drive, dtype)
+    drive = cast_tree(Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0)) if drive is None else drive, dtype)  # pyright: ignore[reportArgumentType]  # host values: cast_tree casts them
     return Params(
         dt=jnp.asarray(dt, dtype),
         gravity=_vec3_param(gravity, dtype, "gravity"),
@@ -367,19 +367,19 @@ def make_params(spec: SceneSpec, *, dt=1e-4, gravity=(0.0, 0.0, -1.0), Y=None, p
         mu=pair(mu, "mu"),
         k_t=pair(k_t, "k_t"),
         walls=walls,
-        drive=drive,
+        drive=drive,  # pyright: ignore[reportArgumentType]  # cast_tree(Motion) is a Motion
         seed=jnp.asarray(seed, jnp.uint32),
     )
 
 
-def _vec3_param(v, dtype, name):
+def _vec3_param(v: Vec3In, dtype: Any, name: str) -> Float[Array, "3"]:
     a = jnp.asarray(v, dtype)
     if a.shape != (3,):
         raise ValueError(f"params.{name} must be a 3-vector, got shape {a.shape}")
     return a
 
 
-def cast_tree(tree, dtype):
+def cast_tree(tree: Any, dtype: Any) -> Any:
     """Cast every field of a Motion / WallParams to an array of dtype (tuples become
     vectors, not pytrees of scalars)."""
     if isinstance(tree, (Motion, WallParams)):
@@ -388,7 +388,7 @@ def cast_tree(tree, dtype):
     return jnp.asarray(tree, dtype)
 
 
-def gravity_incline(theta, g=1.0, axis="x"):
+def gravity_incline(theta: float | Array, g: float = 1.0, axis: str = "x") -> Float[Array, "3"]:
     """Gravity in the frame of a plane inclined by theta (radians), the plane's normal z.
 
     Returns (-g sin theta, 0, -g cos theta): downhill is -x (Sec. 4.1 and the micro-sorter

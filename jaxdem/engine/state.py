@@ -13,10 +13,14 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jaxtyping import Array, Bool, Float, Int, UInt32
 
 from jaxdem.engine.backend import require_x64
-from jaxdem.engine.pytree import pytree_dataclass
+from jaxdem.engine.neighbors import Pairs
+from jaxdem.engine.pytree import PyTreeNode, pytree_dataclass
 from jaxdem.engine.spec import SceneSpec
+from jaxdem.engine.wall_lists import WallLists
 
 # error codes raised by the runtime guard (see run.SimulationError)
 ERR_NONE = 0
@@ -27,30 +31,30 @@ ERR_NAMES = {ERR_NONE: "none", ERR_NONFINITE: "non-finite value", ERR_OVERLAP: "
 
 
 @pytree_dataclass
-class Guard:
+class Guard(PyTreeNode):
     """First failure seen by the runtime guard (code 0: none)."""
 
-    code: Any  # int32
-    step: Any  # int32, global step index of the failure
-    particle: Any  # int32
-    value: Any  # float: the offending overlap / coordinate
-    axis: Any = None  # int32: the axis of an out-of-domain coordinate (-1 otherwise)
+    code: Int[Array, ""]  # int32
+    step: Int[Array, ""]  # int32, global step index of the failure
+    particle: Int[Array, ""]  # int32
+    value: Float[Array, ""]  # float: the offending overlap / coordinate
+    axis: Int[Array, ""] | None = None  # int32: the axis of an out-of-domain coordinate (-1 otherwise)
 
 
 @pytree_dataclass
-class Flow:
+class Flow(PyTreeNode):
     """Cumulative exit counters: grains out of the top ("up"), the bottom ("down"), and
     grains re-inserted; ``species`` (S, 3) int32 the same per species [up, down,
     inserted] when ``spec.n_species > 1`` (else None)."""
 
-    up: Any
-    down: Any
-    inserted: Any
-    species: Any = None
+    up: Int[Array, ""]
+    down: Int[Array, ""]
+    inserted: Int[Array, ""]
+    species: Int[Array, "S 3"] | None = None
 
 
 @pytree_dataclass
-class Cadence:
+class Cadence(PyTreeNode):
     """The rebuild check at a cadence (``spec.check_every`` = k > 1, jaxdem.engine.step):
 
     base: (N,) each grain's displacement since the last build, measured at the block's
@@ -59,13 +63,13 @@ class Cadence:
     broken: sticky bool: some grain's bound base + path passed skin/2 within a block (a
     contact may then have been missed: the host reruns the chunk checking every step)."""
 
-    base: Any
-    path: Any
-    broken: Any
+    base: Float[Array, " N"]
+    path: Float[Array, " N"]
+    broken: Bool[Array, ""]
 
 
 @pytree_dataclass
-class State:
+class State(PyTreeNode):
     """Dynamic state of one scene.
 
     pos, vel, omega, force, torque: (N, 3).  force/torque are the values at the current
@@ -88,46 +92,46 @@ class State:
     cadence: :class:`Cadence` (only with ``spec.check_every`` > 1 and a cell list), or None.
     """
 
-    pos: Any
-    vel: Any
-    omega: Any
-    force: Any
-    torque: Any
-    radius: Any
-    mass: Any
-    material: Any
-    active: Any
-    t: Any
-    step: Any
-    history: Any
-    wall_history: Any
-    wall_force: Any
-    nbrs: Any
-    key: Any
-    guard: Any
-    flow: Any = None
-    pairs: Any = None
-    wall_lists: Any = None
-    cadence: Any = None
+    pos: Float[Array, "N 3"]
+    vel: Float[Array, "N 3"]
+    omega: Float[Array, "N 3"]
+    force: Float[Array, "N 3"]
+    torque: Float[Array, "N 3"]
+    radius: Float[Array, " N"]
+    mass: Float[Array, " N"]
+    material: Int[Array, " N"]
+    active: Bool[Array, " N"]
+    t: Float[Array, ""]
+    step: Int[Array, ""]
+    history: Float[Array, "C 3"] | None
+    wall_history: Float[Array, "N W 3"] | None
+    wall_force: Float[Array, "W 3"] | None
+    nbrs: Any  # jax_md.partition.NeighborList | None (jax-md is imported lazily: jaxdem.engine.jaxmd_light)
+    key: UInt32[Array, "2"]
+    guard: Guard
+    flow: Flow | None = None
+    pairs: Pairs | None = None
+    wall_lists: WallLists | None = None
+    cadence: Cadence | None = None
 
 
-def inertia(state) -> jnp.ndarray:
+def inertia(state: State) -> Float[Array, " N"]:
     """Moment of inertia of a solid sphere, I = 2/5 m R^2 (eq. 3.3)."""
     return 0.4 * state.mass * state.radius**2
 
 
 def make_state(
     spec: SceneSpec,
-    pos,
-    vel=None,
-    omega=None,
-    radius=0.5,
-    density=None,
-    mass=None,
-    material=0,
-    active=None,
-    t=0.0,
-    seed=0,
+    pos: Float[npt.ArrayLike, "N 3"],
+    vel: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, "3"] | None = None,
+    omega: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, "3"] | None = None,
+    radius: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] = 0.5,
+    density: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] | None = None,
+    mass: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] | None = None,
+    material: Int[npt.ArrayLike, " N"] | Int[npt.ArrayLike, ""] = 0,
+    active: Bool[npt.ArrayLike, " N"] | Bool[npt.ArrayLike, ""] | None = None,
+    t: float = 0.0,
+    seed: int = 0,
 ) -> State:
     """Build a State with the spec's capacity and dtype.
 
@@ -210,7 +214,8 @@ def make_state(
     )
 
 
-def new_flow(spec, total=(0, 0, 0), species=None) -> Flow:
+def new_flow(spec: SceneSpec, total: Int[npt.ArrayLike, "3"] | tuple[int, int, int] = (0, 0, 0),
+             species: Int[npt.ArrayLike, "S 3"] | None = None) -> Flow:
     """Exit counters: ``total`` [up, down, inserted] and, when ``spec.n_species > 1``,
     ``species`` (S, 3) the same per species (zeros when not given)."""
     S = spec.n_species
@@ -222,5 +227,5 @@ def new_flow(spec, total=(0, 0, 0), species=None) -> Flow:
     return Flow(up=i32(t[0]), down=i32(t[1]), inserted=i32(t[2]), species=per)
 
 
-def replace(state: State, **kw) -> State:
+def replace(state: State, **kw: Any) -> State:
     return dataclasses.replace(state, **kw)

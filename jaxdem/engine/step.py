@@ -31,10 +31,12 @@ energy in :mod:`jaxdem.engine.energy`.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax import lax
+from jaxtyping import Array, Bool, Float, Int
 
 from jaxdem.engine import exits as ex
 from jaxdem.engine import guard
@@ -44,12 +46,21 @@ from jaxdem.engine.guard import merge_worst
 from jaxdem.engine.neighbors import layout, uses_cell_list
 from jaxdem.engine.pairs import batched_pair_pass, pair_list, pair_pass, with_static
 from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
-from jaxdem.engine.state import inertia, replace
+from jaxdem.engine.spec import Params, SceneSpec
+from jaxdem.engine.state import State, inertia, replace
 from jaxdem.engine.wall_lists import allocate_wall_lists, build_wall_lists
 from jaxdem.engine.wall_pass import wall_pass
 
 
-def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
+# the pair pass's result (force, torque or None, history or None, worst overlap): pairs.pair_pass
+PairOut = tuple[Any, Any, Any, Any]
+# forces(): force (N, 3), torque (N, 3) or None, history, wall history, wall force, worst overlap (value, grain)
+Forces = tuple[Float[Array, "N 3"], Float[Array, "N 3"] | None, Float[Array, "C 3"] | None,
+               Float[Array, "N W 3"] | None, Float[Array, "W 3"] | None, tuple[Float[Array, ""], Int[Array, ""]]]
+
+
+def forces(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "N 3"], vel: Float[Array, "N 3"],
+           omega: Float[Array, "N 3"], t: Float[Array, ""], pair_out: PairOut | None = None) -> Forces:
     """All forces and torques at (pos, vel, omega, t), each (N, 3).
 
     ``pair_out``: the pair pass's result (force (N,3), torque, history, overlap), when it
@@ -70,14 +81,14 @@ def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
             fp, tp = fp.T, (None if tp is None else tp.T)
         F = F + fp
         if spec.friction:
-            T = T + tp
+            T = T + tp  # pyright: ignore[reportOperatorIssue]  # T and the torques exist with spec.friction
         rel = merge_worst(rel, rp)
     if spec.walls:
         with jax.named_scope("walls"):
             fw, tw, whist, wforce, rw = wall_pass(spec, params, st, pos, vel, omega, t, whist)
         F = F + fw
         if spec.friction:
-            T = T + tw
+            T = T + tw  # pyright: ignore[reportOperatorIssue]  # T and the torques exist with spec.friction
         rel = merge_worst(rel, rw)
     act = st.active[:, None]
     F = jnp.where(act, F.T, 0.0)
@@ -91,7 +102,7 @@ def forces(spec, params, st, pos, vel, omega, t, pair_out=None):
 # ----------------------------------------------------------------------------------
 
 
-def predict(spec, params, st):
+def predict(spec: SceneSpec, params: Params, st: State) -> State:
     """Half kick and drift (3.27).  Leaves the half-step velocity in ``vel``."""
     with jax.named_scope("predict"):
         dt = params.dt
@@ -105,11 +116,11 @@ def predict(spec, params, st):
     return st
 
 
-def needs_rebuild(spec, st):
+def needs_rebuild(spec: SceneSpec, st: State) -> Bool[Array, ""]:
     return nb.needs_rebuild(layout(spec), st.pos, st.active, st.nbrs)
 
 
-def rebuild(spec, st, params=None):
+def rebuild(spec: SceneSpec, st: State, params: Params | None = None) -> State:
     """Rebuild the neighbour list (and the wall lists: they need ``params``) and carry
     the contact history over to its slots."""
     _check_params_for_walls(st, params)
@@ -139,7 +150,8 @@ def rebuild_lists(spec, params, ops):
     return new, pairs, hist, wlists
 
 
-def maybe_rebuild(spec, st, need, batched=False, params=None, each=None):
+def maybe_rebuild(spec: SceneSpec, st: State, need: Bool[Array, " *B"], batched: bool = False, params: Params | None = None,
+                  each: bool | None = None) -> State:
     """Rebuild the lists if ``need``: one scalar; for a batch, one per copy (B,) or one
     scalar for all.
 
@@ -192,7 +204,7 @@ def _rebuild_each_copy(spec, params, need, ops):
     return lax.fori_loop(0, B, body, ops[4:])
 
 
-def predicted_velocities(spec, params, st):
+def predicted_velocities(spec: SceneSpec, params: Params, st: State) -> tuple[Float[Array, "N 3"], Float[Array, "N 3"]]:
     """v* = v' + dt/2 F(t)/m and the same for omega (see the module docstring)."""
     dt = params.dt
     v_pred = st.vel + 0.5 * dt * st.force / st.mass[:, None]
@@ -202,7 +214,7 @@ def predicted_velocities(spec, params, st):
     return v_pred, w_pred
 
 
-def correct(spec, params, st, pair_out=None):
+def correct(spec: SceneSpec, params: Params, st: State, pair_out: PairOut | None = None) -> State:
     """Forces at t+dt and the second half kick (3.28), then the runtime guard.
 
     ``pair_out``: the pair forces, if computed for the whole batch (see batched_step)."""
@@ -217,18 +229,18 @@ def correct(spec, params, st, pair_out=None):
         vel = st.vel + 0.5 * dt * F * inv_m
         st = replace(st, vel=vel, force=F, history=hist, wall_history=whist, wall_force=wforce, step=st.step + 1)
         if spec.rotation:
-            st = replace(st, omega=st.omega + 0.5 * dt * T / I, torque=T)
+            st = replace(st, omega=st.omega + 0.5 * dt * T / I, torque=T)  # pyright: ignore[reportOperatorIssue]  # T exists with spec.rotation
     with jax.named_scope("guard"):
         st = replace(st, guard=guard.update(spec, st, rel))
     return st
 
 
-def step(spec, params, st):
+def step(spec: SceneSpec, params: Params, st: State) -> State:
     """One velocity-Verlet step of a single scene (pure)."""
     return _step(spec, params, st, "every", True)
 
 
-def batched_step(spec, params, st):
+def batched_step(spec: SceneSpec, params: Params, st: State) -> State:
     """One step of a batch of scenes (leading axis), with ONE decision whether to rebuild.
 
     Under vmap a per-copy ``lax.cond`` turns into a select that rebuilds every copy
@@ -278,7 +290,7 @@ def _step(spec, params, st, check, insert, batched=False):
 # ----------------------------------------------------------------------------------
 
 
-def cadence_rollout(spec, params, st, n, batched=False):
+def cadence_rollout(spec: SceneSpec, params: Params, st: State, n: int, batched: bool = False) -> State:
     """``n`` steps as blocks of ``spec.check_every`` (:mod:`jaxdem.engine.cadence`), the
     remainder as ordinary steps; ``st.cadence`` must be set (:func:`prepare` does it)."""
     k = spec.check_every
@@ -306,7 +318,7 @@ def cadence_rollout(spec, params, st, n, batched=False):
 # ----------------------------------------------------------------------------------
 
 
-def prepare(spec, params, st, extra_capacity=0):
+def prepare(spec: SceneSpec, params: Params, st: State, extra_capacity: int = 0) -> State:
     """Host-side: allocate the neighbour list and the history, and fill the forces at t.
 
     Not jittable (allocation sizes buffers from the data)."""
@@ -327,7 +339,7 @@ def prepare(spec, params, st, extra_capacity=0):
     return init_forces(spec, params, st)
 
 
-def allocate(spec, st, extra_capacity=0, params=None):
+def allocate(spec: SceneSpec, st: State, extra_capacity: int = 0, params: Params | None = None) -> State:
     """Host side: a new neighbour list, half list and (with ``params``) wall lists sized
     for st (the springs follow their pairs to the new slots)."""
     nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
@@ -344,7 +356,7 @@ _remap = jax.jit(nb.remap_history, static_argnums=3)
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def init_forces(spec, params, st):
+def init_forces(spec: SceneSpec, params: Params, st: State) -> State:
     """st with its forces, torques and wall forces at (pos, vel, omega, t)."""
     F, T, hist, whist, wforce, _ = forces(spec, params, st, st.pos, st.vel, st.omega, st.t)
     st = replace(st, force=F, wall_force=wforce)

@@ -11,14 +11,19 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int, UInt32
 
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import Constants, Contact, cross, dot, take
 from jaxdem.engine.contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from jaxdem.engine.guard import merge_worst, worst
+from jaxdem.engine.spec import Params, SceneSpec
+from jaxdem.engine.state import State
 
 
-def wall_contact(spec, params, st, k_wall, pos, vel, t, g=None):
+def wall_contact(spec: SceneSpec, params: Params, st: State, k_wall: int, pos: Float[Array, "3 K"], vel: Float[Array, "3 K"],
+                 t: Float[Array, ""], g: UInt32[Array, " K"] | None = None
+                 ) -> tuple[Contact, Constants, Float[Array, " K"], Float[Array, "3 K"]]:
     """Contacts of every grain with one wall; pos, vel component-first (3, N).  With
     ``g`` (K,), the grains g only: pos and vel are then theirs, (3, K).  Returns
     (contact, constants, distance to the foot point, velocity relative to the wall).
@@ -73,7 +78,10 @@ def _flat_wall(wspec):
     return wspec.kind == "plane" or (wspec.kind == "polygon" and wspec.rectangle)
 
 
-def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
+def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N"], vel: Float[Array, "3 N"],
+              omega: Float[Array, "3 N"], t: Float[Array, ""], whist: Float[Array, "N W 3"] | None, one_pass: bool = True
+              ) -> tuple[Float[Array, "3 N"], Float[Array, "3 N"] | None, Float[Array, "N W 3"] | None, Float[Array, "W 3"],
+                         tuple[Float[Array, ""], Int[Array, ""]]]:
     """Forces and torques from all walls (a virtual grain at the foot point, Fig. 3.7).
 
     pos, vel, omega are component-first (3, N); whist is stored (N, W, 3).  Returns
@@ -90,8 +98,8 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
     flat = [kw for kw in range(W) if one_pass and _flat_wall(spec.walls[kw])]
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
-    on_wall = [None] * W
-    hists = [None] * W
+    on_wall: list[Array] = [jnp.zeros(3, pos.dtype)] * W  # each filled below
+    hists: list[Array | None] = [None] * W
     rel = jnp.zeros(N, pos.dtype)
     worst_listed = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
     if flat:
@@ -106,7 +114,7 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
         with jax.named_scope(f"wall_{kw}"):
             idx = None if lists is None else lists[kw]
             listed = idx is not None and idx.shape[0] < N
-            if listed:  # the grains near the wall only (padding: grain N-1, masked out)
+            if listed and idx is not None:  # the grains near the wall only (padding: grain N-1, masked out)
                 ok = idx < N
                 g = jnp.where(ok, idx, N - 1).astype(jnp.uint32)
                 x, v, w = take(pos, g), take(vel, g), take(omega, g)
@@ -141,7 +149,7 @@ def wall_pass(spec, params, st, pos, vel, omega, t, whist, one_pass=True):
             else:
                 rel = jnp.maximum(rel, r_k)
     if spec.history:
-        whist = jnp.stack(hists, axis=1)
+        whist = jnp.stack(hists, axis=1)  # pyright: ignore[reportArgumentType]  # with spec.history every wall set its own
     return F, T, whist, jnp.stack(on_wall), merge_worst(worst(rel, jnp.arange(N)), worst_listed)
 
 

@@ -21,7 +21,7 @@ def motion(A=0.0, nu=0.0, direction=(0.0, 1.0, 0.0), phase=0.0) -> Motion:
     nrm = np.linalg.norm(d)
     if not nrm > 0:
         raise ValueError(f"wall motion direction must be non-zero, got {direction}")
-    return Motion(A=A, nu=nu, phase=phase, direction=tuple(d / nrm))
+    return Motion(A=A, nu=nu, phase=phase, direction=tuple(d / nrm))  # pyright: ignore[reportArgumentType]  # host values until make_params casts them (spec.cast_tree)
 
 
 def plane(origin, normal, move: Motion | None = None, material=0, name=""):
@@ -36,7 +36,7 @@ def plane(origin, normal, move: Motion | None = None, material=0, name=""):
     if o.shape != (3,):
         raise ValueError(f"wall '{name}': origin must be a 3-vector, got {origin}")
     spec = WallSpec(kind="plane", n_vertices=0, moving=move is not None, material=material, name=name)
-    prm = WallParams(origin=o, normal=n / nrm, vertices=np.zeros((0, 3)), motion=move or motion())
+    prm = WallParams(origin=o, normal=n / nrm, vertices=np.zeros((0, 3)), motion=move or motion())  # pyright: ignore[reportArgumentType]  # host values until make_params casts them (spec.cast_tree)
     return spec, prm
 
 
@@ -67,7 +67,7 @@ def polygon(vertices, move: Motion | None = None, material=0, name=""):
     rect = v.shape[0] == 4 and bool(np.all(np.abs(np.sum(e * np.roll(e, -1, axis=0), axis=1)) <= 1e-12 * scale**2))
     spec = WallSpec(kind="polygon", n_vertices=v.shape[0], moving=move is not None, material=material, name=name,
                     rectangle=rect)
-    prm = WallParams(origin=v[0], normal=n, vertices=v, motion=move or motion())
+    prm = WallParams(origin=v[0], normal=n, vertices=v, motion=move or motion())  # pyright: ignore[reportArgumentType]  # host values until make_params casts them (spec.cast_tree)
     return spec, prm
 
 

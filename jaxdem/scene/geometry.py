@@ -14,6 +14,7 @@ domain and its gravity.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ class Channel:
     phi: float  # radians
     theta: float  # radians
     wall_height: float
-    footprint: callable = field(repr=False, default=None)  # (x, y) -> inside, for pouring
+    footprint: Callable | None = field(repr=False, default=None)  # (x, y) -> inside, for pouring
     k: int = 1  # chambers in a row (jaxdem.scene.zigzag); H is then the whole length
     chamber_H: float | None = None  # length of one chamber (jaxdem.scene.zigzag)
 

@@ -7,11 +7,13 @@ another section, that section's name.  Used for every section of every file.
 
 from __future__ import annotations
 
+import builtins
 import copy
 import difflib
 import math
 import tomllib
 from pathlib import Path
+from typing import Any, overload
 
 import numpy as np
 
@@ -137,13 +139,17 @@ class Table:
     def _hint(self, k):
         return f" ({self.keys[k].doc})" if k in self.keys else ""
 
-    def raw(self, k, default=_REQ, hint=""):
+    def raw(self, k: builtins.str, default: Any = _REQ, hint: builtins.str = "") -> Any:
         if k in self.d:
             return self.d[k]
         if default is _REQ:
             raise ConfigError(f"{self.p(k)} is required{hint or ': ' + self.keys[k].doc}")
         return default
 
+    @overload
+    def num(self, k: builtins.str, default: float = ..., hint: builtins.str = "", **b: float | None) -> float: ...
+    @overload
+    def num(self, k: builtins.str, default: None, hint: builtins.str = "", **b: float | None) -> float | None: ...
     def num(self, k, default=_REQ, hint="", **b):
         v = self.raw(k, default, hint)
         if v is None:
@@ -153,6 +159,10 @@ class Table:
         self.out[k] = v
         return v
 
+    @overload
+    def int(self, k: builtins.str, default: builtins.int = ..., ge: builtins.int | None = None, hint: builtins.str = "") -> builtins.int: ...
+    @overload
+    def int(self, k: builtins.str, default: None, ge: builtins.int | None = None, hint: builtins.str = "") -> builtins.int | None: ...
     def int(self, k, default=_REQ, ge=None, hint=""):
         v = self.raw(k, default, hint)
         if v is None:
@@ -185,6 +195,10 @@ class Table:
         self.out[k] = v
         return v
 
+    @overload
+    def str(self, k: builtins.str, default: builtins.str = ...) -> builtins.str: ...
+    @overload
+    def str(self, k: builtins.str, default: None) -> builtins.str | None: ...
     def str(self, k, default=_REQ):
         v = self.raw(k, default)
         if v is not None and not isinstance(v, str):
@@ -201,6 +215,10 @@ class Table:
         self.out[k] = v
         return v
 
+    @overload
+    def vec3(self, k: builtins.str, default: list[float] | tuple[float, ...] = ..., hint: builtins.str = "") -> list[float]: ...
+    @overload
+    def vec3(self, k: builtins.str, default: None, hint: builtins.str = "") -> list[float] | None: ...
     def vec3(self, k, default=_REQ, hint=""):
         v = self.raw(k, default, hint)
         if v is None:
@@ -210,6 +228,10 @@ class Table:
         self.out[k] = v
         return v
 
+    @overload
+    def table(self, k: builtins.str, schema: builtins.str, default: dict) -> Table: ...
+    @overload
+    def table(self, k: builtins.str, schema: builtins.str, default: None = None) -> Table | None: ...
     def table(self, k, schema, default=None):
         v = self.raw(k, default)
         if v is None:

@@ -5,17 +5,19 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
 import numpy as np
 
+from jaxdem.engine.contact.geometry import Constants, Contact
 from jaxdem.engine.contact.normal import sqrt_pos
 
 
-def none(c, k):
+def none(c: Contact, k: Constants) -> Float[Array, " *S"]:
     """No normal dissipation."""
     return jnp.zeros_like(c.vn)
 
 
-def dashpot(c, k):
+def dashpot(c: Contact, k: Constants) -> Float[Array, " *S"]:
     """Linear dashpot: F = -gamma_n m_eff (v_ij . n) (eq. 3.11)."""
     return jnp.where(c.mask, -k.gamma_n * c.m_eff * c.vn, 0.0)
 
@@ -26,7 +28,7 @@ def _xp(a):
     return jnp if isinstance(a, jax.Array) else np
 
 
-def linear_beta(e):
+def linear_beta(e: ArrayLike) -> Array | np.ndarray:
     """Damping ratio of the linear spring-dashpot for a restitution e (thesis eq. 3.13,
     Ristow 1994):
 
@@ -40,7 +42,7 @@ def linear_beta(e):
     return -le / xp.sqrt(xp.pi**2 + le * le)
 
 
-def dashpot_e(c, k):
+def dashpot_e(c: Contact, k: Constants) -> Float[Array, " *S"]:
     """Dashpot calibrated from a restitution coefficient e for the linear spring (3.6):
     F = -gamma_n m_eff v_n with gamma_n = 2 beta sqrt(k_n / m_eff) and beta from eq. 3.13.
     This is exact for the unclamped linear spring-dashpot: e_out = e for every pair,
@@ -49,7 +51,7 @@ def dashpot_e(c, k):
     return jnp.where(c.mask, -gamma_n * c.m_eff * c.vn, 0.0)
 
 
-def tsuji_alpha(e):
+def tsuji_alpha(e: ArrayLike) -> Array | np.ndarray:
     """Tsuji damping factor alpha(e), the polynomial fit of Tsuji, Tanaka & Ishida, Powder
     Technol. 71, 239 (1992), as LAMMPS ``damping tsuji`` writes it:
 
@@ -65,7 +67,7 @@ def tsuji_alpha(e):
     return 1.2728 + e * (-4.2783 + e * (11.087 + e * (-22.348 + e * (27.467 + e * (-18.022 + e * 4.8218)))))
 
 
-def tsuji(c, k):
+def tsuji(c: Contact, k: Constants) -> Float[Array, " *S"]:
     """Hertz damping of Tsuji type: F = -alpha(e) sqrt(2 m_eff K) xi^{1/4} v_n.
 
     With F_el = K xi^{3/2} the contact equation is scale-free, so the restitution does
@@ -80,7 +82,7 @@ def tsuji(c, k):
     return jnp.where(c.mask, -eta * c.vn, 0.0)
 
 
-def brilliantov(c, k):
+def brilliantov(c: Contact, k: Constants) -> Float[Array, " *S"]:
     """Brilliantov viscoelastic damping: F = K A sqrt(xi) xi_dot (eqs. 3.14/3.15), K the
     Hertz prefactor of eq. 3.7/3.9 and A the dissipative constant (A = (A_i + A_j)/2 for
     unlike materials: give the pair matrix A_visc)."""

@@ -5,19 +5,20 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
 
 
-def dot(a, b):
+def dot(a: Float[Array, "3 *S"], b: Float[Array, "3 *S"]) -> Float[Array, " *S"]:
     """a . b for component-first vectors (3, *S) -> S."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def cross(a, b):
+def cross(a: Float[Array, "3 *S"], b: Float[Array, "3 *S"]) -> Float[Array, "3 *S"]:
     """a x b for component-first vectors (3, *S), either may broadcast."""
     return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def take(a, idx):
+def take(a: Float[Array, "3 N"], idx: Array) -> Float[Array, "3 *K"]:
     """Columns idx of a component-first (3, N) array, as one 1-D gather per component."""
     return jnp.stack([a[k][idx] for k in range(a.shape[0])])
 
@@ -35,14 +36,14 @@ class Contact(NamedTuple):
     mask: the pair is in contact (inside the law's range, both grains active).
     """
 
-    xi: Any
-    r: Any
-    sigma: Any
-    R_eff: Any
-    m_eff: Any
-    n: Any
-    vn: Any
-    mask: Any
+    xi: Float[Array, " *S"]
+    r: Float[Array, " *S"]
+    sigma: Float[Array, " *S"]
+    R_eff: Float[Array, " *S"]
+    m_eff: Float[Array, " *S"]
+    n: Float[Array, "3 *S"]
+    vn: Float[Array, " *S"]
+    mask: Bool[Array, " *S"]
 
 
 def _pair_value(a, mi, mj):

@@ -6,8 +6,12 @@ from __future__ import annotations
 from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from jaxdem.engine.contact.geometry import Constants, Contact
 
 from jaxdem.engine.contact import damping, normal, tangential
+from jaxdem.engine.spec import SceneSpec
 
 
 class NormalLaw(NamedTuple):
@@ -42,7 +46,7 @@ TANGENTIAL = {
 }
 
 
-def normal_force(spec, c, k):
+def normal_force(spec: SceneSpec, c: Contact, k: Constants) -> Float[Array, " *S"]:
     """The normal force along n of contacts c: the elastic law plus the dissipative one
     (Sec. 3.4.1), clamped at >= 0 if ``spec.clamp_normal`` (Sec. 3.4), zero off contact."""
     fn = NORMAL[spec.normal].force(c, k) + DAMPING[spec.damping](c, k)
@@ -51,7 +55,7 @@ def normal_force(spec, c, k):
     return jnp.where(c.mask, fn, 0.0)
 
 
-def onset_weights(c, dt, spring=False):
+def onset_weights(c: Contact, dt: Float[Array, " *S"] | Float[Array, ""], spring: bool = False) -> Onset:
     """The share of a step's impulse that falls inside the contact (``spec.onset =
     "touch"``), from the overlap xi and the normal speed at the step.
 
@@ -93,9 +97,9 @@ def onset_weights(c, dt, spring=False):
 class Onset(NamedTuple):
     """The onset shares of a step's contacts (:func:`onset_weights`)."""
 
-    w: Any
-    f_s: Any
-    fresh: Any
+    w: Float[Array, " *S"]
+    f_s: Float[Array, " *S"] | None
+    fresh: Bool[Array, " *S"] | None
 
 
 ONSET_SPEED = 20.0
@@ -109,14 +113,15 @@ us, one core).  A faster impact misses the part of its first window before
 xi = -ONSET_SPEED dt / 2 (first order in dt, as with "step", for that impact only)."""
 
 
-def touch_mask(c, dt):
+def touch_mask(c: Contact, dt: Float[Array, " *S"] | Float[Array, ""]) -> Bool[Array, " *S"]:
     """The contacts of a step with ``onset = "touch"``: those within ONSET_SPEED dt / 2
     of touching (xi > -ONSET_SPEED dt / 2), where c.mask holds the pairs that count (both
     grains active, r > 0) and c.xi is valid for every slot c.mask holds."""
     return c.mask & (c.xi > (-0.5 * ONSET_SPEED) * dt)
 
 
-def normal_forces(spec, c, k, dt):
+def normal_forces(spec: SceneSpec, c: Contact, k: Constants, dt: Float[Array, " *S"] | Float[Array, ""]
+                  ) -> tuple[Float[Array, " *S"], Onset | None]:
     """The normal force of a step, and the onset shares of :func:`onset_weights`.
 
     ``spec.onset = "step"``: :func:`normal_force`, and None.  ``"touch"``: the

@@ -18,24 +18,35 @@ axis of length 3.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from jaxdem.engine.contact.geometry import Constants
+
+Onset = Any  # jaxdem.engine.contact.table.Onset (table imports this module: no import back)
 
 _TINY = 1e-30
 
 
-def safe_norm(v, axis=0):
+def safe_norm(v: Array, axis: int = 0) -> Array:
     """|v| with a finite gradient at v = 0 (double where, cf. jax-md util.safe_mask)."""
     sq = jnp.sum(v * v, axis=axis)
     nz = sq > 0
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
 
-def none(v_t, Fn, n, k, mask, hist, dt, v_inc=None, onset=None):
+def none(v_t: Float[Array, "3 *S"], Fn: Float[Array, " *S"], n: Float[Array, "3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, "3 *S"] | None,
+         dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, "3 *S"] | None = None, onset: Onset | None = None
+         ) -> tuple[Float[Array, "3 *S"], Float[Array, "3 *S"] | None]:
     """No tangential force."""
     return jnp.zeros_like(v_t), hist
 
 
-def viscous(v_t, Fn, n, k, mask, hist, dt, v_inc=None, onset=None):
+def viscous(v_t: Float[Array, "3 *S"], Fn: Float[Array, " *S"], n: Float[Array, "3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, "3 *S"] | None,
+            dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, "3 *S"] | None = None, onset: Onset | None = None
+            ) -> tuple[Float[Array, "3 *S"], Float[Array, "3 *S"] | None]:
     """Viscous friction capped by Coulomb: F_t = -min(mu |F_n|, gamma_t |v_t|) v_t/|v_t|
     (eq. 3.17, the thesis's law).  Written as -min(mu|F_n|/|v_t|, gamma_t) v_t so that it
     is smooth at v_t = 0."""
@@ -46,7 +57,9 @@ def viscous(v_t, Fn, n, k, mask, hist, dt, v_inc=None, onset=None):
     return jnp.where(mask, -coef * v_t, 0.0), hist
 
 
-def history(v_t, Fn, n, k, mask, hist, dt, v_inc=None, onset=None):
+def history(v_t: Float[Array, "3 *S"], Fn: Float[Array, " *S"], n: Float[Array, "3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, "3 *S"] | None,
+            dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, "3 *S"] | None = None, onset: Onset | None = None
+            ) -> tuple[Float[Array, "3 *S"], Float[Array, "3 *S"] | None]:
     """Cundall-Strack history spring capped by Coulomb (eqs. 3.18-3.19).
 
     The spring zeta = int v_t dt (3.18) is carried per contact, kept in the tangent plane
@@ -60,6 +73,7 @@ def history(v_t, Fn, n, k, mask, hist, dt, v_inc=None, onset=None):
     reason the model exists (Sec. 3.4.2).
     """
     # rotate the old spring into the current tangent plane, keeping its length
+    assert hist is not None  # a history law carries one (TANGENTIAL[...].requires_history)
     z_old = jnp.where(mask, hist, 0.0)
     zn = jnp.sum(z_old * n, axis=0)
     z_proj = z_old - zn * n
