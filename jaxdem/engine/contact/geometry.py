@@ -8,17 +8,17 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 
-def dot(a: Float[Array, "3 *S"], b: Float[Array, "3 *S"]) -> Float[Array, " *S"]:
+def dot(a: Float[Array, " 3 *S"], b: Float[Array, " 3 *S"]) -> Float[Array, " *S"]:
     """a . b for component-first vectors (3, *S) -> S."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def cross(a: Float[Array, "3 *S"], b: Float[Array, "3 *S"]) -> Float[Array, "3 *S"]:
+def cross(a: Float[Array, " 3 *S"], b: Float[Array, " 3 *S"]) -> Float[Array, " 3 *S"]:
     """a x b for component-first vectors (3, *S), either may broadcast."""
     return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def take(a: Float[Array, "3 N"], idx: Array) -> Float[Array, "3 *K"]:
+def take(a: Float[Array, "3 N"], idx: Array) -> Float[Array, " 3 *K"]:
     """Columns idx of a component-first (3, N) array, as one 1-D gather per component."""
     return jnp.stack([a[k][idx] for k in range(a.shape[0])])
 
@@ -41,7 +41,7 @@ class Contact(NamedTuple):
     sigma: Float[Array, " *S"]
     R_eff: Float[Array, " *S"]
     m_eff: Float[Array, " *S"]
-    n: Float[Array, "3 *S"]
+    n: Float[Array, " 3 *S"]
     vn: Float[Array, " *S"]
     mask: Bool[Array, " *S"]
 
