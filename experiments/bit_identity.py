@@ -40,8 +40,8 @@ def _sorter(out, n_steps):
     import jaxdem
     from jaxdem.engine import run
     from jaxdem.scene.build import build
-    from jaxdem.scene.pour import pour
     from jaxdem.scene.channel import resolve
+    from jaxdem.scene.pour import pour
 
     cfg = resolve(tomllib.load(open("configs/baseline.toml", "rb")))
     spec, params, ch, N, nu = build(cfg)

@@ -42,7 +42,7 @@ def main():
     from jaxdem.engine import step as stp
     from jaxdem.scene.channel import resolve
     from jaxdem.studies.critical.estimators import lyapunov, pathwise_running, smoothed, surrogate
-    from jaxdem.studies.critical.walkers import WalkerScene, Walkers
+    from jaxdem.studies.critical.walkers import Walkers, WalkerScene
 
     cfg = tomllib.loads((HERE.parent / "configs" / "baseline.toml").read_text())
     rcfg = resolve(cfg)

@@ -104,8 +104,8 @@ def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, 
     if todo and pour_seed is not None:  # pour once, before the workers share it through the cache
         sys.path.insert(0, str(ROOT))
         from jaxdem.scene.build import build
-        from jaxdem.scene.pour import pour
         from jaxdem.scene.channel import resolve
+        from jaxdem.scene.pour import pour
 
         rc = resolve(todo[0][1])
         spec, params, channel, n, _ = build(rc)
@@ -150,7 +150,8 @@ def analyse(dirs, N, period, warmup, t_max=None):
     """Both estimators on every seed's flow.csv (records up to ``t_max``), and their
     coverage."""
     sys.path.insert(0, str(ROOT))
-    from jaxdem.observe import flowstats, flows as observe
+    from jaxdem.observe import flows as observe
+    from jaxdem.observe import flowstats
 
     per_seed, new, old = [], [], []
     for s, d in sorted(dirs.items()):

@@ -52,11 +52,11 @@ def cost(ks, n_steps):
     the bed fall in, then n_steps timed (rn.advance: the step alone, no host checks)."""
     import jax
 
-    from jaxdem.scene import geometry as geo
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
-    from jaxdem.scene.channel import resolve
+    from jaxdem.scene import geometry as geo
     from jaxdem.scene.build import build, channel_state, max_radius
+    from jaxdem.scene.channel import resolve
 
     rows = []
     for k in ks:

@@ -17,7 +17,8 @@ about a sphere's centre, lever = R for a grain on a wall).
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 from scipy.integrate import solve_ivp
 

@@ -23,12 +23,10 @@ except ImportError:  # running without the package installed
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     from jaxdem.verify import analytic as A
 import jax.numpy as jnp
+import ode_reference as ode
 
 from jaxdem.engine.contact import damping
 from jaxdem.engine.contact.geometry import Contact
-
-import ode_reference as ode
-
 
 # --------------------------------------------------------------------------- Hertz
 

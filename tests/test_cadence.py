@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine import run
-from jaxdem.scene.build import build
-from jaxdem.scene.channel import resolve
-from jaxdem.studies import sweep
 from jaxdem.engine import step as stp
 from jaxdem.engine.cadence import uses_cadence
 from jaxdem.scene import ConfigError
+from jaxdem.scene import geometry as geo
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies import sweep
+from jaxdem.studies.sweep.batch import stack_trees
 
 
 def _scene(hz=8.0, N=60, seed=0, **scene):
@@ -130,7 +131,7 @@ def test_a_batch_checks_at_a_cadence_as_its_scenes_alone():
     plist, states = [b[1] for b in built], [b[2] for b in built]
     gap = np.asarray(states[1].pos[1] - states[1].pos[0])
     states[1] = replace(states[1], vel=states[1].vel.at[0].set(5.0 * gap / np.linalg.norm(gap)))
-    st_b, recs, info = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 100, 50, 1000,
+    st_b, recs, info = sweep.run_batch(spec, stack_trees(plist), stack_trees(states), 100, 50, 1000,
                                        extra_capacity=8)
     assert info["cadence_reruns"] >= 1 and st_b.cadence.broken.shape == (2,)
     for b in range(2):

@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
+from jaxdem.engine import run
+from jaxdem.engine import step as stp
 from jaxdem.output import checkpoint
 from jaxdem.scene import geometry as geo
-from jaxdem.engine import run, step as stp
 from jaxdem.scene.build import build
 from jaxdem.scene.channel import resolve
 from jaxdem.studies import sweep
+from jaxdem.studies.sweep.batch import stack_trees
 
 
 def _scene(seed=0):
@@ -72,11 +74,11 @@ def test_a_run_saved_and_restored_mid_way_continues_bit_for_bit(tmp_path):
 def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refused(tmp_path):
     spec, params, st0 = _scene()
     _, _, st1 = _scene(seed=1)
-    pb = sweep.stack_trees([params, params])
-    st_b = sweep.prepare_batch(spec, pb, sweep.stack_trees([st0, st1]))
+    pb = stack_trees([params, params])
+    st_b = sweep.prepare_batch(spec, pb, stack_trees([st0, st1]))
     recs = [{"t": np.arange(4.0), "flow": {"up": np.ones((4, 2), np.int32)}}, {"t": np.arange(1.0), "flow": None}]
     path = checkpoint.save(tmp_path / "c.npz", st_b, recs, {"fingerprint": [1, "x"], "chunk": 3})
-    back, recs_back, meta = checkpoint.load(path, sweep.prepare_batch(spec, pb, sweep.stack_trees([st0, st0])))
+    back, recs_back, meta = checkpoint.load(path, sweep.prepare_batch(spec, pb, stack_trees([st0, st0])))
     assert meta == {"fingerprint": [1, "x"], "chunk": 3}
     a, b = _arrays(st_b), _arrays(back)
     assert a.keys() == b.keys()
@@ -92,6 +94,6 @@ def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refuse
     with pytest.raises(checkpoint.CheckpointError, match="state.pos.*batched template"):
         checkpoint.load(path, stp.prepare(spec, params, st0))
     with pytest.raises(checkpoint.CheckpointError, match="in the checkpoint only: .*nbrs.idx"):
-        checkpoint.load(path, sweep.stack_trees([st0, st0]))  # not prepared: no lists
+        checkpoint.load(path, stack_trees([st0, st0]))  # not prepared: no lists
     checkpoint.remove(path)
     assert list(tmp_path.iterdir()) == []

@@ -15,8 +15,8 @@ import pytest
 
 import jaxdem
 from jaxdem import scene as C
-from jaxdem.scene import ConfigError, ConfigWarning, load_scene
 from jaxdem.engine.run import TimeStepError
+from jaxdem.scene import ConfigError, ConfigWarning, load_scene
 
 REPO = Path(__file__).resolve().parents[1]
 VALIDATION = REPO / "configs" / "validation"

@@ -1,10 +1,10 @@
 """Every shipped channel scene file (baseline and the Ch. 5 study points) resolves and
 builds, with no warning (no key without effect)."""
 
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from jaxdem.scene import geometry as geo
 from jaxdem.scene.build import build

@@ -14,11 +14,10 @@ import pytest
 from jaxdem.engine import run as rn
 from jaxdem.engine import step as stp
 from jaxdem.scene.channel import resolve
-from jaxdem.studies.critical import CriticalError, find, window_rhat, with_values
-from jaxdem.studies.critical import settings, stats
+from jaxdem.scene.reader import ConfigError
+from jaxdem.studies.critical import CriticalError, find, settings, stats, window_rhat, with_values
 from jaxdem.studies.critical.estimators import pathwise, surrogate
 from jaxdem.studies.critical.sampling import WalkerScene, run_one
-from jaxdem.scene.reader import ConfigError
 
 TINY = {"channel": {"N": 24, "frequency_hz": 8.0}, "scene": {"name": "tiny", "dt": 5e-4},
         "run": {"warmup": 1.0, "chunk_time": 0.5, "pour_max_time": 2.0}}

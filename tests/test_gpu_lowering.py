@@ -11,16 +11,16 @@ import jax.numpy as jnp
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
 from jaxdem.engine import run as rn
 from jaxdem.engine import step as stp
+from jaxdem.engine.backend import cpu_only_calls, lower_for_cuda
 from jaxdem.engine.cadence import with_cadence
 from jaxdem.engine.neighbors import uses_cell_list
-from jaxdem.engine.backend import cpu_only_calls, lower_for_cuda
-from jaxdem.scene.channel import resolve
-from jaxdem.scene.build import build
-from jaxdem.studies.sorter import OBSERVABLES
 from jaxdem.engine.state import replace
+from jaxdem.scene import geometry as geo
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.studies.sorter import OBSERVABLES
 from jaxdem.studies.sweep.batch import _batch_chunk_fn, stack_trees
 
 

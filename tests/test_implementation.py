@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.engine.state import replace as replace_state
-from jaxdem.engine import run, walls as wl
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine import pairs as prs
+from jaxdem.engine import run
 from jaxdem.engine import step as stp
 from jaxdem.engine import wall_lists as wls
 from jaxdem.engine import wall_pass as wps
+from jaxdem.engine import walls as wl
+from jaxdem.engine.state import replace as replace_state
 
 LO, HI = (0.0, 0.0, 0.0), (9.0, 9.0, 9.0)
 

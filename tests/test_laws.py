@@ -30,13 +30,13 @@ of the Coulomb test is first order, cf. test_validation_restitution.py).
 import math
 
 import numpy as np
+import ode_reference as ode
 import pytest
 
 import jaxdem as jd
-import ode_reference as ode
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
+from jaxdem.verify import analytic as an
 
 PHASE = 0.3  # first touch at 0.3 of a step
 WCA_CUT = 2.0 ** (1.0 / 6.0)

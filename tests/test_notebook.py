@@ -108,8 +108,8 @@ def test_readme_api_snippet_runs(tmp_path, capsys):
 def test_chamber_figure_is_drawn(tmp_path):
     import matplotlib.image as mpimg
 
-    from jaxdem.scene import geometry as geo
     from jaxdem.output.geometry_plot import draw_chamber
+    from jaxdem.scene import geometry as geo
 
     for name, ch in (("sorter", None), ("parallel", geo.parallel_channel())):
         path = tmp_path / f"{name}.png"

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxdem.observe import flowstats as fs
 from jaxdem.observe import flows as observe
+from jaxdem.observe import flowstats as fs
 
 P = 1 / (9 * 0.018)  # the 9 Hz drive period in time units (6.17: not a whole number of records)
 DT = 0.5  # record interval

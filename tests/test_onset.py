@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
-from jaxdem.scene import ConfigError
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.scene import ConfigError
+from jaxdem.verify import analytic as an
 
 R = 0.5
 HERTZ_K = 1e5

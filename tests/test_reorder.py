@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
 from jaxdem.engine import reorder as ro
 from jaxdem.engine import run
+from jaxdem.engine import step as stp
+from jaxdem.scene import geometry as geo
 from jaxdem.scene.build import build
 from jaxdem.scene.channel import resolve
 from jaxdem.studies import sweep
-from jaxdem.engine import step as stp
+from jaxdem.studies.sweep.batch import stack_trees
 
 
 def _scene(hz=8.0, N=60, seed=0, tangential=None, **scene):
@@ -102,7 +103,7 @@ def test_a_batch_in_cell_order_is_the_same_batch():
     scene run alone without the reorder (the program of the test above), to round-off."""
     built = [_scene(hz=h) for h in (8.0, 10.0)]
     spec = built[0][0]
-    pb, sb = sweep.stack_trees([b[1] for b in built]), sweep.stack_trees([b[2] for b in built])
+    pb, sb = stack_trees([b[1] for b in built]), stack_trees([b[2] for b in built])
     st_b, recs, _ = sweep.run_batch(spec.replace(reorder=True), pb, sb, 1000, 250, 500, extra_capacity=4)
     for k, (_, p, s) in enumerate(built):
         one, r1 = _run(spec, p, s)

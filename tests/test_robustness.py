@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.engine import run, walls as wl
+from jaxdem.engine import run
+from jaxdem.engine import walls as wl
 
 
 def _pair(gap, v=0.0, dt=1e-4, max_overlap=0.05, hertz_k=1e5):

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jaxdem.scene import ConfigError
 from jaxdem.scene.build import build
 from jaxdem.scene.channel import resolve
 from jaxdem.studies.sorter import run_sorter
-from jaxdem.scene import ConfigError
 
 SMALL = {"channel": {"N": 40, "frequency_hz": 8.0}, "scene": {"duration": 6.0},
          "run": {"warmup": 1.0, "chunk_time": 1.0, "record_interval": 0.5, "pour_max_time": 4.0, "progress": False}}

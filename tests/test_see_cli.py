@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from jaxdem.scene.build import build
-from jaxdem.scene.channel import resolve
+from jaxdem.cli import main
 from jaxdem.output import trajectory as tr
 from jaxdem.output.animate import have_ffmpeg
-from jaxdem.cli import main
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
 from jaxdem.scene.reader import dir_name, name_with_overrides
 
 CH = {"channel": {"N": 12, "frequency_hz": 8.0}, "run": {"trajectory": "vtk"}}

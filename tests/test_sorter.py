@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
-from jaxdem.observe import flows as observe
 from jaxdem.engine import run
-from jaxdem.scene.reader import ConfigError
-from jaxdem.scene.build import build
-from jaxdem.scene.pour import pour, pour_key
-from jaxdem.scene.channel import resolve
-from jaxdem.studies.sorter import run_sorter
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
+from jaxdem.observe import flows as observe
+from jaxdem.scene import geometry as geo
+from jaxdem.scene.build import build
+from jaxdem.scene.channel import resolve
+from jaxdem.scene.pour import pour, pour_key
+from jaxdem.scene.reader import ConfigError
+from jaxdem.studies.sorter import run_sorter
 
 
 def test_area_fraction_table_5_1():

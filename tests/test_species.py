@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run as rn
 from jaxdem.engine import step as stp
+from jaxdem.scene.build import build, channel_state, grains
 from jaxdem.scene.channel import resolve
 from jaxdem.scene.reader import ConfigError
-from jaxdem.scene.build import build, channel_state, grains
+from jaxdem.verify import analytic as an
 
 BASE = {
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "N": 40, "A": 2.0,

@@ -22,10 +22,13 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
-from jaxdem.engine import run, step as stp, walls as wl
+from jaxdem.engine import run
+from jaxdem.engine import step as stp
+from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.engine.energy import energy
 from jaxdem.engine.state import ERR_OVERLAP
+from jaxdem.verify import analytic as an
 
 BOX = (6.0, 6.0, 6.0)
 R = 0.5
@@ -95,7 +98,7 @@ def _energy(spec, p, st, dt, T):
                           observables=("energy", "pos"), check_dt_first=False)
     assert np.isfinite(np.asarray(s.vel)).all(), "silent NaN"
     _inside(rec["pos"], spec)
-    return np.concatenate([[float(stp.energy(spec, p, stp.prepare(spec, p, st))["total"])], rec["energy"]])
+    return np.concatenate([[float(energy(spec, p, stp.prepare(spec, p, st))["total"])], rec["energy"]])
 
 
 def _energy_rise(E):

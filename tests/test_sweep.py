@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
 from jaxdem.engine import run
+from jaxdem.scene import geometry as geo
 from jaxdem.scene.build import build
 from jaxdem.scene.channel import resolve
 from jaxdem.studies import sweep
+from jaxdem.studies.sweep.batch import stack_trees
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -116,7 +117,7 @@ def _batch(hz_list, N=60, seed=0):
 def test_batch_of_one_equals_the_single_run():
     spec, plist, states = _batch([8.0])
     # extra_capacity=8 as in the next test, so the compiled batch-of-one chunk is shared
-    st_b, recs, _ = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 2000, 500, 1000, extra_capacity=8)
+    st_b, recs, _ = sweep.run_batch(spec, stack_trees(plist), stack_trees(states), 2000, 500, 1000, extra_capacity=8)
     s1, r1 = run.simulate(spec, plist[0], states[0], 2000, record_every=500, chunk_steps=1000,
                           observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
     np.testing.assert_allclose(np.asarray(st_b.pos[0]), np.asarray(s1.pos), atol=1e-10)
@@ -133,8 +134,8 @@ def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
 
     spec, plist, states = _batch([4.0, 8.0], N=250)
     assert spec.resolved_neighbor == "cell"
-    pb = sweep.stack_trees(plist)
-    st_b = sweep.prepare_batch(spec, pb, sweep.stack_trees(states), 0)
+    pb = stack_trees(plist)
+    st_b = sweep.prepare_batch(spec, pb, stack_trees(states), 0)
     # every grain of both copies moves by 0.1 skin, and one of copy 0 by 0.6 skin: only
     # copy 0 needs new lists, but a rebuild of copy 1 would show (new reference positions)
     pos = (st_b.pos + 0.1 * spec.skin * st_b.active[..., None]).at[0, 3, 0].add(0.5 * spec.skin)
@@ -156,7 +157,7 @@ def test_each_copy_of_a_batch_runs_as_its_scene_alone():
     """Three frequencies as one batch against three single runs: the same exits, and
     the positions to round-off (the batch's arithmetic is vectorised differently)."""
     spec, plist, states = _batch([4.0, 8.0, 12.0])
-    st_b, recs, _ = sweep.run_batch(spec, sweep.stack_trees(plist), sweep.stack_trees(states), 2000, 500, 1000, extra_capacity=8)
+    st_b, recs, _ = sweep.run_batch(spec, stack_trees(plist), stack_trees(states), 2000, 500, 1000, extra_capacity=8)
     for b in range(3):
         s1, r1 = run.simulate(spec, plist[b], states[b], 2000, record_every=500, chunk_steps=1000,
                               observables=("t", "flow"), check_dt_first=False, extra_capacity=8)
@@ -168,7 +169,7 @@ def test_list_slack_changes_shapes_not_numbers():
     """Extra list capacity adds padding slots only: the same run, bit for bit (what lets
     --workers start a point with the slack an earlier point grew to)."""
     spec, plist, states = _batch([8.0])
-    pb, sb = sweep.stack_trees(plist), sweep.stack_trees(states)
+    pb, sb = stack_trees(plist), stack_trees(states)
     a, ra, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
     b, rb, ib = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=1)
     assert a.pairs.i.shape[-1] > b.pairs.i.shape[-1] and a.nbrs.idx.shape[-1] > b.nbrs.idx.shape[-1]
@@ -182,11 +183,11 @@ def test_batched_copies_follow_their_own_parameters_without_retracing():
     horizon (one shared rebuild decision changes only round-off), and new parameter
     values reuse the compiled chunk."""
     spec, plist, states = _batch([3.0, 9.0])
-    pb, sb = sweep.stack_trees(plist), sweep.stack_trees(states)
+    pb, sb = stack_trees(plist), stack_trees(states)
 
     def check_copies(pb):
         st_b, _, _ = sweep.run_batch(spec, pb, sb, 1000, 500, 1000, extra_capacity=8)
-        ones = [sweep.run_batch(spec, jax.tree_util.tree_map(lambda x: x[k:k + 1], pb), sweep.stack_trees([states[k]]),
+        ones = [sweep.run_batch(spec, jax.tree_util.tree_map(lambda x: x[k:k + 1], pb), stack_trees([states[k]]),
                                 1000, 500, 1000, extra_capacity=8)[0].pos[0] for k in range(2)]
         for k in range(2):
             np.testing.assert_allclose(np.asarray(st_b.pos[k]), np.asarray(ones[k]), atol=1e-8, rtol=0)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from ase import io as aseio
 
+from jaxdem.cli import main
+from jaxdem.output import trajectory as tr
 from jaxdem.scene.build import build
 from jaxdem.scene.channel import resolve
 from jaxdem.studies.sorter import run_sorter
-from jaxdem.output import trajectory as tr
-from jaxdem.cli import main
 
 TINY = {"channel": {"N": 12, "frequency_hz": 8.0}, "scene": {"duration": 1.0, "dt": 5e-4},  # records: 250 steps
         "run": {"warmup": 0.25, "chunk_time": 0.5, "record_interval": 0.125, "trajectory_interval": 0.25,

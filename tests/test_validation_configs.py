@@ -37,11 +37,11 @@ import math
 from pathlib import Path
 
 import numpy as np
+import ode_reference as ode
 import pytest
 
-import ode_reference as ode
-from jaxdem.scene import load_scene
 from jaxdem.engine.contact.damping import tsuji_alpha
+from jaxdem.scene import load_scene
 
 VALIDATION = Path(__file__).resolve().parents[1] / "configs" / "validation"
 R = 0.5

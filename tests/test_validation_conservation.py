@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
-from jaxdem.engine.energy import energy
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
+from jaxdem.engine.energy import energy
+from jaxdem.verify import analytic as an
 
 HERTZ_K = 1e5
 L_BOX = 4.5

@@ -32,10 +32,10 @@ the ratio of rebound to impact speeds, both taken at the first-touch height.
 import numpy as np
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
 
 R = 0.5
 G = 1.0

@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
 
 R = 0.5
 HERTZ_K = 1e5

@@ -40,10 +40,10 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.verify import analytic as an
 
 R = 0.5
 VN, VT, MU = 1.0, 3.0, 0.2

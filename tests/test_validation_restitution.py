@@ -29,15 +29,15 @@ Tolerances: 1e-3 absolute on e (the acceptance figure) everywhere.
 
 import jax.numpy as jnp
 import numpy as np
+import ode_reference as ode
 import pytest
 
 import jaxdem as jd
-import ode_reference as ode
-from jaxdem.verify import analytic as an
 from jaxdem.engine import run
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact import damping as damping_laws
 from jaxdem.engine.contact.geometry import Contact, hertz_prefactor
+from jaxdem.verify import analytic as an
 
 R = 0.5
 K_N = 1e5  # linear spring

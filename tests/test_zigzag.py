@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.scene import geometry as geo
-from jaxdem.observe import segregation as sg
 from jaxdem.engine import walls as wl
-from jaxdem.scene import zigzag as zz
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.observe import segregation as sg
+from jaxdem.scene import geometry as geo
+from jaxdem.scene import zigzag as zz
 
 jax.config.update("jax_enable_x64", True)
 

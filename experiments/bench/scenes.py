@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 import harness
+import numpy as np
 
 # Slack given to the neighbour lists of the unchecked benchmark runs (run.advance does not
 # reallocate): 2 Dense columns, and N pair slots in the half list.  Each benchmark records

@@ -22,8 +22,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 import jaxdem  # noqa: E402
 
 jaxdem.setup_jax()
-from jaxdem.engine import run  # noqa: E402
 import test_stability as T  # noqa: E402  (scene builder and the outcome check)
+
+from jaxdem.engine import run  # noqa: E402
 
 RATIOS = (100, 50, 30, 20, 15, 10, 7, 5, 3, 2, 1.5, 1, 0.5, 0.25)
 

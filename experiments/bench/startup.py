@@ -37,6 +37,7 @@ REPO = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 
 import harness  # noqa: E402
+
 ARGS = ["--set", "scene.duration=1", "--set", "run.warmup=0", "--no-progress"]
 
 CHILD = r"""

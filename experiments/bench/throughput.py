@@ -42,7 +42,8 @@ def main():
     import jax
     from jax import lax
 
-    from jaxdem.engine import run, step as stp
+    from jaxdem.engine import run
+    from jaxdem.engine import step as stp
 
     Ns = a.n or ([250, 2000, 20000] if a.full else [250, 2000])
     Bs = a.batch or ([1, 8, 64] if a.full else [1, 8])

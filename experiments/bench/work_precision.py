@@ -65,11 +65,11 @@ harness.setup()
 import jax  # noqa: E402
 
 import jaxdem as jd  # noqa: E402
-from jaxdem.verify import analytic as an  # noqa: E402
 from jaxdem.engine import run  # noqa: E402
 from jaxdem.engine import step as stp  # noqa: E402
 from jaxdem.engine import walls as wl  # noqa: E402
 from jaxdem.engine.contact.geometry import hertz_prefactor  # noqa: E402
+from jaxdem.verify import analytic as an  # noqa: E402
 
 R = 0.5
 PHASES = (0.1, 0.3, 0.5, 0.7, 0.9)

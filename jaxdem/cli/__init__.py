@@ -24,14 +24,14 @@ import argparse
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
 
-from jaxdem.engine.backend import setup_jax
-from jaxdem.engine.cache import use_compile_cache
 from jaxdem.cli import critical as _critical
 from jaxdem.cli.common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from jaxdem.cli.info import cmd_keys, cmd_validate
 from jaxdem.cli.run import cmd_run
 from jaxdem.cli.see import add_parsers as add_see_parsers
 from jaxdem.cli.sweep import auto_workers, cmd_sweep
+from jaxdem.engine.backend import setup_jax
+from jaxdem.engine.cache import use_compile_cache
 
 
 def version_line() -> str:

@@ -108,8 +108,8 @@ def guarded(job, out_dir, again) -> int:
     """Run ``job()`` and turn what it raises into the exit code: 2 invalid input, 1 the
     simulation stopped, 130 Ctrl-C; the message says where the partial outputs are and
     the command (``again``) that carries on."""
-    from jaxdem.scene import ConfigError
     from jaxdem.engine.run import SimulationError, TimeStepError
+    from jaxdem.scene import ConfigError
 
     try:
         job()

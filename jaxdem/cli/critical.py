@@ -16,8 +16,8 @@ def cmd_critical(args) -> int:
 
     try:
         cfg = apply_overrides(read_toml(args.config), args.set)
-        from jaxdem.studies.critical import settings
         from jaxdem.scene.channel import resolve
+        from jaxdem.studies.critical import settings
 
         resolve(cfg)  # invalid input stops here, before any process starts
         kw = {k: getattr(args, k) for k in OPTIONS if getattr(args, k, None) is not None}

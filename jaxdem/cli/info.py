@@ -9,8 +9,8 @@ def _validate_channel(args, cfg, src) -> int:
     import numpy as np
 
     from jaxdem import make_state
-    from jaxdem.scene import ConfigError
     from jaxdem.engine.run import TimeStepError, check_dt
+    from jaxdem.scene import ConfigError
     from jaxdem.scene.build import build
 
     try:
@@ -34,8 +34,8 @@ def _validate_channel(args, cfg, src) -> int:
 
 
 def cmd_validate(args) -> int:
-    from jaxdem.scene import ConfigError
     from jaxdem.engine.run import TimeStepError
+    from jaxdem.scene import ConfigError
 
     try:
         cfg, src = read_file(args)

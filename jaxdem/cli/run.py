@@ -8,9 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from jaxdem.output.progress import Progress
-from jaxdem.output.io import versions
 from jaxdem.cli.common import apply_cores, err, guarded, load_general, read_file, resolve_channel
+from jaxdem.output.io import versions
+from jaxdem.output.progress import Progress
 
 
 def run_channel(args, cfg, src) -> int:
@@ -54,9 +54,9 @@ def _energy(scene, state):
 
 
 def cmd_run(args) -> int:
+    from jaxdem.engine.run import SimulationError, TimeStepError
     from jaxdem.scene import ConfigError
     from jaxdem.scene.reader import dir_name, name_with_overrides
-    from jaxdem.engine.run import SimulationError, TimeStepError
 
     t_start = time.perf_counter()
     try:

@@ -16,11 +16,11 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
-import numpy as np
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from jaxdem.engine import neighbors as nb

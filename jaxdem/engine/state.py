@@ -107,7 +107,7 @@ class State(PyTreeNode):
     wall_history: Float[Array, "N W 3"] | None
     wall_force: Float[Array, "W 3"] | None
     nbrs: Any  # jax_md.partition.NeighborList | None (jax-md is imported lazily: jaxdem.engine.jaxmd_light)
-    key: UInt32[Array, "2"]
+    key: UInt32[Array, 2]
     guard: Guard
     flow: Flow | None = None
     pairs: Pairs | None = None
@@ -123,8 +123,8 @@ def inertia(state: State) -> Float[Array, " N"]:
 def make_state(
     spec: SceneSpec,
     pos: Float[npt.ArrayLike, "N 3"],
-    vel: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, "3"] | None = None,
-    omega: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, "3"] | None = None,
+    vel: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, 3] | None = None,
+    omega: Float[npt.ArrayLike, "N 3"] | Float[npt.ArrayLike, 3] | None = None,
     radius: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] = 0.5,
     density: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] | None = None,
     mass: Float[npt.ArrayLike, " N"] | Float[npt.ArrayLike, ""] | None = None,
@@ -214,7 +214,7 @@ def make_state(
     )
 
 
-def new_flow(spec: SceneSpec, total: Int[npt.ArrayLike, "3"] | tuple[int, int, int] = (0, 0, 0),
+def new_flow(spec: SceneSpec, total: Int[npt.ArrayLike, 3] | tuple[int, int, int] = (0, 0, 0),
              species: Int[npt.ArrayLike, "S 3"] | None = None) -> Flow:
     """Exit counters: ``total`` [up, down, inserted] and, when ``spec.n_species > 1``,
     ``species`` (S, 3) the same per species (zeros when not given)."""

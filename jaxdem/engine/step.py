@@ -41,16 +41,15 @@ from jaxtyping import Array, Bool, Float, Int
 from jaxdem.engine import exits as ex
 from jaxdem.engine import guard
 from jaxdem.engine import neighbors as nb
+from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
 from jaxdem.engine.frame import body_acceleration
 from jaxdem.engine.guard import merge_worst
 from jaxdem.engine.neighbors import layout, uses_cell_list
 from jaxdem.engine.pairs import batched_pair_pass, pair_list, pair_pass, with_static
-from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
 from jaxdem.engine.spec import Params, SceneSpec
 from jaxdem.engine.state import State, inertia, replace
 from jaxdem.engine.wall_lists import allocate_wall_lists, build_wall_lists
 from jaxdem.engine.wall_pass import wall_pass
-
 
 # the pair pass's result (force, torque or None, history or None, worst overlap): pairs.pair_pass
 PairOut = tuple[Any, Any, Any, Any]

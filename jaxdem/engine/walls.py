@@ -8,8 +8,8 @@ velocity enters the relative velocity.  The wall's material is its own
 
 from __future__ import annotations
 
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 
 from jaxdem.engine.contact.geometry import cross, dot
 from jaxdem.engine.spec import Motion, WallParams, WallSpec

@@ -257,9 +257,9 @@ def read_frames(out_dir):
             frames.append(f)
         return frames
     if (d / "traj.pvd").exists():
-        import meshio
-
         import json
+
+        import meshio
 
         dv = json.loads((d / "trajectory.json").read_text())["drive_velocity"]
         for k, (t, p) in enumerate(read_pvd(d / "traj.pvd")):

@@ -8,7 +8,6 @@ import numpy as np
 
 from jaxdem.engine.spec import Motion, SceneSpec, make_params
 from jaxdem.engine.state import make_state
-
 from jaxdem.scene.channel import PARALLEL_H
 from jaxdem.scene.reader import ConfigError
 
@@ -86,8 +85,8 @@ def _chamber(geo, ch, R=0.5):
 def build(cfg: dict):
     """(spec, params, channel, N, nu) from a resolved channel config
     (:func:`jaxdem.scene.resolve_channel`)."""
-    from jaxdem.scene import geometry as geo
     from jaxdem.engine import walls as wl
+    from jaxdem.scene import geometry as geo
 
     ch, sc, co, gd = cfg["channel"], cfg["scene"], cfg["contact"], cfg["guard"]
     sp = cfg.get("species")

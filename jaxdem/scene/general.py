@@ -14,7 +14,17 @@ import numpy as np
 from jaxdem.scene.bodies import particles_section, walls_section
 from jaxdem.scene.reader import ConfigError, Table, apply_overrides, read_toml, warner
 from jaxdem.scene.schema import DEFAULT_TIME_UNIT_S
-from jaxdem.scene.sections import contact_section, default_every, exits_section, gravity_section, guard_section, materials_section, motion_section, output_section, scene_section
+from jaxdem.scene.sections import (
+    contact_section,
+    default_every,
+    exits_section,
+    gravity_section,
+    guard_section,
+    materials_section,
+    motion_section,
+    output_section,
+    scene_section,
+)
 
 
 @dataclass
@@ -125,8 +135,9 @@ def _initial_checks(spec, params, st, max_overlap, domain):
                     f"(more than guard.max_overlap = {max_overlap:g}); move them apart in particles.pos"
                 )
     if spec.walls:
-        from jaxdem.engine import walls as wl
         import jax.numpy as jnp
+
+        from jaxdem.engine import walls as wl
 
         for ws, wp in zip(spec.walls, params.walls):
             shift, _ = wl.offset(ws, wp, st.t)
@@ -151,9 +162,8 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     :class:`jaxdem.engine.run.TimeStepError`.
     Raises :class:`ConfigError` for every invalid input.
     """
-    from jaxdem.engine.spec import make_params
+    from jaxdem.engine.spec import SceneSpec, make_params
     from jaxdem.engine.state import make_state
-    from jaxdem.engine.spec import SceneSpec
 
     if isinstance(source, dict):
         cfg, default_name, src = copy.deepcopy(source), "scene", None

@@ -36,11 +36,11 @@ def pour(cfg, spec, params, channel, N, log=print):
     Returns (pos, vel, omega) as numpy arrays."""
     import jax.numpy as jnp
 
-    from jaxdem.scene import geometry as geo
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
     from jaxdem.engine import walls as wl
     from jaxdem.engine.spec import cast_tree
+    from jaxdem.scene import geometry as geo
 
     key = pour_key(cfg, N)
     path = cache_dir() / f"pour_{key}.npz"

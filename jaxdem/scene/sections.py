@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from jaxdem.scene.reader import ConfigError, Table, pair_matrix, show_value, hz_to_nu, nu_to_hz
+from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, pair_matrix, show_value
 from jaxdem.scene.schema import DEFAULT_HERTZ_K, DEFAULT_OBSERVABLES, DEFAULT_TIME_UNIT_S, USED_BY, default
 
 

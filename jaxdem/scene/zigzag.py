@@ -33,9 +33,9 @@ import math
 
 import numpy as np
 
-from jaxdem.scene import geometry as geo
 from jaxdem.engine import walls as wl
 from jaxdem.engine.spec import ExitSpec
+from jaxdem.scene import geometry as geo
 
 VARIANTS = ("tree", "shifted")
 _SHIFT = {"tree": 0.0, "shifted": 0.5}  # the right side's tooth offset, in chamber lengths

@@ -19,11 +19,19 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxdem.scene.reader import ConfigError
 from jaxdem.output.io import versions
 from jaxdem.scene.build import build, channel_state, mixture
-from jaxdem.studies.sorter_outputs import SPECIES_OBSERVABLES, append_flow_csv, plot_flow, plot_segregation, segregation_summary, start_flow_csv, summarise
 from jaxdem.scene.pour import start
+from jaxdem.scene.reader import ConfigError
+from jaxdem.studies.sorter_outputs import (
+    SPECIES_OBSERVABLES,
+    append_flow_csv,
+    plot_flow,
+    plot_segregation,
+    segregation_summary,
+    start_flow_csv,
+    summarise,
+)
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
 
@@ -39,8 +47,8 @@ def _fingerprint(cfg):
 def _slack_path(cfg):
     """Where the list slack this scene ended with is kept (JAXDEM_CACHE_DIR): keyed by
     the physics and the start, not by the schedule or the name."""
-    from jaxdem.version import __version__
     from jaxdem.engine.cache import cache_dir
+    from jaxdem.version import __version__
 
     body = {k: v for k, v in cfg.items() if k not in ("warnings", "run", "guard")}
     body["scene"] = {k: v for k, v in body["scene"].items() if k not in ("name", "duration", "n_steps")}
@@ -137,11 +145,11 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     ``resume``: carry on from ``out_dir/checkpoint.npz`` (the same file and overrides).
     ``from_dir``: start from ``from_dir/state.npz`` (another run's final state) instead
     of pouring; the parameters may differ, N may not."""
-    from jaxdem.output import checkpoint as ckpt
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
-    from jaxdem.scene.channel import resolve
+    from jaxdem.output import checkpoint as ckpt
     from jaxdem.output.progress import Progress
+    from jaxdem.scene.channel import resolve
 
     rcfg = resolve(cfg)
     for w in rcfg["warnings"]:

@@ -100,8 +100,8 @@ def drop_damped(run):
     """Sec. 4.2.2, Figs. 4.4-4.6: Tsuji damping, e = 0.7 (unclamped): each bounce's
     restitution is that of the contact equation with gravity during the contact
     (jaxdem.verify.analytic.integrate_normal_impact), and the heights fall by e^2 per bounce."""
-    from jaxdem.verify import analytic as an
     from jaxdem.engine.contact.damping import tsuji_alpha
+    from jaxdem.verify import analytic as an
 
     scene, st, rec = run("drop_damped", ["scene.duration=9.0", "output.every=1",
                                          "output.observables=['t','pos','vel','wall_force']"])

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 from jaxdem.engine.contact.geometry import Constants, Contact
 from jaxdem.engine.contact.normal import sqrt_pos

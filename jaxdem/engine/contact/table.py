@@ -3,14 +3,14 @@ function and one entry here."""
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from jaxdem.engine.contact.geometry import Constants, Contact
-
 from jaxdem.engine.contact import damping, normal, tangential
+from jaxdem.engine.contact.geometry import Constants, Contact
 from jaxdem.engine.spec import SceneSpec
 
 

@@ -126,8 +126,8 @@ def smoothed(scene, starts, values, param, sigma, pairs, window, warm=0.0, seed=
     the same insertion stream (common random numbers), and all 2 x pairs copies run as
     one vmapped batch.  Returns {"slope", "se", "per_pair", "rhat_plus", "rhat_minus",
     "eps", "simulated_time"}: slope = mean_i eps_i (R(p + sigma eps_i) - R(p - sigma eps_i)) / (2 sigma)."""
-    from jaxdem.studies.sweep.batch import stack_trees, prepare_batch, run_batch
     from jaxdem.studies.critical.walkers import OBSERVABLES, window_sample
+    from jaxdem.studies.sweep.batch import prepare_batch, run_batch, stack_trees
 
     eps = np.random.default_rng(seed).standard_normal(pairs)
     pts = [{**values, param: values[param] + s * sigma * e} for e in eps for s in (1.0, -1.0)]

@@ -16,8 +16,8 @@ def _finite(v):
 def result_of(rcfg, c, state, an, status, scene, mode, workers):
     """The result dict (critical.json) from the search state and its last analysis."""
     from jaxdem.output.io import versions
-    from jaxdem.studies.sorter import modelling_choices
     from jaxdem.studies.critical import stats
+    from jaxdem.studies.sorter import modelling_choices
 
     samples = state["samples"]
     roots = [i["root"] for i in state["iterates"] if i.get("bounded")]

@@ -80,8 +80,8 @@ class WalkerScene:
         """A state from a :func:`snapshot` (springs start afresh)."""
         import jax.numpy as jnp
 
-        from jaxdem.scene.build import channel_state
         from jaxdem.engine.state import new_flow, replace
+        from jaxdem.scene.build import channel_state
 
         st = channel_state(self.rcfg, self.spec, snap["pos"], vel=snap["vel"], omega=snap["omega"],
                            active=np.asarray(snap["active"]).astype(bool))

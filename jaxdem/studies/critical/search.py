@@ -208,9 +208,9 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
     ``samples_from``: the critical.json of a finished search of the same scene, whose
     samples and iterates this one starts with (to narrow an interval further, or to
     re-decide it with this version's model); its walkers start afresh from the pour."""
+    from jaxdem.output.progress import Progress
     from jaxdem.scene import ConfigWarning
     from jaxdem.scene.channel import frames_unused, resolve
-    from jaxdem.output.progress import Progress
     from jaxdem.studies.critical.walkers import Walkers
 
     rcfg = resolve(cfg)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxdem.studies.critical.objective import with_values
-from jaxdem.studies.critical.sampling import OBSERVABLES, WalkerScene, Serial, snapshot, window_sample
+from jaxdem.studies.critical.sampling import OBSERVABLES, Serial, WalkerScene, snapshot, window_sample
 
 __all__ = ["OBSERVABLES", "WalkerScene", "Walkers", "snapshot", "window_sample"]
 
@@ -45,7 +45,7 @@ class Walkers:
             self.serial = Serial(rcfg, self.n, restore=restore, log=log, ids=ids)
             self.scene = self.serial.scene
             return
-        from jaxdem.studies.sweep.batch import stack_trees, prepare_batch, shard
+        from jaxdem.studies.sweep.batch import prepare_batch, shard, stack_trees
 
         sc = self.scene = WalkerScene(rcfg)
         states, self.params = sc.initial(ids, restore, log)
@@ -63,7 +63,7 @@ class Walkers:
         return self._run_batch(points, warm, window)
 
     def _run_batch(self, points, warm, window):
-        from jaxdem.studies.sweep.batch import stack_trees, run_batch, shard
+        from jaxdem.studies.sweep.batch import run_batch, shard, stack_trees
 
         sc = self.scene
         t = np.asarray(self.st_b.t)

@@ -45,8 +45,16 @@ figures), :mod:`~jaxdem.studies.sweep.distributed` (``jax.distributed`` from the
 
 from __future__ import annotations
 
-from jaxdem.studies.sweep.batch import TRACE_COUNT, allocate_batch, batch_overflowed, prepare_batch, reallocate_batch, run_batch, shard
 from jaxdem.studies.sweep import distributed  # noqa: F401
+from jaxdem.studies.sweep.batch import (
+    TRACE_COUNT,
+    allocate_batch,
+    batch_overflowed,
+    prepare_batch,
+    reallocate_batch,
+    run_batch,
+    shard,
+)
 from jaxdem.studies.sweep.command import run_sweep  # noqa: F401
 from jaxdem.studies.sweep.outputs import combined_over_seeds, plot_sweep, write_outputs  # noqa: F401
 from jaxdem.studies.sweep.points import ALTERNATIVES, AXES, SweepError, checked_points, grid, point_config, split_config  # noqa: F401

@@ -153,7 +153,7 @@ def _observe_b(st_b):
 TRACE_COUNT = {"batch_chunk": 0}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _batch_chunk_fn():
     import jax
     from jax import lax
@@ -212,7 +212,8 @@ def shard(tree, n_batch):
     Over several processes the devices are those of all of them: every process passes
     the whole batch (the same values) and keeps the shards of its own devices."""
     import jax
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
 
     devs = jax.devices()
     if len(devs) == 1:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxdem.scene.build import mixture
-from jaxdem.studies.sweep.batch import stack_trees, multi_process, prepare_batch, run_batch, shard
+from jaxdem.studies.sweep.batch import multi_process, prepare_batch, run_batch, shard, stack_trees
 from jaxdem.studies.sweep.distributed import initialize as _init_distributed
 from jaxdem.studies.sweep.outputs import point_result, rows_of, write_outputs, write_rows
 from jaxdem.studies.sweep.points import SweepError, checked_points
@@ -86,8 +86,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
     import jax
 
     from jaxdem.output import checkpoint
-    from jaxdem.scene.build import build
     from jaxdem.output.progress import Progress
+    from jaxdem.scene.build import build
 
     _init_distributed()  # JAXDEM_DISTRIBUTED=1: jax.distributed from the environment (jaxdem.studies.sweep.distributed)
     base, axes, sel, points, cfgs = _selected(cfg, points_subset)

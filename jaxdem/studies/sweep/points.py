@@ -57,10 +57,9 @@ def point_config(base: dict, point: dict) -> dict:
 
 def checked_points(cfg):
     """(base, axes, grid points, their resolved configs) of a sweep file, checked."""
-    from jaxdem.scene.channel import resolve
-    from jaxdem.scene.channel import frames_unused
-
     import warnings
+
+    from jaxdem.scene.channel import frames_unused, resolve
 
     base, axes = split_config(cfg)
     points = grid(axes)

@@ -21,8 +21,8 @@ def main(argv=None) -> int:
         os.sched_setaffinity(0, {int(job["core"])})
     from jaxdem.engine.backend import setup_jax
     from jaxdem.engine.cache import use_compile_cache
-    from jaxdem.scene import ConfigError
     from jaxdem.engine.run import SimulationError, TimeStepError
+    from jaxdem.scene import ConfigError
     from jaxdem.studies.sweep.command import run_sweep
     from jaxdem.studies.sweep.points import SweepError
 
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     try:
         run_sweep(job["cfg"], job["out"], resume=job["resume"], progress=False, points_subset=job["points"],
                   one_by_one=True, write=False)
-    except (SweepError, ConfigError, TimeStepError, ConfigError) as err:
+    except (SweepError, ConfigError, TimeStepError) as err:
         print(f"jaxdem: error: {err}", file=sys.stderr)
         return 2
     except SimulationError as err:

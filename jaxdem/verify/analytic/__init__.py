@@ -34,8 +34,28 @@ and the coefficient of normal restitution is e = -xi'(t_c) / v0.
 """
 
 from jaxdem.engine.contact.damping import linear_beta, tsuji_alpha
-from jaxdem.verify.analytic.closed_forms import HERTZ_TC_CONSTANT, HERTZ_TC_CONSTANT_EXACT, hertz_contact_duration, hertz_peak_overlap, incline_acceleration, linear_contact_duration, linear_contact_duration_clamped, linear_gamma_n_from_e, linear_restitution, linear_restitution_clamped, oblique_sliding, sliding_regime
-from jaxdem.verify.analytic.impact import ImpactResult, integrate_normal_impact, restitution_brilliantov, restitution_hertz_dashpot, restitution_hertz_tsuji, restitution_linear_dashpot
+from jaxdem.verify.analytic.closed_forms import (
+    HERTZ_TC_CONSTANT,
+    HERTZ_TC_CONSTANT_EXACT,
+    hertz_contact_duration,
+    hertz_peak_overlap,
+    incline_acceleration,
+    linear_contact_duration,
+    linear_contact_duration_clamped,
+    linear_gamma_n_from_e,
+    linear_restitution,
+    linear_restitution_clamped,
+    oblique_sliding,
+    sliding_regime,
+)
+from jaxdem.verify.analytic.impact import (
+    ImpactResult,
+    integrate_normal_impact,
+    restitution_brilliantov,
+    restitution_hertz_dashpot,
+    restitution_hertz_tsuji,
+    restitution_linear_dashpot,
+)
 
 __all__ = [
     "HERTZ_TC_CONSTANT",

@@ -3,13 +3,12 @@ it (see :mod:`jaxdem.verify.analytic` for the sign conventions)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from jaxdem.engine.contact.damping import tsuji_alpha
-
 
 # ---------------------------------------------------------------------------------
 # RK4 integration of a general normal contact
