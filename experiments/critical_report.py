@@ -85,7 +85,8 @@ def report(out):
             A = float(r["config"]["channel"]["A"])
             nu = r["nu_c_hz"]
             table.append({"A": A, "nu_c_hz": nu, "interval_hz": r["interval_hz"], "halfwidth_hz": r["halfwidth_hz"],
-                          "model": r.get("model"), "as_run": r.get("as_run"), "status": r["status"], "simulated_time": r["simulated_time"], "nu2A": nu * nu * A, "nuA": nu * A})
+                          "model": r.get("model"), "as_run": r.get("as_run"), "status": r["status"],
+                          "simulated_time": r["simulated_time"], "nu2A": nu * nu * A, "nuA": nu * A})
     rep["nu_c_of_A"] = table
     if len(table) >= 3:
         A = np.array([t["A"] for t in table])
@@ -130,12 +131,14 @@ def report(out):
                 fd = (r["nu_c_hz"] - base["nu_c_hz"]) / dp
                 fse = math.hypot(r["halfwidth_hz"], base["halfwidth_hz"]) / 1.96 / abs(dp)
                 entry["recomputed"].append({"run": name, "dp": dp, "nu_c_hz": r["nu_c_hz"], "dnu_c_dp": fd, "se": fse,
-                                            "halfwidth_hz": r["halfwidth_hz"], "agree_2sigma": bool(abs(fd - v) <= 2 * math.hypot(fse, se))})
+                                            "halfwidth_hz": r["halfwidth_hz"],
+                                            "agree_2sigma": bool(abs(fd - v) <= 2 * math.hypot(fse, se))})
         if len(entry["recomputed"]) == 2:  # both sides: the central difference
             a, b = entry["recomputed"]
             cd = (a["nu_c_hz"] - b["nu_c_hz"]) / (a["dp"] - b["dp"])
             cse = math.hypot(a["halfwidth_hz"], b["halfwidth_hz"]) / 1.96 / abs(a["dp"] - b["dp"])
-            entry["central_difference"] = {"dnu_c_dp": cd, "se": cse, "agree_2sigma": bool(abs(cd - v) <= 2 * math.hypot(cse, se))}
+            entry["central_difference"] = {"dnu_c_dp": cd, "se": cse,
+                                           "agree_2sigma": bool(abs(cd - v) <= 2 * math.hypot(cse, se))}
         sens[param] = entry
     rep["sensitivities"] = sens
     est = out / "estimators.json"

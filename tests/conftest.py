@@ -7,6 +7,7 @@ stays float32 end to end)."""
 
 import atexit
 import gc
+import os
 import shutil
 import tempfile
 
@@ -16,11 +17,16 @@ import pytest
 import jaxdem
 
 jaxdem.setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the backend starts
-# one XLA compilation cache for the session, set before the first compile (jax decides
+# one XLA compilation cache for the test run, set before the first compile (jax decides
 # once whether to use it): a test that compiles what an earlier one did (the same scene
-# and shapes, other parameter values) loads it instead
-_XLA_CACHE = tempfile.mkdtemp(prefix="jaxdem_test_xla_")
-atexit.register(shutil.rmtree, _XLA_CACHE, True)
+# and shapes, other parameter values) loads it instead.  Under pytest-xdist the workers
+# share the controller's (named by its process id, their parent), and the controller
+# removes it at the end.
+_OWNER = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
+_XLA_CACHE = os.path.join(tempfile.gettempdir(), f"jaxdem_test_xla_{_OWNER}")
+os.makedirs(_XLA_CACHE, exist_ok=True)
+if not os.environ.get("PYTEST_XDIST_WORKER"):
+    atexit.register(shutil.rmtree, _XLA_CACHE, True)
 jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 # start the backend now, so that no in-process CLI call pins the test session to one core

@@ -72,6 +72,7 @@ def test_checking_at_a_cadence_loses_no_step():
     np.testing.assert_array_equal(rb["flow"], ra["flow"])
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_checking_at_a_cadence_misses_no_exit():
     """Every exit is counted at the step it happens (the records every 10 steps agree with
     the every-step run's until the first re-insertion, which waits for the block's end),
@@ -90,6 +91,7 @@ def test_checking_at_a_cadence_misses_no_exit():
         assert int(np.sum(np.asarray(s.active))) == r["n_active"][-1]
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_a_broken_bound_reruns_the_chunk_checking_every_step():
     """A skin of 0.02, blocks of 50 steps, and one grain sent at 5 d/tau at its
     neighbour 0.07 away: it runs past skin/2 within the block and reaches a grain its
@@ -140,6 +142,7 @@ def test_a_batch_checks_at_a_cadence_as_its_scenes_alone():
         np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, b], r1["flow"])
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_float32_smoke_at_a_cadence_and_an_interval_that_k_does_not_divide_is_said():
     spec, params, st = _scene(dtype="float32", check_every=7)
     with pytest.warns(UserWarning, match=r"check_every = 7 does not divide the record interval \(500 steps\)"):

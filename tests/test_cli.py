@@ -68,7 +68,8 @@ def test_run_default_scene(tmp_path, capsys):
     assert code == 0
     cap = capsys.readouterr()
     assert "drop_elastic" in cap.err and str(tmp_path / "d") in cap.out
-    assert json.loads((tmp_path / "d" / "summary.json").read_text())["scene"] == "drop_elastic[duration=0.5]"  # the name follows the overrides
+    # the name follows the overrides
+    assert json.loads((tmp_path / "d" / "summary.json").read_text())["scene"] == "drop_elastic[duration=0.5]"
 
 
 def test_default_scene_is_one_file_shipped_with_the_package():

@@ -325,7 +325,8 @@ def test_materials_and_pair_matrices():
 
 
 def test_overrides():
-    s = load_scene(VALIDATION / "drop_elastic.toml", overrides=["scene.duration=0.5", "output.every=10", "walls.0.origin=[0,0,-0.1]"])
+    s = load_scene(VALIDATION / "drop_elastic.toml",
+                   overrides=["scene.duration=0.5", "output.every=10", "walls.0.origin=[0,0,-0.1]"])
     assert s.n_steps == 2500 and s.record_every == 10
     assert float(s.params.walls[0].origin[2]) == pytest.approx(-0.1)
 

@@ -124,6 +124,7 @@ def test_objective_is_the_records_average_and_vmaps(tiny):
     assert np.allclose(np.asarray(jax.vmap(f)(xs)), [float(f(x)) for x in xs], rtol=1e-10, atol=1e-15)
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_float32_objective_smoke():
     sc, st = _tiny("float32")
     r, g = jax.jvp(_obj(sc, st, 60, "frequency_hz"), (jnp.float32(8.0),), (jnp.float32(1.0),))

@@ -21,7 +21,8 @@ is inside it, and the shared decline inflates the errors of a single run (covera
 With 20 seeds the band is wide: re-analysing the same runs with the stated R_net errors
 scaled, the coverage is 0.50-0.65 for errors 3x to 1.3x too small (a pass) and 0.90 and
 0.95 for errors 1.5x and 2x too large (a fail).  So the coverage catches errors that are
-too large, not errors that are too small; the test also asserts whole-period windows.  On a stationary window (300 units, 150 of warm-up) both estimators cover only
+too large, not errors that are too small; the test also asserts whole-period windows.  On a stationary
+window (300 units, 150 of warm-up) both estimators cover only
 0.50 for R_net and 0.30-0.35 for R_up: the up exits carry a component correlated over
 more than half the run, which no single-run error can see; use the spread over seeds
 (combine_seeds) there.

@@ -41,7 +41,8 @@ def _scene(mode, tangential="viscous", pos=None, vel=None, om=None, **kw):
     return spec, p, st
 
 
-@pytest.mark.parametrize("tangential", ["none", "viscous", "history"])
+@pytest.mark.parametrize("tangential", [pytest.param("none", marks=pytest.mark.slow),
+                                        pytest.param("viscous", marks=pytest.mark.slow), "history"])
 def test_cell_list_matches_all_pairs(tangential):
     """Same forces to 1e-12 (float64), at the start and after 400 steps of a dense bed."""
     pos, vel, om = _bed()
@@ -107,6 +108,7 @@ def test_overflow_rerun_equals_run_that_never_overflowed():
     np.testing.assert_allclose(np.asarray(st_a.pos), np.asarray(st_c.pos), atol=1e-9)
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_overflow_in_a_later_chunk_loses_no_step():
     spec, p, st0 = _falling_cloud()
     info = {}
@@ -139,6 +141,7 @@ def _lowered_text(spec, p, st):
     return jax.jit(stp.step, static_argnums=0).lower(spec, p, st).as_text(debug_info=True), st
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_frictionless_step_does_no_tangential_work():
     pos, vel, om = _bed(4, 2)
     spec_f, p_f, st_f = _scene("all_pairs", "viscous", pos, vel, om)
@@ -213,6 +216,7 @@ def test_batched_step_equals_single_steps():
         np.testing.assert_allclose(np.asarray(sb.pos[b]), np.asarray(s1.pos), atol=1e-12)
 
 
+@pytest.mark.slow  # one of the default run's heaviest cases (compile-bound); CI runs it with the slow tests
 def test_continuing_a_run_keeps_the_contact_springs():
     """prepare() on a running state reallocates the list and carries each spring to its
     pair's new slot (neither zeroed nor misaligned)."""

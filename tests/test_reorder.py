@@ -51,7 +51,9 @@ def test_cell_order_sorts_the_grains_by_cell_and_back_undoes_it():
     assert step(np.asarray(moved.pos)) < 0.5 * step(np.asarray(st.pos))
     np.testing.assert_array_equal(np.asarray(moved.pos), np.asarray(st.pos)[perm])
     # the half list holds the same pairs under the new names
-    names = lambda s, p: {tuple(sorted((int(p[i]), int(p[j])))) for i, j in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j)) if i < spec.n}  # noqa: E731
+    def names(s, p):
+        return {tuple(sorted((int(p[i]), int(p[j])))) for i, j in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j))
+                if i < spec.n}
     assert names(moved, perm) == names(st, np.arange(spec.n))
     again = ro.back(spec, params, moved, perm)
     for k in ("pos", "vel", "radius", "mass", "material", "active", "force"):
@@ -75,7 +77,9 @@ def test_a_run_in_cell_order_is_the_same_run(tangential):
     if tangential == "history":
         live = np.linalg.norm(np.asarray(a.history), axis=1) > 0
         assert live.sum() > 20  # springs in use: the test exercises their remapping
-        names = lambda s: {(int(i), int(j)): h for i, j, h in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j), np.asarray(s.history)) if i < spec.n}  # noqa: E731
+        def names(s):
+            return {(int(i), int(j)): h for i, j, h in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j),
+                                                           np.asarray(s.history)) if i < spec.n}
         ha, hb = names(a), names(b)
         for key, h in ha.items():
             np.testing.assert_allclose(hb.get(key, np.zeros(3)), h, rtol=0, atol=1e-9)

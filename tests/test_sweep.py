@@ -351,7 +351,9 @@ def test_workers_option_errors_name_the_option(tmp_path, capsys):
     assert cli.main(["sweep", str(cfg), "--workers", "2", "--batch"]) == 2
     assert "--batch and --workers do not combine" in capsys.readouterr().err
     # with neither, a CPU with several cores runs small scenes one process per core, and says so
-    if len(os.sched_getaffinity(0)) >= 2 and not __import__("jaxdem.engine.backend", fromlist=["backend"]).has_accelerator_plugin():
+    from jaxdem.engine.backend import has_accelerator_plugin
+
+    if len(os.sched_getaffinity(0)) >= 2 and not has_accelerator_plugin():
         assert cli.auto_workers(_small_cfg()) == 2
         assert "mode: 2 worker processes" in capsys.readouterr().err
         big = _small_cfg()  # (6000 grains fit in a zigzag of 30 chambers)
