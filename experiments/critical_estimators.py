@@ -1,5 +1,5 @@
 """Slope estimators for dE[R̂]/dnu at the baseline's critical frequency, measured for
-bias, variance and cost against the long-run slope (issue 13, part 2):
+bias, variance and cost against the long-run slope:
 
 1. start states: one walker at 8 Hz, 100 time units of warm-up, then a snapshot every
    10 time units (8 states);

@@ -1,4 +1,4 @@
-"""The science of the critical frequency (issue 13, part 5), on 2 worker processes:
+"""The science of the critical frequency, on 2 worker processes:
 
 * nu_c(A) for A = 1, 1.5, 2, 2.5 and which collapses it: nu^2 A (peak acceleration),
   nu A (peak wall speed), or neither;

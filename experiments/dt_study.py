@@ -1,4 +1,4 @@
-"""The baseline's R_net against dt, contact onset and float precision, over seeds (issue 16).
+"""The baseline's R_net against dt, contact onset and float precision, over seeds.
 
     python experiments/dt_study.py                  # 5 variants x 5 seeds, ~25 min on 2 cores
     python experiments/dt_study.py --report         # table and figure from the results on disk
@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "experiments" / "results" / "dt_study"
 FIG = ROOT / "docs" / "figures" / "dt_study.png"
 SEEDS = (0, 1, 2, 3, 4)
-#: (name, dt, dtype, onset); the first is the reference (the default before issue 16)
+#: (name, dt, dtype, onset); the first is the reference (dt 5e-4 with the step onset, LAMMPS's choice)
 VARIANTS = (
     ("dt5e-4_f64_step", 5e-4, "float64", "step"),
     ("dt5e-4_f64_touch", 5e-4, "float64", "touch"),

@@ -1,4 +1,4 @@
-"""Per-species critical frequencies (issue 15; the thesis's future work, Sec. 6.2, items
+"""Per-species critical frequencies (the thesis's future work, Sec. 6.2, items
 1-3 and 5), on 2 worker processes, each a ``jaxdem critical`` search of the baseline
 micro-sorter (configs/baseline.toml) with [[species]]:
 

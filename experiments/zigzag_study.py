@@ -1,4 +1,4 @@
-"""The full zigzag channel (issue 15): its cost against k, and whether a frequency between
+"""The full zigzag channel: its cost against k, and whether a frequency between
 the two species' critical frequencies separates a mixture.
 
 * ``--cost``: the tree channel of configs/zigzag/tree_k10.toml with k = 1, 2, 4, 10
