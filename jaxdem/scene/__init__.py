@@ -33,7 +33,8 @@ so one time unit is sqrt(d/g); ``scene.time_unit_s`` (default 0.018 s, the thesi
 from jaxdem.scene.channel import resolve as resolve_channel
 from jaxdem.scene.general import Scene, load_scene
 from jaxdem.scene.reader import ConfigError, ConfigWarning, apply_overrides, hz_to_nu, nu_to_hz, read_toml
-from jaxdem.scene.schema import CHANNEL_DEFAULTS, DEFAULT_TIME_UNIT_S, DEFAULTS, SCHEMA, SWEEP_AXES, Key, key_reference
+from jaxdem.scene.reference import key_reference
+from jaxdem.scene.schema import CHANNEL_DEFAULTS, DEFAULT_TIME_UNIT_S, DEFAULTS, SCHEMA, SWEEP_AXES, Key
 
 __all__ = [
     "CHANNEL_DEFAULTS", "DEFAULT_TIME_UNIT_S", "ConfigError", "ConfigWarning", "DEFAULTS", "Key", "SCHEMA", "SWEEP_AXES", "Scene",

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import difflib
+from typing import TypedDict
 
 import numpy as np
 
@@ -28,7 +29,8 @@ def walls_section(lst, M, names, tu):
         kind = w["kind"]
         if not isinstance(kind, str) or kind not in kinds:
             close = difflib.get_close_matches(str(kind), kinds, n=1)
-            raise ConfigError(f"{path}.kind = {kind!r} is not one of {', '.join(map(repr, kinds))}" + (f"; did you mean {close[0]!r}?" if close else ""))
+            raise ConfigError(f"{path}.kind = {kind!r} is not one of {', '.join(map(repr, kinds))}"
+                              + (f"; did you mean {close[0]!r}?" if close else ""))
         t = Table(w, path, "walls", allowed=WALL_COMMON + WALL_KIND_KEYS[kind])
         t.out["kind"] = kind
         name = t.str("name", "box" if kind == "box" else f"wall{i}")
@@ -36,7 +38,7 @@ def walls_section(lst, M, names, tu):
         t.out["material"] = mat
         move = None
         if t.has("motion"):
-            mt = t.table("motion", "walls.motion")
+            mt = t.table("motion", "walls.motion", {})
             move = motion_section(mt, tu)
             t.out["motion"] = mt.out
         try:
@@ -47,7 +49,8 @@ def walls_section(lst, M, names, tu):
                     raise ConfigError(f"{path}.normal must be non-zero")
                 built.append(wl.plane(o, n, move=move, material=mat, name=name))
             elif kind == "polygon":
-                v = vec3_list(t.raw("vertices", hint=": the polygon's vertices in order, [[x, y, z], ...] (>= 3)"), f"{path}.vertices", 3)
+                v = vec3_list(t.raw("vertices", hint=": the polygon's vertices in order, [[x, y, z], ...] (>= 3)"),
+                              f"{path}.vertices", 3)
                 t.out["vertices"] = v
                 built.append(wl.polygon(v, move=move, material=mat, name=name))
             elif kind == "rectangle":
@@ -93,7 +96,8 @@ def _lattice(g: Table, domain, seed):
     a = a_rel * 2 * R
     jit = g.num("jitter", 0.0, ge=0)
     if jit > (a - 2 * R) / 2 + 1e-12:
-        raise ConfigError(f"{g.p('jitter')} = {jit:g} can make grains overlap: at spacing {a_rel:g} it must be <= (spacing - 1) * diameter / 2 = {(a - 2 * R) / 2:.4g}")
+        raise ConfigError(f"{g.p('jitter')} = {jit:g} can make grains overlap: at spacing {a_rel:g} it must be "
+                          f"<= (spacing - 1) * diameter / 2 = {(a - 2 * R) / 2:.4g}")
     s = g.int("seed", seed, ge=0)
     vstd = g.num("velocity_std", 0.0, ge=0)
     ext = np.asarray(hi) - np.asarray(lo)
@@ -123,9 +127,24 @@ def _lattice(g: Table, domain, seed):
     return pos, vel, R
 
 
-def particles_section(t: Table | None, scene, M, names):
+class Grains(TypedDict):
+    """The grains of [particles], as :func:`jaxdem.make_state` takes them (one of density
+    and mass is None)."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    omega: np.ndarray
+    radius: np.ndarray
+    density: np.ndarray | None
+    mass: np.ndarray | None
+    material: np.ndarray
+    active: np.ndarray
+
+
+def particles_section(t: Table | None, scene, M, names) -> tuple[Grains, dict]:
     if t is None:
-        raise ConfigError("the [particles] section is missing: give particles.pos = [[x, y, z], ...] or particles.generate = {kind = \"lattice\", n = .., lo = [..], hi = [..]}")
+        raise ConfigError("the [particles] section is missing: give particles.pos = [[x, y, z], ...] or "
+                          "particles.generate = {kind = \"lattice\", n = .., lo = [..], hi = [..]}")
     if t.has("generate"):
         clash = [k for k in ("pos", "vel", "omega", "radius", "active") if t.has(k)]
         if clash:
@@ -134,7 +153,7 @@ def particles_section(t: Table | None, scene, M, names):
                 + (" (use particles.generate.radius)" if clash[0] == "radius" else "")
                 + (" (use particles.generate.velocity_std)" if clash[0] == "vel" else "")
             )
-        g = t.table("generate", "particles.generate")
+        g = t.table("generate", "particles.generate", {})
         pos, vel, R = _lattice(g, (scene["domain_lo"], scene["domain_hi"]), scene["seed"])
         t.out["generate"] = g.out
         N = len(pos)
@@ -143,12 +162,15 @@ def particles_section(t: Table | None, scene, M, names):
         active = np.ones(N, bool)
     else:
         if not t.has("pos"):
-            raise ConfigError("particles.pos is required (a list of 3-vectors, one per grain), or give particles.generate = {...}")
+            raise ConfigError(
+                "particles.pos is required (a list of 3-vectors, one per grain), or give particles.generate = {...}"
+            )
         pos = np.asarray(vec3_list(t.d["pos"], "particles.pos"))
         t.out["pos"] = pos.tolist()
         N = len(pos)
         vel = np.broadcast_to(vec3_per_grain(t.d["vel"], "particles.vel", N), (N, 3)) if t.has("vel") else np.zeros((N, 3))
-        omega = np.broadcast_to(vec3_per_grain(t.d["omega"], "particles.omega", N), (N, 3)) if t.has("omega") else np.zeros((N, 3))
+        omega = (np.broadcast_to(vec3_per_grain(t.d["omega"], "particles.omega", N), (N, 3)) if t.has("omega")
+                 else np.zeros((N, 3)))
         t.out["vel"] = np.asarray(vel).tolist()
         t.out["omega"] = np.asarray(omega).tolist()
         r = per_grain(t.d.get("radius", 0.5), "particles.radius", N)
@@ -175,11 +197,14 @@ def particles_section(t: Table | None, scene, M, names):
     mv = t.d.get("material", 0)
     if isinstance(mv, list):
         if len(mv) != N:
-            raise ConfigError(f"particles.material has {len(mv)} entries but there are {N} grains; give one per grain or a single value")
+            raise ConfigError(
+                f"particles.material has {len(mv)} entries but there are {N} grains; give one per grain or a single value"
+            )
         material = np.asarray([material_index(x, f"particles.material[{i}]", M, names) for i, x in enumerate(mv)], np.int32)
     else:
         material = np.full(N, material_index(mv, "particles.material", M, names), np.int32)
     t.out["material"] = material.tolist() if isinstance(mv, list) else int(material[0])
     t.out["n"] = N
-    return dict(pos=np.asarray(pos, float), vel=np.asarray(vel, float), omega=np.asarray(omega, float), radius=np.asarray(radius, float),
-                density=density, mass=mass, material=material, active=active), t.out
+    grains = Grains(pos=np.asarray(pos, float), vel=np.asarray(vel, float), omega=np.asarray(omega, float),
+                    radius=np.asarray(radius, float), density=density, mass=mass, material=material, active=active)
+    return grains, t.out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -67,8 +68,9 @@ def _mu_matrix(sp, mu_walls):
 
 
 def _chamber(geo, ch, R=0.5):
-    kw = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"], insert_hi=ch["insert_hi"],
-              n_candidates=ch["n_candidates"], max_insert=ch["max_insert"], A=ch["A"], R=R)
+    kw: dict[str, Any] = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"],
+                              insert_hi=ch["insert_hi"], n_candidates=ch["n_candidates"], max_insert=ch["max_insert"],
+                              A=ch["A"], R=R)
     if ch["kind"] == "zigzag":
         from jaxdem.scene.zigzag import zigzag_channel
 
@@ -96,11 +98,12 @@ def build(cfg: dict):
     except ValueError as err:
         raise ConfigError(f"channel: {err}") from None
     if ch.get("feed_rate") is not None:  # the feed caps the insertions (ExitSpec.feed_rate)
+        assert channel.exits is not None  # every channel builder gives its exits
         channel.exits = dataclasses.replace(channel.exits, feed_rate=float(ch["feed_rate"]))
     N = int(ch["N_resolved"])
     nu = ch["nu_resolved"]
     walls = tuple(w[0] for w in channel.walls)
-    mix = {}
+    mix: dict[str, Any] = {}
     mu = co["mu"]
     if sp:  # materials: one per species, the walls' last
         S = len(sp)
@@ -108,13 +111,14 @@ def build(cfg: dict):
         mix = dict(n_materials=S + 1, n_species=S, max_radius=R)
         mu = _mu_matrix(sp, co["mu"])
     spec = SceneSpec(
-        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"], onset=co["onset"],
-        walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
+        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
+        onset=co["onset"], walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
-        capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"], exits=channel.exits, max_overlap=gd["max_overlap"],
-        check_domain=gd["check_domain"], **mix,
+        capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"],
+        exits=channel.exits, max_overlap=gd["max_overlap"], check_domain=gd["check_domain"], **mix,
     )
-    drive = Motion(A=ch["A"], nu=nu, phase=0.0, direction=channel.vib_direction)
+    drive = Motion(A=ch["A"], nu=nu,
+                   phase=0.0, direction=channel.vib_direction)  # pyright: ignore[reportArgumentType]  # make_params casts them
     wparams = [w[1] for w in channel.walls]
     if sc["frame"] == "lab":  # the walls move instead of the frame
         spec = spec.replace(walls=tuple(dataclasses.replace(s, moving=True) for s in spec.walls))

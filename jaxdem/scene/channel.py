@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, warner
-from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default
+from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default, default_num
 from jaxdem.scene.sections import contact_section, guard_section
 
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
@@ -33,10 +33,11 @@ def _scene(t: Table):
     from jaxdem.engine.spec import DTYPES, FRAMES, NEIGHBOR_MODES
 
     d = lambda k: default("scene", k, True)
+    dn = lambda k: default_num("scene", k, True)
     t.str("name", d("name"))
     t.choice("dtype", DTYPES, "float64")
-    dt = t.num("dt", d("dt"), gt=0)
-    dur = t.num("duration", d("duration"), gt=0)
+    dt = t.num("dt", dn("dt"), gt=0)
+    dur = t.num("duration", dn("duration"), gt=0)
     if dur < dt:
         raise ConfigError(f"scene.duration = {dur:g} is shorter than one step (scene.dt = {dt:g})")
     t.num("time_unit_s", DEFAULT_TIME_UNIT_S, gt=0)
@@ -65,7 +66,9 @@ def _species(lst):
         if nm is None:
             raise ConfigError(f"species[{i}].name is required (e.g. name = \"wheat\"): outputs are labelled by it")
         if nm in names:
-            raise ConfigError(f"species[{i}].name = {nm!r} is already used by species[{names[nm]}]; give each species its own name")
+            raise ConfigError(
+                f"species[{i}].name = {nm!r} is already used by species[{names[nm]}]; give each species its own name"
+            )
         names[nm] = i
         t.num("fraction", None, gt=0, le=1)
         d = t.num("diameter", 1.0, gt=0)
@@ -112,6 +115,7 @@ def _channel(t: Table, tu, warn, species=None):
     from jaxdem.scene import geometry as geo
 
     d = lambda k: default("channel", k, True)
+    dn = lambda k: default_num("channel", k, True)
     kind = t.choice("kind", CHANNEL_KINDS, d("kind"))
     taper = kind in ("micro_sorter", "zigzag")
     n_ch = 1
@@ -120,7 +124,7 @@ def _channel(t: Table, tu, warn, species=None):
 
         n_ch = t.int("k", 10, ge=1)
         t.choice("variant", VARIANTS, "tree")
-        if t.num("phi_deg", d("phi_deg"), ge=0, lt=90) == 0:
+        if t.num("phi_deg", dn("phi_deg"), ge=0, lt=90) == 0:
             raise ConfigError("channel.phi_deg = 0 gives a zigzag with no teeth: give phi_deg > 0, or use kind = 'parallel'")
     else:
         for key in ("k", "variant"):
@@ -129,10 +133,10 @@ def _channel(t: Table, tu, warn, species=None):
                                   f"remove it or set kind = 'zigzag'")
     fr = t.num("feed_rate", None, gt=0)
     st = t.choice("start", STARTS, "empty" if kind == "zigzag" else "poured")
-    L = t.num("L", d("L"), gt=0)
-    U = t.num("U", d("U"), gt=0)
-    phi_deg = t.num("phi_deg", d("phi_deg"), ge=0, lt=90)
-    t.num("theta_deg", d("theta_deg"), gt=-90, lt=90)
+    L = t.num("L", dn("L"), gt=0)
+    U = t.num("U", dn("U"), gt=0)
+    phi_deg = t.num("phi_deg", dn("phi_deg"), ge=0, lt=90)
+    t.num("theta_deg", dn("theta_deg"), gt=-90, lt=90)
     H = t.num("H", None, gt=0)
     if not taper:
         for k in ("U", "phi_deg"):
@@ -154,7 +158,7 @@ def _channel(t: Table, tu, warn, species=None):
     else:  # H given, phi = 0
         U = L
     t.out.update(U_resolved=U, H_resolved=H)
-    t.num("A", d("A"), ge=0)
+    t.num("A", dn("A"), ge=0)
     if t.has("frequency_hz") and t.has("nu"):
         raise ConfigError("give either channel.frequency_hz or channel.nu (cycles per time unit), not both")
     if t.has("frequency_hz"):
@@ -189,7 +193,7 @@ def _channel(t: Table, tu, warn, species=None):
             f"channel.N = {N} gives an area fraction eta = {N * one:.3g} (eq. 5.4), more than the {ETA_MAX_2D:.3f} of the "
             f"densest packing on the base: the chamber holds at most N = {nmax}; lower channel.N or enlarge the chamber")
     t.out.update(N_resolved=N, eta_resolved=N * one)
-    h = t.num("wall_height", d("wall_height"), gt=0)
+    h = t.num("wall_height", dn("wall_height"), gt=0)
     t.bool("lid", d("lid"))
     lo, hi = t.vec3("insert_lo", None), t.vec3("insert_hi", None)
     if lo is not None and hi is not None and any(b <= a for a, b in zip(lo, hi)):
@@ -209,27 +213,28 @@ def _channel(t: Table, tu, warn, species=None):
 
 def _run(t: Table, duration, warn, dt=None):
     d = lambda k: default("run", k, True)
-    w = t.num("warmup", d("warmup"), ge=0)
+    dn = lambda k: default_num("run", k, True)
+    w = t.num("warmup", dn("warmup"), ge=0)
     if not w < duration:
         raise ConfigError(f"run.warmup ({w:g}) must be shorter than scene.duration ({duration:g}): no data would be "
                           "left to measure the flow; lengthen scene.duration or shorten run.warmup")
-    ri = t.num("record_interval", d("record_interval"), gt=0)
+    ri = t.num("record_interval", dn("record_interval"), gt=0)
     if ri > duration - w:
         raise ConfigError(f"run.record_interval = {ri:g} is longer than the measured window ({duration - w:g}); shorten it")
     k = ri / dt if dt else 1.0
-    if abs(k - round(k)) > 1e-6 * max(k, 1.0):
+    if dt and abs(k - round(k)) > 1e-6 * max(k, 1.0):  # (without dt, k = 1)
         kk = max(1, round(k))
         warn(f"run.record_interval = {ri:g} is {k:g} steps of scene.dt = {dt:g}: records come every {kk} steps "
              f"({kk * dt:g} time units); give a whole number of steps (e.g. {kk * dt:g}) for exact record times")
     t.int("n_blocks", None, ge=2)
-    t.num("chunk_time", d("chunk_time"), gt=0)
-    t.num("pour_ke", d("pour_ke"), gt=0)
-    t.num("pour_max_time", d("pour_max_time"), gt=0)
+    t.num("chunk_time", dn("chunk_time"), gt=0)
+    t.num("pour_ke", dn("pour_ke"), gt=0)
+    t.num("pour_max_time", dn("pour_max_time"), gt=0)
     t.int("pour_seed", None, ge=0)
     t.num("segregation_window", 50.0, gt=0)
     t.bool("progress", d("progress"))
     t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
-    t.num("trajectory_interval", d("trajectory_interval"), gt=0)
+    t.num("trajectory_interval", dn("trajectory_interval"), gt=0)
     if t.out["trajectory"] == "none" and t.has("trajectory_interval"):
         warn("run.trajectory_interval has no effect with run.trajectory = 'none'; set run.trajectory = 'xyz' or 'vtk' "
              "(or jaxdem run --trajectory FORMAT)")
@@ -253,7 +258,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
         raise ConfigError("a channel scene file needs a [channel] section (e.g. [channel] N = 250, frequency_hz = 5)")
     sc = _scene(Table(cfg.get("scene", {}), "scene", "scene", allowed=CHANNEL_SCENE_KEYS))
     sp = _species(species_in)
-    ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn, sp)
+    ch = _channel(top.table("channel", "channel", {}), sc["time_unit_s"], warn, sp)
     # materials: one per species, then the walls' (the contact's constants)
     mats = [{"hertz_k": s["hertz_k"]} for s in sp] + [{}] if sp else []
     ct = contact_section(top.table("contact", "contact", {}), mats, len(mats) or 1, warn, channel=True)

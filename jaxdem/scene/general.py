@@ -115,7 +115,8 @@ def _initial_checks(spec, params, st, max_overlap, domain):
         out = np.any((pos[idx] < lo) | (pos[idx] > hi), axis=1)
         if out.any():
             k = int(idx[np.argmax(out)])
-            raise ConfigError(f"particle {k} at {pos[k].tolist()} is outside the domain scene.domain_lo {lo.tolist()} .. scene.domain_hi {hi.tolist()}; move it or enlarge the domain")
+            raise ConfigError(f"particle {k} at {pos[k].tolist()} is outside the domain scene.domain_lo {lo.tolist()} .. "
+                              f"scene.domain_hi {hi.tolist()}; move it or enlarge the domain")
     if max_overlap is None:
         return
     if len(idx) > 1 and len(idx) <= 20000:
@@ -177,8 +178,10 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
 
     top = Table(cfg, "", "")
     if "scene" not in cfg:
-        raise ConfigError("the [scene] section is missing: it needs at least dt and duration, e.g.\n[scene]\ndt = 1e-4\nduration = 1.0")
-    sc = scene_section(top.table("scene", "scene"), default_name)
+        raise ConfigError(
+            "the [scene] section is missing: it needs at least dt and duration, e.g.\n[scene]\ndt = 1e-4\nduration = 1.0"
+        )
+    sc = scene_section(top.table("scene", "scene", {}), default_name)
     tu = sc["time_unit_s"]
     mats, names = materials_section(cfg.get("materials"))
     M = max(1, len(mats))
@@ -188,7 +191,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     drive = None
     dres = None
     if "drive" in cfg:
-        dt_ = top.table("drive", "drive")
+        dt_ = top.table("drive", "drive", {})
         drive = motion_section(dt_, tu)
         dres = dt_.out
         if sc["frame"] != "drive":
@@ -204,32 +207,38 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
 
     rmax = float(np.max(parts["radius"]))
     if sc["max_radius"] is not None and sc["max_radius"] < rmax:
-        raise ConfigError(f"scene.max_radius = {sc['max_radius']:g} is smaller than the largest particle radius {rmax:g}; raise it or leave it out")
+        raise ConfigError(f"scene.max_radius = {sc['max_radius']:g} is smaller than the largest particle radius {rmax:g}; "
+                          "raise it or leave it out")
     max_radius = sc["max_radius"] or rmax
     sc["max_radius"] = max_radius
 
     try:
         spec = SceneSpec(
-            n=N, normal=ct["normal"], damping=ct["damping"], tangential=ct["tangential"], clamp_normal=ct["clamp_normal"], onset=ct["onset"],
+            n=N, normal=ct["normal"], damping=ct["damping"], tangential=ct["tangential"], clamp_normal=ct["clamp_normal"],
+            onset=ct["onset"],
             walls=tuple(w[0] for w in built), frame=sc["frame"], neighbor=sc["neighbor"],
             domain_lo=None if not has_domain else tuple(sc["domain_lo"]),
             domain_hi=None if not has_domain else tuple(sc["domain_hi"]),
-            max_radius=max_radius, skin=sc["skin"], capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"], n_materials=M,
-            dtype=sc["dtype"], max_overlap=gd["max_overlap"], check_domain=gd["check_domain"],
-            **({"exits": exits} if exits is not None else {}),
+            max_radius=max_radius, skin=sc["skin"], capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"],
+            reorder=sc["reorder"], n_materials=M, dtype=sc["dtype"], max_overlap=gd["max_overlap"],
+            check_domain=gd["check_domain"], exits=exits,
         )
     except ValueError as err:
         raise ConfigError(f"invalid scene: {err}") from None
     sc["neighbor_resolved"] = spec.resolved_neighbor
-    if spec.resolved_neighbor == "all_pairs" and N > 1 and any(k in cfg["scene"] for k in ("skin", "capacity_multiplier", "check_every", "reorder")):
-        warn("scene.skin / scene.capacity_multiplier / scene.check_every / scene.reorder have no effect with the all-pairs neighbour search")
+    if spec.resolved_neighbor == "all_pairs" and N > 1 and any(
+        k in cfg["scene"] for k in ("skin", "capacity_multiplier", "check_every", "reorder")
+    ):
+        warn("scene.skin / scene.capacity_multiplier / scene.check_every / scene.reorder have no effect "
+             "with the all-pairs neighbour search")
 
     as_arr = lambda v: np.asarray(v, float)
     try:
         params = make_params(
             spec, dt=sc["dt"], gravity=g,
             Y=as_arr(ct["Y"]), poisson=as_arr(ct["poisson"]),
-            **{k: as_arr(ct[k]) for k in ("k_n", "gamma_n", "e", "A_visc", "epsilon", "gamma_t", "mu", "k_t")},
+            k_n=as_arr(ct["k_n"]), gamma_n=as_arr(ct["gamma_n"]), e=as_arr(ct["e"]), A_visc=as_arr(ct["A_visc"]),
+            epsilon=as_arr(ct["epsilon"]), gamma_t=as_arr(ct["gamma_t"]), mu=as_arr(ct["mu"]), k_t=as_arr(ct["k_t"]),
             walls=tuple(w[1] for w in built), drive=drive, seed=sc["seed"],
         )
         state = make_state(
@@ -241,7 +250,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
         raise ConfigError(f"invalid scene: {err}") from None
     _initial_checks(spec, params, state, gd["max_overlap"], (sc["domain_lo"], sc["domain_hi"]))
 
-    resolved = {"scene": sc, "contact": ct}
+    resolved: dict[str, Any] = {"scene": sc, "contact": ct}
     if mats:
         resolved["materials"] = mats
     resolved["gravity"] = gres

@@ -217,6 +217,7 @@ def pour_lattice(channel: Channel, n, spacing=1.1, z0=0.6, seed=0, jitter=0.05, 
     Wmax = channel.U / 2
     ys = np.arange(-Wmax + c, Wmax - c + 1e-9, spacing)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
+    assert channel.footprint is not None, f"channel {channel.name!r} has no footprint to pour into"
     ok = channel.footprint(X, Y, inset=c)
     layer = np.stack([X[ok], Y[ok]], axis=1)
     if len(layer) == 0:

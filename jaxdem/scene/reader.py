@@ -11,7 +11,9 @@ import builtins
 import copy
 import difflib
 import math
+import re
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any, overload
 
@@ -31,8 +33,6 @@ class ConfigWarning(UserWarning):
 def warner(strict, stacklevel=4):
     """(warn, messages): ``warn(msg)`` issues a :class:`ConfigWarning` and keeps the
     message, or raises a :class:`ConfigError` in strict mode."""
-    import warnings
-
     msgs: list[str] = []
 
     def warn(msg):
@@ -160,9 +160,9 @@ class Table:
         return v
 
     @overload
-    def int(self, k: builtins.str, default: builtins.int = ..., ge: builtins.int | None = None, hint: builtins.str = "") -> builtins.int: ...
+    def int(self, k: builtins.str, default: builtins.int = ..., ge: builtins.int | None = None, hint="") -> builtins.int: ...
     @overload
-    def int(self, k: builtins.str, default: None, ge: builtins.int | None = None, hint: builtins.str = "") -> builtins.int | None: ...
+    def int(self, k: builtins.str, default: None, ge: builtins.int | None = None, hint="") -> builtins.int | None: ...
     def int(self, k, default=_REQ, ge=None, hint=""):
         v = self.raw(k, default, hint)
         if v is None:
@@ -178,7 +178,7 @@ class Table:
         self.out[k] = v
         return v
 
-    def int_or_auto(self, k, default=_REQ, ge=None):
+    def int_or_auto(self, k: builtins.str, default: Any = _REQ, ge: builtins.int | None = None):
         """An integer, or the string "auto"."""
         if self.raw(k, default) == "auto":
             self.out[k] = "auto"
@@ -295,7 +295,8 @@ def per_grain(v, path, N, positive=True):
 def vec3_per_grain(v, path, N):
     if isinstance(v, list) and v and all(isinstance(r, list) for r in v):
         if len(v) != N:
-            raise ConfigError(f"{path} has {len(v)} rows but there are {N} grains; give one 3-vector per grain or a single 3-vector")
+            raise ConfigError(f"{path} has {len(v)} rows but there are {N} grains; "
+                              "give one 3-vector per grain or a single 3-vector")
         return vec3_list(v, path)
     return _vec3(v, path)
 
@@ -344,7 +345,8 @@ def apply_overrides(cfg: dict, overrides) -> dict:
         for i, p in enumerate(parts[:-1]):
             if isinstance(node, list):
                 if not p.isdigit() or int(p) >= len(node):
-                    raise ConfigError(f"override {key!r}: {'.'.join(parts[:i])} has {len(node)} entries; index with 0..{len(node) - 1}")
+                    raise ConfigError(f"override {key!r}: {'.'.join(parts[:i])} has {len(node)} entries; "
+                                      f"index with 0..{len(node) - 1}")
                 node = node[int(p)]
             else:
                 node = node.setdefault(p, {})
@@ -394,6 +396,4 @@ def name_with_overrides(name, overrides) -> str:
 def dir_name(name) -> str:
     """A run's name as a directory name: ``baseline_5hz[frequency_hz=10]`` ->
     ``baseline_5hz_frequency_hz=10`` (characters a shell would expand become ``_``)."""
-    import re
-
     return re.sub(r"[^A-Za-z0-9._,=+@-]+", "_", str(name)).strip("_") or "run"

@@ -3,16 +3,16 @@
 General scenes, channel scenes (a ``[channel]`` builder section that expands into walls,
 exits and a pour, plus ``[run]``), and sweeps (``[sweep]``) are read with these tables:
 each key's type, range, default, units and meaning.  ``configs/README.md``'s key reference
-is generated from them (:func:`key_reference`; a test keeps the two equal).  The default
-*values* that the readers use live in :data:`DEFAULTS` (every scene) and
-:data:`CHANNEL_DEFAULTS` (what a channel scene uses instead: the thesis's constants), and
+is generated from them (:func:`jaxdem.scene.reference.key_reference`; a test keeps the two
+equal).  The default *values* that the readers use live in :data:`DEFAULTS` (every scene)
+and :data:`CHANNEL_DEFAULTS` (what a channel scene uses instead: the thesis's constants), and
 the reference shows them from there, so the docs cannot disagree with the code.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 DEFAULT_TIME_UNIT_S = 0.018
 DEFAULT_HERTZ_K = 1e5
@@ -59,35 +59,51 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "guard": Key("table", "defaults", "", "time-step check and runtime guard"),
     },
     "scene": {
-        "name": Key("string", "file name without .toml ('scene' for a dict)", "-", "name of the scene (summary, default output dir)"),
+        "name": Key("string", "file name without .toml ('scene' for a dict)", "-",
+                    "name of the scene (summary, default output dir)"),
         "dtype": Key('"float64" | "float32"', '"float64"', "-", "floating-point precision of the whole simulation"),
         "dt": Key("number > 0", "required", "time", "time step"),
         "duration": Key("number > 0", "required (or n_steps)", "time", "simulated time; n_steps = round(duration / dt)"),
         "n_steps": Key("integer >= 1", "none", "steps", "number of steps, instead of duration"),
-        "time_unit_s": Key("number > 0", "0.018", "s", "seconds per time unit sqrt(d/g) (0.018 s: 3.2 mm grains); converts every frequency_hz"),
-        "neighbor": Key('"auto" | "cell" | "all_pairs"', '"auto"', "-", "neighbour search; auto: all pairs up to 48 grains or without a domain, else the cell list"),
+        "time_unit_s": Key("number > 0", "0.018", "s",
+                           "seconds per time unit sqrt(d/g) (0.018 s: 3.2 mm grains); converts every frequency_hz"),
+        "neighbor": Key('"auto" | "cell" | "all_pairs"', '"auto"', "-",
+                        "neighbour search; auto: all pairs up to 48 grains or without a domain, else the cell list"),
         "skin": Key("number > 0", "0.3", "length", "Verlet skin of the cell list (rebuild after a move of skin/2)"),
         "capacity_multiplier": Key("number >= 1", "1.5", "-", "spare room of the cell/neighbour list buffers"),
-        "check_every": Key('integer >= 1 | "auto"', "1", "steps", "the rebuild check and the re-insertion once per this many steps (a bound rebuilds early; a broken bound reruns the chunk); exits are counted every step; auto: the steps the fastest expected grain takes to cross skin/2, cut to a divisor of the record interval"),
-        "reorder": Key("true | false", "false", "-", "grains in cell order through each chunk (locality of the pair pass; outputs keep the grains' own order)"),
-        "max_radius": Key("number > 0", "largest particle radius", "length", "largest radius the scene will hold (sets the cutoff)"),
-        "domain_lo": Key("3-vector", "none", "length", "lower corner of the domain box (cell list, domain guard); give with domain_hi"),
+        "check_every": Key('integer >= 1 | "auto"', "1", "steps",
+                           "the rebuild check and the re-insertion once per this many steps (a bound rebuilds early; "
+                           "a broken bound reruns the chunk); exits are counted every step; auto: "
+                           "the steps the fastest expected grain takes to cross skin/2, cut to a divisor of the record interval"),
+        "reorder": Key("true | false", "false", "-",
+                       "grains in cell order through each chunk (locality of the pair pass; outputs keep the grains' own order)"),
+        "max_radius": Key("number > 0", "largest particle radius", "length",
+                          "largest radius the scene will hold (sets the cutoff)"),
+        "domain_lo": Key("3-vector", "none", "length",
+                         "lower corner of the domain box (cell list, domain guard); give with domain_hi"),
         "domain_hi": Key("3-vector", "none", "length", "upper corner of the domain box"),
-        "frame": Key('"lab" | "drive"', '"lab"', "-", "lab frame, or the frame moving with [drive] (grains feel -m x_drive''(t))"),
+        "frame": Key('"lab" | "drive"', '"lab"', "-",
+                     "lab frame, or the frame moving with [drive] (grains feel -m x_drive''(t))"),
         "seed": Key("integer >= 0", "0", "-", "PRNG seed (engine key, default for particles.generate.seed)"),
-        "chunk_steps": Key("integer >= 1", "2000", "steps", "steps per jitted chunk: checks, progress and records happen between chunks"),
+        "chunk_steps": Key("integer >= 1", "2000", "steps",
+                           "steps per jitted chunk: checks, progress and records happen between chunks"),
     },
     "contact": {
-        "normal": Key('"hertz" | "linear" | "wca"', '"hertz"', "-", "normal elastic law: Hertz K xi^1.5, linear k_n xi, or WCA (repulsive Lennard-Jones)"),
+        "normal": Key('"hertz" | "linear" | "wca"', '"hertz"', "-",
+                      "normal elastic law: Hertz K xi^1.5, linear k_n xi, or WCA (repulsive Lennard-Jones)"),
         "damping": Key('"none" | "dashpot" | "dashpot_e" | "tsuji" | "brilliantov"', '"dashpot"', "-",
-                       "normal dissipation: -gamma_n m_eff v_n; dashpot calibrated from e (linear only); Tsuji (Hertz, from e); Brilliantov K A_visc sqrt(xi) xi_dot"),
+                       "normal dissipation: -gamma_n m_eff v_n; dashpot calibrated from e (linear "
+                       "only); Tsuji (Hertz, from e); Brilliantov K A_visc sqrt(xi) xi_dot"),
         "tangential": Key('"none" | "viscous" | "history"', '"viscous"', "-",
-                          "tangential force: none (no rotation), viscous -min(mu|Fn|, gamma_t|v_t|), Cundall-Strack spring k_t with Coulomb cap"),
+                          "tangential force: none (no rotation), viscous -min(mu|Fn|, "
+                          "gamma_t|v_t|), Cundall-Strack spring k_t with Coulomb cap"),
         "clamp_normal": Key("bool", "true", "-", "clamp the total normal force at >= 0 (no attraction from the dashpot)"),
         "onset": Key('"touch" | "step"', '"touch"', "-",
-                     "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
+                     "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): "
+                     "at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
         "hertz_k": Key("number > 0", "1e5 (if neither hertz_k nor Y is given)", "m g / d^1.5",
-                       "Hertz prefactor K of F = K xi^1.5 for a pair of unit-diameter grains (R_eff = 1/4); sets Y = 3 K (1 - poisson^2)"),
+                       "Hertz prefactor K of F = K xi^1.5 for a pair of unit-diameter "
+                       "grains (R_eff = 1/4); sets Y = 3 K (1 - poisson^2)"),
         "Y": Key("number > 0", "from hertz_k", "m g / d^2", "Young's modulus of every material (instead of hertz_k)"),
         "poisson": Key("number in (-1, 0.5]", "0.3", "-", "Poisson ratio of every material"),
         "k_n": Key(_PAIR + ", > 0", "1e5", "m g / d", "linear normal spring constant (normal = linear, damping = dashpot_e)"),
@@ -102,12 +118,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "materials": {
         "name": Key("string", "none", "-", "name, usable as particles.material / walls.material instead of the index"),
         "Y": Key("number > 0", "contact.Y / contact.hertz_k", "m g / d^2", "Young's modulus of this material"),
-        "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5", "Hertz prefactor of two unit-diameter grains of this material (instead of Y)"),
+        "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5",
+                       "Hertz prefactor of two unit-diameter grains of this material (instead of Y)"),
         "poisson": Key("number in (-1, 0.5]", "contact.poisson", "-", "Poisson ratio of this material"),
     },
     "gravity": {
         "g": Key("3-vector", "[0, 0, -1]", "d / time^2", "gravity vector (instead of theta_deg)"),
-        "theta_deg": Key("number", "none", "deg", "incline angle: g = g0 (-sin theta, 0, -cos theta), downhill is -x (jaxdem.gravity_incline)"),
+        "theta_deg": Key("number", "none", "deg",
+                         "incline angle: g = g0 (-sin theta, 0, -cos theta), downhill is -x (jaxdem.gravity_incline)"),
         "g0": Key("number >= 0", "1", "d / time^2", "magnitude of gravity with theta_deg"),
     },
     "walls": {
@@ -116,8 +134,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "material": Key("integer or material name", "0", "-", "material of the wall"),
         "motion": Key("table", "static", "", "sinusoidal translation of the wall (see walls.motion)"),
         "origin": Key("3-vector", "required (plane)", "length", "plane: a point of the plane"),
-        "normal": Key("3-vector, non-zero", "required (plane)", "-", "plane: normal pointing into the domain (one-sided contact)"),
-        "vertices": Key("list of >= 3 3-vectors", "required (polygon)", "length", "polygon: vertices in order, coplanar, convex (two-sided contact)"),
+        "normal": Key("3-vector, non-zero", "required (plane)", "-",
+                      "plane: normal pointing into the domain (one-sided contact)"),
+        "vertices": Key("list of >= 3 3-vectors", "required (polygon)", "length",
+                        "polygon: vertices in order, coplanar, convex (two-sided contact)"),
         "center": Key("3-vector", "required (rectangle)", "length", "rectangle: centre"),
         "u": Key("3-vector", "required (rectangle)", "-", "rectangle: first in-plane axis"),
         "v": Key("3-vector", "required (rectangle)", "-", "rectangle: second in-plane axis (orthogonal to u)"),
@@ -146,31 +166,42 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lo": Key("3-vector", "scene.domain_lo", "length", "lower corner of the box to fill"),
         "hi": Key("3-vector", "scene.domain_hi", "length", "upper corner of the box to fill"),
         "spacing": Key("number >= 1", "1.05", "diameters", "lattice constant as a multiple of the grain diameter"),
-        "jitter": Key("number >= 0", "0", "length", "uniform random displacement in [-jitter, jitter] per coordinate; at most (spacing - 1) d / 2"),
+        "jitter": Key("number >= 0", "0", "length",
+                      "uniform random displacement in [-jitter, jitter] per coordinate; at most (spacing - 1) d / 2"),
         "radius": Key("number > 0", "0.5", "length", "radius of every generated grain"),
         "seed": Key("integer >= 0", "scene.seed", "-", "seed for jitter and velocities"),
-        "velocity_std": Key("number >= 0", "0", "d / time", "Gaussian velocities, this std per component, mean removed (zero momentum) when n > 1"),
+        "velocity_std": Key("number >= 0", "0", "d / time",
+                            "Gaussian velocities, this std per component, mean removed (zero momentum) when n > 1"),
     },
     "exits": {
         "axis": Key('"x" | "y" | "z" (or 0, 1, 2)', '"x"', "-", "axis of the open ends"),
         "lo": Key("number", "required", "length", 'a grain whose centre crosses below lo (along axis) exits "down"'),
         "hi": Key("number > lo", "required", "length", 'a grain whose centre crosses above hi exits "up"'),
-        "insert_lo": Key("3-vector", "required", "length", "lower corner of the lab-frame block where exited grains are re-inserted (at rest in the lab)"),
+        "insert_lo": Key("3-vector", "required", "length",
+                         "lower corner of the lab-frame block where exited grains are re-inserted (at rest in the lab)"),
         "insert_hi": Key("3-vector", "required", "length", "upper corner of the insertion block"),
         "n_candidates": Key("integer >= 1", "16", "-", "random candidate spots drawn per re-insertion"),
         "max_insert": Key("integer >= 1", "4", "grains / step", "most grains re-inserted per step (the rest wait, masked out)"),
     },
     "output": {
-        "trajectory": Key("string or false", '"traj.npz"', "-", "trajectory file (.npz) relative to the output directory; false: none"),
-        "every": Key("integer >= 1", "a divisor of n_steps giving about 100 records", "steps", "record every this many steps; must divide n_steps"),
+        "trajectory": Key("string or false", '"traj.npz"', "-",
+                          "trajectory file (.npz) relative to the output directory; false: none"),
+        "every": Key("integer >= 1", "a divisor of n_steps giving about 100 records", "steps",
+                     "record every this many steps; must divide n_steps"),
         "interval": Key("number > 0", "none", "time", "record interval instead of every (rounded to a whole number of steps)"),
         "observables": Key("list of strings", '["t", "pos", "vel", "omega", "energy"]', "-",
-                           "what is recorded: names from jaxdem.engine.run.OBSERVABLES (t, pos, vel, omega, force, torque, active, wall_force, energy, energies, momentum, ...); t is always added"),
+                           "what is recorded: names from jaxdem.engine.run.OBSERVABLES (t, pos, vel, omega, force, "
+                           "torque, active, wall_force, energy, energies, momentum, ...); t is always added"),
     },
     "guard": {
-        "max_overlap": Key("number > 0 or false", "0.05", "diameters", "stop when an overlap exceeds this fraction of the smaller diameter (also checked at t = 0); false: off"),
-        "check_dt": Key("bool", "true", "-", "refuse a dt that resolves the fastest expected contact with fewer than min_steps_per_contact steps"),
-        "impact_velocity": Key("number > 0", "estimated", "d / time", "fastest expected impact for the dt check (default: 2 max|v|, free fall across the domain, walls, + 1)"),
+        "max_overlap": Key("number > 0 or false", "0.05", "diameters",
+                           "stop when an overlap exceeds this fraction of the smaller "
+                           "diameter (also checked at t = 0); false: off"),
+        "check_dt": Key("bool", "true", "-",
+                        "refuse a dt that resolves the fastest expected contact with fewer than min_steps_per_contact steps"),
+        "impact_velocity": Key("number > 0", "estimated", "d / time",
+                               "fastest expected impact for the dt check (default: "
+                               "2 max|v|, free fall across the domain, walls, + 1)"),
         "min_steps_per_contact": Key("integer >= 1", "20", "steps", "steps per contact the dt check asks for"),
         "check_domain": Key("bool", "true", "-", "stop when a grain leaves the domain box (needs scene.domain_lo/hi)"),
     },
@@ -207,7 +238,8 @@ SCHEMA[""]["sweep"] = Key("table", "none", "", "a sweep file: axes and their val
 # ----------------------------------------------------------------------------------
 
 SCHEMA["channel file"] = {
-    "channel": Key("table", "required", "", "the vibrated chamber: geometry, grains, drive (expands into walls, exits and a pour)"),
+    "channel": Key("table", "required", "",
+                   "the vibrated chamber: geometry, grains, drive (expands into walls, exits and a pour)"),
     "scene": Key("table", "defaults", "", "time step, duration, dtype, units, neighbour search (no domain: the builder sets it)"),
     "contact": Key("table", "the thesis's constants", "", "contact laws and their constants (as for general scenes)"),
     "guard": Key("table", "defaults", "", "time-step check and runtime guard (as for general scenes)"),
@@ -234,7 +266,8 @@ SCHEMA["channel"] = {
     "theta_deg": Key("number in (-90, 90)", "", "deg", "inclination, narrow end lower: g = (-sin theta, 0, -cos theta)"),
     "H": Key("number > 0", "(U - L) / (2 tan phi); 19.05 for parallel and inclined", "length",
              "chamber length along x (a zigzag's: one chamber's); given for a micro_sorter, U follows from it (Table 5.2)"),
-    "N": Key("integer >= 1", "required (or eta)", "-", "number of grains (at most an area fraction of pi/(2 sqrt 3) on the base)"),
+    "N": Key("integer >= 1", "required (or eta)", "-",
+             "number of grains (at most an area fraction of pi/(2 sqrt 3) on the base)"),
     "eta": Key("number in (0, 0.907]", "none", "-", "base area fraction, eq. 5.4, instead of N"),
     "A": Key("number >= 0", "", "length", "vibration amplitude: y_w = A sin(2 pi nu t) (along x for inclined)"),
     "frequency_hz": Key("number >= 0", "required (or nu)", "Hz", _HZ_DOC),
@@ -255,24 +288,30 @@ SCHEMA["species"] = {
     "density": Key("number > 0", "1", "m / d^3", "density relative to the unit grain: mass = density * diameter^3"),
     "mu": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient of a like pair; an unlike pair takes the mean of the two"),
     "mu_wall": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient against the walls and the base"),
-    "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5", "Hertz prefactor of two unit grains of this species' material (eq. 3.7; unlike pairs by eq. 3.9)"),
+    "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5",
+                   "Hertz prefactor of two unit grains of this species' material (eq. 3.7; unlike pairs by eq. 3.9)"),
 }
 SCHEMA["run"] = {
-    "warmup": Key("number >= 0, < scene.duration", "", "time", "time discarded before the flow is measured (compared with the transient found from the data)"),
+    "warmup": Key("number >= 0, < scene.duration", "", "time",
+                  "time discarded before the flow is measured (compared with the transient found from the data)"),
     "record_interval": Key("number > 0", "", "time", "time between records of the exit counts"),
     "n_blocks": Key("integer >= 2", "none: blocks of whole drive periods, their length chosen from the data", "-",
-                    "a fixed number of equal blocks for the flow-rate error instead (equal-block error bars, not calibrated against the scatter over seeds)"),
+                    "a fixed number of equal blocks for the flow-rate error instead "
+                    "(equal-block error bars, not calibrated against the scatter over seeds)"),
     "chunk_time": Key("number > 0", "", "time", "simulated time per jitted chunk (flush of flow.csv, checkpoint, progress)"),
     "pour_ke": Key("number > 0", "", "m (d/time)^2", "pouring stops when the kinetic energy per grain falls below this"),
     "pour_max_time": Key("number > 0", "", "time", "pouring stops at this time at the latest"),
     "pour_seed": Key("integer >= 0", "none: scene.seed", "-",
-                     "the seed of the pour's lattice jitter: runs that differ only in scene.seed (their insertion streams) can share one pour"),
-    "segregation_window": Key("number > 0", "50", "time", "mixtures: the window of the outlet purities against time (segregation.json)"),
+                     "the seed of the pour's lattice jitter: "
+                     "runs that differ only in scene.seed (their insertion streams) can share one pour"),
+    "segregation_window": Key("number > 0", "50", "time",
+                              "mixtures: the window of the outlet purities against time (segregation.json)"),
     "progress": Key("bool", "", "-", "progress bar on stderr (--no-progress turns it off)"),
     "trajectory": Key('"none" | "xyz" | "vtk"', "", "-",
                       "frames of the grains (lab frame) and walls as the run goes: extended XYZ traj.xyz (OVITO, ASE) or "
                       "VTK traj.pvd (ParaView); walls in walls.pvd (jaxdem run --trajectory FORMAT)"),
-    "trajectory_interval": Key("number > 0", "", "time", "time between trajectory frames (rounded to a whole number of record_interval)"),
+    "trajectory_interval": Key("number > 0", "", "time",
+                               "time between trajectory frames (rounded to a whole number of record_interval)"),
 }
 
 #: Sweep axes: each names the section of the channel scene file it sets.
@@ -290,17 +329,21 @@ SCHEMA["critical"] = {
     "tol_hz": Key("number > 0", "", "Hz", "stop when nu_c is known to +- this (the interval's larger half-width)"),
     "level": Key("number in (0, 1)", "", "-", "confidence level of the interval on nu_c (Fieller, t with n - 2 dof)"),
     "strategy": Key('"adaptive" | "grid"', "", "-",
-                    "adaptive: a safeguarded stochastic secant that puts its samples near the root; grid: a dense sweep, every grid point each round, fitted around the sign change"),
+                    "adaptive: a safeguarded stochastic secant that puts its samples near the root; grid: "
+                    "a dense sweep, every grid point each round, fitted around the sign change"),
     "walkers": Key("integer >= 2", "", "-", "simulations run side by side, one stencil point each per iteration (adaptive)"),
     "grid_points": Key("integer >= 3", "", "-", "points of the grid over bracket_hz (strategy = grid)"),
     "window": Key("number > 0", "", "time", "simulated time of one sample (whole drive periods of it are measured)"),
     "warm": Key("number >= 0", "", "time", "re-equilibration after a walker moves to a new frequency (not measured)"),
     "trust_hz": Key("number > 0", "", "Hz", "smallest half-width of the region fitted around the root (adaptive)"),
-    "observable": Key('"rhat" | "counts"', "", "-", "the flow estimate whose root is found: R̂ = 2 <v_x> / H, or the counted R_net"),
-    "max_time": Key("number > 0", "", "time", "the budget: simulated time summed over walkers; the search stops there, unconverged"),
+    "observable": Key('"rhat" | "counts"', "", "-",
+                      "the flow estimate whose root is found: R̂ = 2 <v_x> / H, or the counted R_net"),
+    "max_time": Key("number > 0", "", "time",
+                    "the budget: simulated time summed over walkers; the search stops there, unconverged"),
     "min_samples": Key("integer >= 4", "", "-", "samples in the fitted region before the search may stop"),
     "mode": Key('"auto" | "serial" | "batch" | "workers"', "", "-",
-                "how a stencil runs: one vmapped batch, one by one, or worker processes; auto = workers on a CPU, batch on a GPU"),
+                "how a stencil runs: one vmapped batch, one by one, "
+                "or worker processes; auto = workers on a CPU, batch on a GPU"),
     "workers": Key("integer >= 0", "", "-", "worker processes (mode workers); 0 = one per available core"),
     "species": Key("string", "none: all grains", "-",
                    "a [[species]] name: find that species' nu_c in the mixture (its R̂_s = 2 sum_s v_x / (N_s H))"),
@@ -341,53 +384,6 @@ def default(section, key, channel=False):
     return DEFAULTS[section][key]
 
 
-def _fmt(v):
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, str):
-        return f'"{v}"'
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def shown_default(section, key):
-    """The default as the reference shows it: from DEFAULTS / CHANNEL_DEFAULTS where the
-    loaders read it there, else the Key's text."""
-    text = SCHEMA[section][key].default
-    gen = DEFAULTS.get(section, {})
-    ch = CHANNEL_DEFAULTS.get(section, {})
-    if key in gen:
-        text = _fmt(gen[key])
-    if key in ch:  # [channel] and [run] exist only in channel scenes: their default is the channel one
-        text = _fmt(ch[key]) if section in ("channel", "run") else f"{text}; channel scene: {_fmt(ch[key])}"
-    return text
-
-
-_TITLES = {
-    "": "Top-level sections of a general scene file",
-    "materials": "`[[materials]]` (array of tables; n_materials = its length)",
-    "walls": "`[[walls]]` (array of tables)",
-    "walls.motion": "`walls.motion` (inline table: `motion = {A = .., nu = .., direction = [..]}`)",
-    "drive": "`[drive]` (needed when `scene.frame = \"drive\"`)",
-    "particles.generate": "`particles.generate` (inline table or `[particles.generate]`)",
-    "channel file": "Top-level sections of a channel scene file (one with `[channel]`)",
-    "channel": "`[channel]` (channel scene files: the builder)",
-    "run": "`[run]` (channel scene files: the flow measurement)",
-    "species": "`[[species]]` (channel scene files: the grains of a mixture; array of tables, one per species)",
-    "sweep": "`[sweep]` (sweep files: a channel scene file plus the axes; each a list of values)",
-    "critical": "`[critical]` (channel scene files: the critical-frequency search, `jaxdem critical`)",
-}
-
-
-def key_reference() -> str:
-    """The key reference (markdown tables) generated from :data:`SCHEMA`."""
-    out = []
-    for sec, keys in SCHEMA.items():
-        out.append(f"### {_TITLES.get(sec, f'`[{sec}]`')}\n")
-        out.append("| key | type | default | units | meaning |")
-        out.append("|---|---|---|---|---|")
-        for k, v in keys.items():
-            kp = f"{sec}.{k}" if sec and sec != "channel file" else k
-            cells = [f"`{kp}`", v.type, shown_default(sec, k), v.units or "-", v.doc]
-            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-        out.append("")
-    return "\n".join(out)
+def default_num(section, key, channel=False) -> float:
+    """:func:`default` of a number key (its default in the tables is an int or a float)."""
+    return cast(float, default(section, key, channel))

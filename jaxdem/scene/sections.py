@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, pair_matrix, show_value
-from jaxdem.scene.schema import DEFAULT_HERTZ_K, DEFAULT_OBSERVABLES, DEFAULT_TIME_UNIT_S, USED_BY, default
+from jaxdem.scene.schema import DEFAULT_HERTZ_K, DEFAULT_OBSERVABLES, DEFAULT_TIME_UNIT_S, USED_BY, default, default_num
 
 
 def scene_section(t: Table, default_name):
@@ -40,13 +40,14 @@ def scene_section(t: Table, default_name):
     lo, hi = t.vec3("domain_lo", None), t.vec3("domain_hi", None)
     if (lo is None) != (hi is None):
         raise ConfigError("give both scene.domain_lo and scene.domain_hi (the domain box), or neither")
-    if lo is not None and any(h <= l for l, h in zip(lo, hi)):
+    if lo is not None and hi is not None and any(h <= l for l, h in zip(lo, hi)):
         raise ConfigError(f"scene.domain_hi {hi} must exceed scene.domain_lo {lo} in every coordinate")
     t.choice("frame", FRAMES, "lab")
     t.int("seed", 0, ge=0)
     t.int("chunk_steps", 2000, ge=1)
     if t.out["neighbor"] == "cell" and lo is None:
-        raise ConfigError("scene.neighbor = 'cell' needs scene.domain_lo and scene.domain_hi (the box the cell list covers); give them, or use neighbor = 'all_pairs'")
+        raise ConfigError("scene.neighbor = 'cell' needs scene.domain_lo and scene.domain_hi (the box the cell list covers); "
+                          "give them, or use neighbor = 'all_pairs'")
     return t.out
 
 
@@ -79,12 +80,15 @@ def material_index(v, path, M, names):
         if v not in names:
             close = difflib.get_close_matches(v, list(names), n=1)
             sugg = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(f"{path} = {v!r} is not a material name (names: {', '.join(names) or 'none: give [[materials]] a name'}){sugg}")
+            raise ConfigError(
+                f"{path} = {v!r} is not a material name (names: {', '.join(names) or 'none: give [[materials]] a name'}){sugg}"
+            )
         return names[v]
     if isinstance(v, bool) or not isinstance(v, int):
         raise ConfigError(f"{path} must be a material index (integer) or name, got {show_value(v)}")
     if not 0 <= v < M:
-        raise ConfigError(f"{path} = {v} is out of range: there are {M} material(s) (indices 0..{M - 1}); add [[materials]] or fix the index")
+        raise ConfigError(f"{path} = {v} is out of range: there are {M} material(s) (indices 0..{M - 1}); "
+                          "add [[materials]] or fix the index")
     return v
 
 
@@ -102,18 +106,20 @@ def contact_section(t: Table, mats, M, warn, channel=False):
 
     t.choice("onset", ONSETS, dflt("onset"))
     if normal == "wca" and damping in ("tsuji", "brilliantov", "dashpot_e"):
-        raise ConfigError(f"contact.damping = {damping!r} needs an overlap-based elastic law; with contact.normal = 'wca' use damping = 'none' or 'dashpot'")
+        raise ConfigError(f"contact.damping = {damping!r} needs an overlap-based elastic law; "
+                          "with contact.normal = 'wca' use damping = 'none' or 'dashpot'")
     if damping == "dashpot_e" and normal != "linear":
-        raise ConfigError("contact.damping = 'dashpot_e' (gamma_n from e) is exact only for contact.normal = 'linear'; for Hertz use damping = 'tsuji'")
+        raise ConfigError("contact.damping = 'dashpot_e' (gamma_n from e) is exact only for contact.normal = 'linear'; "
+                          "for Hertz use damping = 'tsuji'")
     if t.has("Y") and t.has("hertz_k"):
         raise ConfigError("give either contact.Y or contact.hertz_k, not both")
     Y0 = t.num("Y", None, gt=0)
     K0 = t.num("hertz_k", None, gt=0)
-    nu0 = t.num("poisson", dflt("poisson"), gt=-1, le=0.5)
+    nu0 = t.num("poisson", default_num("contact", "poisson", channel), gt=-1, le=0.5)
     Ys, nus, Ks = [], [], []
     for i in range(M):
         m = mats[i] if mats else {}
-        nu = m.get("poisson") if m.get("poisson") is not None else nu0
+        nu = m["poisson"] if m.get("poisson") is not None else nu0
         K = None  # the Hertz prefactor as given, when it is given (not recomputed from Y)
         if m.get("Y") is not None:
             Y = m["Y"]
@@ -135,7 +141,8 @@ def contact_section(t: Table, mats, M, warn, channel=False):
         t.out[k] = pair_matrix(t.d[k], t.p(k), M, what=t._hint(k), **b) if t.has(k) else dflt(k)
     for k in list(bounds) + ["hertz_k", "Y", "poisson"]:
         if t.has(k) and not USED_BY[k](normal, damping, tang):
-            warn(f"contact.{k} has no effect with normal = {normal!r}, damping = {damping!r}, tangential = {tang!r}; remove it or choose a law that uses it")
+            warn(f"contact.{k} has no effect with normal = {normal!r}, damping = {damping!r}, tangential = {tang!r}; "
+                 "remove it or choose a law that uses it")
     if mats and (K0 is not None or Y0 is not None) and all(m.get("Y") is not None or m.get("hertz_k") is not None for m in mats):
         warn("contact.Y / contact.hertz_k has no effect: every [[materials]] entry sets its own Y or hertz_k")
     return t.out
