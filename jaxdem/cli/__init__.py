@@ -1,6 +1,7 @@
 """The ``jaxdem`` command line: a thin layer over the library.
 
-    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--trajectory xyz|vtk] [--no-progress] [--strict]
+    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--trajectory xyz|vtk]
+               [--no-progress] [--strict]
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
     jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume]
@@ -51,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="jaxdem",
         description="jaxdem: a JAX discrete element (DEM) simulator for granular matter.",
-        epilog="Scene file keys: configs/README.md (or `jaxdem keys`).  Example: jaxdem run configs/baseline.toml --out runs/baseline",
+        epilog="Scene file keys: configs/README.md (or `jaxdem keys`).  "
+               "Example: jaxdem run configs/baseline.toml --out runs/baseline",
     )
     p.add_argument("--version", action="version", version=version_line(),
                    help="print jaxdem's version and those of jax and jax-md, and exit")
@@ -59,9 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     def overrides(q):
         q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="override a key before validation, e.g. --set scene.dt=1e-4 --set channel.frequency_hz=8 (repeatable; VALUE is TOML)")
+                       help="override a key before validation, e.g. --set scene.dt=1e-4 --set channel.frequency_hz=8 "
+                            "(repeatable; VALUE is TOML)")
 
-    r = sub.add_parser("run", help="run a scene file", description="Load a scene file, run it, write DIR/summary.json and its outputs.")
+    r = sub.add_parser("run", help="run a scene file",
+                       description="Load a scene file, run it, write DIR/summary.json and its outputs.")
     r.add_argument("config", nargs="?", default=None, metavar="CONFIG",
                    help=f"scene file (.toml); default: the built-in {DEFAULT_CONFIG_NAME}")
     r.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<scene name>)")

@@ -27,8 +27,9 @@ def _validate_channel(args, cfg, src) -> int:
         return 2
     ch = rcfg["channel"]
     print(f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)\n"
-          f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, U = {channel.U:.4g}, "
-          f"L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), A = {ch['A']:g}, {len(spec.walls)} wall(s)\n"
+          f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, "
+          f"U = {channel.U:.4g}, L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), "
+          f"A = {ch['A']:g}, {len(spec.walls)} wall(s)\n"
           f"  contact      {msg}")
     return 0
 
@@ -50,7 +51,8 @@ def cmd_validate(args) -> int:
     g = scene.config["guard"]
     lines = [
         f"{src}: OK",
-        f"  scene        {scene.name}: {spec.n} grain(s), {len(spec.walls)} wall(s), {spec.n_materials} material(s), {spec.dtype}",
+        f"  scene        {scene.name}: {spec.n} grain(s), {len(spec.walls)} wall(s), {spec.n_materials} material(s), "
+        f"{spec.dtype}",
         f"  laws         normal={spec.normal} damping={spec.damping} tangential={spec.tangential}",
         f"  neighbours   {spec.resolved_neighbor}",
         f"  time         dt = {scene.dt:g}, {scene.n_steps} steps, duration {scene.duration:g} "

@@ -263,17 +263,17 @@ class Motion(PyTreeNode):
     A: Float[Array, ""]
     nu: Float[Array, ""]
     phase: Float[Array, ""]
-    direction: Float[Array, 3]
+    direction: Float[Array, " 3"]
 
-    def displacement(self, t: Float[Array, ""]) -> Float[Array, 3]:
+    def displacement(self, t: Float[Array, ""]) -> Float[Array, " 3"]:
         w = 2.0 * jnp.pi * self.nu
         return self.A * jnp.sin(w * t + self.phase) * self.direction
 
-    def velocity(self, t: Float[Array, ""]) -> Float[Array, 3]:
+    def velocity(self, t: Float[Array, ""]) -> Float[Array, " 3"]:
         w = 2.0 * jnp.pi * self.nu
         return self.A * w * jnp.cos(w * t + self.phase) * self.direction
 
-    def acceleration(self, t: Float[Array, ""]) -> Float[Array, 3]:
+    def acceleration(self, t: Float[Array, ""]) -> Float[Array, " 3"]:
         w = 2.0 * jnp.pi * self.nu
         return -self.A * w * w * jnp.sin(w * t + self.phase) * self.direction
 
@@ -288,8 +288,8 @@ class WallParams(PyTreeNode):
     normal.
     """
 
-    origin: Float[Array, 3]
-    normal: Float[Array, 3]
+    origin: Float[Array, " 3"]
+    normal: Float[Array, " 3"]
     vertices: Float[Array, "V 3"]
     motion: Motion
 
@@ -304,7 +304,7 @@ class Params(PyTreeNode):
     """
 
     dt: Float[Array, ""]
-    gravity: Float[Array, 3]  # (3,)
+    gravity: Float[Array, " 3"]  # (3,)
     Y: Float[Array, " M"]  # (M,)
     poisson: Float[Array, " M"]  # (M,)
     k_n: PairConstant  # linear spring (3.6)
@@ -372,7 +372,7 @@ def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.
     )
 
 
-def _vec3_param(v: Vec3In, dtype: Any, name: str) -> Float[Array, 3]:
+def _vec3_param(v: Vec3In, dtype: Any, name: str) -> Float[Array, " 3"]:
     a = jnp.asarray(v, dtype)
     if a.shape != (3,):
         raise ValueError(f"params.{name} must be a 3-vector, got shape {a.shape}")
@@ -388,7 +388,7 @@ def cast_tree(tree: Any, dtype: Any) -> Any:
     return jnp.asarray(tree, dtype)
 
 
-def gravity_incline(theta: float | Array, g: float = 1.0, axis: str = "x") -> Float[Array, 3]:
+def gravity_incline(theta: float | Array, g: float = 1.0, axis: str = "x") -> Float[Array, " 3"]:
     """Gravity in the frame of a plane inclined by theta (radians), the plane's normal z.
 
     Returns (-g sin theta, 0, -g cos theta): downhill is -x (Sec. 4.1 and the micro-sorter's

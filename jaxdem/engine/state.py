@@ -27,7 +27,8 @@ ERR_NONE = 0
 ERR_NONFINITE = 1
 ERR_OVERLAP = 2
 ERR_DOMAIN = 3
-ERR_NAMES = {ERR_NONE: "none", ERR_NONFINITE: "non-finite value", ERR_OVERLAP: "overlap too large", ERR_DOMAIN: "grain left the domain"}
+ERR_NAMES = {ERR_NONE: "none", ERR_NONFINITE: "non-finite value", ERR_OVERLAP: "overlap too large",
+             ERR_DOMAIN: "grain left the domain"}
 
 
 @pytree_dataclass
@@ -107,7 +108,7 @@ class State(PyTreeNode):
     wall_history: Float[Array, "N W 3"] | None
     wall_force: Float[Array, "W 3"] | None
     nbrs: Any  # jax_md.partition.NeighborList | None (jax-md is imported lazily: jaxdem.engine.jaxmd_light)
-    key: UInt32[Array, 2]
+    key: UInt32[Array, " 2"]
     guard: Guard
     flow: Flow | None = None
     pairs: Pairs | None = None

@@ -87,7 +87,7 @@ def flow_rates(t, up, down, N, warmup=100.0, period=None, n_blocks=None, unit=No
     M = len(idx) - 1
     if M < 1:  # shorter than one unit: the whole window, Poisson only
         idx = np.array([sel[0], len(t) - 1])
-    i0, i1 = idx[0], idx[-1]
+    i0, i1 = int(idx[0]), int(idx[-1])
     T = t[i1] - t[i0]
     n_up, n_down = up[i1] - up[i0], down[i1] - down[i0]
     out = {"R_up": float(n_up / (N * T)), "R_down": float(n_down / (N * T)), "window": float(T), "n_up": int(round(n_up)),

@@ -24,6 +24,12 @@ import numpy as np
 OUTLETS = {"up": 0, "down": 1}  # column of flow_species
 
 
+def _positive_scalar(v) -> bool:
+    """Whether ``v`` is a scalar (np.isscalar) greater than 0.  The ``bool()`` keeps numpy's
+    TypeGuard from narrowing ``v`` to its union of scalar types, which has no ``>``."""
+    return bool(np.isscalar(v)) and bool(v > 0)
+
+
 def _check_flow(t, flow_species):
     t = np.asarray(t, dtype=np.float64)
     f = np.asarray(flow_species)
@@ -60,7 +66,7 @@ def outlet_purity(t, flow_species, window):
     "down_cum" and "up_cum" (T, S) cumulative purities, and "down_n", "up_n" (M,) the
     number of exits in each window."""
     t, f = _check_flow(t, flow_species)
-    if not np.isscalar(window) or not window > 0:
+    if not _positive_scalar(window):
         raise ValueError(f"window must be a positive time span, got {window!r}")
     end = np.flatnonzero(t - t[0] >= window * (1 - 1e-12))
     start = np.searchsorted(t, t[end] - window * (1 - 1e-12), side="right") - 1
@@ -138,7 +144,7 @@ def segregation_matrix(pos, active, species, x_len, n_species=None):
 
     Returns (T, S, S)."""
     pos, active, species, S = _check_grains(pos, active, species, n_species)
-    if not np.isscalar(x_len) or not x_len > 0:
+    if not _positive_scalar(x_len):
         raise ValueError(f"x_len must be a positive length, got {x_len!r}")
     x = pos[:, :, 0]
     onehot = (species[None, :] == np.arange(S)[:, None])  # (S, N)

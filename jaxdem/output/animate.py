@@ -10,6 +10,7 @@ no ffmpeg is present or ``fmt="gif"``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -42,6 +43,8 @@ def _limits(frames, walls):
 
 def _colours(frames, color):
     import matplotlib
+    import matplotlib.cm
+    import matplotlib.colors
 
     if color == "species":
         cmap = matplotlib.colormaps["tab10"]
@@ -76,6 +79,7 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
 
     agg_unless_notebook()
     import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import EllipseCollection, PolyCollection
 
     if color not in ("speed", "species"):
@@ -135,8 +139,9 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
                                        linewidths=0.3)
                 drawn.append(ax.add_collection(ec))
         stamp.set_text(f"t = {f['t']:.2f} time units   {len(f['pos'])} grains")
-        fig.canvas.draw()
-        yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        canvas = cast(FigureCanvasAgg, fig.canvas)  # Agg, or the notebook's Agg-based inline backend
+        canvas.draw()
+        yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
     plt.close(fig)
 
 

@@ -38,6 +38,7 @@ import dataclasses
 import json
 import os
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -58,7 +59,7 @@ def save(path, state, records=None, meta=None) -> Path:
     from jaxdem.output.io import jsonable
 
     path = Path(path)
-    arrays = _state_arrays(state)
+    arrays: dict[str, Any] = _state_arrays(state)
     tree = _encode(records, arrays)
     text = json.dumps(dict(meta or {}), default=jsonable)
     arrays["meta"] = np.asarray(text)
@@ -77,7 +78,7 @@ def read_meta(path, fingerprint=None) -> dict:
         return _checked_meta(path, z, fingerprint)
 
 
-def load(path, template, fingerprint=None):
+def load(path, template, fingerprint=None) -> tuple[Any, Any, dict]:
     """(state, records, meta) from the checkpoint at ``path``; ``template`` is a State
     prepared as the saved one was (see the module docstring)."""
     with np.load(path, allow_pickle=False) as z:
@@ -141,7 +142,7 @@ def _children(obj, name):
     if dataclasses.is_dataclass(obj):
         return [(f"{name}.{f.name}", getattr(obj, f.name)) for f in dataclasses.fields(obj)]
     if isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        return [(f"{name}.{f}", getattr(obj, f)) for f in obj._fields]
+        return [(f"{name}.{f}", getattr(obj, f)) for f in cast(Any, obj)._fields]  # a NamedTuple
     if isinstance(obj, (tuple, list)):
         return [(f"{name}.{k}", v) for k, v in enumerate(obj)]
     return None
@@ -156,7 +157,7 @@ def _named_leaves(obj, name):
     return [leaf for n, v in kids for leaf in _named_leaves(v, n)]
 
 
-def _rebuilt(obj, name, arrays):
+def _rebuilt(obj, name, arrays) -> Any:
     """``obj`` (a template node) with every array replaced by ``arrays[name]``."""
     import jax.numpy as jnp
 
@@ -167,7 +168,7 @@ def _rebuilt(obj, name, arrays):
         return jnp.asarray(arrays[name])
     new = [_rebuilt(v, n, arrays) for n, v in kids]
     if dataclasses.is_dataclass(obj):
-        return dataclasses.replace(obj, **{f.name: v for f, v in zip(dataclasses.fields(obj), new)})
+        return dataclasses.replace(cast(Any, obj), **{f.name: v for f, v in zip(dataclasses.fields(obj), new)})
     if hasattr(obj, "_fields"):
         return obj._replace(**dict(zip(obj._fields, new)))
     return type(obj)(new)

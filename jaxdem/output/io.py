@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,7 @@ def to_json(obj, **kw) -> str:
     return json.dumps(obj, default=_json_default, **kw)
 
 
-def _flatten(records, prefix=""):
+def _flatten(records: dict[str, Any] | None, prefix: str = ""):
     out = {}
     for k, v in (records or {}).items():
         name = prefix + RENAME.get(k, k) if not prefix else prefix + k

@@ -37,6 +37,7 @@ import io
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -251,7 +252,7 @@ def read_frames(out_dir):
         import ase.io
 
         for a in ase.io.iread(d / "traj.xyz", index=":", format="extxyz"):
-            f = {k: np.asarray(a.arrays[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
+            f: dict[str, Any] = {k: np.asarray(a.arrays[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
             f.update(t=float(a.info["time"]), pos=np.asarray(a.positions),
                      drive_velocity=np.asarray(a.info.get("drive_velocity", np.zeros(3)), dtype=float))
             frames.append(f)
@@ -264,7 +265,7 @@ def read_frames(out_dir):
         dv = json.loads((d / "trajectory.json").read_text())["drive_velocity"]
         for k, (t, p) in enumerate(read_pvd(d / "traj.pvd")):
             m = meshio.read(p)
-            f = {k: np.asarray(m.point_data[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
+            f: dict[str, Any] = {k: np.asarray(m.point_data[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
             f.update(t=t, pos=np.asarray(m.points), drive_velocity=np.asarray(dv[k], float))
             frames.append(f)
         return frames

@@ -40,7 +40,8 @@ def _fingerprint(cfg):
     """What a checkpoint must share with the run that resumes it: the physics and the
     schedule, not the progress bar or the trajectory files."""
     body = {k: v for k, v in cfg.items() if k != "warnings"}
-    body["run"] = {k: v for k, v in body["run"].items() if k not in ("progress", "trajectory", "trajectory_interval", "segregation_window")}
+    body["run"] = {k: v for k, v in body["run"].items()
+                   if k not in ("progress", "trajectory", "trajectory_interval", "segregation_window")}
     return json.dumps(body, sort_keys=True, default=str)
 
 

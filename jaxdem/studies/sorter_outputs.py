@@ -4,6 +4,7 @@ section, flow.png."""
 from __future__ import annotations
 
 import csv
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ def summarise(rows, N, ru, channel, period=None, species=None, counts=None):
         return {}
     t = np.concatenate([r["t"] for r in rows])
     f = np.concatenate([r["flow"] for r in rows])
-    res = {"counts": {"up": int(f[-1, 0]), "down": int(f[-1, 1]), "inserted": int(f[-1, 2])}}
+    res: dict[str, Any] = {"counts": {"up": int(f[-1, 0]), "down": int(f[-1, 1]), "inserted": int(f[-1, 2])}}
     try:
         res["flow"] = observe.flow_rates(t, f[:, 0], f[:, 1], N, warmup=ru["warmup"], n_blocks=ru["n_blocks"],
                                          period=period)

@@ -37,14 +37,16 @@ def safe_norm(v: Array, axis: int = 0) -> Array:
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
 
-def none(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
+def none(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants,
+         mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
          dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, " 3 *S"] | None = None, onset: Onset | None = None
          ) -> tuple[Float[Array, " 3 *S"], Float[Array, " 3 *S"] | None]:
     """No tangential force."""
     return jnp.zeros_like(v_t), hist
 
 
-def viscous(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
+def viscous(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants,
+            mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
             dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, " 3 *S"] | None = None, onset: Onset | None = None
             ) -> tuple[Float[Array, " 3 *S"], Float[Array, " 3 *S"] | None]:
     """Viscous friction capped by Coulomb: F_t = -min(mu |F_n|, gamma_t |v_t|) v_t/|v_t|
@@ -57,7 +59,8 @@ def viscous(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array,
     return jnp.where(mask, -coef * v_t, 0.0), hist
 
 
-def history(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants, mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
+def history(v_t: Float[Array, " 3 *S"], Fn: Float[Array, " *S"], n: Float[Array, " 3 *S"], k: Constants,
+            mask: Bool[Array, " *S"], hist: Float[Array, " 3 *S"] | None,
             dt: Float[Array, " *S"] | Float[Array, ""], v_inc: Float[Array, " 3 *S"] | None = None, onset: Onset | None = None
             ) -> tuple[Float[Array, " 3 *S"], Float[Array, " 3 *S"] | None]:
     """Cundall-Strack history spring capped by Coulomb (eqs. 3.18-3.19).

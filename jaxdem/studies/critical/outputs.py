@@ -139,7 +139,8 @@ def plot_search(res, path):
     ax.axhline(0, color="0.3", lw=0.8)
     if res.get("fit") and res.get("region_hz"):
         f = res["fit"]
-        xx = np.linspace(*res["region_hz"], 50)
+        lo, hi = res["region_hz"]
+        xx = np.linspace(lo, hi, 50)
         if res.get("quadratic"):
             mid, hw = sum(res["region_hz"]) / 2, res.get("model_halfwidth_hz") or 0
             xx = np.linspace(mid - hw, mid + hw, 50) if hw else xx

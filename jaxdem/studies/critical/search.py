@@ -265,8 +265,8 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
             state["center"], state["D"] = _new_region(c, an, state["D"], it, state["samples"], n_walk)
             if state["center"] is not None:
                 an = analyse(state["samples"], c, state["center"], state["D"])
-            state["iterates"].append({"iteration": it, "points_hz": [float(p) for p in pts],
-                                      **({k: an[k] for k in ("root", "lo", "hi", "halfwidth", "n_fit", "bounded")} if an else {})})
+            summary = {k: an[k] for k in ("root", "lo", "hi", "halfwidth", "n_fit", "bounded")} if an else {}
+            state["iterates"].append({"iteration": it, "points_hz": [float(p) for p in pts], **summary})
             state["iteration"] = it + 1
             state["wall_time_s"] = time.time() - t0
             if out is not None:

@@ -19,6 +19,7 @@ import pickle
 import struct
 import subprocess
 import sys
+from typing import Any
 
 
 def _send(fh, obj):
@@ -121,7 +122,7 @@ class Pool:
 
     def run(self, points, warm, window):
         got = self._all([("run", ([points[w] for w in ids], warm, window)) for ids in self.ids])
-        out = [None] * len(points)
+        out: list[Any] = [None] * len(points)
         for ids, samples in zip(self.ids, got):
             for w, s in zip(ids, samples):
                 out[w] = s
@@ -129,7 +130,7 @@ class Pool:
 
     def snapshots(self):
         got = self._all([("snapshots", None)] * len(self.procs))
-        out = [None] * sum(len(i) for i in self.ids)
+        out: list[Any] = [None] * sum(len(i) for i in self.ids)
         for ids, snaps in zip(self.ids, got):
             for w, s in zip(ids, snaps):
                 out[w] = s

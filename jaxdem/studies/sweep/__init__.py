@@ -40,7 +40,8 @@ The rooms: :mod:`~jaxdem.studies.sweep.points` (axes, grid, point configs),
 :mod:`~jaxdem.studies.sweep.batch` (vmapped, sharded chunks), :mod:`~jaxdem.studies.sweep.command`
 (:func:`run_sweep`), :mod:`~jaxdem.studies.sweep.workers` (:func:`run_workers`; each worker is
 ``python -m jaxdem.studies.sweep.worker``), :mod:`~jaxdem.studies.sweep.outputs` (tables, sweep.json,
-figures), :mod:`~jaxdem.studies.sweep.distributed` (``jax.distributed`` from the environment).  This package re-exports their public names.
+figures), :mod:`~jaxdem.studies.sweep.distributed` (``jax.distributed`` from the environment).  This package
+re-exports their public names.
 """
 
 from __future__ import annotations

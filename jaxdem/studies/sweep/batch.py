@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import cast
 
 import numpy as np
 
@@ -88,7 +89,8 @@ def _wall_lists_batch(spec, st_b, extra_capacity, params_b):
     B = st_b.pos.shape[0]
     one = lambda tree, b: jax.tree_util.tree_map(lambda x: x[b], tree)  # noqa: E731
     counts = [wall_counts(spec, one(params_b, b), st_b.pos[b], st_b.radius[b], st_b.active[b]) for b in range(B)]
-    most = [None if counts[0][k] is None else max(c[k] for c in counts) for k in range(len(spec.walls))]
+    # which walls have a list (count not None) is decided by the spec, so the same in every copy
+    most = [None if counts[0][k] is None else max(cast(int, c[k]) for c in counts) for k in range(len(spec.walls))]
     tmpl = allocate_wall_lists(spec, one(params_b, 0), st_b.pos[0], st_b.radius[0], st_b.active[0],
                                    extra_capacity, counts=most)
     return jax.vmap(lambda p, x, r, a: build_wall_lists(spec, p, x, r, a, tmpl))(

@@ -28,11 +28,11 @@ class ImpactResult:
                 zero at xi > 0 (clamp=True only), False where xi returned to 0.
     """
 
-    e: np.ndarray
-    t_contact: np.ndarray
-    xi_max: np.ndarray
-    F_max: np.ndarray
-    ended_by_force: np.ndarray
+    e: np.ndarray | float
+    t_contact: np.ndarray | float
+    xi_max: np.ndarray | float
+    F_max: np.ndarray | float
+    ended_by_force: np.ndarray | bool
 
 
 def _gauss01(n=24):
@@ -258,10 +258,9 @@ def integrate_normal_impact(
     e = np.where(done, -ve / v0, np.nan)
     t_c = np.where(done, en[3] + tau_end, np.nan)
 
-    out = (e, t_c, xi_max, F_max, by_force)
     if scalar:
-        out = tuple(float(a) if a.dtype != bool else bool(a) for a in out)
-    return ImpactResult(*out)
+        return ImpactResult(float(e), float(t_c), float(xi_max), float(F_max), bool(by_force))
+    return ImpactResult(e, t_c, xi_max, F_max, by_force)
 
 
 def _parabola_max(t0, f0, t1, f1, t2, f2):
