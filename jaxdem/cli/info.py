@@ -2,34 +2,103 @@
 
 from __future__ import annotations
 
-from jaxdem.cli.common import err, load_general, read_file, resolve_channel
+from jaxdem.cli.common import err, load_general, read_file, resolve_channel, warn
+
+
+def _caught(strict, job):
+    """``job()`` with its ConfigWarnings printed once each (errors with --strict)."""
+    import warnings
+
+    from jaxdem.scene import ConfigError, ConfigWarning
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", ConfigWarning)
+        out = job()
+    said = []
+    for w in seen:
+        msg = str(w.message)
+        if issubclass(w.category, ConfigWarning) and msg not in said:
+            if strict:
+                raise ConfigError(msg + " (strict mode)")
+            said.append(msg)
+            warn(msg)
+    return out
+
+
+def check_channel_file(cfg, strict=False):
+    """Every check a command makes on a channel scene file (parsed TOML, overrides
+    applied) before it computes anything, by the commands' own functions:
+
+    * the scene (:func:`jaxdem.scene.channel.resolve`: [scene], [channel], [[species]],
+      [contact], [guard], [run], with the drive period against scene.dt) and the
+      time-step check ``jaxdem run`` makes, on the scene's own grains, every species
+      present (:func:`jaxdem.scene.build.check_time_step`);
+    * with [sweep]: every grid point, as ``jaxdem sweep`` checks it
+      (:func:`jaxdem.studies.sweep.points.checked_points`, the time-step check included);
+    * with [critical]: its settings and their sense against the scene, as ``jaxdem
+      critical`` checks them (:mod:`jaxdem.studies.critical.settings`).
+
+    Returns a dict for the report; raises ConfigError / TimeStepError."""
+    from jaxdem.scene.build import build, check_time_step
+    from jaxdem.studies.critical import settings
+    from jaxdem.studies.sweep.points import checked_points
+
+    out = {}
+    if "sweep" in cfg:  # the points are what runs (a point may set what the base leaves out)
+        _, axes, points, cfgs = _caught(strict, lambda: checked_points(cfg))
+        rcfg = cfgs[0]
+        out["sweep"] = (axes, len(points))
+    else:
+        rcfg = resolve_channel(cfg, strict)
+    built = build(rcfg)
+    out["dt"] = check_time_step(rcfg, built)
+    if "critical" in cfg:
+        from jaxdem.scene.channel import frames_unused
+
+        c = settings.read(cfg)
+        settings.check_scene(c, rcfg)
+        for w in frames_unused(rcfg, "a critical-frequency search"):
+            if strict:
+                from jaxdem.scene import ConfigError
+
+                raise ConfigError(w + " (strict mode)")
+            warn(w)
+        out["critical"] = c
+    out.update(rcfg=rcfg, built=built)
+    return out
 
 
 def _validate_channel(args, cfg, src) -> int:
-    import numpy as np
-
-    from jaxdem import make_state
-    from jaxdem.engine.run import TimeStepError, check_dt
+    from jaxdem.engine.run import TimeStepError
     from jaxdem.scene import ConfigError
-    from jaxdem.scene.build import build
 
     try:
-        rcfg = resolve_channel(cfg, args.strict)
-        spec, params, channel, N, nu = build(rcfg)
-        gd = rcfg["guard"]
-        msg = "dt check off (guard.check_dt = false)"
-        if gd["check_dt"]:
-            st = make_state(spec, np.zeros((N, 3)))  # the check needs masses and radii, not positions
-            tc, steps = check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
-            msg = f"t_c = {tc:.4g}: {steps:.1f} steps per contact"
+        res = check_channel_file(cfg, args.strict)
     except (ConfigError, TimeStepError) as e:
         err(e)
         return 2
+    rcfg, (spec, _, channel, N, nu) = res["rcfg"], res["built"]
+    msg = "dt check off (guard.check_dt = false)"
+    if res["dt"] is not None:
+        tc, steps = res["dt"]
+        msg = f"t_c = {tc:.4g}: {steps:.1f} steps per contact (every pair of grain kinds), OK"
     ch = rcfg["channel"]
-    print(f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)\n"
-          f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, U = {channel.U:.4g}, "
-          f"L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), A = {ch['A']:g}, {len(spec.walls)} wall(s)\n"
-          f"  contact      {msg}")
+    lines = [f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)",
+             f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, "
+             f"U = {channel.U:.4g}, L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), "
+             f"A = {ch['A']:g}, {len(spec.walls)} wall(s)",
+             f"  contact      {msg}"]
+    if "sweep" in res:
+        axes, n = res["sweep"]
+        lines[1] = lines[1].replace("  channel    ", "  channel (point 0)", 1)
+        lines.append(f"  sweep        {n} point(s) over {', '.join(f'{k} ({len(v)})' for k, v in axes.items())}: "
+                     "every point resolves and passes the dt check")
+    if "critical" in res:
+        c = res["critical"]
+        lo, hi = c["bracket_hz"]
+        lines.append(f"  critical     bracket [{lo:g}, {hi:g}] Hz, tol {c['tol_hz']:g} Hz, {c['strategy']}"
+                     + (f", species {c['species']}" if c["species"] else ""))
+    print("\n".join(lines))
     return 0
 
 
@@ -50,7 +119,8 @@ def cmd_validate(args) -> int:
     g = scene.config["guard"]
     lines = [
         f"{src}: OK",
-        f"  scene        {scene.name}: {spec.n} grain(s), {len(spec.walls)} wall(s), {spec.n_materials} material(s), {spec.dtype}",
+        f"  scene        {scene.name}: {spec.n} grain(s), {len(spec.walls)} wall(s), {spec.n_materials} material(s), "
+        f"{spec.dtype}",
         f"  laws         normal={spec.normal} damping={spec.damping} tangential={spec.tangential}",
         f"  neighbours   {spec.resolved_neighbor}",
         f"  time         dt = {scene.dt:g}, {scene.n_steps} steps, duration {scene.duration:g} "

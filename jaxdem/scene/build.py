@@ -94,7 +94,7 @@ def build(cfg: dict):
     try:
         channel = _chamber(geo, ch, R)
     except ValueError as err:
-        raise ConfigError(f"channel: {err}") from None
+        raise ConfigError(str(err) if str(err).startswith("channel") else f"channel: {err}") from None
     if ch.get("feed_rate") is not None:  # the feed caps the insertions (ExitSpec.feed_rate)
         channel.exits = dataclasses.replace(channel.exits, feed_rate=float(ch["feed_rate"]))
     N = int(ch["N_resolved"])
@@ -135,3 +135,23 @@ def area_fraction(channel, N, d2=1.0):
     k = getattr(channel, "k", 1) or 1
     Hc = channel.chamber_H if getattr(channel, "chamber_H", None) else channel.H
     return geo.area_fraction(N, channel.U, channel.L, channel.phi, H=Hc) * d2 / k
+
+
+def check_time_step(cfg: dict, built=None):
+    """The time-step check ``jaxdem run`` makes (:func:`jaxdem.engine.run.check_dt`), on the
+    scene's own grains: a state holding every species (masses, radii and materials as the
+    run deals them, at rest), so every pair of grain kinds and each kind against every wall
+    is checked.  ``built``: :func:`build`'s result, when it is at hand.  Returns (t_c,
+    steps per contact), or None with ``guard.check_dt = false``; raises
+    :class:`jaxdem.engine.run.TimeStepError`."""
+    from jaxdem.engine.run import TimeStepError, check_dt
+
+    gd = cfg["guard"]
+    if not gd["check_dt"]:
+        return None
+    spec, params, _, N, _ = built or build(cfg)
+    st = channel_state(cfg, spec, np.zeros((N, 3)))  # the check needs masses and radii, not positions
+    try:
+        return check_dt(spec, params, st, v_impact=gd["impact_velocity"], min_steps=gd["min_steps_per_contact"])
+    except TimeStepError as err:
+        raise TimeStepError(f"scene.dt: {err}") from None

@@ -25,6 +25,8 @@ CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
 STARTS = ("poured", "empty")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
+#: fewest steps of scene.dt in one drive period: a coarser step cannot follow the sine
+MIN_STEPS_PER_PERIOD = 20
 #: run.trajectory: no frames, extended XYZ (OVITO, ASE) or VTK (ParaView)
 TRAJECTORY_FORMATS = ("none", "xyz", "vtk")
 
@@ -90,7 +92,7 @@ def _species(lst):
                           "(or leave one out to take the rest)")
     dmax, dmin = max(s["diameter"] for s in out), min(s["diameter"] for s in out)
     if dmax / dmin > 2.0 + 1e-9:
-        raise ConfigError(f"species diameters span a ratio of {dmax / dmin:g}: at most 2 is supported (the neighbour "
+        raise ConfigError(f"species[*].diameter spans a ratio of {dmax / dmin:g}: at most 2 is supported (the neighbour "
                           "cells follow the largest grain, so a wider ratio wastes most of each cell); narrow the sizes")
     return out
 
@@ -106,6 +108,32 @@ def species_counts(species, N):
             raise ConfigError(f"species {s['name']!r} (fraction {s['fraction']:g}) gets no grain of channel.N = {N}; "
                               "raise channel.N or its fraction")
     return n
+
+
+def dmax_of(species):
+    """The largest grain diameter (1 without [[species]])."""
+    return max(s["diameter"] for s in species) if species else 1.0
+
+
+def _short_chamber(t: Table, nmax, phi_deg, H, dmax):
+    """The chamber is too short or too narrow for the grains: the error blames the key that
+    makes it so (a taper angle near 90 degrees gives H = (U - L) / (2 tan phi) near 0, so
+    the chamber holds no grain; the fix is phi, not N)."""
+    if H < 2 * dmax:
+        if t.has("H"):
+            raise ConfigError(f"channel.H = {H:.3g} makes the chamber shorter than two grain diameters (it holds at most "
+                              f"N = {nmax} grains): give a longer channel.H")
+        raise ConfigError(f"channel.phi_deg = {phi_deg:g} makes the chamber H = (U - L) / (2 tan phi) = {H:.3g} long, "
+                          f"shorter than two grain diameters (it holds at most N = {nmax} grains): give a smaller "
+                          f"channel.phi_deg (the thesis's chambers have 0 to 60 degrees) or give channel.H")
+    if nmax < 1:
+        raise ConfigError(f"the chamber (channel.L = {t.out['L']:g}, H = {H:.3g}) holds no grain: enlarge channel.L or channel.H")
+
+
+def _too_many(N, eta, nmax):
+    return (f"channel.N = {N} gives an area fraction eta = {eta:.3g} (eq. 5.4), more than the {ETA_MAX_2D:.3f} of the "
+            f"densest packing on the base: the chamber holds at most N = {nmax}; lower channel.N or enlarge the chamber "
+            f"(channel.U, channel.L, channel.H, or a smaller channel.phi_deg)")
 
 
 def _channel(t: Table, tu, warn, species=None):
@@ -173,6 +201,7 @@ def _channel(t: Table, tu, warn, species=None):
     d2 = sum(s["fraction"] * s["diameter"] ** 2 for s in species) if species else 1.0
     one = geo.area_fraction(1, U, L, phi, H=H) * d2 / n_ch  # (a zigzag's base is k chambers)
     nmax = int(ETA_MAX_2D / one)
+    _short_chamber(t, nmax, phi_deg, H, dmax_of(species))
     if t.has("N"):
         N = t.int("N", ge=1)
         t.out["eta"] = None
@@ -185,9 +214,7 @@ def _channel(t: Table, tu, warn, species=None):
     else:
         raise ConfigError("channel.N (number of grains) or channel.eta (base area fraction, eq. 5.4) is required, e.g. N = 250")
     if N > nmax:
-        raise ConfigError(
-            f"channel.N = {N} gives an area fraction eta = {N * one:.3g} (eq. 5.4), more than the {ETA_MAX_2D:.3f} of the "
-            f"densest packing on the base: the chamber holds at most N = {nmax}; lower channel.N or enlarge the chamber")
+        raise ConfigError(_too_many(N, N * one, nmax))
     t.out.update(N_resolved=N, eta_resolved=N * one)
     h = t.num("wall_height", d("wall_height"), gt=0)
     t.bool("lid", d("lid"))
@@ -199,7 +226,7 @@ def _channel(t: Table, tu, warn, species=None):
              "allows (grains per step); give feed_rate (grains per time unit) for a steady feed")
     t.int("n_candidates", d("n_candidates"), ge=1)
     t.int("max_insert", d("max_insert"), ge=1)
-    dmax = max(s["diameter"] for s in species) if species else 1.0
+    dmax = dmax_of(species)
     if h < dmax:
         raise ConfigError(f"channel.wall_height = {h:g} is lower than one grain diameter ({dmax:g}): raise it (default 6)")
     if species:
@@ -221,19 +248,44 @@ def _run(t: Table, duration, warn, dt=None):
         kk = max(1, round(k))
         warn(f"run.record_interval = {ri:g} is {k:g} steps of scene.dt = {dt:g}: records come every {kk} steps "
              f"({kk * dt:g} time units); give a whole number of steps (e.g. {kk * dt:g}) for exact record times")
-    t.int("n_blocks", None, ge=2)
+    nb = t.int("n_blocks", None, ge=2)
+    if nb is not None and nb * ri > duration - w:
+        raise ConfigError(f"run.n_blocks = {nb} blocks of the measured window ({duration - w:g} = scene.duration - run.warmup) "
+                          f"would be shorter than one record (run.record_interval = {ri:g}); give fewer blocks")
     t.num("chunk_time", d("chunk_time"), gt=0)
     t.num("pour_ke", d("pour_ke"), gt=0)
     t.num("pour_max_time", d("pour_max_time"), gt=0)
     t.int("pour_seed", None, ge=0)
-    t.num("segregation_window", 50.0, gt=0)
+    sw = t.num("segregation_window", 50.0, gt=0)
+    if t.has("segregation_window") and sw > duration:
+        raise ConfigError(f"run.segregation_window = {sw:g} is longer than the run (scene.duration = {duration:g}); "
+                          "shorten it")
     t.bool("progress", d("progress"))
     t.choice("trajectory", TRAJECTORY_FORMATS, d("trajectory"))
-    t.num("trajectory_interval", d("trajectory_interval"), gt=0)
+    ti = t.num("trajectory_interval", d("trajectory_interval"), gt=0)
+    if t.has("trajectory_interval") and ti > duration:
+        raise ConfigError(f"run.trajectory_interval = {ti:g} is longer than the run (scene.duration = {duration:g}): "
+                          "no frame but the first would be written; shorten it")
     if t.out["trajectory"] == "none" and t.has("trajectory_interval"):
         warn("run.trajectory_interval has no effect with run.trajectory = 'none'; set run.trajectory = 'xyz' or 'vtk' "
              "(or jaxdem run --trajectory FORMAT)")
     return t.out
+
+
+def check_drive_period(nu, dt, what):
+    """A ConfigError when scene.dt is longer than 1/MIN_STEPS_PER_PERIOD of a drive period
+    (``nu`` in cycles per time unit; ``what``: the key and value that set it)."""
+    if nu > 0 and nu * dt * MIN_STEPS_PER_PERIOD > 1:
+        raise ConfigError(f"{what} has a drive period of {1 / nu:.3g} time units, only {1 / (nu * dt):.3g} steps of "
+                          f"scene.dt = {dt:g} (at least {MIN_STEPS_PER_PERIOD} are needed to follow the drive): "
+                          f"lower the frequency or give scene.dt <= {1 / (nu * MIN_STEPS_PER_PERIOD):.3g}")
+
+
+def drive_key(ch: dict) -> str:
+    """The key and value that set a resolved [channel]'s frequency, as a message names them."""
+    if ch.get("frequency_hz") is not None:
+        return f"channel.frequency_hz = {ch['frequency_hz']:g} Hz"
+    return f"channel.nu = {ch['nu_resolved']:g}"
 
 
 def resolve(cfg: dict, strict: bool = False) -> dict:
@@ -254,6 +306,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     sc = _scene(Table(cfg.get("scene", {}), "scene", "scene", allowed=CHANNEL_SCENE_KEYS))
     sp = _species(species_in)
     ch = _channel(top.table("channel", "channel"), sc["time_unit_s"], warn, sp)
+    check_drive_period(ch["nu_resolved"], sc["dt"], drive_key(ch))
     # materials: one per species, then the walls' (the contact's constants)
     mats = [{"hertz_k": s["hertz_k"]} for s in sp] + [{}] if sp else []
     ct = contact_section(top.table("contact", "contact", {}), mats, len(mats) or 1, warn, channel=True)

@@ -176,6 +176,9 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     warn, msgs = warner(strict, stacklevel=3)
 
     top = Table(cfg, "", "")
+    if "sweep" in cfg:
+        raise ConfigError("sweep: a [sweep] varies a channel scene file (one with [channel]), not a general scene; "
+                          "remove [sweep], or write the scene as a channel scene file for jaxdem sweep")
     if "scene" not in cfg:
         raise ConfigError("the [scene] section is missing: it needs at least dt and duration, e.g.\n[scene]\ndt = 1e-4\nduration = 1.0")
     sc = scene_section(top.table("scene", "scene"), default_name)

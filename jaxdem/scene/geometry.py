@@ -96,7 +96,7 @@ def default_insertion(H, L=8.0, phi=0.0, A=2.0, R=0.5):
     if half <= 0:
         raise ValueError(
             f"channel: no insertion block fits: at x = {x_lo:.3g} the half width {half_width(x_lo, L, phi):.3g} "
-            f"minus the amplitude A = {A} leaves no room; give channel.insert_lo/insert_hi or reduce A"
+            f"minus the amplitude channel.A = {A} leaves no room; give channel.insert_lo/insert_hi or reduce channel.A"
         )
     return (H / 2 - 3.5, -half, 1.5), (H / 2 + 3.5, half, 4.5)
 

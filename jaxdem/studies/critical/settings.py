@@ -75,3 +75,32 @@ def pick_mode(c: dict) -> tuple[str, int]:
     if jax.default_backend() == "cpu":
         return ("workers", workers) if cores > 1 else ("serial", 1)
     return "batch", workers
+
+
+def check_scene(c: dict, rcfg: dict):
+    """The ``[critical]`` settings ``c`` (:func:`read`) against the resolved scene ``rcfg``:
+    critical.species names one of its species; scene.dt follows the drive at the top of
+    critical.bracket_hz and passes the time-step check ``jaxdem run`` makes there (the
+    fastest drive of the search); critical.max_time holds at least one iteration."""
+    import copy
+
+    from jaxdem.engine.run import TimeStepError
+    from jaxdem.scene.build import check_time_step
+    from jaxdem.scene.channel import check_drive_period
+    from jaxdem.scene.reader import hz_to_nu
+
+    check_species(c, rcfg)
+    lo, hi = c["bracket_hz"]
+    sc = rcfg["scene"]
+    check_drive_period(hz_to_nu(hi, sc["time_unit_s"]), sc["dt"], f"critical.bracket_hz = [{lo:g}, {hi:g}] (at {hi:g} Hz)")
+    top = copy.deepcopy(rcfg)  # the scene at the top of the bracket (the frequency sets nu alone)
+    top["channel"].update(frequency_hz=hi, nu=None, nu_resolved=hz_to_nu(hi, sc["time_unit_s"]), frequency_hz_resolved=hi)
+    try:
+        check_time_step(top)
+    except TimeStepError as err:
+        raise ConfigError(f"critical.bracket_hz = [{lo:g}, {hi:g}]: at {hi:g} Hz, {err}") from None
+    n_walk = c["grid_points"] if c["strategy"] == "grid" else c["walkers"]
+    one = n_walk * (rcfg["run"]["warmup"] + c["window"])
+    if c["max_time"] < one:
+        raise ConfigError(f"critical.max_time = {c['max_time']:g} is less than one iteration of the search ({n_walk} walkers "
+                          f"x (run.warmup + critical.window) = {one:g} simulated time): raise critical.max_time")

@@ -56,9 +56,12 @@ def point_config(base: dict, point: dict) -> dict:
 
 
 def checked_points(cfg):
-    """(base, axes, grid points, their resolved configs) of a sweep file, checked."""
+    """(base, axes, grid points, their resolved configs) of a sweep file, checked: every
+    point resolves, and passes the time-step check ``jaxdem run`` makes on it."""
     import warnings
 
+    from jaxdem.engine.run import TimeStepError
+    from jaxdem.scene.build import check_time_step
     from jaxdem.scene.channel import frames_unused, resolve
 
     base, axes = split_config(cfg)
@@ -69,7 +72,8 @@ def checked_points(cfg):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConfigWarning)
                 cfgs.append(resolve(point_config(base, p)))
-        except ConfigError as err:
+            check_time_step(cfgs[-1])
+        except (ConfigError, TimeStepError) as err:
             where = ", ".join(f"sweep.{k} = {v!r}" for k, v in p.items())
             raise SweepError(f"sweep point {i} ({where}): {err}") from None
         said += [w for w in cfgs[-1]["warnings"] if w not in said]
