@@ -75,7 +75,14 @@ def _species(lst):
         t.num("mu", None, ge=0)
         t.num("mu_wall", None, ge=0)
         t.num("hertz_k", None, gt=0)
-        t.out["mass"] = rho * d**3
+        try:
+            mass = rho * d**3
+        except OverflowError:
+            mass = math.inf
+        if not math.isfinite(mass):
+            raise ConfigError(f"species[{i}].diameter = {d:g} with species[{i}].density = {rho:g} gives a mass "
+                              "density * diameter^3 beyond floating point: give values near 1 (the unit grain)")
+        t.out["mass"] = mass
         out.append(t.out)
     missing = [i for i, s in enumerate(out) if s["fraction"] is None]
     given = sum(s["fraction"] for s in out if s["fraction"] is not None)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from jaxdem.scene.reader import ConfigError, Table
+from jaxdem.scene.reader import ConfigError, Table, show_value
 from jaxdem.scene.schema import DEFAULTS
 
 D = DEFAULTS["critical"]
@@ -11,7 +11,10 @@ D = DEFAULTS["critical"]
 def read(cfg: dict, overrides: dict | None = None) -> dict:
     """The resolved ``[critical]`` section of a parsed channel scene file (every default
     filled).  ``overrides``: values given on the command line (they win)."""
-    sec = dict(cfg.get("critical", {}) or {})
+    sec = cfg.get("critical", {})
+    if not isinstance(sec, dict):
+        raise ConfigError(f"critical must be a table ([critical] with its keys), got {show_value(sec)}")
+    sec = dict(sec)
     sec.update({k: v for k, v in (overrides or {}).items() if v is not None})
     t = Table(sec, "critical", "critical")
     br = t.raw("bracket_hz", D["bracket_hz"])
