@@ -217,7 +217,7 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
     for w in frames_unused(rcfg, "a critical-frequency search"):
         warnings.warn(w, ConfigWarning, stacklevel=2)
     c = settings.read(cfg, overrides)
-    settings.check_species(c, rcfg)
+    settings.check_scene(c, rcfg)
     mode, workers = settings.pick_mode(c)
     n_walk = c["grid_points"] if c["strategy"] == "grid" else c["walkers"]
     fp = _fingerprint(rcfg, c)
