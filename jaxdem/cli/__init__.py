@@ -1,18 +1,29 @@
 """The ``jaxdem`` command line: a thin layer over the library.
 
-    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume] [--from DIR] [--trajectory xyz|vtk] [--no-progress] [--strict]
+    jaxdem run [CONFIG] [--out DIR] [--set KEY=VALUE ...] [--resume | --overwrite] [--from DIR [--from-any-scene]]
+               [--base] [--trajectory xyz|vtk] [--no-progress] [--strict]
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
-    jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume]
-    jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume]
+    jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume | --overwrite]
+    jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume | --overwrite]
     jaxdem keys
     jaxdem animate DIR [--format auto|mp4|gif] [--color speed|species]
     jaxdem verify [--out DIR] [--cases A,B]
 
 ``run`` without CONFIG runs the default validation scene (a grain dropped on a base,
 ``jaxdem/data/drop_elastic.toml``).  A scene file with a ``[channel]`` section (the
-vibrated micro-sorter and its channels) is run by :mod:`jaxdem.studies.sorter`.  Exit codes: 0
-success, 1 the simulation stopped (runtime guard), 2 invalid scene / time step, 130
-interrupted (Ctrl-C); on 1 and 130 what was recorded so far is written.
+vibrated micro-sorter and its channels) is run by :mod:`jaxdem.studies.sorter`.  A sweep file
+(with ``[sweep]``) is refused by ``run``, which names ``jaxdem sweep``; ``run --base`` runs its
+base scene alone.  An output folder that already holds a run (summary.json, checkpoint.npz,
+flow.csv, state.npz, sweep.csv, critical.json ...) is refused unless ``--resume`` (carry on
+from its checkpoint) or ``--overwrite`` (replace it) is given; ``--from`` names where a run
+starts, not where it writes, so it does not open an occupied ``--out``.
+
+Exit codes: 0 success; 1 the simulation stopped (runtime guard); 2 a mistake in the input
+(the scene file, its keys, the time step, a path that cannot be read or written, an occupied
+output folder, a --resume or --from that cannot work), said in one line that names the field
+or the path and the fix; 3 a bug in jaxdem (an unexpected exception: its traceback, then a
+line asking for a report); 130 interrupted (Ctrl-C).  On 1 and 130 what was recorded so far
+is written.
 
 Nothing heavy is imported at module level: jax and the engine are imported inside the
 commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
@@ -21,6 +32,7 @@ commands, jax-md only when a cell-list scene runs, so ``jaxdem --help`` is fast.
 from __future__ import annotations
 
 import argparse
+import sys
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
 
@@ -71,6 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
                    help="channel scenes: start from the final state of the run in DIR (its state.npz) instead of pouring, "
                    "e.g. one pour and many frequencies")
+    r.add_argument("--from-any-scene", dest="from_any_scene", action="store_true",
+                   help="with --from: start even though the state came from another scene with the same geometry "
+                   "(another tilt, species or contact law; the drive may always differ, the chamber, N and grain sizes never), "
+                   "or from a state.npz of an older jaxdem that records no scene")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in DIR (without it, a DIR that holds a run is refused)")
+    r.add_argument("--base", action="store_true",
+                   help="run the base scene of a sweep file (without it, `run` on a file with [sweep] is refused and names "
+                   "`jaxdem sweep`)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     r.add_argument("--cores", type=cores_arg, default="auto", metavar="auto|all|K",
                    help="CPU cores to run on (default auto: one for a channel scene of fewer than 5000 grains, "
@@ -98,6 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("config", metavar="CONFIG", help="sweep file (.toml): a channel scene file plus a [sweep] section")
     w.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>)")
     w.add_argument("--resume", action="store_true", help="carry on from DIR/checkpoint.npz after a kill")
+    w.add_argument("--overwrite", action="store_true",
+                   help="replace the sweep already in DIR (without it, a DIR that holds a run is refused)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     w.add_argument("--cores", type=cores_arg, default="all", metavar="all|K",
                    help="CPU cores to run on (default all; 1 runs a small batch faster on some CPUs)")
@@ -114,19 +137,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+BUG_LINE = "jaxdem: this is a bug in jaxdem; please report it with the command line and the file"
+
+
 def main(argv=None) -> int:
+    """The command line; returns the exit code (the module docstring).  A user's mistake
+    ends in one line and exit 2; only an unexpected exception, a bug in jaxdem, shows a
+    traceback, followed by :data:`BUG_LINE`, and exits 3."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the backend starts
-    if not getattr(args, "command", None):
-        parser.print_help()
-        return 2
-    use_compile_cache()
     try:
+        setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the backend starts
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 2
+        use_compile_cache()
         return args.func(args)
     except KeyboardInterrupt:
         err("interrupted")
         return 130
+    except Exception as e:
+        from jaxdem.scene import ConfigError
+
+        if isinstance(e, ConfigError):  # a user's mistake that a command did not catch itself
+            err(e)
+            return 2
+        if isinstance(e, OSError) and e.filename is not None:  # a path the system refused (disk full, permissions)
+            err(f"{e.filename}: {e.strerror or e}: check that the path exists and can be written, or give another one")
+            return 2
+        import traceback
+
+        traceback.print_exc()
+        print(f"{BUG_LINE} ({version_line()})", file=sys.stderr)
+        return 3
 
 
-__all__ = ["build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main", "auto_workers"]
+__all__ = ["BUG_LINE", "build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main",
+           "auto_workers"]

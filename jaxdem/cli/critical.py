@@ -5,17 +5,19 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from jaxdem.cli.common import err, guarded
+from jaxdem.cli.common import err, guarded, output_dir, read_scene
 
+#: what a search carries on from (jaxdem.studies.critical.search)
+CHECKPOINTS = ("critical_state.json",)
 #: command-line options that set [critical] keys
 OPTIONS = ("tol_hz", "strategy", "walkers", "workers", "mode", "max_time", "window", "warm", "observable")
 
 
 def cmd_critical(args) -> int:
-    from jaxdem.scene import ConfigError, apply_overrides, read_toml
+    from jaxdem.scene import ConfigError, apply_overrides
 
     try:
-        cfg = apply_overrides(read_toml(args.config), args.set)
+        cfg = apply_overrides(read_scene(args.config), args.set)
         from jaxdem.scene.channel import resolve
         from jaxdem.studies.critical import settings
 
@@ -26,6 +28,11 @@ def cmd_critical(args) -> int:
         err(e)
         return 2
     out_dir = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem + "_critical")
+    try:
+        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, checkpoints=CHECKPOINTS)
+    except ConfigError as e:
+        err(e)
+        return 2
     again = f"jaxdem critical {args.config} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
     res = {}
 
@@ -35,7 +42,7 @@ def cmd_critical(args) -> int:
         res.update(find(cfg, out_dir, resume=args.resume, progress=not args.no_progress,
                         log=lambda m: print(f"jaxdem: {m}", file=sys.stderr), **kw))
 
-    code = guarded(job, out_dir, again)
+    code = guarded(job, out_dir, again, checkpoints=CHECKPOINTS)
     if code:
         return code
     if res.get("nu_c_hz") is None:
@@ -58,6 +65,8 @@ def add_parser(sub, overrides):
     c.add_argument("config", metavar="CONFIG", help="channel scene file (.toml), with or without a [critical] section")
     c.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>_critical)")
     c.add_argument("--resume", action="store_true", help="carry on from DIR's checkpoint after a kill")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace the search already in DIR (without it, a DIR that holds a run is refused)")
     c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     c.add_argument("--tol", dest="tol_hz", type=float, default=None, metavar="HZ", help="critical.tol_hz (default 0.1)")
     c.add_argument("--strategy", choices=("adaptive", "grid"), default=None, help="critical.strategy")

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxdem.cli.common import apply_cores, err, guarded, load_general, read_file, resolve_channel
+from jaxdem.cli.common import apply_cores, err, guarded, load_general, output_dir, read_file, resolve_channel
 from jaxdem.output.io import versions
 from jaxdem.output.progress import Progress
 
@@ -35,9 +35,24 @@ def run_channel(args, cfg, src) -> int:
         cfg.setdefault("run", {})["progress"] = False
     name = rcfg["scene"]["name"]
     out_dir = Path(args.out) if args.out else Path("runs") / dir_name(name)
+    try:
+        if args.from_dir is not None:
+            fd = Path(args.from_dir)
+            if not fd.is_dir():
+                raise ConfigError(f"--from {fd}: not a folder; give the --out folder of a finished channel run "
+                                  "(it holds state.npz)")
+            if fd.resolve() == out_dir.resolve():
+                raise ConfigError(f"--from and --out both name {fd}: the new run would replace the state it starts "
+                                  "from; give another --out")
+        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite)
+    except ConfigError as e:
+        err(e)
+        return 2
     again = f"jaxdem run {src} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
     code = guarded(lambda: run_sorter(cfg, out_dir, resume=args.resume, from_dir=args.from_dir,
-                                             log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again)
+                                      from_any_scene=args.from_any_scene,
+                                      log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again,
+                   from_dir=None if args.resume else args.from_dir)
     if code:
         return code
     print(f"jaxdem: completed: {name}; outputs in {out_dir}/")
@@ -61,9 +76,18 @@ def cmd_run(args) -> int:
     t_start = time.perf_counter()
     try:
         cfg, src = read_file(args)
+        if "sweep" in cfg and not args.base:
+            raise ConfigError(f"{src} is a sweep file (it has a [sweep] section): run it with `jaxdem sweep {src}`; "
+                              f"`jaxdem run {src} --base` runs its base scene alone")
+        if "sweep" in cfg:
+            print("jaxdem: --base: running the base scene; the [sweep] section is left to `jaxdem sweep`", file=sys.stderr)
+            cfg = {k: v for k, v in cfg.items() if k != "sweep"}
+        elif "critical" in cfg:
+            print(f"jaxdem: note: the [critical] section is read by `jaxdem critical {src}`; run runs the scene",
+                  file=sys.stderr)
         if "channel" in cfg:
             return run_channel(args, cfg, src)
-        if args.resume or args.from_dir:
+        if args.resume or args.from_dir or args.from_any_scene:
             raise ConfigError("--resume and --from are for channel scene files (with [channel]); "
                               "a general scene runs in one go")
         if getattr(args, "trajectory", None):
@@ -83,7 +107,11 @@ def cmd_run(args) -> int:
     from jaxdem.output.io import save_trajectory, to_json
 
     out_dir = Path(args.out) if args.out else Path("runs") / dir_name(scene.name)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        output_dir(out_dir, overwrite=args.overwrite)
+    except ConfigError as e:
+        err(e)
+        return 2
     t_load = time.perf_counter() - t_start
 
     chunks = []

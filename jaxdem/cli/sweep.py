@@ -6,20 +6,27 @@ import os
 import sys
 from pathlib import Path
 
-from jaxdem.cli.common import apply_cores, err, guarded
+from jaxdem.cli.common import apply_cores, err, guarded, output_dir, read_scene
+
+#: what a sweep carries on from: the batch's checkpoint, or the plan of its worker processes
+CHECKPOINTS = ("checkpoint.npz", "workers/plan.json")
 
 
 def cmd_sweep(args) -> int:
-    from jaxdem.scene import ConfigError, apply_overrides, read_toml
+    from jaxdem.scene import ConfigError, apply_overrides
 
     try:
         from jaxdem.studies import sweep
 
-        cfg = apply_overrides(read_toml(args.config), args.set)
+        cfg = apply_overrides(read_scene(args.config), args.set)
+        if "sweep" not in cfg:
+            raise ConfigError(f"{args.config} has no [sweep] section: run a scene file with `jaxdem run {args.config}`, "
+                              "or add a [sweep] section (configs/README.md)")
+        sweep.checked_points(cfg)  # a bad axis or point is named before the output folder is looked at
+        out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
     except (ConfigError, OSError) as e:
         err(e)
         return 2
-    out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
     workers = getattr(args, "workers", None)
     if workers is not None and args.cores != "all":
         err("--cores and --workers do not combine: each worker runs on one core of its own; drop --cores")
@@ -36,6 +43,11 @@ def cmd_sweep(args) -> int:
         err("--workers and JAXDEM_DISTRIBUTED=1 do not combine: a distributed sweep is one vmapped batch sharded "
             "over the processes; drop --workers")
         return 2
+    try:
+        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, checkpoints=CHECKPOINTS)
+    except ConfigError as e:
+        err(e)
+        return 2
     if args.cores != "all":
         apply_cores(args, None)
     if workers is None and args.cores == "all" and not getattr(args, "batch", False) and not distributed:
@@ -50,7 +62,7 @@ def cmd_sweep(args) -> int:
             rows.extend(sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress))
 
     try:
-        code = guarded(job, out_dir, resume_cmd)
+        code = guarded(job, out_dir, resume_cmd, checkpoints=CHECKPOINTS)
     except sweep.WorkerError as e:
         err(e)
         if e.returncode != 2:

@@ -99,7 +99,98 @@ def modelling_choices(cfg, channel):
     }
 
 
-def _start_state(spec, params, channel, N, cfg, from_dir, log):
+#: channel keys that drive the chamber, not shape it: a --from start may change them
+DRIVE_KEYS = ("A", "frequency_hz", "frequency_hz_resolved", "nu", "nu_resolved")
+#: channel keys whose resolved value is recorded instead (channel.H stands for H_resolved ...); eta follows from N
+RESOLVED = {"H": "H_resolved", "U": "U_resolved", "N": "N_resolved", "eta": None}
+#: the keys of a grain start that its positions depend on: never let through
+GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "N", "N_species")
+
+
+def _plain(v):
+    """A JSON-ready copy of v (arrays as lists, floats rounded to 10 significant digits)."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)) or hasattr(v, "tolist"):
+        v = v.tolist() if hasattr(v, "tolist") else v
+        return [_plain(x) for x in v] if isinstance(v, list) else _plain(v)
+    if isinstance(v, float):
+        return float(f"{v:.10g}")
+    return v
+
+
+def scene_fingerprint(rcfg, channel) -> dict:
+    """What a final state (state.npz) records of the scene it came from, for a later
+    ``--from``: {"geometry": ..., "scene": ...}, flat dicts of dotted key -> value.
+    geometry: the chamber (channel kind, L, U, H, phi, walls ...), N and the grain sizes;
+    scene: the other channel keys (tilt, insertion), the species and the contact law.
+    The drive (frequency, amplitude) is not recorded: a start may change it."""
+    ch = rcfg["channel"]
+    geo, other = {}, {}
+    for k, v in ch.items():
+        if k in DRIVE_KEYS or k in RESOLVED or k == "eta_resolved":
+            continue
+        name = next((a for a, b in RESOLVED.items() if b == k), k)
+        (geo if name in GEOMETRY_KEYS else other)[f"channel.{name}"] = _plain(v)
+    for i, (w, wp) in enumerate(channel.walls):
+        key = f"walls.{w.name}" if f"walls.{w.name}" not in geo else f"walls.{w.name}#{i}"
+        geo[key] = _plain({"kind": w.kind, "origin": wp.origin, "normal": wp.normal, "vertices": wp.vertices})
+    for i, sp in enumerate(rcfg.get("species") or ()):
+        tag = f"species.{sp.get('name', i)}"
+        for k, v in sp.items():
+            (geo if k == "diameter" else other)[f"{tag}.{k}"] = _plain(v)
+    for k, v in rcfg["contact"].items():
+        other[f"contact.{k}"] = _plain(v)
+    return {"version": 1, "geometry": geo, "scene": other}
+
+
+def _differing(there: dict, here: dict) -> list:
+    keys = sorted(set(there) | set(here))
+    return [k for k in keys if _plain(there.get(k)) != _plain(here.get(k))]
+
+
+def _say(key, there, here):
+    if key.startswith("walls."):
+        return key
+    miss = "(none)"
+    return f"{key} = {json.dumps(here.get(key, miss))} here, {json.dumps(there.get(key, miss))} there"
+
+
+def check_from(saved, rcfg, channel, from_dir, any_scene=False, log=print):
+    """Refuse a --from start whose state.npz came from another scene (before anything
+    compiles): a different geometry, N or grain size always (the grains would sit in
+    or across the walls); another tilt, species or contact law unless ``any_scene``
+    (``--from-any-scene``).  The drive may differ.  A state.npz of an older jaxdem, with
+    no record of its scene, is refused unless ``any_scene``."""
+    here = scene_fingerprint(rcfg, channel)
+    if saved is None:
+        if not any_scene:
+            raise ConfigError(f"--from {from_dir}: its state.npz records no scene (written by an older jaxdem), so it "
+                              "cannot be checked against this one; rerun that run with this jaxdem, or add --from-any-scene "
+                              "if it is the same chamber, N and grains")
+        log(f"warning: --from {from_dir}: its state.npz records no scene; taken as it is (--from-any-scene)")
+        return
+    there = json.loads(saved)
+    geo = _differing(there.get("geometry", {}), here["geometry"])
+    walls = [k for k in geo if k.startswith("walls.")]
+    named = [k for k in geo if not k.startswith("walls.")]
+    if geo:
+        what = "; ".join(_say(k, there["geometry"], here["geometry"]) for k in named)
+        if walls:
+            what += ("; and so " if named else "") + "the walls " + ", ".join(k[6:] for k in walls)
+        raise ConfigError(f"--from {from_dir}: its state comes from another chamber or other grains: {what}; a start needs "
+                          "the same geometry, N and grain sizes: drop --from to pour this scene afresh, or start from a run "
+                          "of this geometry")
+    rest = _differing(there.get("scene", {}), here["scene"])
+    if rest and not any_scene:
+        what = "; ".join(_say(k, there["scene"], here["scene"]) for k in rest)
+        raise ConfigError(f"--from {from_dir}: its state comes from another scene: {what}; add --from-any-scene to start "
+                          "from it anyway (the geometry is the same), or drop --from to pour afresh")
+    if rest:
+        log(f"warning: --from {from_dir}: started from another scene ({', '.join(rest)} differ; --from-any-scene)")
+
+
+def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False):
     seed = int(cfg["scene"]["seed"])
     if from_dir is None:
         pos, vel, om, act = start(cfg, spec, params, channel, N, log=log)
@@ -108,7 +199,13 @@ def _start_state(spec, params, channel, N, cfg, from_dir, log):
     if not src.exists():
         raise ConfigError(f"--from {from_dir}: no state.npz there (a completed channel run writes it); "
                           "give the output directory of a finished run")
-    d = np.load(src)
+    try:
+        d = np.load(src)
+        saved = str(d["scene"][()]) if "scene" in d.files else None
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"--from {from_dir}: its state.npz cannot be read ({e}); give the output directory of a "
+                          "finished run") from None
+    check_from(saved, cfg, channel, from_dir, any_scene, log)
     if d["pos"].shape[0] != N:
         raise ConfigError(f"--from {from_dir}: its state has {d['pos'].shape[0]} grains but this scene has "
                           f"channel.N = {N}; use the same N")
@@ -139,12 +236,13 @@ def _write_frames(tw, rec, first, k):
             tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j])
 
 
-def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None):
+def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None, from_any_scene=False):
     """Run a channel scene file (parsed TOML) and write its outputs; returns the summary.
 
     ``resume``: carry on from ``out_dir/checkpoint.npz`` (the same file and overrides).
     ``from_dir``: start from ``from_dir/state.npz`` (another run's final state) instead
-    of pouring; the parameters may differ, N may not."""
+    of pouring; the drive may differ, the geometry, N and the grain sizes may not, and
+    the rest of the scene only with ``from_any_scene`` (:func:`check_from`)."""
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
     from jaxdem.output import checkpoint as ckpt
@@ -165,7 +263,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
     ck_path = out / "checkpoint.npz"
     fp = _fingerprint(rcfg)
-    st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log)
+    st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log, from_any_scene)
     if spec.check_every == "auto":  # once for the run (each chunk's simulate would compile its own k)
         spec = spec.replace(check_every=rn.resolve_check_every(spec, params, st, every, gd["impact_velocity"]))
         log(f"check_every auto: rebuild check and insertion every {spec.check_every} steps")
@@ -256,7 +354,8 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     plot_flow(rows, out / "flow.png", summary)
     if status == "completed":
         np.savez(out / "state.npz", pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega),
-                 active=np.asarray(st.active), t=np.asarray(st.t))
+                 active=np.asarray(st.active), t=np.asarray(st.t),
+                 scene=np.asarray(json.dumps(scene_fingerprint(rcfg, channel))))
         ckpt.remove(ck_path)
     if status == "interrupted":
         raise KeyboardInterrupt

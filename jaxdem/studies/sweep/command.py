@@ -108,6 +108,9 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
         fp.update(subset=sel, one_by_one=bool(one_by_one))
     fingerprint = json.dumps(fp, sort_keys=True, default=str)
     done_groups, saved, steps_done = {}, None, 0
+    if resume and not ckpt_path.exists() and points_subset is None:  # (a worker that had not started has none)
+        raise SweepError(f"--resume: no checkpoint in {out}/ (checkpoint.npz; a sweep writes it after every chunk and "
+                         "removes it when it completes); drop --resume to start afresh")
     if resume and ckpt_path.exists():
         try:
             saved = checkpoint.read_meta(ckpt_path)
