@@ -16,6 +16,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -112,15 +113,18 @@ def _plain(v):
     """A JSON-ready copy of v (arrays as lists, floats rounded to 10 significant digits)."""
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)) or hasattr(v, "tolist"):
-        v = v.tolist() if hasattr(v, "tolist") else v
-        return [_plain(x) for x in v] if isinstance(v, list) else _plain(v)
+    if hasattr(v, "tolist"):  # a numpy or jax array or scalar
+        v = v.tolist()
+        if not isinstance(v, list):
+            return _plain(v)
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
     if isinstance(v, float):
         return float(f"{v:.10g}")
     return v
 
 
-def scene_fingerprint(rcfg, channel) -> dict:
+def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
     """What a final state (state.npz) records of the scene it came from, for a later
     ``--from``: {"geometry": ..., "scene": ...}, flat dicts of dotted key -> value.
     geometry: the chamber (channel kind, L, U, H, phi, walls ...), N and the grain sizes;
@@ -136,7 +140,8 @@ def scene_fingerprint(rcfg, channel) -> dict:
     for i, (w, wp) in enumerate(channel.walls):
         key = f"walls.{w.name}" if f"walls.{w.name}" not in geo else f"walls.{w.name}#{i}"
         geo[key] = _plain({"kind": w.kind, "origin": wp.origin, "normal": wp.normal, "vertices": wp.vertices})
-    for i, sp in enumerate(rcfg.get("species") or ()):
+    species: list[dict] = list(rcfg.get("species") or [])
+    for i, sp in enumerate(species):
         tag = f"species.{sp.get('name', i)}"
         for k, v in sp.items():
             (geo if k == "diameter" else other)[f"{tag}.{k}"] = _plain(v)
