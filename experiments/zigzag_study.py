@@ -113,7 +113,8 @@ def separate(nus, k, tau, window):
         summ = json.loads((d / "summary.json").read_text())
         runs[f"{nu:g}"] = {"segregation": seg, "species": {n: {"counts": v["counts"], "flow": {
             q: v["flow"].get(q) for q in ("R_up", "R_up_err", "R_down", "R_down_err", "R_net", "R_net_err")}}
-            for n, v in summ["species"].items()}, "particle_steps_per_s": summ["particle_steps_per_s"],
+            for n, v in summ["species"].items()}, "particle_steps_per_s": summ.get("wall_particle_steps_per_s",
+                                                                                  summ.get("particle_steps_per_s")),
             "wall_time_s": summ["wall_time_s"]}
         import imageio.v3 as iio
 

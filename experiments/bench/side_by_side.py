@@ -24,7 +24,7 @@ known difference, LAMMPS's 2x wall tangential damping):
    its steady-state rate from the growth of ``DIR/flow.csv``, which the job appends to
    after every chunk (``run.chunk_time`` = 10 time units): the parent polls it every
    50 ms; the first chunk (compile) is left out.  ``summary.json``'s own
-   ``particle_steps_per_s`` (compile included) is recorded too.
+   ``wall_particle_steps_per_s`` (pour and compile included) is recorded too.
    LAMMPS runs the same scene from the same poured state (jaxdem's cached pour of that
    config, positions, velocities and spins, written to a data file), in the drive frame
    as jaxdem does: base and **lid** (z = 0 and z = 6, ``wall/gran zplane``), the two
@@ -322,7 +322,8 @@ def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=
     N, steps = sc["geo"]["N"], int(summ["steps"])
     st = r.pop("stamps")
     jx = r["jaxdem"]
-    jx.update(steps=steps, summary_wall_time_s=summ["wall_time_s"], summary_particle_steps_per_s=summ["particle_steps_per_s"],
+    rate = summ.get("wall_particle_steps_per_s", summ.get("particle_steps_per_s"))  # the latter: older summaries
+    jx.update(steps=steps, summary_wall_time_s=summ["wall_time_s"], summary_particle_steps_per_s=rate,
               counts=summ.get("counts"), status=summ["status"], neighbor_lists=summ.get("neighbor_lists"),
               versions=summ.get("versions"), chunk_stamps=[(t - jx["start"], n, tt) for t, n, tt in st],
               particle_steps_per_s_process=N * steps / jx["process_s"])

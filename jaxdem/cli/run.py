@@ -40,7 +40,9 @@ def run_channel(args, cfg, src) -> int:
                                              log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)), out_dir, again)
     if code:
         return code
-    print(f"jaxdem: completed: {name}; outputs in {out_dir}/")
+    from jaxdem.studies.sorter_outputs import closing_line
+
+    print(closing_line(name, out_dir))
     return 0
 
 
@@ -171,9 +173,11 @@ def cmd_run(args) -> int:
     if error:
         err(error)
     where = ", ".join(outputs.values())
-    print(
-        f"jaxdem: {status}: {scene.name}, {steps_done}/{scene.n_steps} steps (t = {steps_done * scene.dt:g}) in "
-        f"{wall:.2f} s; outputs in {out_dir}/ ({where})",
-        file=sys.stderr if code else sys.stdout,
-    )
+    line = (f"jaxdem: {status}: {scene.name}, {steps_done}/{scene.n_steps} steps (t = {steps_done * scene.dt:g}) in "
+            f"{wall:.2f} s; outputs in {out_dir}/ ({where})")
+    print(line, file=sys.stderr if code else sys.stdout)
+    from jaxdem.output import runlog
+
+    runlog.write(out_dir, [f"jaxdem: warning: {w}" for w in scene.warnings] + [f"jaxdem: error: {error}"] * bool(error)
+                 + [line], what=f"run of {scene.name} in {out_dir}/")
     return code

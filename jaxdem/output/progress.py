@@ -45,6 +45,10 @@ class Progress:
         """Print a line without breaking the bar."""
         self.bar.write(str(msg), file=sys.stderr)
 
+    def pause(self):
+        """A context in which lines printed to stderr (a log line) do not break the bar."""
+        return self.bar.external_write_mode(file=sys.stderr)
+
     def close(self):
         self.bar.close()
 

@@ -6,9 +6,11 @@ while the run goes and after a Ctrl-C:
 
 * ``xyz``: ``traj.xyz``, extended XYZ, one frame appended at a time (a frame is one
   write).  Written by ASE (``ase.io``): ASE and libAtoms define extended XYZ, and OVITO
-  and ASE read what it writes.  Per grain: ``pos``, ``radius``, ``velo`` (velocity),
-  ``omega`` (angular velocity), ``mass``, ``material``, ``id`` (the grain's slot); per
-  frame: ``time``, ``frame="lab"``, ``drive_offset`` and ``drive_velocity``.
+  and ASE read what it writes.  Per grain: ``pos``, ``radius``, ``velo`` (velocity:
+  OVITO's Velocity), ``momenta`` and ``masses`` (ASE's names: ``ase.io.read(...)``
+  then gives ``atoms.get_velocities()`` = momenta / masses, the same velocities),
+  ``omega`` (angular velocity), ``material``, ``id`` (the grain's slot); per frame:
+  ``time``, ``frame="lab"``, ``drive_offset`` and ``drive_velocity``.
 * ``vtk``: ``frames/grains_NNNNNN.vtu`` (one vertex cell per grain, the same fields as
   point data, plus ``speed_channel``) and the series ``traj.pvd`` (ParaView), rewritten
   atomically after each frame.  Written by meshio: it is maintained, it reads back
@@ -42,8 +44,9 @@ import numpy as np
 
 FORMATS = ("xyz", "vtk")
 FIELDS = {"radius": "grain radius (d)", "velo": "velocity, lab frame (d / time unit)",
-          "omega": "angular velocity (rad / time unit)", "mass": "mass (m)", "material": "material index",
+          "omega": "angular velocity (rad / time unit)", "mass": "VTK: mass (m)", "material": "material index",
           "id": "the grain's slot (waiting grains are left out)",
+          "masses": "XYZ: mass (m), ASE's name", "momenta": "XYZ: mass times velocity, lab frame (ASE's name)",
           "speed_channel": "VTK only: |v - v_drive|, the speed relative to the channel"}
 FRAME_NOTE = "jaxdem trajectory: positions and velocities in the lab frame (x_lab = x_channel + x_drive(t))"
 
@@ -196,7 +199,9 @@ class TrajectoryWriter:
         fields = {"radius": self.static["radius"][a].astype(np.float64), "velo": v, "omega": w,
                   "mass": self.static["mass"][a].astype(np.float64),
                   "material": self.static["material"][a].astype(np.int32), "id": ids.astype(np.int32)}
-        if self.fmt == "xyz":
+        if self.fmt == "xyz":  # ASE's names for the masses, and the momenta it takes velocities from
+            m = fields.pop("mass")
+            fields = dict(fields, masses=m, momenta=m[:, None] * v)
             self._xyz_frame(t, x, fields, off, dv)
         else:
             pd = dict(fields, speed_channel=np.linalg.norm(v - dv, axis=1))
@@ -251,7 +256,8 @@ def read_frames(out_dir):
         import ase.io
 
         for a in ase.io.iread(d / "traj.xyz", index=":", format="extxyz"):
-            f = {k: np.asarray(a.arrays[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
+            f = {k: np.asarray(a.arrays[k]) for k in ("radius", "velo", "omega", "material", "id")}
+            f["mass"] = np.asarray(a.arrays["masses"] if "masses" in a.arrays else a.arrays["mass"])
             f.update(t=float(a.info["time"]), pos=np.asarray(a.positions),
                      drive_velocity=np.asarray(a.info.get("drive_velocity", np.zeros(3)), dtype=float))
             frames.append(f)

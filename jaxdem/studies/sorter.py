@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxdem.output.io import versions
+from jaxdem.output.runlog import RunLog
 from jaxdem.scene.build import build, channel_state, mixture
 from jaxdem.scene.pour import start
 from jaxdem.scene.reader import ConfigError
@@ -31,6 +32,7 @@ from jaxdem.studies.sorter_outputs import (
     segregation_summary,
     start_flow_csv,
     summarise,
+    thermo_line,
 )
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
@@ -139,14 +141,52 @@ def _write_frames(tw, rec, first, k):
             tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j])
 
 
+class _CompileClock:
+    """The seconds jax spends tracing, lowering and compiling (jax.monitoring's compile
+    events), summed while it is on."""
+
+    EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+              "/jax/core/compile/backend_compile_duration")
+
+    def __init__(self):
+        self.total = 0.0
+
+    def _hear(self, event, duration, **_):
+        if event in self.EVENTS:
+            self.total += float(duration)
+
+    def __enter__(self):
+        import jax.monitoring
+
+        jax.monitoring.register_event_duration_secs_listener(self._hear)
+        return self
+
+    def __exit__(self, *exc):
+        import jax.monitoring
+
+        off = getattr(jax.monitoring, "unregister_event_duration_listener", None)
+        if off is not None:
+            off(self._hear)
+        return False
+
+
 def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None):
     """Run a channel scene file (parsed TOML) and write its outputs; returns the summary.
 
     ``resume``: carry on from ``out_dir/checkpoint.npz`` (the same file and overrides).
     ``from_dir``: start from ``from_dir/state.npz`` (another run's final state) instead
-    of pouring; the parameters may differ, N may not."""
+    of pouring; the parameters may differ, N may not.  Every message goes to ``log``
+    and to ``out_dir/log.txt`` (appended to on ``resume``)."""
+    t_call = time.perf_counter()
+    log = RunLog(log)
+    with _CompileClock() as clock, log.warnings():
+        return _run_sorter(cfg, out_dir, log, resume, from_dir, t_call, clock)
+
+
+def _run_sorter(cfg, out_dir, log, resume, from_dir, t_call, clock):
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
+    from jaxdem.engine.energy import thermo
     from jaxdem.output import checkpoint as ckpt
     from jaxdem.output.progress import Progress
     from jaxdem.scene.channel import resolve
@@ -158,6 +198,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     sc, ru, gd = rcfg["scene"], rcfg["run"], rcfg["guard"]
     out = Path(out_dir or "out")
     out.mkdir(parents=True, exist_ok=True)
+    log.open(out, append=resume, what=f"{'resume of ' if resume else ''}channel run {sc['name']} in {out}/")
     dt = float(params.dt)
     n_steps = int(round(sc["duration"] / dt))
     every = max(1, int(round(ru["record_interval"] / dt)))
@@ -165,7 +206,9 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
     ck_path = out / "checkpoint.npz"
     fp = _fingerprint(rcfg)
+    t_pour = time.perf_counter()
     st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log)
+    pour_time = time.perf_counter() - t_pour
     if spec.check_every == "auto":  # once for the run (each chunk's simulate would compile its own k)
         spec = spec.replace(check_every=rn.resolve_check_every(spec, params, st, every, gd["impact_velocity"]))
         log(f"check_every auto: rebuild check and insertion every {spec.check_every} steps")
@@ -195,16 +238,21 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
                "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
-    t0 = time.time()
     steps_at_start = done
+    th = thermo(spec, params, st)
+    log(thermo_line(th))
+    stepping = 0.0  # the chunks' simulate calls, less what jax compiled in them
     bar = Progress(n_steps, initial=done, desc=sc["name"], enabled=ru["progress"])
     try:
         while done < n_steps:
             n = min(chunk, n_steps - done)
             info = {}
+            t_chunk, c_chunk = time.perf_counter(), clock.total
             st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk,
                                   observables=obs + (("vel", "omega") if traj else ()),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
+            stepping += max(time.perf_counter() - t_chunk - (clock.total - c_chunk), 0.0)
+            th = thermo(spec, params, st)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
             n_reruns += info["cadence_reruns"]
             if extra > slack0:
@@ -216,18 +264,21 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                 rec = {k: rec[k] for k in obs}
             done += n
             rows.append(rec)
-            append_flow_csv(out / "flow.csv", rec)
+            append_flow_csv(out / "flow.csv", rec, th)
             ckpt.save(ck_path, st, rows, {"fingerprint": fp, "steps": done, "extra_capacity": extra,
                                           "reallocations": n_realloc, "from": from_src,
                                           "trajectory": traj.state() if traj else None})
+            with bar.pause():
+                log(thermo_line(th))
             bar.update(done)
     except KeyboardInterrupt:
         status = "interrupted"
+        log.note("error: interrupted by the user (Ctrl-C)")
     except rn.SimulationError as e:
         status, err = "failed", str(e)
+        log.note(f"error: {e}")
     finally:
         bar.close()
-    wall = time.time() - t0
     summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None, species=species,
                              counts=rcfg["channel"].get("N_species")))
     flow_warning = summary.get("flow", {}).get("warning")
@@ -236,10 +287,8 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         summary["warnings"] = list(summary["warnings"]) + [flow_warning]
     run_steps = done - steps_at_start
     lists.update(reallocations=n_realloc, extra_capacity=extra, cadence_reruns=n_reruns, check_every=spec.check_every)
-    summary.update(status=status, error=err, simulated_time=done * dt, steps=done, wall_time_s=wall,
-                   resumed_at_step=steps_at_start if resume else None,
-                   particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None,
-                   neighbor_lists=lists)
+    summary.update(status=status, error=err, simulated_time=done * dt, steps=done,
+                   resumed_at_step=steps_at_start if resume else None, thermo=th, neighbor_lists=lists)
     if traj:
         summary["trajectory"] = {"format": traj.fmt, "frames": len(traj.times), "frame": "lab",
                                  "interval": traj_every * ru["record_interval"],
@@ -252,6 +301,12 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         summary["segregation"]["index_final"] = seg["index"][-1] if seg.get("index") else None
         (out / "segregation.json").write_text(to_json(seg, indent=1))
         plot_segregation(seg, out / "segregation.png")
+    # the time of this call (a resumed run's: since the resume), apart: the pour, jax's
+    # compiles (pour included), the stepping (the chunks less their compiles)
+    wall = time.perf_counter() - t_call
+    summary.update(wall_time_s=wall, pour_time_s=pour_time, compile_time_s=clock.total, stepping_time_s=stepping,
+                   stepping_particle_steps_per_s=N * run_steps / stepping if stepping > 0 and run_steps else None,
+                   wall_particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None)
     (out / "summary.json").write_text(to_json(summary, indent=2))
     plot_flow(rows, out / "flow.png", summary)
     if status == "completed":

@@ -1,5 +1,5 @@
 """What a channel run writes: flow.csv (flushed after every chunk), summary.json's flow
-section, flow.png."""
+section, flow.png, the thermo line of every chunk and the closing line's flow rates."""
 
 from __future__ import annotations
 
@@ -10,15 +10,19 @@ import numpy as np
 FLOW_COLUMNS = ["t", "up", "down", "inserted", "n_active", "mean_vx"]
 #: what a mixture records besides (per species: exit counts, sum of v_x, active grains)
 SPECIES_OBSERVABLES = ("flow_species", "species_vx", "n_active_species")
+#: the thermo observables at each chunk's end (jaxdem.engine.energy.thermo), after every other column;
+#: the rows inside a chunk leave them empty
+THERMO_COLUMNS = ["ke", "contacts", "wall_contacts", "max_overlap"]
 
 
 def flow_columns(species=None):
     """flow.csv's columns: the totals, then per species up_NAME, down_NAME,
-    inserted_NAME, n_active_NAME and mean_vx_NAME."""
+    inserted_NAME, n_active_NAME and mean_vx_NAME, then the thermo columns (filled on
+    the last row of each chunk)."""
     cols = list(FLOW_COLUMNS)
     for s in species or ():
         cols += [f"{k}_{s['name']}" for k in ("up", "down", "inserted", "n_active", "mean_vx")]
-    return cols
+    return cols + THERMO_COLUMNS
 
 
 def start_flow_csv(path, keep_rows=None, species=None):
@@ -39,8 +43,29 @@ def _species_mean_vx(rec, k):
     return rec["species_vx"][k] / n
 
 
-def append_flow_csv(path, rec):
+def _thermo_cells(th):
+    return [f"{th['ke']:.6g}", int(th["contacts"]), int(th["wall_contacts"]), f"{th['max_overlap']:.6g}"]
+
+
+def thermo_line(th):
+    """The thermo line of a state (:func:`jaxdem.engine.energy.thermo`), as the log shows it."""
+    return (f"t {th['t']:.6g}  active {th['active']}  ke {th['ke']:.4e}  contacts {th['contacts']}  "
+            f"wall_contacts {th['wall_contacts']}  max_overlap {th['max_overlap']:.3e}")
+
+
+def flow_line(summary):
+    """R_up, R_down and R_net with their errors (per grain and time unit), for the closing line."""
+    fl = summary.get("flow") or {}
+    if "R_net" not in fl:
+        return f"flow rates: {fl.get('error', 'none (no records)')}"
+    return "  ".join(f"{k} {fl[k]:.4g} ± {fl[k + '_err']:.2g}" for k in ("R_up", "R_down", "R_net"))
+
+
+def append_flow_csv(path, rec, thermo=None):
+    """The chunk's records as rows; ``thermo`` (the state at the chunk's end) fills the
+    thermo columns of its last row."""
     per = "flow_species" in rec
+    blank = [""] * len(THERMO_COLUMNS)
     with open(path, "a", newline="") as fh:
         w = csv.writer(fh)
         for k in range(len(rec["t"])):
@@ -51,7 +76,8 @@ def append_flow_csv(path, rec):
                 fs, vx = rec["flow_species"][k], _species_mean_vx(rec, k)
                 for s in range(fs.shape[0]):
                     row += [int(fs[s, 0]), int(fs[s, 1]), int(fs[s, 2]), int(rec["n_active_species"][k][s]), f"{vx[s]:.6g}"]
-            w.writerow(row)
+            last = k == len(rec["t"]) - 1
+            w.writerow(row + (_thermo_cells(thermo) if thermo is not None and last else blank))
 
 
 def species_flows(rows, species, counts, ru, period=None):
@@ -218,3 +244,21 @@ def plot_segregation(seg, path):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def closing_line(name, out_dir):
+    """The last line ``jaxdem run`` prints for a completed channel run: the flow rates
+    with their errors (from ``out_dir/summary.json``) and where the outputs are; kept in
+    ``log.txt`` too."""
+    import json
+    from pathlib import Path
+
+    from jaxdem.output import runlog
+
+    try:
+        rates = flow_line(json.loads((Path(out_dir) / "summary.json").read_text()))
+    except (OSError, ValueError):
+        rates = "flow rates: see summary.json"
+    line = f"jaxdem: completed: {name}; {rates}; outputs in {out_dir}/"
+    runlog.append(out_dir, [line])
+    return line
