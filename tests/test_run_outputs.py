@@ -153,3 +153,8 @@ def test_resume_appends_to_the_log_and_gives_the_same_flow_csv(run, tmp_path, mo
     assert [ln for ln in log.splitlines() if ln.startswith("jaxdem: t ")][-1].startswith("jaxdem: t 1  ")
     assert all(f"jaxdem: {m}" in log for m in shown)
     assert (part / "flow.csv").read_text() == (run["out"] / "flow.csv").read_text()
+    from jaxdem.scene import ConfigError
+
+    with pytest.raises(ConfigError, match="no checkpoint"):  # finished: nothing to resume, and the log says so
+        run_sorter(cfg, part, log=shown.append, resume=True)
+    assert (part / "log.txt").read_text().splitlines()[-1].startswith("jaxdem: error: --resume: no checkpoint")

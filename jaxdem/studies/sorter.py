@@ -180,7 +180,11 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     t_call = time.perf_counter()
     log = RunLog(log)
     with _CompileClock() as clock, log.warnings():
-        return _run_sorter(cfg, out_dir, log, resume, from_dir, t_call, clock)
+        try:
+            return _run_sorter(cfg, out_dir, log, resume, from_dir, t_call, clock)
+        except ValueError as e:  # a ConfigError or TimeStepError: the command prints it, log.txt keeps it
+            log.note(f"error: {e}")
+            raise
 
 
 def _run_sorter(cfg, out_dir, log, resume, from_dir, t_call, clock):
