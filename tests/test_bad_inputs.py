@@ -65,7 +65,7 @@ def _state(folder, cfg_text, fingerprint=True, sets=()):
     from jaxdem.scene import apply_overrides
     from jaxdem.scene.build import build
     from jaxdem.scene.channel import resolve
-    from jaxdem.studies.sorter import scene_fingerprint
+    from jaxdem.studies.fingerprint import scene_fingerprint
 
     setup_jax()
     rc = resolve(apply_overrides(tomllib.loads(cfg_text), list(sets)))

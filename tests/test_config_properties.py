@@ -166,3 +166,35 @@ def test_the_shipped_configs_pass():
     for cfg in CHANNEL.values():
         assert _check(lambda c=cfg: check_channel_file(c))
     assert _check(lambda: load_scene(GENERAL))
+
+
+@pytest.mark.slow  # each example pours and compiles a channel scene (10-30 s)
+@settings(derandomize=True, max_examples=8, deadline=None, suppress_health_check=list(HealthCheck))
+@given(name=st.sampled_from(sorted(CHANNEL)), ops=st.lists(op, min_size=1, max_size=2))
+def test_mutated_channel_configs_that_validate_run(name, ops):
+    """A mutated channel config that validates runs RUN_TIME time units (after a short
+    pour) without an exception; the runtime guard stopping it is a run's outcome."""
+    import tempfile
+
+    from jaxdem.engine.run import SimulationError
+    from jaxdem.studies.sorter import run_sorter
+
+    cfg = mutate(CHANNEL[name], ops)
+    if not _check(lambda: check_channel_file(cfg)):
+        return
+    short = copy.deepcopy(cfg)
+    short.setdefault("scene", {})["duration"] = RUN_TIME
+    run = short.setdefault("run", {})
+    run.update(warmup=0.0, pour_max_time=2.0, progress=False, trajectory="none")
+    for k in ("n_blocks", "segregation_window", "trajectory_interval", "record_interval"):
+        run.pop(k, None)
+    short.pop("critical", None)
+    short.pop("sweep", None)
+    if not _check(lambda: check_channel_file(short)):
+        return  # the short run's own settings do not fit this scene (its message named the field)
+    with tempfile.TemporaryDirectory() as out, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            run_sorter(short, out, log=lambda m: None)
+        except SimulationError:
+            pass

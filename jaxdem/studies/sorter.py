@@ -16,14 +16,15 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from jaxdem.output.io import versions
+from jaxdem.output.runlog import RunLog
 from jaxdem.scene.build import build, channel_state, mixture
 from jaxdem.scene.pour import start
 from jaxdem.scene.reader import ConfigError
+from jaxdem.studies.fingerprint import check_from, scene_fingerprint
 from jaxdem.studies.sorter_outputs import (
     SPECIES_OBSERVABLES,
     append_flow_csv,
@@ -32,6 +33,7 @@ from jaxdem.studies.sorter_outputs import (
     segregation_summary,
     start_flow_csv,
     summarise,
+    thermo_line,
 )
 
 OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
@@ -101,101 +103,6 @@ def modelling_choices(cfg, channel):
     }
 
 
-#: channel keys that drive the chamber, not shape it: a --from start may change them
-DRIVE_KEYS = ("A", "frequency_hz", "frequency_hz_resolved", "nu", "nu_resolved")
-#: channel keys whose resolved value is recorded instead (channel.H stands for H_resolved ...); eta follows from N
-RESOLVED = {"H": "H_resolved", "U": "U_resolved", "N": "N_resolved", "eta": None}
-#: the keys of a grain start that its positions depend on: never let through
-GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "N", "N_species")
-
-
-def _plain(v):
-    """A JSON-ready copy of v (arrays as lists, floats rounded to 10 significant digits)."""
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if hasattr(v, "tolist"):  # a numpy or jax array or scalar
-        v = v.tolist()
-        if not isinstance(v, list):
-            return _plain(v)
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, float):
-        return float(f"{v:.10g}")
-    return v
-
-
-def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
-    """What a final state (state.npz) records of the scene it came from, for a later
-    ``--from``: {"geometry": ..., "scene": ...}, flat dicts of dotted key -> value.
-    geometry: the chamber (channel kind, L, U, H, phi, walls ...), N and the grain sizes;
-    scene: the other channel keys (tilt, insertion), the species and the contact law.
-    The drive (frequency, amplitude) is not recorded: a start may change it."""
-    ch = rcfg["channel"]
-    geo, other = {}, {}
-    for k, v in ch.items():
-        if k in DRIVE_KEYS or k in RESOLVED or k == "eta_resolved":
-            continue
-        name = next((a for a, b in RESOLVED.items() if b == k), k)
-        (geo if name in GEOMETRY_KEYS else other)[f"channel.{name}"] = _plain(v)
-    for i, (w, wp) in enumerate(channel.walls):
-        key = f"walls.{w.name}" if f"walls.{w.name}" not in geo else f"walls.{w.name}#{i}"
-        geo[key] = _plain({"kind": w.kind, "origin": wp.origin, "normal": wp.normal, "vertices": wp.vertices})
-    species: list[dict] = list(rcfg.get("species") or [])
-    for i, sp in enumerate(species):
-        tag = f"species.{sp.get('name', i)}"
-        for k, v in sp.items():
-            (geo if k == "diameter" else other)[f"{tag}.{k}"] = _plain(v)
-    for k, v in rcfg["contact"].items():
-        other[f"contact.{k}"] = _plain(v)
-    return {"version": 1, "geometry": geo, "scene": other}
-
-
-def _differing(there: dict, here: dict) -> list:
-    keys = sorted(set(there) | set(here))
-    return [k for k in keys if _plain(there.get(k)) != _plain(here.get(k))]
-
-
-def _say(key, there, here):
-    if key.startswith("walls."):
-        return key
-    miss = "(none)"
-    return f"{key} = {json.dumps(here.get(key, miss))} here, {json.dumps(there.get(key, miss))} there"
-
-
-def check_from(saved, rcfg, channel, from_dir, any_scene=False, log=print):
-    """Refuse a --from start whose state.npz came from another scene (before anything
-    compiles): a different geometry, N or grain size always (the grains would sit in
-    or across the walls); another tilt, species or contact law unless ``any_scene``
-    (``--from-any-scene``).  The drive may differ.  A state.npz of an older jaxdem, with
-    no record of its scene, is refused unless ``any_scene``."""
-    here = scene_fingerprint(rcfg, channel)
-    if saved is None:
-        if not any_scene:
-            raise ConfigError(f"--from {from_dir}: its state.npz records no scene (written by an older jaxdem), so it "
-                              "cannot be checked against this one; rerun that run with this jaxdem, or add --from-any-scene "
-                              "if it is the same chamber, N and grains")
-        log(f"warning: --from {from_dir}: its state.npz records no scene; taken as it is (--from-any-scene)")
-        return
-    there = json.loads(saved)
-    geo = _differing(there.get("geometry", {}), here["geometry"])
-    walls = [k for k in geo if k.startswith("walls.")]
-    named = [k for k in geo if not k.startswith("walls.")]
-    if geo:
-        what = "; ".join(_say(k, there["geometry"], here["geometry"]) for k in named)
-        if walls:
-            what += ("; and so " if named else "") + "the walls " + ", ".join(k[6:] for k in walls)
-        raise ConfigError(f"--from {from_dir}: its state comes from another chamber or other grains: {what}; a start needs "
-                          "the same geometry, N and grain sizes: drop --from to pour this scene afresh, or start from a run "
-                          "of this geometry")
-    rest = _differing(there.get("scene", {}), here["scene"])
-    if rest and not any_scene:
-        what = "; ".join(_say(k, there["scene"], here["scene"]) for k in rest)
-        raise ConfigError(f"--from {from_dir}: its state comes from another scene: {what}; add --from-any-scene to start "
-                          "from it anyway (the geometry is the same), or drop --from to pour afresh")
-    if rest:
-        log(f"warning: --from {from_dir}: started from another scene ({', '.join(rest)} differ; --from-any-scene)")
-
-
 def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False):
     seed = int(cfg["scene"]["seed"])
     if from_dir is None:
@@ -242,15 +149,57 @@ def _write_frames(tw, rec, first, k):
             tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j])
 
 
+class _CompileClock:
+    """The seconds jax spends tracing, lowering and compiling (jax.monitoring's compile
+    events), summed while it is on."""
+
+    EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+              "/jax/core/compile/backend_compile_duration")
+
+    def __init__(self):
+        self.total = 0.0
+
+    def _hear(self, event, duration_secs, **_):
+        if event in self.EVENTS:
+            self.total += float(duration_secs)
+
+    def __enter__(self):
+        import jax.monitoring
+
+        jax.monitoring.register_event_duration_secs_listener(self._hear)
+        return self
+
+    def __exit__(self, *exc):
+        import jax.monitoring
+
+        off = getattr(jax.monitoring, "unregister_event_duration_listener", None)
+        if off is not None:
+            off(self._hear)
+        return False
+
+
 def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=None, from_any_scene=False):
     """Run a channel scene file (parsed TOML) and write its outputs; returns the summary.
 
     ``resume``: carry on from ``out_dir/checkpoint.npz`` (the same file and overrides).
     ``from_dir``: start from ``from_dir/state.npz`` (another run's final state) instead
     of pouring; the drive may differ, the geometry, N and the grain sizes may not, and
-    the rest of the scene only with ``from_any_scene`` (:func:`check_from`)."""
+    the rest of the scene only with ``from_any_scene`` (:func:`check_from`).  Every
+    message goes to ``log`` and to ``out_dir/log.txt`` (appended to on ``resume``)."""
+    t_call = time.perf_counter()
+    log = RunLog(log)
+    with _CompileClock() as clock, log.warnings():
+        try:
+            return _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clock)
+        except ValueError as e:  # a ConfigError or TimeStepError: the command prints it, log.txt keeps it
+            log.note(f"error: {e}")
+            raise
+
+
+def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clock):
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
+    from jaxdem.engine.energy import thermo
     from jaxdem.output import checkpoint as ckpt
     from jaxdem.output.progress import Progress
     from jaxdem.scene.channel import resolve
@@ -262,6 +211,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     sc, ru, gd = rcfg["scene"], rcfg["run"], rcfg["guard"]
     out = Path(out_dir or "out")
     out.mkdir(parents=True, exist_ok=True)
+    log.open(out, append=resume, what=f"{'resume of ' if resume else ''}channel run {sc['name']} in {out}/")
     dt = float(params.dt)
     n_steps = int(round(sc["duration"] / dt))
     every = max(1, int(round(ru["record_interval"] / dt)))
@@ -269,7 +219,9 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
     chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
     ck_path = out / "checkpoint.npz"
     fp = _fingerprint(rcfg)
+    t_pour = time.perf_counter()
     st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log, from_any_scene)
+    pour_time = time.perf_counter() - t_pour
     if spec.check_every == "auto":  # once for the run (each chunk's simulate would compile its own k)
         spec = spec.replace(check_every=rn.resolve_check_every(spec, params, st, every, gd["impact_velocity"]))
         log(f"check_every auto: rebuild check and insertion every {spec.check_every} steps")
@@ -299,16 +251,21 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
                "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
-    t0 = time.time()
     steps_at_start = done
+    th = thermo(spec, params, st)
+    log(thermo_line(th))
+    stepping = 0.0  # the chunks' simulate calls, less what jax compiled in them
     bar = Progress(n_steps, initial=done, desc=sc["name"], enabled=ru["progress"])
     try:
         while done < n_steps:
             n = min(chunk, n_steps - done)
             info = {}
+            t_chunk, c_chunk = time.perf_counter(), clock.total
             st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk,
                                   observables=obs + (("vel", "omega") if traj else ()),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
+            stepping += max(time.perf_counter() - t_chunk - (clock.total - c_chunk), 0.0)
+            th = thermo(spec, params, st)
             extra, n_realloc = info["extra_capacity"], n_realloc + info["reallocations"]
             n_reruns += info["cadence_reruns"]
             if extra > slack0:
@@ -320,18 +277,21 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
                 rec = {k: rec[k] for k in obs}
             done += n
             rows.append(rec)
-            append_flow_csv(out / "flow.csv", rec)
+            append_flow_csv(out / "flow.csv", rec, th)
             ckpt.save(ck_path, st, rows, {"fingerprint": fp, "steps": done, "extra_capacity": extra,
                                           "reallocations": n_realloc, "from": from_src,
                                           "trajectory": traj.state() if traj else None})
+            with bar.pause():
+                log(thermo_line(th))
             bar.update(done)
     except KeyboardInterrupt:
         status = "interrupted"
+        log.note("error: interrupted by the user (Ctrl-C)")
     except rn.SimulationError as e:
         status, err = "failed", str(e)
+        log.note(f"error: {e}")
     finally:
         bar.close()
-    wall = time.time() - t0
     summary.update(summarise(rows, N, ru, channel, period=1.0 / nu if nu > 0 else None, species=species,
                              counts=rcfg["channel"].get("N_species")))
     flow_warning = summary.get("flow", {}).get("warning")
@@ -340,10 +300,8 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         summary["warnings"] = list(summary["warnings"]) + [flow_warning]
     run_steps = done - steps_at_start
     lists.update(reallocations=n_realloc, extra_capacity=extra, cadence_reruns=n_reruns, check_every=spec.check_every)
-    summary.update(status=status, error=err, simulated_time=done * dt, steps=done, wall_time_s=wall,
-                   resumed_at_step=steps_at_start if resume else None,
-                   particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None,
-                   neighbor_lists=lists)
+    summary.update(status=status, error=err, simulated_time=done * dt, steps=done,
+                   resumed_at_step=steps_at_start if resume else None, thermo=th, neighbor_lists=lists)
     if traj:
         summary["trajectory"] = {"format": traj.fmt, "frames": len(traj.times), "frame": "lab",
                                  "interval": traj_every * ru["record_interval"],
@@ -356,6 +314,12 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
         summary["segregation"]["index_final"] = seg["index"][-1] if seg.get("index") else None
         (out / "segregation.json").write_text(to_json(seg, indent=1))
         plot_segregation(seg, out / "segregation.png")
+    # the time of this call (a resumed run's: since the resume), apart: the pour, jax's
+    # compiles (pour included), the stepping (the chunks less their compiles)
+    wall = time.perf_counter() - t_call
+    summary.update(wall_time_s=wall, pour_time_s=pour_time, compile_time_s=clock.total, stepping_time_s=stepping,
+                   stepping_particle_steps_per_s=N * run_steps / stepping if stepping > 0 and run_steps else None,
+                   wall_particle_steps_per_s=N * run_steps / wall if wall > 0 and run_steps else None)
     (out / "summary.json").write_text(to_json(summary, indent=2))
     plot_flow(rows, out / "flow.png", summary)
     if status == "completed":
