@@ -21,7 +21,7 @@ import numpy as np
 
 from jaxdem.output.io import versions
 from jaxdem.output.runlog import RunLog
-from jaxdem.scene.build import build, channel_state, mixture
+from jaxdem.scene.build import build, channel_state, check_time_step, mixture
 from jaxdem.scene.pour import start
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.fingerprint import check_from, scene_fingerprint
@@ -219,6 +219,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     chunk = max(every, int(round(ru["chunk_time"] / dt)) // every * every)
     ck_path = out / "checkpoint.npz"
     fp = _fingerprint(rcfg)
+    check_time_step(rcfg, (spec, params, channel, N, nu))  # before the pour: what `jaxdem validate` checks
     t_pour = time.perf_counter()
     st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log, from_any_scene)
     pour_time = time.perf_counter() - t_pour
