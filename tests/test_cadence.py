@@ -50,6 +50,7 @@ def test_a_config_sets_the_cadence_and_bad_values_name_the_key():
     assert _scene(check_every="auto")[0].check_every == "auto"
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_checking_at_a_cadence_loses_no_step():
     """check_every = "auto" and k = 1 over 2 000 steps (before any exit): the same
     positions to round-off, with the lists rebuilt at other steps, and no bound broken.
@@ -121,6 +122,7 @@ def test_a_broken_bound_reruns_the_chunk_checking_every_step():
     assert np.max(np.abs(np.asarray(new.vel[0]) - np.asarray(a.vel[0]))) > 1.0  # it flew on through
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_a_batch_checks_at_a_cadence_as_its_scenes_alone():
     """Two copies (6 and 8 Hz) as one batch with the 0.02 skin and k = 50 of the test
     above, copy 1's grain 0 sent at its neighbour: the batch's chunk reruns checking every

@@ -109,6 +109,7 @@ def test_reverse_mode_through_checkpointed_segments():
     assert gp == pytest.approx(g[0], rel=1e-9)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_objective_is_the_records_average_and_vmaps(tiny):
     """window_rhat equals 2 sum v_x / (N H) averaged over the steps of a checked run, and
     vmap over frequencies equals the loop."""

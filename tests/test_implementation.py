@@ -181,6 +181,7 @@ def test_history_free_laws_carry_no_history():
         assert (st.wall_history is not None) == has
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_float32_scene_stays_float32():
     pos, vel, om = _bed(3, 2)
     spec, p, st = _scene("cell", "history", pos, vel, om, dtype="float32")
@@ -196,6 +197,7 @@ def test_float32_scene_stays_float32():
     np.testing.assert_allclose(np.asarray(st.pos), np.asarray(st64.pos), atol=2e-4)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_batched_step_equals_single_steps():
     """vmapped copies with one neighbour decision give each copy's own trajectory."""
     pos, vel, om = _bed(4, 2)
@@ -325,7 +327,7 @@ def test_half_list_does_not_depend_on_list_capacity():
     assert np.all(np.diff(key) > 0)
 
 
-@pytest.mark.parametrize("mode", ["all_pairs", "cell"])
+@pytest.mark.parametrize("mode", ["all_pairs", pytest.param("cell", marks=pytest.mark.slow)])
 def test_gradient_through_the_half_list_matches_finite_differences(mode):
     """d/dmu of a rollout (200 steps of a frictional bed) through the scatter of the half
     list: jax.grad against a central difference."""
@@ -417,6 +419,7 @@ def test_half_list_static_part_matches_the_grains_and_the_step():
     assert float(np.max(np.abs(np.asarray(a.force)))) > 1.0
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_wall_lists_give_the_forces_of_every_grain_against_every_wall():
     """Static walls see only the grains listed near them at the last rebuild: the wall
     pass with the lists equals the pass over every grain (forces, torques, the force on

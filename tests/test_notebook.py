@@ -87,6 +87,7 @@ TINY = {
 }
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_readme_api_snippet_runs(tmp_path, capsys):
     code = _readme_snippet()
     assert len(code.strip().splitlines()) <= 14  # "about 10 lines"

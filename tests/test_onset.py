@@ -131,7 +131,7 @@ def _oblique(onset, tangential, spc, k_t=2e4):
     return np.concatenate([np.asarray(st.vel), np.asarray(st.omega)], axis=1)
 
 
-@pytest.mark.parametrize("tangential", ["viscous", "history"])
+@pytest.mark.parametrize("tangential", ["viscous", pytest.param("history", marks=pytest.mark.slow)])
 def test_friction_onset_converges_faster(tangential):
     """Oblique impacts with friction, error of (v, omega) against the same scheme at 3200
     steps per contact.  "touch": v_z falls >= 3x per halving of dt from 100 to 200 steps

@@ -60,7 +60,7 @@ def test_cell_order_sorts_the_grains_by_cell_and_back_undoes_it():
         np.testing.assert_array_equal(np.asarray(getattr(again, k)), np.asarray(getattr(st, k)))
 
 
-@pytest.mark.parametrize("tangential", ["viscous", "history"])
+@pytest.mark.parametrize("tangential", ["viscous", pytest.param("history", marks=pytest.mark.slow)])
 def test_a_run_in_cell_order_is_the_same_run(tangential):
     """With and without the reorder, 1 000 steps over 2 chunks: positions and velocities to
     round-off, the records of pos and vel in the grains' own order, the same exits.  With
@@ -85,6 +85,7 @@ def test_a_run_in_cell_order_is_the_same_run(tangential):
             np.testing.assert_allclose(hb.get(key, np.zeros(3)), h, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_springs_follow_their_pairs_when_every_pair_swaps():
     """The reversed order swaps i and j of every pair: with the history law's springs in
     use, the forces and torques of the permuted state are the permuted forces and
@@ -102,6 +103,7 @@ def test_springs_follow_their_pairs_when_every_pair_swaps():
     np.testing.assert_array_equal(np.asarray(fb.torque), np.asarray(fa.torque)[p])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_a_batch_in_cell_order_is_the_same_batch():
     """Two copies (8 and 10 Hz), each in its own cell order, as one batch: each equals its
     scene run alone without the reorder (the program of the test above), to round-off."""
@@ -125,6 +127,7 @@ def test_a_config_turns_the_reorder_on_and_bad_values_name_the_key():
         _scene()[0].replace(reorder=1)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_a_guard_error_in_cell_order_names_the_grain_by_its_own_index():
     """Two grains started 0.3 diameters into each other: the runtime guard stops the run
     and names one of them by the index the caller gave it, not its index in cell order."""

@@ -105,6 +105,7 @@ def test_exits_conserve_grains_and_insertions_never_overlap():
     assert n_checked_inserts > 0
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_inserted_grains_are_at_rest_in_the_lab_frame():
     cfg, spec, params, ch, st = _sorter_scene(N=60, hz=10.0)
     st = stp.prepare(spec, params, st)
@@ -118,6 +119,7 @@ def test_inserted_grains_are_at_rest_in_the_lab_frame():
     assert abs(v_wall[1]) > 0.5
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_lab_frame_and_channel_frame_agree():
     """Moving walls in the lab vs static walls plus the pseudo-force -m y_w'' (exact in
     the continuum): the two discretisations differ by O(dt^2) and converge together."""

@@ -359,6 +359,7 @@ def test_search_targets_the_named_species(tmp_path):
 
     for name, root in (("wheat", 7.0), ("chaff", 9.0)):
         c = _cfg()
+        c.setdefault("scene", {})["dt"] = 2.5e-4  # resolves the contacts up to the bracket's 12 Hz (the search checks)
         c["critical"] = {"bracket_hz": [4.0, 12.0], "tol_hz": 0.2, "max_time": 1e6, "species": name}
         res = find(c, tmp_path / name, progress=False, walkers_class=Two, log=lambda *a: None)
         lo, hi = res["interval_hz"]

@@ -114,6 +114,7 @@ def _batch(hz_list, N=60, seed=0):
     return spec, [b[1] for b in built], states
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_batch_of_one_equals_the_single_run():
     spec, plist, states = _batch([8.0])
     # extra_capacity=8 as in the next test, so the compiled batch-of-one chunk is shared
@@ -124,7 +125,7 @@ def test_batch_of_one_equals_the_single_run():
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
 
 
-@pytest.mark.parametrize("each", [True, False])
+@pytest.mark.parametrize("each", [pytest.param(True, marks=pytest.mark.slow), False])
 def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
     """jaxdem.engine.step.maybe_rebuild on a batch with one need per copy: with ``each`` (a
     CPU's default) only copy 0, whose grain moved past skin/2, gets new lists; without
@@ -178,6 +179,7 @@ def test_list_slack_changes_shapes_not_numbers():
     np.testing.assert_array_equal(ra[-1]["flow"], rb[-1]["flow"])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_batched_copies_follow_their_own_parameters_without_retracing():
     """A batch over frequencies: copy k matches a batch-of-one run of point k over a short
     horizon (one shared rebuild decision changes only round-off), and new parameter
@@ -258,6 +260,7 @@ def _small_cfg():
     return tomllib.loads(SMALL)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, monkeypatch):
     """--workers 2: two processes, one core each, every point alone; the rows are bit for
     bit those of every point run alone in one process (what --workers 1 computes)."""

@@ -110,6 +110,7 @@ def test_resumed_writer_cuts_back_to_the_checkpoint(tmp_path, fmt):
     assert len(tr.read_walls(tmp_path)) == 4
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_run_writes_frames_as_it_goes_and_they_survive_a_ctrl_c(tmp_path, monkeypatch):
     """A channel run: the first frame at t = 0, one per trajectory_interval; the last
     equals the final state (lab frame); interrupted after one chunk, the frames so far

@@ -78,6 +78,7 @@ def cmd_run(args) -> int:
     t_start = time.perf_counter()
     try:
         cfg, src = read_file(args)
+        stripped = "sweep" in cfg  # with --base: the scene without its [sweep] is run (as a dict, named below)
         if "sweep" in cfg and not args.base:
             raise ConfigError(f"{src} is a sweep file (it has a [sweep] section): run it with `jaxdem sweep {src}`; "
                               f"`jaxdem run {src} --base` runs its base scene alone")
@@ -99,7 +100,9 @@ def cmd_run(args) -> int:
         base = sc.get("name", Path(src).stem) if isinstance(sc, dict) else Path(src).stem
         named = name_with_overrides(str(base), args.set)
         extra = [f"scene.name={json.dumps(named)}"] if named != base else []
-        scene = load_general(src, list(args.set) + extra, args.strict)
+        if stripped and isinstance(cfg.setdefault("scene", {}), dict):
+            cfg["scene"]["name"] = named
+        scene = load_general(cfg if stripped else src, [] if stripped else list(args.set) + extra, args.strict)
     except (ConfigError, TimeStepError) as e:
         err(e)
         return 2

@@ -25,6 +25,8 @@ CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
 STARTS = ("poured", "empty")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
+#: the largest chamber size (U, L, H) in grain diameters: beyond it the geometry overflows a float
+MAX_SIZE = 1e6
 #: fewest steps of scene.dt in one drive period: a coarser step cannot follow the sine
 MIN_STEPS_PER_PERIOD = 20
 #: run.trajectory: no frames, extended XYZ (OVITO, ASE) or VTK (ParaView)
@@ -168,11 +170,11 @@ def _channel(t: Table, tu, warn, species=None):
                                   f"remove it or set kind = 'zigzag'")
     fr = t.num("feed_rate", None, gt=0)
     st = t.choice("start", STARTS, "empty" if kind == "zigzag" else "poured")
-    L = t.num("L", dn("L"), gt=0)
-    U = t.num("U", dn("U"), gt=0)
+    L = t.num("L", dn("L"), gt=0, le=MAX_SIZE)
+    U = t.num("U", dn("U"), gt=0, le=MAX_SIZE)
     phi_deg = t.num("phi_deg", dn("phi_deg"), ge=0, lt=90)
     t.num("theta_deg", dn("theta_deg"), gt=-90, lt=90)
-    H = t.num("H", None, gt=0)
+    H = t.num("H", None, gt=0, le=MAX_SIZE)
     if not taper:
         for k in ("U", "phi_deg"):
             if t.has(k):

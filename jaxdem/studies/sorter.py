@@ -103,11 +103,9 @@ def modelling_choices(cfg, channel):
     }
 
 
-def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False):
-    seed = int(cfg["scene"]["seed"])
-    if from_dir is None:
-        pos, vel, om, act = start(cfg, spec, params, channel, N, log=log)
-        return channel_state(cfg, spec, pos, vel=vel, omega=om, active=act, seed=seed), None
+def _load_from(from_dir, cfg, channel, N, log, any_scene=False):
+    """The final state of the run in ``from_dir``, checked against this scene (its
+    fingerprint, N) before anything is written or compiled: (the state.npz arrays, path)."""
     src = Path(from_dir) / "state.npz"
     if not src.exists():
         raise ConfigError(f"--from {from_dir}: no state.npz there (a completed channel run writes it); "
@@ -122,6 +120,15 @@ def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False):
     if d["pos"].shape[0] != N:
         raise ConfigError(f"--from {from_dir}: its state has {d['pos'].shape[0]} grains but this scene has "
                           f"channel.N = {N}; use the same N")
+    return d, src
+
+
+def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False, loaded=None):
+    seed = int(cfg["scene"]["seed"])
+    if from_dir is None:
+        pos, vel, om, act = start(cfg, spec, params, channel, N, log=log)
+        return channel_state(cfg, spec, pos, vel=vel, omega=om, active=act, seed=seed), None
+    d, src = loaded or _load_from(from_dir, cfg, channel, N, log, any_scene)
     log(f"from: starting at the final state of {src} (t = {float(d['t']):g} there; this run starts at t = 0)")
     st = channel_state(cfg, spec, d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool), seed=seed)
     return st, str(src)
@@ -209,6 +216,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
         log(f"warning: {w}")
     spec, params, channel, N, nu = build(rcfg)
     sc, ru, gd = rcfg["scene"], rcfg["run"], rcfg["guard"]
+    loaded = _load_from(from_dir, rcfg, channel, N, log, from_any_scene) if from_dir is not None else None
     out = Path(out_dir or "out")
     out.mkdir(parents=True, exist_ok=True)
     log.open(out, append=resume, what=f"{'resume of ' if resume else ''}channel run {sc['name']} in {out}/")
@@ -221,7 +229,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     fp = _fingerprint(rcfg)
     check_time_step(rcfg, (spec, params, channel, N, nu))  # before the pour: what `jaxdem validate` checks
     t_pour = time.perf_counter()
-    st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log, from_any_scene)
+    st, from_src = _start_state(spec, params, channel, N, rcfg, from_dir, log, from_any_scene, loaded)
     pour_time = time.perf_counter() - t_pour
     if spec.check_every == "auto":  # once for the run (each chunk's simulate would compile its own k)
         spec = spec.replace(check_every=rn.resolve_check_every(spec, params, st, every, gd["impact_velocity"]))
