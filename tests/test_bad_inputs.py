@@ -217,3 +217,26 @@ def test_an_internal_error_shows_its_traceback_and_asks_for_a_report(d, monkeypa
     err = capsys.readouterr().err
     assert "Traceback" in err and "ZeroDivisionError" in err
     assert cli.BUG_LINE in err and "please report it" in err
+
+
+def test_an_occupied_output_folder_takes_only_resume_overwrite_or_from(tmp_path):
+    """A folder that holds a run is refused by default; --resume needs its checkpoint;
+    --overwrite removes what a later run could carry on from; a --from start (a new run
+    asked for explicitly) goes through and leaves them for its own files to replace."""
+    from jaxdem.cli.common import CARRY_FILES, output_dir
+    from jaxdem.scene import ConfigError
+
+    d = tmp_path / "o"
+    d.mkdir()
+    for f in ("summary.json", "flow.csv", "checkpoint.npz", "state.npz"):
+        (d / f).write_text("x")
+    with pytest.raises(ConfigError, match="already holds a run"):
+        output_dir(d)
+    assert output_dir(d, resume=True) == d
+    assert output_dir(d, start_from=True) == d and (d / "checkpoint.npz").exists() and (d / "state.npz").exists()
+    with pytest.raises(ConfigError, match="give one of them"):
+        output_dir(d, resume=True, overwrite=True)
+    output_dir(d, overwrite=True)
+    assert not any((d / f).exists() for f in CARRY_FILES) and (d / "summary.json").exists()
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        output_dir(d, resume=True)

@@ -15,8 +15,8 @@ vibrated micro-sorter and its channels) is run by :mod:`jaxdem.studies.sorter`. 
 (with ``[sweep]``) is refused by ``run``, which names ``jaxdem sweep``; ``run --base`` runs its
 base scene alone.  An output folder that already holds a run (summary.json, checkpoint.npz,
 flow.csv, state.npz, sweep.csv, critical.json ...) is refused unless ``--resume`` (carry on
-from its checkpoint) or ``--overwrite`` (replace it) is given; ``--from`` names where a run
-starts, not where it writes, so it does not open an occupied ``--out``.
+from its checkpoint), ``--overwrite`` (replace it) or ``--from`` (a new run, asked for
+explicitly, from another run's state: it replaces the one there, with a warning) is given.
 
 Exit codes: 0 success; 1 the simulation stopped (runtime guard); 2 a mistake in the input
 (the scene file, its keys, the time step, a path that cannot be read or written, an occupied

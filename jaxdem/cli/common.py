@@ -66,11 +66,13 @@ RUN_FILES = ("summary.json", "checkpoint.npz", "flow.csv", "state.npz", "traj.np
 CARRY_FILES = ("checkpoint.npz", "checkpoint.json", "state.npz", "critical_state.json", "walkers.npz")
 
 
-def output_dir(out_dir, *, resume=False, overwrite=False, checkpoints=("checkpoint.npz",)):
+def output_dir(out_dir, *, resume=False, overwrite=False, start_from=False, checkpoints=("checkpoint.npz",)):
     """Check the output folder before anything is computed, and make it; a ConfigError
     names the path and the fix.  A folder that holds a run (:data:`RUN_FILES`) is
     refused unless ``resume`` (then it must hold one of ``checkpoints``) or ``overwrite``
-    (then what a later run could carry on from, :data:`CARRY_FILES`, is removed first)."""
+    (then what a later run could carry on from, :data:`CARRY_FILES`, is removed first).
+    ``start_from`` (``--from``: a new run asked for explicitly, from another run's state)
+    may replace a run there too (its files are replaced as the new run writes its own)."""
     from jaxdem.scene import ConfigError
 
     out = Path(out_dir)
@@ -84,9 +86,12 @@ def output_dir(out_dir, *, resume=False, overwrite=False, checkpoints=("checkpoi
                 "--overwrite instead of --resume to run it again, or give another --out") if held else \
             "; drop --resume to start afresh"
         raise ConfigError(f"--resume: no checkpoint ({' or '.join(checkpoints)}) in {out}/{done}")
-    if held and not resume and not overwrite:
+    replace = overwrite or (start_from and not resume)
+    if held and not resume and not replace:
         raise ConfigError(f"--out {out} already holds a run ({', '.join(held)}): add --overwrite to replace it, "
                           "--resume to carry on an interrupted one, or give another --out")
+    if held and start_from and not overwrite:
+        warn(f"--from into --out {out}, which holds a run ({', '.join(held)}): that run is replaced")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".jaxdem-write-test.{os.getpid()}"
@@ -95,7 +100,7 @@ def output_dir(out_dir, *, resume=False, overwrite=False, checkpoints=("checkpoi
     except OSError as e:
         raise ConfigError(f"--out {out}: cannot write there ({e.strerror or e}): give a folder you can write "
                           "(--out DIR)") from None
-    if overwrite and held:
+    if overwrite and held:  # a --from start leaves them: its own checkpoint replaces them after its first chunk
         for f in CARRY_FILES:
             (out / f).unlink(missing_ok=True)
     return out

@@ -44,7 +44,7 @@ def run_channel(args, cfg, src) -> int:
             if fd.resolve() == out_dir.resolve():
                 raise ConfigError(f"--from and --out both name {fd}: the new run would replace the state it starts "
                                   "from; give another --out")
-        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite)
+        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, start_from=args.from_dir is not None)
     except ConfigError as e:
         err(e)
         return 2
