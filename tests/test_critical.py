@@ -289,6 +289,7 @@ def _tiny_cfg(**crit):
     return cfg
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_batch_walkers_equal_serial_walkers():
     """Two walkers as one vmapped batch (one neighbour and one insertion decision for the
     batch) give the samples of the same walkers run one by one."""

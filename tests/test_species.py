@@ -206,6 +206,7 @@ def test_one_species_is_no_mixture():
     assert sc.species == [] and "flow_species" not in sc.observables
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_two_identical_species_run_as_one():
     same = [{"name": "a", "fraction": 0.5}, {"name": "b"}]
     st1, r1 = _rollout(_cfg(species=None))
@@ -216,6 +217,7 @@ def test_two_identical_species_run_as_one():
     np.testing.assert_array_equal(r1["flow"], r2["flow"])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_density_scales_out_with_the_stiffness():
     """Density 4 with contact constants 4x (Hertz prefactors of grains and walls): every
     force per mass is unchanged, so from one start the positions agree to round-off.
@@ -298,6 +300,7 @@ def test_float32_mixture_smoke():
 # -- the full channel through the schema ---------------------------------------------
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_zigzag_channel_from_the_schema_feeds_at_its_rate():
     """kind = "zigzag": k chambers, the feed at the centre at channel.feed_rate (grains
     per time unit) into an empty channel: floor(feed_rate t) grains inserted by time t."""

@@ -125,6 +125,7 @@ def _expect_guard_stop(spec, p, st, n_steps=2 * CHUNK):
     return e
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_dt_sweep_to_failure_baseline():
     """Dissipative box at t_c/dt = 200, 40, 10: energy never rises (measured 4e-15 of
     E0) and the energy left after one time unit converges with dt (measured 0.87967,
@@ -171,6 +172,7 @@ def test_dt_check_refuses_a_coarse_dt():
     assert t_c == pytest.approx(tc, rel=1e-12) and steps >= 20
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_dense_packing_dt_sweep():
     """125 grains touching: at t_c/100 no energy gain (the packing only dissipates); at
     2 t_c the guard stops it."""

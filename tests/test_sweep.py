@@ -154,6 +154,7 @@ def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
     np.testing.assert_array_equal(np.asarray(out.pairs.j[0]), np.asarray(one.pairs.j))
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_each_copy_of_a_batch_runs_as_its_scene_alone():
     """Three frequencies as one batch against three single runs: the same exits, and
     the positions to round-off (the batch's arithmetic is vectorised differently)."""
@@ -166,6 +167,7 @@ def test_each_copy_of_a_batch_runs_as_its_scene_alone():
         np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, b], r1["flow"])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_list_slack_changes_shapes_not_numbers():
     """Extra list capacity adds padding slots only: the same run, bit for bit (what lets
     --workers start a point with the slack an earlier point grew to)."""
