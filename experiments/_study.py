@@ -11,6 +11,7 @@ import copy
 import json
 from pathlib import Path
 
+import jaxdem
 from jaxdem.studies import sweep
 
 FULL_FREQS = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
@@ -23,6 +24,7 @@ def main(name, base, axes, quick_axes=None, argv=None):
     ap.add_argument("--out", default=str(Path(__file__).parent / "out" / name))
     ap.add_argument("--resume", action="store_true")
     a = ap.parse_args(argv)
+    jaxdem.setup_jax()
     cfg = copy.deepcopy(base)
     if a.full:
         cfg.setdefault("scene", {}).update(duration=300.0)
@@ -52,6 +54,7 @@ def taper_study(name, theta_deg, argv=None):
     group), then one figure set across phi.  phi = 0 is the parallel channel."""
     from jaxdem.studies import sweep as sw
 
+    jaxdem.setup_jax()
     rows = []
     for phi, N in TABLE_5_2:
         base = {"channel": {"theta_deg": theta_deg, "A": 2.0, "L": 8.0, "H": 19.0526, "phi_deg": phi, "N": N},

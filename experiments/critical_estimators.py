@@ -174,4 +174,5 @@ def plot(res):
 
 
 if __name__ == "__main__":
+    __import__("jaxdem").setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the first jax computation
     sys.exit(main())

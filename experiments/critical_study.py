@@ -130,5 +130,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    __import__("jaxdem").setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the first jax computation
     sys.path.insert(0, str(HERE))
     sys.exit(main())

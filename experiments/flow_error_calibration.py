@@ -81,8 +81,10 @@ def _worker(core, jobs, queue):
     if core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {core})
     sys.path.insert(0, str(ROOT))
-    import jaxdem  # noqa: F401
+    import jaxdem
     from jaxdem.studies.sorter import run_sorter
+
+    jaxdem.setup_jax()
 
     try:
         from jaxdem.engine.cache import use_compile_cache
@@ -107,6 +109,7 @@ def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, 
         from jaxdem.scene.channel import resolve
         from jaxdem.scene.pour import pour
 
+        __import__("jaxdem").setup_jax()
         rc = resolve(todo[0][1])
         spec, params, channel, n, _ = build(rc)
         pour(rc, spec, params, channel, n, log=log)
@@ -120,7 +123,14 @@ def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, 
         for p in procs:
             p.start()
         for i in range(len(todo)):
-            seed, wall = q.get()
+            while True:  # a worker that died (its exception is on its stderr) must not leave this waiting
+                try:
+                    seed, wall = q.get(timeout=5)
+                    break
+                except Exception:
+                    dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                    if dead:
+                        raise RuntimeError(f"a worker failed (exit code {dead[0]})") from None
             log(f"seed {seed} done in {wall:.0f} s ({i + 1}/{len(todo)}, {time.time() - t0:.0f} s elapsed)")
         for p in procs:
             p.join()
