@@ -140,7 +140,8 @@ def run_seeds(seeds, out, freq, duration, warmup, workers=2, N=None, log=print, 
 
 
 def read_flow(d):
-    a = np.loadtxt(Path(d) / "flow.csv", delimiter=",", skiprows=1, ndmin=2)
+    # t, up, down, inserted, n_active, mean_vx: the thermo columns after them are filled once a chunk
+    a = np.loadtxt(Path(d) / "flow.csv", delimiter=",", skiprows=1, ndmin=2, usecols=range(6))
     return a[:, 0], a[:, 1], a[:, 2]
 
 

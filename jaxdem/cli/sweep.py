@@ -17,7 +17,9 @@ def cmd_sweep(args) -> int:
 
     try:
         from jaxdem.studies import sweep
+        from jaxdem.studies.sweep.distributed import initialize
 
+        initialize()  # JAXDEM_DISTRIBUTED=1: before the checks below, whose dt check starts the jax backend
         cfg = apply_overrides(read_scene(args.config), args.set)
         if "sweep" not in cfg:
             raise ConfigError(f"{args.config} has no [sweep] section: run a scene file with `jaxdem run {args.config}`, "
