@@ -137,3 +137,13 @@ def test_the_cli_refuses_workers_in_a_distributed_run(tmp_path, capsys, monkeypa
     monkeypatch.setenv("JAXDEM_DISTRIBUTED", "on")
     assert cli.main(["sweep", str(cfg), "--batch"]) == 2
     assert "JAXDEM_DISTRIBUTED='on'" in capsys.readouterr().err
+
+
+def test_a_distributed_start_after_jax_has_run_names_the_fix():
+    import jax
+
+    jax.devices()  # the backend is up, as in a notebook that ran a scene before
+    env = {"JAXDEM_DISTRIBUTED": "1", "JAXDEM_COORDINATOR": "localhost:1", "JAXDEM_NUM_PROCESSES": "2",
+           "JAXDEM_PROCESS_ID": "0"}
+    with pytest.raises(sweep.SweepError, match="fresh process"):
+        distributed.initialize(env)

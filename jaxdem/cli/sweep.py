@@ -15,20 +15,6 @@ CHECKPOINTS = ("checkpoint.npz", "workers/plan.json")
 def cmd_sweep(args) -> int:
     from jaxdem.scene import ConfigError, apply_overrides
 
-    try:
-        from jaxdem.studies import sweep
-        from jaxdem.studies.sweep.distributed import initialize
-
-        initialize()  # JAXDEM_DISTRIBUTED=1: before the checks below, whose dt check starts the jax backend
-        cfg = apply_overrides(read_scene(args.config), args.set)
-        if "sweep" not in cfg:
-            raise ConfigError(f"{args.config} has no [sweep] section: run a scene file with `jaxdem run {args.config}`, "
-                              "or add a [sweep] section (configs/README.md)")
-        sweep.checked_points(cfg)  # a bad axis or point is named before the output folder is looked at
-        out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
-    except (ConfigError, OSError) as e:
-        err(e)
-        return 2
     workers = getattr(args, "workers", None)
     if workers is not None and args.cores != "all":
         err("--cores and --workers do not combine: each worker runs on one core of its own; drop --cores")
@@ -37,13 +23,22 @@ def cmd_sweep(args) -> int:
         err("--batch and --workers do not combine: --batch runs the grid as one vmapped batch in this process")
         return 2
     try:
+        from jaxdem.studies import sweep
+
         distributed = sweep.distributed.requested()
-    except sweep.SweepError as e:
+        if workers is not None and distributed:
+            err("--workers and JAXDEM_DISTRIBUTED=1 do not combine: a distributed sweep is one vmapped batch sharded "
+                "over the processes; drop --workers")
+            return 2
+        sweep.distributed.initialize()  # before the checks below, whose dt check starts the jax backend
+        cfg = apply_overrides(read_scene(args.config), args.set)
+        if "sweep" not in cfg:
+            raise ConfigError(f"{args.config} has no [sweep] section: run a scene file with `jaxdem run {args.config}`, "
+                              "or add a [sweep] section (configs/README.md)")
+        sweep.checked_points(cfg)  # a bad axis or point is named before the output folder is looked at
+        out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    except (ConfigError, OSError, sweep.SweepError) as e:
         err(e)
-        return 2
-    if workers is not None and distributed:
-        err("--workers and JAXDEM_DISTRIBUTED=1 do not combine: a distributed sweep is one vmapped batch sharded "
-            "over the processes; drop --workers")
         return 2
     try:
         output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, checkpoints=CHECKPOINTS)

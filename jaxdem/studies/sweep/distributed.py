@@ -95,4 +95,7 @@ def initialize(environ=None) -> bool:
         raise SweepError(f"JAXDEM_DISTRIBUTED=1: jax.distributed.initialize failed ({e}); outside a cluster jax "
                          f"detects (SLURM, Open MPI), set {', '.join(missing) or 'the variables'} "
                          "(JAXDEM_COORDINATOR=host:port of process 0, JAXDEM_NUM_PROCESSES, JAXDEM_PROCESS_ID)") from None
+    except RuntimeError as e:  # this process ran jax before (a notebook, a test process)
+        raise SweepError(f"JAXDEM_DISTRIBUTED=1: {e} Start the distributed sweep in a fresh process "
+                         "(`jaxdem sweep ...` on every host), or unset JAXDEM_DISTRIBUTED") from None
     return True
