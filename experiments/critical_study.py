@@ -10,7 +10,11 @@ Each job writes experiments/results/critical/<name>/ (critical.json, critical.pn
 slope.json) and is skipped when its result exists, so the study resumes.  Then
 ``python experiments/critical_study.py --report`` writes study.json and the plots.
 
-    python experiments/critical_study.py [--only NAME ...] [--report]
+``--wall-model`` picks ``contact.wall_model``: ``flat`` (R_eff = R, m_eff = m) writes
+experiments/results/critical/, ``virtual_grain`` (the thesis's wall, the channel scenes'
+default) experiments/results/critical/virtual_grain/.
+
+    python experiments/critical_study.py [--wall-model flat|virtual_grain] [--only NAME ...] [--report]
 """
 
 from __future__ import annotations
@@ -23,6 +27,15 @@ import tomllib
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+WALL_MODELS = ("flat", "virtual_grain")
+WALL_MODEL = "flat"  # the wall model config() sets (main's --wall-model)
+
+
+def out_dir(root: Path, wall_model: str) -> Path:
+    """Where a study's results go: ``root`` for flat walls, root/virtual_grain for the thesis's."""
+    return root if wall_model == "flat" else root / wall_model
+
+
 OUT = HERE / "results" / "critical"
 BASE = HERE.parent / "configs" / "baseline.toml"
 
@@ -48,6 +61,7 @@ def config(over):
     is removed), arrays of tables ([[species]]) replaced."""
     cfg = tomllib.loads(BASE.read_text())
     cfg = copy.deepcopy(cfg)
+    cfg.setdefault("contact", {})["wall_model"] = WALL_MODEL
     for sec, kv in over.items():
         if isinstance(kv, list):
             cfg[sec] = copy.deepcopy(kv)
@@ -61,13 +75,13 @@ def config(over):
     return cfg
 
 
-def run_search(name, over, crit, out=OUT, samples_from=None):
+def run_search(name, over, crit, out=None, samples_from=None):
     """One search into out/name (skipped when its result is there and converged; an
     unconverged one carries on from its samples).  ``samples_from``: another search's
     critical.json to start from (its samples are reused)."""
     from jaxdem.studies.critical import find
 
-    d = out / name
+    d = (OUT if out is None else out) / name
     cfg = config(over)
     cfg["critical"] = {**cfg.get("critical", {}), **crit}
     prior = None
@@ -111,7 +125,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--wall-model", choices=WALL_MODELS, default="flat")
     a = ap.parse_args(argv)
+    global WALL_MODEL, OUT
+    WALL_MODEL, OUT = a.wall_model, out_dir(HERE / "results" / "critical", a.wall_model)
     if a.report:
         from critical_report import report  # noqa: PLC0415
 

@@ -18,7 +18,11 @@ is experiments/results/critical/A2.0.  Each job writes
 experiments/results/species/<name>/critical.json and is skipped when done, so the study
 resumes; ``--report`` writes study.json and nu_c_of_species.png.
 
-    python experiments/species_study.py [--only NAME ...] [--report]
+``--wall-model virtual_grain`` runs them with the thesis's walls into
+experiments/results/species/virtual_grain/ (the baseline from
+experiments/results/critical/virtual_grain/A2.0); ``flat``, the default, is the folder above.
+
+    python experiments/species_study.py [--wall-model flat|virtual_grain] [--only NAME ...] [--report]
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "species"
+CRIT = HERE / "results" / "critical"  # the baseline's nu_c
+WALL_MODEL = "flat"  # main's --wall-model
 ETA = 0.5424041160987494  # the baseline's base area fraction (N = 250 unit grains)
 WHEAT = {"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0}
 CHAFF = {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5}
@@ -64,7 +70,10 @@ STUDIES = {"diameter": (["d0.7", "d1.4"], [0.7, 1.4], 1.0), "density": (["rho0.2
 
 
 def run(name, over, crit, start_from):
+    import critical_study  # noqa: PLC0415
     from critical_study import run_search  # noqa: PLC0415
+
+    critical_study.WALL_MODEL = WALL_MODEL
 
     src = OUT / start_from / "critical.json" if start_from else None
     run_search(name, over, crit, out=OUT, samples_from=src)
@@ -86,7 +95,7 @@ def report():
         return {"nu_c_hz": r.get("nu_c_hz"), "interval_hz": r.get("interval_hz"), "status": r["status"],
                 "simulated_time": r.get("simulated_time"), "wall_time_s": r.get("wall_time_s"), "model": r.get("model")}
 
-    base = get(HERE / "results" / "critical" / "A2.0")
+    base = get(CRIT / "A2.0")
     res = {"baseline": base, "searches": {n: get(OUT / n) for n, *_ in SEARCHES}}
     # the paired contrast of the mixture's two searches (jaxdem.studies.critical.outputs.species_contrast)
     from jaxdem.studies.critical.outputs import species_contrast
@@ -134,7 +143,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--wall-model", choices=("flat", "virtual_grain"), default="flat")
     a = ap.parse_args(argv)
+    global WALL_MODEL, OUT, CRIT
+    WALL_MODEL = a.wall_model
+    if WALL_MODEL != "flat":
+        OUT, CRIT = OUT / WALL_MODEL, CRIT / WALL_MODEL
     if a.report:
         report()
         return 0

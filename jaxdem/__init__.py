@@ -16,9 +16,10 @@ The layers, from the bottom up: :mod:`jaxdem.engine`, :mod:`jaxdem.scene`,
 
 from jaxdem.engine import step
 from jaxdem.engine.backend import X64Error, setup_jax, use_cores
-from jaxdem.engine.run import SimulationError, TimeStepError, check_dt, simulate
+from jaxdem.engine.run import SimulationError, simulate
 from jaxdem.engine.spec import Motion, Params, SceneSpec, WallParams, WallSpec, gravity_incline, make_params
 from jaxdem.engine.state import State, make_state
+from jaxdem.engine.timestep import TimeStepError, check_dt
 from jaxdem.version import __version__
 
 __all__ = [

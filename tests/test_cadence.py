@@ -11,7 +11,7 @@ import pytest
 
 import jaxdem as jd
 from jaxdem.engine import neighbors as nb
-from jaxdem.engine import run
+from jaxdem.engine import run, timestep
 from jaxdem.engine import step as stp
 from jaxdem.engine.cadence import uses_cadence
 from jaxdem.scene import ConfigError
@@ -59,7 +59,7 @@ def test_checking_at_a_cadence_loses_no_step():
     spec, params, st = _scene()
     a, ra, _ = _run(spec, params, st, 2000, 10, obs=("t", "flow", "n_active"))
     b, rb, ib = _run(spec.replace(check_every="auto"), params, st, 2000, 10, obs=("t", "flow", "n_active"))
-    v = run.expected_impact_speed(spec, params, st)
+    v = timestep.expected_impact_speed(spec, params, st)
     assert int(0.5 * spec.skin / (v * float(params.dt))) in range(26, 51) and ib["check_every"] == 10
     assert ib["cadence_reruns"] == 0 and not bool(b.cadence.broken)
     assert int(np.asarray(a.flow.up) + np.asarray(a.flow.down)) == 0  # no insertion to time differently

@@ -15,7 +15,7 @@ import pytest
 
 import jaxdem
 from jaxdem import scene as C
-from jaxdem.engine.run import TimeStepError
+from jaxdem.engine.timestep import TimeStepError
 from jaxdem.scene import ConfigError, ConfigWarning, load_scene
 
 REPO = Path(__file__).resolve().parents[1]

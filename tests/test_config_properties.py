@@ -22,7 +22,7 @@ import jaxdem
 jaxdem.setup_jax()
 
 from jaxdem.cli.info import check_channel_file  # noqa: E402
-from jaxdem.engine.run import TimeStepError  # noqa: E402
+from jaxdem.engine.timestep import TimeStepError  # noqa: E402
 from jaxdem.scene import ConfigError, ConfigWarning, load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.engine import run
+from jaxdem.engine import run, timestep
 from jaxdem.engine import walls as wl
 
 
@@ -17,11 +17,11 @@ def _pair(gap, v=0.0, dt=1e-4, max_overlap=0.05, hertz_k=1e5):
 
 def test_dt_too_large_names_dt_contact_time_and_a_suggestion():
     spec, p, st = _pair(0.5, v=2.0, dt=5e-3)
-    with pytest.raises(run.TimeStepError) as e:
+    with pytest.raises(timestep.TimeStepError) as e:
         run.simulate(spec, p, st, 100)
     msg = str(e.value)
     assert "dt = 0.005" in msg and "t_c =" in msg and "Use dt <=" in msg
-    tc, steps = run.check_dt(spec, p.replace(dt=1e-4), st)
+    tc, steps = timestep.check_dt(spec, p.replace(dt=1e-4), st)
     assert steps > 20 and tc > 0
     # override: it runs
     run.simulate(spec, p.replace(dt=1e-4), st, 100, check_dt_first=False)

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import jaxdem as jd
-from jaxdem.engine import run
+from jaxdem.engine import run, timestep
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
@@ -62,7 +62,7 @@ def outcome(spec, p, st, n_steps, check_dt=False):
     try:
         s, rec = run.simulate(spec, p, st, n_steps, chunk_steps=min(n_steps, 1000), record_every=min(n_steps, 100),
                               observables=("pos",), check_dt_first=check_dt)
-    except run.TimeStepError as e:
+    except timestep.TimeStepError as e:
         assert "dt" in str(e)
         return "TimeStepError"
     except run.SimulationError as e:
@@ -83,7 +83,7 @@ def _inside(pos, spec):
 
 
 def _t_c(spec, p, st):
-    return run.contact_time(spec, p, st, run.expected_impact_speed(spec, p, st))
+    return timestep.contact_time(spec, p, st, timestep.expected_impact_speed(spec, p, st))
 
 
 CHUNK = 100  # every run below uses chunks of this many steps, so that runs of one scene
@@ -163,12 +163,12 @@ def test_dt_check_refuses_a_coarse_dt():
     spec, p, st = _box_scene()
     tc = _t_c(spec, p, st)
     assert outcome(spec, p.replace(dt=tc / 5), st, 100, check_dt=True) == "TimeStepError"
-    with pytest.raises(run.TimeStepError) as ei:
-        run.check_dt(spec, p.replace(dt=tc / 5), st)
+    with pytest.raises(timestep.TimeStepError) as ei:
+        timestep.check_dt(spec, p.replace(dt=tc / 5), st)
     msg = str(ei.value)
     assert f"dt = {tc / 5:.4g} is too large" in msg and f"t_c = {tc:.4g}" in msg and "5.0 steps per contact" in msg
     assert f"Use dt <= {tc / 20:.3g}" in msg
-    t_c, steps = run.check_dt(spec, p.replace(dt=float(f"{tc / 20:.3g}")), st)
+    t_c, steps = timestep.check_dt(spec, p.replace(dt=float(f"{tc / 20:.3g}")), st)
     assert t_c == pytest.approx(tc, rel=1e-12) and steps >= 20
 
 
@@ -231,11 +231,11 @@ def test_steel_like_grains():
     spec, p, st = _box_scene(hertz_k=1e8)
     tc = _t_c(spec, p, st)
     # the shortest contact is a grain pair's: m_eff = 1/2, K = hertz_k (R_eff = 1/4)
-    assert tc == pytest.approx(float(an.hertz_contact_duration(0.5, 1e8, run.expected_impact_speed(spec, p, st))),
+    assert tc == pytest.approx(float(an.hertz_contact_duration(0.5, 1e8, timestep.expected_impact_speed(spec, p, st))),
                                rel=1e-12)
     assert tc == pytest.approx(1.14e-3, rel=1e-2)
-    with pytest.raises(run.TimeStepError, match="dt = 0.0005 is too large"):
-        run.check_dt(spec, p, st)
+    with pytest.raises(timestep.TimeStepError, match="dt = 0.0005 is too large"):
+        timestep.check_dt(spec, p, st)
     E = _energy(spec, p, st, tc / 40, 0.3)
     assert _energy_rise(E) < 1e-12, _energy_rise(E)
 
@@ -249,7 +249,7 @@ def test_large_amplitude_and_frequency(A, nu_hz):
     A omega = 6.8, whose Hertz peak overlap alone is 4.4 % of d: the default 5 % guard
     stops the run (measured 5.4 %) and with the guard at 10 % it runs."""
     spec, p, st = _box_scene(A=A, nu=nu_hz * 0.018, max_overlap=0.1)
-    v_exp = run.expected_impact_speed(spec, p, st)
+    v_exp = timestep.expected_impact_speed(spec, p, st)
     w = 2 * np.pi * nu_hz * 0.018
     assert v_exp >= 2 * A * w + 1 - 1e-12
     tc = _t_c(spec, p, st)

@@ -18,7 +18,7 @@ import jaxdem
 jaxdem.setup_jax()
 
 from jaxdem.cli import main  # noqa: E402
-from jaxdem.engine.run import TimeStepError  # noqa: E402
+from jaxdem.engine.timestep import TimeStepError  # noqa: E402
 from jaxdem.scene import ConfigError, load_scene  # noqa: E402
 from jaxdem.scene.build import check_time_step  # noqa: E402
 from jaxdem.scene.channel import resolve  # noqa: E402

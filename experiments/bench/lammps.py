@@ -102,9 +102,10 @@ fix integ all nve/sphere
 """
 
 
-def _chamber_walls(geo, lid, ends):
+def _chamber_walls(geo, lid, ends, wall=MODEL, dt=DT):
     """Gravity along the incline, the drive's pseudo-force m A w^2 sin(w t) along y (the
-    chamber's frame), base (and lid), end walls, the two slanted side walls."""
+    chamber's frame), base (and lid), end walls, the two slanted side walls; ``wall``: the
+    walls' granular model (MODEL: LAMMPS's own wall/gran contact with the pairs' coefficients)."""
     tphi = math.tan(geo["phi"])
     nrm = math.hypot(tphi, 1.0)
     w = 2 * math.pi * geo["nu"]
@@ -112,16 +113,16 @@ def _chamber_walls(geo, lid, ends):
     L = geo["L"]
     zw = f"zplane 0.0 {geo['h']:.15g}" if lid else "zplane 0.0 NULL"
     out = f"""fix grav all gravity 1.0 vector {-math.sin(th):.15g} 0.0 {-math.cos(th):.15g}
-variable fy equal {geo['A'] * w * w:.15g}*sin({w:.15g}*step*{DT})
+variable fy equal {geo['A'] * w * w:.15g}*sin({w:.15g}*step*{dt:.17g})
 fix drive all addforce 0.0 v_fy 0.0
-fix wz all wall/gran granular {MODEL} {zw}
+fix wz all wall/gran granular {wall} {zw}
 """
     if ends:
-        out += f"fix wx all wall/gran granular {MODEL} xplane 0.0 {geo['H']:.15g}\n"
+        out += f"fix wx all wall/gran granular {wall} xplane 0.0 {geo['H']:.15g}\n"
     return out + f"""region sidep plane 0.0 {L / 2:.15g} 0.0 {tphi / nrm:.15g} {-1.0 / nrm:.15g} 0.0 side in units box
 region sidem plane 0.0 {-L / 2:.15g} 0.0 {tphi / nrm:.15g} {1.0 / nrm:.15g} 0.0 side in units box
-fix wsp all wall/gran/region granular {MODEL} region sidep
-fix wsm all wall/gran/region granular {MODEL} region sidem
+fix wsp all wall/gran/region granular {wall} region sidep
+fix wsm all wall/gran/region granular {wall} region sidem
 """
 
 
@@ -156,11 +157,11 @@ run {steps}
     return d / "in.bed"
 
 
-def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242):
+def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242, wall=MODEL, dt=DT, pair=MODEL):
     """The micro-sorter with open ends (no end walls, base and lid): every ``every``
     steps the grains past the ends are counted and deleted and as many re-inserted into
-    jaxdem's insertion block (shifted to the drive frame, at rest in the lab).  Returns
-    (deck, LAMMPS steps)."""
+    jaxdem's insertion block (shifted to the drive frame, at rest in the lab).  ``wall``,
+    ``pair``: the granular models of the walls and the pairs.  Returns (deck, LAMMPS steps)."""
     d = Path(d)
     d.mkdir(parents=True, exist_ok=True)
     N, H, A = geo["N"], geo["H"], geo["A"]
@@ -172,8 +173,9 @@ def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242):
     nch = -(-n_steps // every)
     ilo, ihi = geo["insert_lo"], geo["insert_hi"]
     blk = f"{ilo[0]:.15g} {ihi[0]:.15g}"
-    inp = head("production.data") + "# jaxdem micro-sorter with open ends: drive frame, base + lid, side walls\n" + \
-        _chamber_walls(geo, lid=True, ends=False) + f"""# exits: x < 0 (down), x > H (up); checked every {every} steps
+    inp = head("production.data", dt, pair) + "# jaxdem micro-sorter with open ends: drive frame, base + lid, side walls\n" + \
+        _chamber_walls(geo, lid=True, ends=False, wall=wall, dt=dt) + \
+        f"""# exits: x < 0 (down), x > H (up); checked every {every} steps
 region rdn block INF 0.0 INF INF INF INF units box
 region rup block {H:.15g} INF INF INF INF INF units box
 region rout union 2 rdn rup
@@ -182,9 +184,9 @@ variable ndn equal count(all,rdn)
 variable up equal 0
 variable dn equal 0
 # re-insertion: jaxdem's lab-frame block shifted by -x_drive(t), velocity -x_drive'(t)
-variable ylo equal {ilo[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{DT})
-variable yhi equal {ihi[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{DT})
-variable vin equal -{A * w:.15g}*cos({w:.15g}*step*{DT})
+variable ylo equal {ilo[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{dt:.17g})
+variable yhi equal {ihi[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{dt:.17g})
+variable vin equal -{A * w:.15g}*cos({w:.15g}*step*{dt:.17g})
 variable miss equal {N}-atoms
 variable sd equal {seed}+v_k
 thermo_style custom step atoms ke

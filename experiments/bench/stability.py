@@ -5,7 +5,7 @@ tests/test_stability.py (27 grains, shaken or not), and on a dense packing (125 
     python experiments/bench/stability.py --full     # + dense packing, + A = 3 at 20 Hz
 
 For each case dt = t_c / ratio is swept from ratio 100 down to 0.25 (t_c: the engine's
-contact time at the fastest expected impact, run.contact_time); each run either stays
+contact time at the fastest expected impact, timestep.contact_time); each run either stays
 stable (finite, every grain inside the walls) or stops with SimulationError - the
 script asserts that nothing else happens.  Writes out/stability.json.
 """
@@ -24,14 +24,14 @@ import jaxdem  # noqa: E402
 jaxdem.setup_jax()
 import test_stability as T  # noqa: E402  (scene builder and the outcome check)
 
-from jaxdem.engine import run  # noqa: E402
+from jaxdem.engine import timestep  # noqa: E402
 
 RATIOS = (100, 50, 30, 20, 15, 10, 7, 5, 3, 2, 1.5, 1, 0.5, 0.25)
 
 
 def sweep(case, steps, **kw):
     spec, p, st = T._box_scene(**kw)
-    tc = run.contact_time(spec, p, st, run.expected_impact_speed(spec, p, st))
+    tc = timestep.contact_time(spec, p, st, timestep.expected_impact_speed(spec, p, st))
     rows, limit = [], None
     for r in RATIOS:
         res = T.outcome(spec, p.replace(dt=tc / r), st, steps)

@@ -35,7 +35,7 @@ Quantities (error measure in brackets):
   dt = 5e-4 / 8.  The statistical noise is measured too: float64 replicas at dt = 5e-4
   whose warm positions are perturbed by 1e-6 d (about float32 round-off at x ~ 10; the dynamics is chaotic, so after a few
   time units they are independent samples of the same window).  t_c for the channel is
-  the engine's contact time at the fastest expected impact (run.check_dt).  The channel
+  the engine's contact time at the fastest expected impact (timestep.check_dt).  The channel
   variants run with onset "touch", and float64 / cell also with "step".
 
 The validation scenes use pairs 3 d apart in one scene (several touch phases at once),
@@ -65,7 +65,7 @@ harness.setup()
 import jax  # noqa: E402
 
 import jaxdem as jd  # noqa: E402
-from jaxdem.engine import run  # noqa: E402
+from jaxdem.engine import run, timestep  # noqa: E402
 from jaxdem.engine import step as stp  # noqa: E402
 from jaxdem.engine import walls as wl  # noqa: E402
 from jaxdem.engine.contact.geometry import hertz_prefactor  # noqa: E402
@@ -276,7 +276,7 @@ def channel_run(warm, dt, dtype, neighbor, window, perturb=0.0, seed=0, onset="t
                                 log=lambda *a: None, onset=onset)
     st = replace(st, active=jax.numpy.asarray(warm["active"]), key=jax.numpy.asarray(warm["key"]))
     st = stp.prepare(spec, p, st, extra_capacity=scenes.EXTRA)
-    tc, steps = run.check_dt(spec, p, st, min_steps=0)
+    tc, steps = timestep.check_dt(spec, p, st, min_steps=0)
     every = int(round(RECORD / dt))
     assert abs(every * dt - RECORD) < 1e-9, (dt, RECORD)
     n = int(round(window / dt))

@@ -178,7 +178,8 @@ def guarded(job, out_dir, again, from_dir=None, checkpoints=("checkpoint.npz",))
     the command (``again``) that carries on, when there is a checkpoint to carry on from.
     A run started ``--from`` another run's state that stops is not sent to --resume: the
     same start would stop again."""
-    from jaxdem.engine.run import SimulationError, TimeStepError
+    from jaxdem.engine.run import SimulationError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene import ConfigError
 
     try:

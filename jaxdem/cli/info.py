@@ -69,7 +69,7 @@ def check_channel_file(cfg, strict=False):
 
 
 def _validate_channel(args, cfg, src) -> int:
-    from jaxdem.engine.run import TimeStepError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene import ConfigError
 
     try:
@@ -86,7 +86,7 @@ def _validate_channel(args, cfg, src) -> int:
     lines = [f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)",
              f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, "
              f"U = {channel.U:.4g}, L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), "
-             f"A = {ch['A']:g}, {len(spec.walls)} wall(s)",
+             f"A = {ch['A']:g}, {len(spec.walls)} wall(s) ({spec.wall_model})",
              f"  contact      {msg}"]
     if "sweep" in res:
         axes, n = res["sweep"]
@@ -103,7 +103,7 @@ def _validate_channel(args, cfg, src) -> int:
 
 
 def cmd_validate(args) -> int:
-    from jaxdem.engine.run import TimeStepError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene import ConfigError
 
     try:
@@ -121,7 +121,8 @@ def cmd_validate(args) -> int:
         f"{src}: OK",
         f"  scene        {scene.name}: {spec.n} grain(s), {len(spec.walls)} wall(s), {spec.n_materials} material(s), "
         f"{spec.dtype}",
-        f"  laws         normal={spec.normal} damping={spec.damping} tangential={spec.tangential}",
+        f"  laws         normal={spec.normal} damping={spec.damping} tangential={spec.tangential} "
+        f"walls={spec.wall_model}",
         f"  neighbours   {spec.resolved_neighbor}",
         f"  time         dt = {scene.dt:g}, {scene.n_steps} steps, duration {scene.duration:g} "
         f"({scene.duration * scene.time_unit_s:.4g} s at {scene.time_unit_s:g} s per time unit)",

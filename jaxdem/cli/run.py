@@ -71,7 +71,8 @@ def _energy(scene, state):
 
 
 def cmd_run(args) -> int:
-    from jaxdem.engine.run import SimulationError, TimeStepError
+    from jaxdem.engine.run import SimulationError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene import ConfigError
     from jaxdem.scene.reader import dir_name, name_with_overrides
 

@@ -34,6 +34,7 @@ TANGENTIAL_LAWS = ("none", "viscous", "history")
 NEIGHBOR_MODES = ("auto", "cell", "all_pairs")
 FRAMES = ("lab", "drive")
 ONSETS = ("touch", "step")
+WALL_MODELS = ("flat", "virtual_grain")
 WALL_KINDS = ("plane", "polygon")
 DTYPES = ("float32", "float64")
 
@@ -108,6 +109,8 @@ class SceneSpec:
     onset: ``"touch"``: the dashpot's and friction's jump at first touch is weighted by
       the step's share in contact (second order; jaxdem.engine.contact.table.onset_weights);
       ``"step"``: over whole steps, as LAMMPS (first order).
+    wall_model: ``"flat"`` (R_eff = R, m_eff = m; LAMMPS ``wall/gran``) or ``"virtual_grain"``
+      (the thesis's Fig. 3.7: R_eff = R/2, m_eff = m/2); :mod:`jaxdem.engine.wall_pass`.
     walls: tuple of :class:`WallSpec`.
     frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with
       ``Params.drive`` (the vibrating channel's frame).  Every grain then feels the
@@ -134,6 +137,7 @@ class SceneSpec:
     tangential: str = "viscous"
     clamp_normal: bool = True
     onset: str = "touch"
+    wall_model: str = "flat"
     walls: tuple = ()
     frame: str = "lab"
     neighbor: str = "auto"
@@ -158,6 +162,7 @@ class SceneSpec:
         _check_choice("spec.neighbor", self.neighbor, NEIGHBOR_MODES)
         _check_choice("spec.frame", self.frame, FRAMES)
         _check_choice("spec.onset", self.onset, ONSETS)
+        _check_choice("spec.wall_model", self.wall_model, WALL_MODELS)
         _check_choice("spec.dtype", self.dtype, DTYPES)
         if not isinstance(self.n, int) or self.n < 1:
             raise ValueError(f"spec.n (particle capacity) must be an integer >= 1, got {self.n!r}")
@@ -218,6 +223,11 @@ class SceneSpec:
     @property
     def touch_onset(self) -> bool:  # WCA has no jump at its cut
         return self.onset == "touch" and self.normal != "wca"
+
+    @property
+    def virtual_grain(self) -> bool:
+        """Walls act as the thesis's virtual grain (``wall_model = "virtual_grain"``)."""
+        return self.wall_model == "virtual_grain"
 
     @property
     def history(self) -> bool:
@@ -353,22 +363,11 @@ def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.
         )
     walls = tuple(cast_tree(w, dtype) for w in walls)
     drive = cast_tree(Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0)) if drive is None else drive, dtype)  # pyright: ignore[reportArgumentType]  # host values: cast_tree casts them
+    pairs = dict(k_n=k_n, gamma_n=gamma_n, e=e, A_visc=A_visc, epsilon=epsilon, gamma_t=gamma_t, mu=mu, k_t=k_t)
     return Params(
-        dt=jnp.asarray(dt, dtype),
-        gravity=_vec3_param(gravity, dtype, "gravity"),
-        Y=Y,
-        poisson=poisson,
-        k_n=pair(k_n, "k_n"),
-        gamma_n=pair(gamma_n, "gamma_n"),
-        e=pair(e, "e"),
-        A_visc=pair(A_visc, "A_visc"),
-        epsilon=pair(epsilon, "epsilon"),
-        gamma_t=pair(gamma_t, "gamma_t"),
-        mu=pair(mu, "mu"),
-        k_t=pair(k_t, "k_t"),
-        walls=walls,
+        dt=jnp.asarray(dt, dtype), gravity=_vec3_param(gravity, dtype, "gravity"), Y=Y, poisson=poisson, walls=walls,
         drive=drive,  # pyright: ignore[reportArgumentType]  # cast_tree(Motion) is a Motion
-        seed=jnp.asarray(seed, jnp.uint32),
+        seed=jnp.asarray(seed, jnp.uint32), **{k: pair(v, k) for k, v in pairs.items()},
     )
 
 

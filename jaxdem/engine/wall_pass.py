@@ -1,5 +1,25 @@
-"""The grain-wall contact pass: each wall acts as a virtual grain at the foot point
-(thesis Fig. 3.7), with the same normal, damping and tangential laws as a pair.
+"""The grain-wall contact pass, with the same normal, damping and tangential laws as a pair.
+
+Two wall models (``SceneSpec.wall_model``), both measured from the foot of the
+perpendicular dropped from the grain's centre onto the wall, distance d:
+
+* ``"flat"``: a flat contact, overlap xi = R - d, R_eff = R, m_eff = m, the grain-wall
+  material pair's constants (LAMMPS ``wall/gran``, EDEM).  Its Hertz stiffness is sqrt(2)
+  times that of two like grains.
+* ``"virtual_grain"``: the thesis's wall (Sec. 3.4.2, Fig. 3.7): a virtual grain "with
+  similar properties to the ones in the mixture" is created at the foot of the
+  perpendicular and the grain collides with it by the particle-particle laws.  The
+  virtual grain is a copy of the colliding grain (its radius R, mass m, Young's modulus
+  and Poisson ratio) that touches the wall at the foot point: its centre lies R behind
+  the wall, so the contact opens at d = R as for the flat wall and the wall stays where
+  the scene puts it (U, L and H keep their meaning, and the area fraction of Table 5.2
+  too).  Placing its centre on the wall instead would hold every grain one radius
+  further off, narrowing the chamber by a diameter.  The pair is then (3.8, 3.11,
+  3.16): r = d + R, sigma = 2R, xi = R - d, R_eff = R/2, m_eff = m/2; the virtual grain
+  moves with the wall and does not spin, so eq. 3.16's spin term is (w/2) x r n and the
+  contact point is r/2 from the centre.  Its damping and friction constants (gamma_n,
+  e, gamma_t, mu, k_t) are the grain-wall pair's, which a channel scene sets to the
+  grains' own unless ``mu_wall`` says otherwise.
 
 Component-first like the pair pass (:mod:`jaxdem.engine.pairs`): pos, vel, omega enter (3, N).
 A static wall with a near-wall list (:mod:`jaxdem.engine.wall_lists`) is evaluated for its
@@ -40,19 +60,36 @@ def wall_contact(spec: SceneSpec, params: Params, st: State, k_wall: int, pos: F
     R = sub(st.radius)
     v_rel = vel - vw[:, None]
     c = _contact(spec, params.dt, d, n, v_rel, R, sub(st.mass), sub(st.active))
-    k = Constants(params, sub(st.material), wspec.material, R)
-    return c, k, d, v_rel
+    return c, _constants(spec, params, sub(st.material), wspec.material, c), d, v_rel
+
+
+def _constants(spec, params, mat, mat_wall, c):
+    """The grain-wall constants: the grain-wall material pair's, at the contact's R_eff;
+    a virtual grain's elasticity is the grain's own."""
+    return Constants(params, mat, mat_wall, c.R_eff, elastic_j=mat if spec.virtual_grain else None)
+
+
+def overlap_ratio(spec: SceneSpec, c: Contact) -> Float[Array, " *S"]:
+    """xi / (2R) of each wall contact (the guard's measure: the overlap over the grain's
+    diameter); 0 off contact."""
+    return jnp.where(c.mask, c.xi / (c.sigma if spec.virtual_grain else 2.0 * c.sigma), 0.0)
 
 
 def _contact(spec, dt, d, n, v_rel, R, m, mask):
     """The grain-wall contacts of slots at distance d (normal n, velocity v_rel relative
-    to the wall) from their foot points: a virtual grain of radius R_eff = R and mass
-    m_eff = m (Fig. 3.7).  ``mask``: the slots that count (active grains)."""
-    r = jnp.where(d > 1e-6 * R, d, 1e-6 * R)
+    to the wall) from their foot points, by ``spec.wall_model`` (module docstring): flat,
+    r = d, sigma = R, R_eff = R, m_eff = m; virtual grain, r = d + R, sigma = 2R,
+    R_eff = R/2, m_eff = m/2.  xi = R - d in both.  ``mask``: the slots that count
+    (active grains)."""
+    if spec.virtual_grain:
+        rc, sigma, R_eff, m_eff = d + R, 2.0 * R, 0.5 * R, 0.5 * m
+    else:
+        rc, sigma, R_eff, m_eff = d, R, R, m
+    r = jnp.where(rc > 1e-6 * R, rc, 1e-6 * R)
     vn = dot(v_rel, n)
     if not spec.touch_onset:
-        mask = mask & (d < R * NORMAL[spec.normal].range_factor)
-    c = Contact(xi=R - d, r=r, sigma=R, R_eff=R, m_eff=m, n=n, vn=vn, mask=mask)
+        mask = mask & (rc < sigma * NORMAL[spec.normal].range_factor)
+    c = Contact(xi=R - d, r=r, sigma=sigma, R_eff=R_eff, m_eff=m_eff, n=n, vn=vn, mask=mask)
     if spec.touch_onset:  # the grains whose step window reaches the wall (contact.table.touch_mask)
         c = c._replace(mask=touch_mask(c, dt))
     return c
@@ -60,10 +97,11 @@ def _contact(spec, dt, d, n, v_rel, R, m, mask):
 
 def _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, h, half=None):
     """The friction at the wall (eq. 3.16 with the wall's spin zero): v_t = v_rel -
-    (n.v_rel) n - w x (x - foot).  ``half``: the half-step (velocity relative to the
-    wall, spin) for a history spring's increment (pairs.py).  Returns (f_t, history,
-    lever x - foot)."""
-    lever = d * c.n  # x - foot
+    (n.v_rel) n - w x (x - contact point), the contact point at the foot (flat) or
+    halfway to the virtual grain's centre (R_i / (R_i + R_j) of r = d + R, as for a
+    pair).  ``half``: the half-step (velocity relative to the wall, spin) for a history
+    spring's increment (pairs.py).  Returns (f_t, history, lever x - contact point)."""
+    lever = (0.5 * (d + _radius(c)) if spec.virtual_grain else d) * c.n  # x - contact point
     v_t = v_rel - c.vn * c.n - cross(w, lever)
     extra = {} if onset is None else {"onset": onset}
     if half is not None:
@@ -71,6 +109,11 @@ def _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, h, half=None):
         extra["v_inc"] = vr - dot(vr, c.n) * c.n - cross(wh, lever)
     f_t, h = TANGENTIAL[spec.tangential].force(v_t, fn, c.n, k, c.mask, h, dt, **extra)
     return f_t, h, lever
+
+
+def _radius(c: Contact) -> Float[Array, " *S"]:
+    """The grain's radius from a virtual-grain wall contact (sigma = 2R)."""
+    return 0.5 * c.sigma
 
 
 def _flat_wall(wspec):
@@ -143,7 +186,7 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
                 T = T - put(cross(lever, f_t))
             F = F + put(f)
             on_wall[kw] = -jnp.sum(f, axis=1)
-            r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+            r_k = overlap_ratio(spec, c)
             if listed:
                 worst_listed = merge_worst(worst_listed, worst(r_k, g))
             else:
@@ -222,7 +265,7 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     mats = {spec.walls[kw].material for kw in order}
     mat_w = mats.pop() if len(mats) == 1 else jnp.concatenate(
         [jnp.full((mm,), spec.walls[kw].material, jnp.int32) for kw, mm in zip(order, sizes)])
-    k = Constants(params, slots(st.material), mat_w, R)
+    k = _constants(spec, params, slots(st.material), mat_w, c)
     fn, onset = normal_forces(spec, c, k, dt)
     f = fn * c.n
     hist_out = None
@@ -257,7 +300,7 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     F = back(f)
     T = back(tq) if spec.friction else None
     fw = [-jnp.sum(f[:, cut[a]:cut[a + 1]], axis=1) for a in range(len(order))]
-    r_k = jnp.where(c.mask, c.xi / (2.0 * c.sigma), 0.0)
+    r_k = overlap_ratio(spec, c)
     who = jnp.concatenate([gathers[r][1].astype(jnp.int32) if r in gathers else
                            jnp.tile(jnp.arange(N, dtype=jnp.int32), len(kws)) for r, (_, kws) in enumerate(runs)])
     return F, T, fw, hist_out, worst(r_k, who)

@@ -112,7 +112,7 @@ def build(cfg: dict):
         mu = _mu_matrix(sp, co["mu"])
     spec = SceneSpec(
         n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
-        onset=co["onset"], walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
+        onset=co["onset"], wall_model=co["wall_model"], walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
         capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"],
         exits=channel.exits, max_overlap=gd["max_overlap"], check_domain=gd["check_domain"], **mix,
@@ -142,13 +142,13 @@ def area_fraction(channel, N, d2=1.0):
 
 
 def check_time_step(cfg: dict, built=None):
-    """The time-step check ``jaxdem run`` makes (:func:`jaxdem.engine.run.check_dt`), on the
+    """The time-step check ``jaxdem run`` makes (:func:`jaxdem.engine.timestep.check_dt`), on the
     scene's own grains: a state holding every species (masses, radii and materials as the
     run deals them, at rest), so every pair of grain kinds and each kind against every wall
     is checked.  ``built``: :func:`build`'s result, when it is at hand.  Returns (t_c,
     steps per contact), or None with ``guard.check_dt = false``; raises
-    :class:`jaxdem.engine.run.TimeStepError`."""
-    from jaxdem.engine.run import TimeStepError, check_dt
+    :class:`jaxdem.engine.timestep.TimeStepError`."""
+    from jaxdem.engine.timestep import TimeStepError, check_dt
 
     gd = cfg["guard"]
     if not gd["check_dt"]:

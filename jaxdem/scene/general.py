@@ -66,9 +66,9 @@ class Scene:
         return self.spec.n
 
     def check_dt(self):
-        """The time-step check (raises jaxdem.engine.run.TimeStepError); returns (t_c, steps
+        """The time-step check (raises jaxdem.engine.timestep.TimeStepError); returns (t_c, steps
         per contact).  Runs whatever guard.check_dt says."""
-        from jaxdem.engine.run import check_dt
+        from jaxdem.engine.timestep import check_dt
 
         return check_dt(
             self.spec, self.params, self.state, v_impact=self.guard["impact_velocity"],
@@ -77,7 +77,7 @@ class Scene:
 
     def contact_time(self):
         """(t_c, v_impact) at the guard's expected impact velocity."""
-        from jaxdem.engine.run import contact_time, expected_impact_speed
+        from jaxdem.engine.timestep import contact_time, expected_impact_speed
 
         v = self.guard["impact_velocity"]
         if v is None:
@@ -160,7 +160,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     overrides: ``["scene.dt=1e-5", ...]`` applied before validation.
     strict: turn ConfigWarnings (keys with no effect) into ConfigErrors.
     check_dt: run the time-step check now (default: guard.check_dt); raises
-    :class:`jaxdem.engine.run.TimeStepError`.
+    :class:`jaxdem.engine.timestep.TimeStepError`.
     Raises :class:`ConfigError` for every invalid input.
     """
     from jaxdem.engine.spec import SceneSpec, make_params
@@ -218,7 +218,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     try:
         spec = SceneSpec(
             n=N, normal=ct["normal"], damping=ct["damping"], tangential=ct["tangential"], clamp_normal=ct["clamp_normal"],
-            onset=ct["onset"],
+            onset=ct["onset"], wall_model=ct["wall_model"],
             walls=tuple(w[0] for w in built), frame=sc["frame"], neighbor=sc["neighbor"],
             domain_lo=None if not has_domain else tuple(sc["domain_lo"]),
             domain_hi=None if not has_domain else tuple(sc["domain_hi"]),

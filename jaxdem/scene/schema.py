@@ -101,6 +101,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "onset": Key('"touch" | "step"', '"touch"', "-",
                      "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): "
                      "at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
+        "wall_model": Key('"flat" | "virtual_grain"', '"flat" ("virtual_grain" in a channel scene)', "-",
+                          "how a wall meets a grain: a flat contact (R_eff = R, m_eff = m; LAMMPS wall/gran), or the "
+                          "thesis's virtual grain, a copy of the grain touching the wall (R_eff = R/2, m_eff = m/2)"),
         "hertz_k": Key("number > 0", "1e5 (if neither hertz_k nor Y is given)", "m g / d^1.5",
                        "Hertz prefactor K of F = K xi^1.5 for a pair of unit-diameter "
                        "grains (R_eff = 1/4); sets Y = 3 K (1 - poisson^2)"),
@@ -360,7 +363,7 @@ DEFAULTS = {
                  "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0,
                  "species": None},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True, "onset": "touch",
-                "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
+                "wall_model": "flat", "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
                 "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},
 }
 #: What a channel scene uses instead: the thesis's set-up and constants for soft 3.2 mm grains
@@ -369,7 +372,7 @@ CHANNEL_DEFAULTS = {
     # dt 8e-4: with the second-order contact onset the baseline's R_net at 8e-4 is
     # within 0.6 s.e. of 5e-4's over 5 seeds (experiments/dt_study.py)
     "scene": {"name": "micro_sorter", "dt": 8e-4, "duration": 300.0, "frame": "drive"},
-    "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4},
+    "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4, "wall_model": "virtual_grain"},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,

@@ -91,10 +91,12 @@ def remember_slack(cfg, extra: int):
 
 def modelling_choices(cfg, channel):
     """The modelling choices that move the flows by more than their error bars (the
-    attraction clamp, the lid, the insertion block and its frame), as in force."""
+    attraction clamp, the wall model, the lid, the insertion block and its frame), as in
+    force."""
     ex = channel.exits
     return {
-        "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"], "lid": cfg["channel"]["lid"],
+        "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"],
+        "wall_model": cfg["contact"]["wall_model"], "lid": cfg["channel"]["lid"],
         "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
         "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
                             "velocity": "at rest in the lab frame",

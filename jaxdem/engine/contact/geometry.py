@@ -27,10 +27,12 @@ class Contact(NamedTuple):
     """Geometry and kinematics of a batch of contacts (any leading shape S).
 
     xi: overlap (3.4), R_i + R_j - r for pairs, R - distance for walls.
-    r: centre distance (distance to the foot point for walls).
-    sigma: contact distance R_i + R_j (R for walls); WCA uses it as sigma_ij.
-    R_eff: 1/R_eff = 1/R_i + 1/R_j (3.8); R for walls.
-    m_eff: m_i m_j / (m_i + m_j); m for walls.
+    r: centre distance (for walls: the distance to the foot point, flat; to the virtual
+      grain's centre, d + R, virtual_grain).
+    sigma: contact distance R_i + R_j (for walls R, flat; 2R, virtual_grain); WCA uses it
+      as sigma_ij.
+    R_eff: 1/R_eff = 1/R_i + 1/R_j (3.8); for walls R (flat), R/2 (virtual_grain).
+    m_eff: m_i m_j / (m_i + m_j); for walls m (flat), m/2 (virtual_grain).
     n: (3, *S) unit normal from j (or the wall's foot point) to i (component-first).
     vn: v_ij . n (negative while approaching); xi_dot = -vn.
     mask: the pair is in contact (inside the law's range, both grains active).
@@ -59,13 +61,17 @@ class Constants:
     """Lazily gathered pair constants.
 
     Only the constants a law reads are computed, so an unused material property adds
-    nothing to the traced step.
+    nothing to the traced step.  ``elastic_j``: the material whose Y and poisson the
+    Hertz prefactor K takes for side j, if not ``mat_j`` (a wall's virtual grain has the
+    colliding grain's own elastic constants; its damping and friction stay the
+    grain-wall pair's).
     """
 
-    def __init__(self, params, mat_i, mat_j, R_eff, sqrt_R_eff=None):
+    def __init__(self, params, mat_i, mat_j, R_eff, sqrt_R_eff=None, elastic_j=None):
         self._p = params
         self._mi = mat_i
         self._mj = mat_j
+        self._ej = mat_j if elastic_j is None else elastic_j
         self._R_eff = R_eff
         self._sqrt_R_eff = sqrt_R_eff
         self._cache = {}
@@ -76,7 +82,7 @@ class Constants:
         cache = self.__dict__["_cache"]
         if name not in cache:
             if name == "K":
-                cache[name] = hertz_prefactor(self._p, self._mi, self._mj, self._R_eff, self._material, self._sqrt_R_eff)
+                cache[name] = hertz_prefactor(self._p, self._mi, self._ej, self._R_eff, self._material, self._sqrt_R_eff)
             else:
                 cache[name] = self._pair(getattr(self._p, name))
         return cache[name]

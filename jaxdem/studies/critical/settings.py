@@ -87,7 +87,7 @@ def check_scene(c: dict, rcfg: dict):
     fastest drive of the search); critical.max_time holds at least one iteration."""
     import copy
 
-    from jaxdem.engine.run import TimeStepError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene.build import check_time_step
     from jaxdem.scene.channel import check_drive_period
     from jaxdem.scene.reader import hz_to_nu

@@ -60,7 +60,7 @@ def checked_points(cfg):
     point resolves, and passes the time-step check ``jaxdem run`` makes on it."""
     import warnings
 
-    from jaxdem.engine.run import TimeStepError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene.build import check_time_step
     from jaxdem.scene.channel import frames_unused, resolve
 

@@ -21,7 +21,8 @@ def main(argv=None) -> int:
         os.sched_setaffinity(0, {int(job["core"])})
     from jaxdem.engine.backend import setup_jax
     from jaxdem.engine.cache import use_compile_cache
-    from jaxdem.engine.run import SimulationError, TimeStepError
+    from jaxdem.engine.run import SimulationError
+    from jaxdem.engine.timestep import TimeStepError
     from jaxdem.scene import ConfigError
     from jaxdem.studies.sweep.command import run_sweep
     from jaxdem.studies.sweep.points import SweepError

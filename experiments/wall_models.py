@@ -1,0 +1,193 @@
+"""The flows of the baseline micro-sorter with each wall model (``contact.wall_model``):
+the thesis's virtual grain (R_eff = R/2, m_eff = m/2) and the flat contact
+(R_eff = R, m_eff = m).
+
+For each model, one ``jaxdem sweep`` of configs/baseline.toml (N = 250, A = 2, 300 time
+units with 100 of warm-up, dt 8e-4) over the frequencies FREQS and the seeds SEEDS, on
+2 worker processes.  ``--report`` writes experiments/results/wall_models/study.json (per
+model and frequency: R_up, R_down and R_net as the mean over seeds with the standard
+error from their scatter, and the difference between the models over its error) and
+flows.png.  The critical frequencies at A = 2 come from experiments/critical_study.py
+(``--wall-model``).
+
+    python experiments/wall_models.py [--only flat|virtual_grain] [--report]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results" / "wall_models"
+BASE = HERE.parent / "configs" / "baseline.toml"
+#: the sweeps of each model, by folder: the frequencies and, below ν_c, 7 Hz
+SWEEPS = {"flows": [5.0, 8.0, 9.0, 10.0, 12.0], "flows_7hz": [7.0]}
+FREQS = sorted(f for fs in SWEEPS.values() for f in fs)
+SEEDS = [1, 2, 3, 4]
+MODELS = ("virtual_grain", "flat")
+FLOWS = ("R_up", "R_down", "R_net")
+
+
+def _toml(cfg: dict) -> str:
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return repr(v)
+
+    return "\n".join(f"[{sec}]\n" + "\n".join(f"{k} = {val(v)}" for k, v in tab.items()) + "\n" for sec, tab in cfg.items())
+
+
+def sweep_file(model: str, name: str = "flows") -> Path:
+    cfg = tomllib.loads(BASE.read_text())
+    cfg.setdefault("contact", {})["wall_model"] = model
+    cfg["scene"]["name"] = f"walls_{model}"
+    cfg["run"]["progress"] = False
+    cfg["sweep"] = {"frequency_hz": SWEEPS[name], "seed": SEEDS}
+    d = OUT / model
+    d.mkdir(parents=True, exist_ok=True)
+    f = d / ("sweep.toml" if name == "flows" else f"sweep_{name}.toml")
+    f.write_text(_toml(cfg))
+    return f
+
+
+def run(model: str) -> None:
+    for name in SWEEPS:
+        f = sweep_file(model, name)
+        out = f.parent / name
+        resume = ["--resume"] if (out / "workers" / "plan.json").exists() and not (out / "sweep.csv").exists() else []
+        if (out / "sweep.csv").exists():
+            continue
+        cmd = [sys.executable, "-m", "jaxdem", "sweep", str(f), "--out", str(out), "--workers", "2", *resume]
+        print("$", " ".join(cmd), flush=True)
+        subprocess.run(cmd, check=True)
+
+
+def read(model: str) -> list[dict]:
+    """Every run of the model's sweeps: frequency, seed and the three flows."""
+    rows = []
+    for name in SWEEPS:
+        p = OUT / model / name / "sweep.csv"
+        if p.exists():
+            with p.open() as fh:
+                rows += [{k: float(r[k]) for k in ("frequency_hz", "seed", *FLOWS)} for r in csv.DictReader(fh)]
+    if not rows:
+        raise FileNotFoundError(OUT / model)
+    return rows
+
+
+def stats(rows, key):
+    """Mean over seeds and its standard error from their scatter (the calibrated error)."""
+    xs = [r[key] for r in rows]
+    n = len(xs)
+    m = sum(xs) / n
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1)) if n > 1 else float("nan")
+    return {"mean": m, "se": sd / math.sqrt(n), "sd": sd, "n": n}
+
+
+def root_range(rows):
+    """[lo, hi]: the measured frequencies next to the sign change of the mean R_net, and
+    one more on each side (the line of :func:`nu_c_line` is fitted there)."""
+    fs = sorted({r["frequency_hz"] for r in rows})
+    m = [sum(r["R_net"] for r in rows if r["frequency_hz"] == f) / sum(r["frequency_hz"] == f for r in rows) for f in fs]
+    k = next((i for i in range(len(fs) - 1) if m[i] < 0 <= m[i + 1]), None)
+    if k is None:
+        return None
+    return [fs[max(k - 1, 0)], fs[min(k + 2, len(fs) - 1)]]
+
+
+def nu_c_line(rows, lo, hi):
+    """nu_c where a least-squares fit through the runs' R_net (one point per run) in
+    [lo, hi] Hz crosses zero: a parabola over three or more frequencies (R(nu) bends),
+    a line over two; its standard error by the delta method from the fit's covariance
+    (the residual scatter: the seeds' scatter calibrates it)."""
+    import numpy as np
+
+    pts = np.array([(r["frequency_hz"], r["R_net"]) for r in rows if lo - 1e-9 <= r["frequency_hz"] <= hi + 1e-9])
+    nf = len(set(pts[:, 0])) if len(pts) else 0
+    deg = min(2, nf - 1)
+    if deg < 1 or len(pts) < deg + 2:
+        return None
+    x0 = float(pts[:, 0].mean())
+    X = np.stack([(pts[:, 0] - x0) ** p for p in range(deg + 1)], axis=1)
+    coef, *_ = np.linalg.lstsq(X, pts[:, 1], rcond=None)
+    res = pts[:, 1] - X @ coef
+    cov = float(res @ res) / (len(pts) - deg - 1) * np.linalg.inv(X.T @ X)
+    roots = [r.real - 0.0 for r in np.roots(coef[::-1]) if abs(r.imag) < 1e-12 and lo - x0 <= r.real <= hi - x0]
+    if not roots:
+        return None
+    u = min(roots, key=lambda r: abs(r))
+    dR = sum(p * coef[p] * u ** (p - 1) for p in range(1, deg + 1))  # dR/dnu at the root
+    g = -np.array([u**p for p in range(deg + 1)]) / dR  # d root / d coef (implicit function)
+    return {"nu_c_hz": float(x0 + u), "se_hz": float(np.sqrt(g @ cov @ g)), "slope_per_hz": float(dR),
+            "fit": "parabola" if deg == 2 else "line", "range_hz": [lo, hi], "n_runs": len(pts)}
+
+
+def report() -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res: dict = {"config": str(BASE.relative_to(HERE.parent)), "freqs_hz": FREQS, "seeds": SEEDS, "models": {}}
+    for model in MODELS:
+        try:
+            rows = read(model)
+        except FileNotFoundError:
+            continue
+        res["models"][model] = {f"{nu:g}": {k: stats([r for r in rows if abs(r["frequency_hz"] - nu) < 1e-9], k)
+                                            for k in FLOWS} for nu in FREQS
+                                if any(abs(r["frequency_hz"] - nu) < 1e-9 for r in rows)}
+        rng = root_range(rows)
+        res.setdefault("nu_c_line", {})[model] = nu_c_line(rows, *rng) if rng else None
+    if len(res["models"]) == 2:
+        v, fl = res["models"]["virtual_grain"], res["models"]["flat"]
+        res["difference_virtual_minus_flat"] = {
+            nu: {k: {"diff": v[nu][k]["mean"] - fl[nu][k]["mean"],
+                     "se": math.hypot(v[nu][k]["se"], fl[nu][k]["se"]),
+                     "z": (v[nu][k]["mean"] - fl[nu][k]["mean"]) / math.hypot(v[nu][k]["se"], fl[nu][k]["se"])}
+                 for k in FLOWS} for nu in v if nu in fl}
+    (OUT / "study.json").write_text(json.dumps(res, indent=1))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, k in zip(axes, FLOWS):
+        for model, mk in zip(res["models"], ("o-", "s--")):
+            d = res["models"][model]
+            fs = [float(nu) for nu in d]
+            ax.errorbar(fs, [d[nu][k]["mean"] for nu in d], yerr=[2 * d[nu][k]["se"] for nu in d], fmt=mk, capsize=3,
+                        label=model)
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_title(f"{k} (per time unit), mean of {len(SEEDS)} seeds +- 2 s.e.", fontsize=9)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "flows.png", dpi=120)
+    print(json.dumps(res, indent=1))
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=MODELS, nargs="*")
+    ap.add_argument("--report", action="store_true")
+    a = ap.parse_args(argv)
+    if a.report:
+        report()
+        return 0
+    for model in a.only or MODELS:
+        run(model)
+    report()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
