@@ -176,3 +176,33 @@ def test_channel_scenes_default_to_the_virtual_grain_and_general_scenes_to_flat(
     assert s.spec.wall_model == "flat"
     s = load_scene(repo / "configs" / "validation" / "hertz_impact_wall.toml", overrides=["contact.wall_model='virtual_grain'"])
     assert s.spec.wall_model == "virtual_grain"
+
+
+@pytest.mark.parametrize("tangential", ["viscous", "history"])
+def test_the_virtual_grain_is_the_pair_law_with_a_copy_behind_the_wall(tangential):
+    """The thesis's construction, checked literally: a grain at d < R from a static plane
+    feels the force and torque that the pair law gives with a resting, non-spinning copy of
+    it centred R behind the foot point (to round-off, float64)."""
+    from jaxdem.engine import step as stp
+
+    d = R - 0.01
+    x, v, w = [0.3, -0.2, d], [0.3, -0.2, -0.5], [1.0, 2.0, -0.5]
+    kw = dict(normal="hertz", damping="dashpot", tangential=tangential)
+    consts = dict(dt=1e-4, gravity=(0.0, 0.0, 0.0), hertz_k=HERTZ_K, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4)
+    ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    spec_w = jd.SceneSpec(n=1, walls=(ws,), wall_model="virtual_grain", **kw)
+    p_w = jd.make_params(spec_w, walls=(wp,), **consts)
+    st_w = stp.prepare(spec_w, p_w, jd.make_state(spec_w, pos=[x], vel=[v], omega=[w]))
+    spec_p = jd.SceneSpec(n=2, neighbor="all_pairs", **kw)
+    p_p = jd.make_params(spec_p, **consts)
+    copy = [x[0], x[1], -R]  # the foot point (x, y, 0) minus R along the normal
+    st_p = stp.prepare(spec_p, p_p, jd.make_state(spec_p, pos=[x, copy], vel=[v, [0.0] * 3], omega=[w, [0.0] * 3]))
+    F_w, F_p = np.asarray(st_w.force[0]), np.asarray(st_p.force[0])
+    T_w, T_p = np.asarray(st_w.torque[0]), np.asarray(st_p.torque[0])
+    assert np.linalg.norm(F_p[:2]) > 0.05 * abs(F_p[2]) > 0  # an oblique contact: friction is tested too
+    np.testing.assert_allclose(F_w, F_p, rtol=0, atol=1e-12 * np.abs(F_p).max())
+    np.testing.assert_allclose(T_w, T_p, rtol=0, atol=1e-12 * np.abs(T_p).max())
+    # the flat wall differs by far more: sqrt(2) stiffer, twice the dashpot's mass
+    spec_f = spec_w.replace(wall_model="flat")
+    st_f = stp.prepare(spec_f, p_w, jd.make_state(spec_f, pos=[x], vel=[v], omega=[w]))
+    assert abs(float(st_f.force[0, 2]) / F_p[2] - 1.0) > 0.1

@@ -27,9 +27,11 @@ class WallLists(NamedTuple):
     A wall with K = N is handled as if it had no list (every grain is near it).
     overflow: sticky flag, set when a rebuild found more grains near a wall than its K.
 
-    A grain farther than R range_factor + skin from a static wall at the build cannot
-    reach it before it has moved skin/2, which triggers the next rebuild (the same
-    argument as for the pair list), so the wall pass skips it exactly."""
+    A grain farther than its reach + skin from a static wall at the build cannot reach
+    it before it has moved skin/2, which triggers the next rebuild (the same argument as
+    for the pair list), so the wall pass skips it exactly.  The reach is R range_factor
+    for a flat wall and R (2 range_factor - 1) for a virtual grain (centre distance
+    d + R < 2R range_factor); the two agree for the laws that end at touch."""
 
     idx: Any
     overflow: Any
@@ -43,7 +45,8 @@ def _near_wall(spec, params, kw, pos, radius, active):
     """Grains within reach of static wall kw for as long as the current lists hold."""
     wspec, wp = spec.walls[kw], params.walls[kw]
     _, _, d = wl.foot_point_t(wspec, wp, pos.T, jnp.zeros(3, pos.dtype))
-    return active & (d < radius * NORMAL[spec.normal].range_factor + spec.skin)
+    rf = NORMAL[spec.normal].range_factor
+    return active & (d < radius * (2.0 * rf - 1.0 if spec.virtual_grain else rf) + spec.skin)
 
 
 @functools.partial(jax.jit, static_argnums=0)

@@ -151,11 +151,11 @@ def incline_roll(run):
     return rows, s
 
 
-def _hertz(run, name, m_eff, pair):
+def _hertz(run, name, m_eff, pair, overrides=(), R_eff=None):
     from jaxdem.verify import analytic as an
 
-    scene, st, rec = run(name, [])
-    K = _k_wall(scene, R / 2 if pair else R)
+    scene, st, rec = run(name, list(overrides))
+    K = _k_wall(scene, R_eff or (R / 2 if pair else R))
     x = rec["pos"]
     xi = 2 * R - (x[:, 1, 0] - x[:, 0, 0]) if pair else R - x[:, 0, 2]
     t_on, t_off = _window(rec["t"], xi)
@@ -166,6 +166,12 @@ def _hertz(run, name, m_eff, pair):
 def hertz_impact_wall(run):
     """Hertz impact on a wall at speed 1: t_c and xi_max of Hertz theory."""
     return _hertz(run, "hertz_impact_wall", 1.0, pair=False)
+
+
+def hertz_virtual_wall(run):
+    """The same impact on the thesis's wall, a virtual grain (contact.wall_model =
+    "virtual_grain"): R_eff = R/2, so K_wall is the pair's, against the grain's own mass."""
+    return _hertz(run, "hertz_impact_wall", 1.0, pair=False, overrides=["contact.wall_model=virtual_grain"], R_eff=R / 2)
 
 
 def hertz_impact_pair(run):
@@ -211,6 +217,7 @@ CASES = {
     "drop_elastic": (drop_elastic, "4.2, 4.3", "elastic bounces: height and normal force"),
     "drop_damped": (drop_damped, "4.4, 4.5, 4.6", "damped bounces: height, elastic and damping force"),
     "hertz_impact_wall": (hertz_impact_wall, "-", "Hertz impact on a wall"),
+    "hertz_virtual_wall": (hertz_virtual_wall, "-", "Hertz impact on the thesis's virtual-grain wall"),
     "hertz_impact_pair": (hertz_impact_pair, "-", "Hertz impact of two grains"),
     "restitution_linear": (restitution_linear, "-", "linear spring-dashpot restitution"),
     "oblique_impact": (oblique_impact, "-", "oblique impact with sliding friction"),
