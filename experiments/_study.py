@@ -3,7 +3,9 @@
 Every study script defines the base channel config and the sweep axes, then calls
 ``main``.  The default is a coarse grid (2-10 Hz in steps of 2) and 100 time units with 30 of
 warm-up, about half an hour per study on 2 CPU cores; ``--full`` is the thesis's grid (1-10 Hz, 300 time
-units, 100 of warm-up), meant for a GPU.
+units, 100 of warm-up), meant for a GPU.  ``--wall-model`` sets ``contact.wall_model``
+(default: the channel scenes' ``virtual_grain``, the thesis's wall; the figures on the
+docs' thesis page ran with ``flat``).
 """
 
 import argparse
@@ -23,9 +25,11 @@ def main(name, base, axes, quick_axes=None, argv=None):
     ap.add_argument("--full", action="store_true", help="the thesis's grid and run length")
     ap.add_argument("--out", default=str(Path(__file__).parent / "out" / name))
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--wall-model", choices=("virtual_grain", "flat"), default="virtual_grain")
     a = ap.parse_args(argv)
     jaxdem.setup_jax()
     cfg = copy.deepcopy(base)
+    cfg.setdefault("contact", {})["wall_model"] = a.wall_model
     if a.full:
         cfg.setdefault("scene", {}).update(duration=300.0)
         cfg.setdefault("run", {}).update(warmup=100.0)

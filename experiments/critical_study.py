@@ -43,7 +43,9 @@ BASE = HERE.parent / "configs" / "baseline.toml"
 SEARCHES = [
     ("A2.0", {}, {"tol_hz": 0.1}),
     ("A1.5", {"channel": {"A": 1.5}}, {"tol_hz": 0.2, "bracket_hz": [5.0, 16.0]}),
-    ("A2.5", {"channel": {"A": 2.5}}, {"tol_hz": 0.2, "bracket_hz": [3.0, 12.0]}),
+    # the guard at 8 %: with virtual-grain walls (softer than flat ones) the impacts at A = 2.5
+    # overlap by 5 % of a diameter (the flat-wall search never came near its 5 % guard)
+    ("A2.5", {"channel": {"A": 2.5}, "guard": {"max_overlap": 0.08}}, {"tol_hz": 0.2, "bracket_hz": [3.0, 12.0]}),
     ("theta1.5", {"channel": {"theta_deg": 1.5}}, {"tol_hz": 0.2}),
     ("mu0.4", {"contact": {"mu": 0.4}}, {"tol_hz": 0.2}),
     ("A1.0", {"channel": {"A": 1.0}}, {"tol_hz": 0.2, "bracket_hz": [6.0, 20.0]}),

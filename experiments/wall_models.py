@@ -10,7 +10,7 @@ error from their scatter, and the difference between the models over its error) 
 flows.png.  The critical frequencies at A = 2 come from experiments/critical_study.py
 (``--wall-model``).
 
-    python experiments/wall_models.py [--only flat|virtual_grain] [--report]
+    python experiments/wall_models.py [--only flat|virtual_grain] [--matched] [--report] [--markdown]
 """
 
 from __future__ import annotations
@@ -48,12 +48,20 @@ def _toml(cfg: dict) -> str:
     return "\n".join(f"[{sec}]\n" + "\n".join(f"{k} = {val(v)}" for k, v in tab.items()) + "\n" for sec, tab in cfg.items())
 
 
+#: LAMMPS's settings (experiments/bench/lammps_flows.py): its dt and its first-order onset
+MATCHED = {"freqs": [7.0, 8.0], "seeds": [1, 2, 3], "scene": {"dt": 5e-4}, "contact": {"onset": "step"}}
+
+
 def sweep_file(model: str, name: str = "flows") -> Path:
     cfg = tomllib.loads(BASE.read_text())
     cfg.setdefault("contact", {})["wall_model"] = model
     cfg["scene"]["name"] = f"walls_{model}"
     cfg["run"]["progress"] = False
-    cfg["sweep"] = {"frequency_hz": SWEEPS[name], "seed": SEEDS}
+    cfg["sweep"] = {"frequency_hz": SWEEPS[name], "seed": SEEDS} if name in SWEEPS else \
+        {"frequency_hz": MATCHED["freqs"], "seed": MATCHED["seeds"]}
+    if name == "matched":
+        cfg["scene"].update(MATCHED["scene"])
+        cfg["contact"].update(MATCHED["contact"])
     d = OUT / model
     d.mkdir(parents=True, exist_ok=True)
     f = d / ("sweep.toml" if name == "flows" else f"sweep_{name}.toml")
@@ -61,8 +69,8 @@ def sweep_file(model: str, name: str = "flows") -> Path:
     return f
 
 
-def run(model: str) -> None:
-    for name in SWEEPS:
+def run(model: str, names=tuple(SWEEPS)) -> None:
+    for name in names:
         f = sweep_file(model, name)
         out = f.parent / name
         resume = ["--resume"] if (out / "workers" / "plan.json").exists() and not (out / "sweep.csv").exists() else []
@@ -175,16 +183,59 @@ def report() -> dict:
     return res
 
 
+def markdown() -> str:
+    """The tables of the docs' results page, from study.json and the LAMMPS comparison's
+    experiments/bench/lammps_flows.json (where it has run)."""
+    res = json.loads((OUT / "study.json").read_text())
+    f = lambda e: f"{e['mean'] * 1e3:+.2f} ± {e['se'] * 1e3:.2f}"
+    out = ["| ν (Hz) | wall model | R_up (10⁻³) | R_down (10⁻³) | R_net (10⁻³) |", "|---|---|---|---|---|"]
+    for nu in [f"{x:g}" for x in FREQS]:
+        for model in MODELS:
+            d = res["models"].get(model, {}).get(nu)
+            if d:
+                out.append(f"| {nu} | `{model}` | " + " | ".join(f(d[k]) for k in FLOWS) + " |")
+    diff = res.get("difference_virtual_minus_flat", {})
+    if diff:
+        out += ["", "| ν (Hz) | ΔR_up (10⁻³) | ΔR_down (10⁻³) | ΔR_net (10⁻³) | z of ΔR_net |", "|---|---|---|---|---|"]
+        for nu, d in diff.items():
+            out.append(f"| {nu} | " + " | ".join(f"{d[k]['diff'] * 1e3:+.2f} ± {d[k]['se'] * 1e3:.2f}" for k in FLOWS)
+                       + f" | {d['R_net']['z']:+.1f} |")
+    lf = HERE / "bench" / "lammps_flows.json"
+    if lf.exists():
+        lm = json.loads(lf.read_text())
+        out += ["", "| wall model | ν (Hz) | R_net LAMMPS (10⁻³) | R_net jaxdem (10⁻³) | z | R_up z | R_down z |",
+                "|---|---|---|---|---|---|---|"]
+        for model, tab in lm["models"].items():
+            for nu, row in tab.items():
+                e = row["R_net"]
+                if e.get("jaxdem"):
+                    out.append(f"| `{model}` | {nu} | {f(e['lammps'])} | {f(e['jaxdem'])} | {e['z']:+.1f} | "
+                               f"{row['R_up']['z']:+.1f} | {row['R_down']['z']:+.1f} |")
+        out += ["", "| wall model | ν_c LAMMPS (Hz) | ν_c jaxdem (Hz) | difference (Hz) |", "|---|---|---|---|"]
+        for model, c in lm.get("nu_c_line", {}).items():
+            if c.get("lammps") and c.get("jaxdem"):
+                out.append(f"| `{model}` | {c['lammps']['nu_c_hz']:.2f} ± {c['lammps']['se_hz']:.2f} | "
+                           f"{c['jaxdem']['nu_c_hz']:.2f} ± {c['jaxdem']['se_hz']:.2f} | "
+                           f"{c['diff_hz']:+.2f} ± {c['se_hz']:.2f} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=MODELS, nargs="*")
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--markdown", action="store_true", help="print the results page's tables")
+    ap.add_argument("--matched", action="store_true",
+                    help="the runs at LAMMPS's dt (5e-4) and onset (step), 7 and 8 Hz, 3 seeds, into <model>/matched")
     a = ap.parse_args(argv)
+    if a.markdown:
+        print(markdown())
+        return 0
     if a.report:
         report()
         return 0
     for model in a.only or MODELS:
-        run(model)
+        run(model, ("matched",) if a.matched else tuple(SWEEPS))
     report()
     return 0
 

@@ -101,17 +101,18 @@ def flows(text, t0, t1, N, dt=DT):
             "n_down": int(rows[k1, 2] - rows[k0, 2]), "window": [float(t[k0]), float(t[k1])]}
 
 
-def run_one(lmp, model, nu_hz, seed, duration, warmup, runs):
-    d = runs / model / f"{nu_hz:g}hz_s{seed}"
+def run_one(lmp, model, nu_hz, seed, duration, warmup, runs, every=None):
+    every = EVERY if every is None else every
+    d = runs / model / (f"{nu_hz:g}hz_s{seed}" + ("" if every == EVERY else f"_every{every}"))
     done = d / "flows.json"
     if done.exists():
         return json.loads(done.read_text())
     rcfg, pos, vel, om, geo = scene(config(model, nu_hz, seed, duration, warmup))
     n_steps = int(round(duration / DT))
-    deck, _ = lammps.production_deck(d, pos, vel, om, geo, n_steps, EVERY, seed=1000 + seed, wall=WALLS[model], dt=DT)
+    deck, _ = lammps.production_deck(d, pos, vel, om, geo, n_steps, every, seed=1000 + seed, wall=WALLS[model], dt=DT)
     lm = lammps.run(lmp, deck, timeout=3600)
     r = flows((d / "log.lammps").read_text(errors="replace"), warmup, duration, geo["N"])
-    r.update(model=model, frequency_hz=nu_hz, seed=seed, process_s=lm["process_s"], version=lm["version"])
+    r.update(model=model, frequency_hz=nu_hz, seed=seed, process_s=lm["process_s"], version=lm["version"], every=every)
     done.write_text(json.dumps(r, indent=1))
     print(f"[lammps {model} {nu_hz:g} Hz seed {seed}] R_up {r['R_up']:.4g} R_down {r['R_down']:.4g} "
           f"R_net {r['R_net']:+.4g} ({lm['process_s']:.0f} s)", flush=True)
@@ -139,7 +140,8 @@ def report(quick=False):
            "freqs_hz": FREQS, "seeds": SEEDS, "models": {}}
     worst = 0.0
     for model in WALLS:
-        lrows = [json.loads(p.read_text()) for p in sorted((runs / model).glob("*/flows.json"))]
+        lrows = [json.loads(p.read_text()) for p in sorted((runs / model).glob("*/flows.json"))
+                 if json.loads(p.read_text()).get("every", EVERY) == EVERY]
         jrows = jaxdem_rows(model) or []
         tab = {}
         for nu in FREQS:
@@ -191,6 +193,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="one 20-unit run per model (smoke)")
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--models", nargs="*", default=list(WALLS), choices=list(WALLS))
+    ap.add_argument("--every", type=int, default=EVERY, help="steps between LAMMPS's exit checks (the runs "
+                    "with another value than EVERY go to their own folders and into cadence.json, not the tables)")
+    ap.add_argument("--freqs", type=float, nargs="*", default=None)
     a = ap.parse_args(argv)
     if not a.report:
         lmp = lammps.find()
@@ -198,10 +203,12 @@ def main(argv=None):
             print(lammps.MISSING)
             return 0
         for model in a.models:
-            for nu in ([10.0] if a.quick else FREQS):
+            for nu in ([10.0] if a.quick else a.freqs or FREQS):
                 for seed in ([1] if a.quick else SEEDS):
                     run_one(lmp, model, nu, seed, *((20.0, 5.0) if a.quick else (300.0, 100.0)),
-                            OUT / ("lammps_flows_quick" if a.quick else "lammps_flows"))
+                            OUT / ("lammps_flows_quick" if a.quick else "lammps_flows"), a.every)
+        if a.every != EVERY:
+            return 0
     report(a.quick)
     return 0
 

@@ -147,7 +147,8 @@ def guard_error(spec: SceneSpec, st: State, dt: float) -> tuple[str, int, int, i
     what = ERR_NAMES.get(code, str(code))
     if code == 2:
         detail = f"overlap {val:.4g} of the diameter exceeds spec.max_overlap = {spec.max_overlap}"
-        hint = "reduce dt, soften or stiffen the contact, or check the initial configuration"
+        hint = ("a soft contact at a hard impact overlaps this much: raise guard.max_overlap (scene file) if that "
+                "is the physics you want, stiffen the contact, or reduce dt; or check the initial configuration")
     elif code == 3:
         ax = int(g.axis) if g.axis is not None else -1
         name = "xyz"[ax] if 0 <= ax < 3 else "?"
