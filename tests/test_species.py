@@ -9,8 +9,8 @@ Known answers:
   the fine-step ODE integral of the same law;
 * momentum conserved to round-off in a gas of unlike grains with friction;
 * a mixture of two species identical in every property runs exactly as one species does;
-* a channel of density-4 grains with 4x stiffer contacts runs as the unit grains do (the
-  dashpot and the friction scale with m_eff, so F/m is unchanged);
+* a channel of density-4 grains with 4x stiffer contacts and 4x the friction's gamma_t
+  runs as the unit grains do (the dashpot scales with m_eff, so F/m is unchanged);
 * cell-list forces equal all-pairs forces for a dense packing at a size ratio of 2.
 """
 
@@ -219,15 +219,17 @@ def test_two_identical_species_run_as_one():
 
 @pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_density_scales_out_with_the_stiffness():
-    """Density 4 with contact constants 4x (Hertz prefactors of grains and walls): every
-    force per mass is unchanged, so from one start the positions agree to round-off.
-    (Not from their own pours: the pour stops on the kinetic energy per grain, which
-    scales with the mass.)"""
+    """Density 4 with the force constants 4x (the Hertz prefactors of grains and walls,
+    and the friction's gamma_t, a force per speed; the dashpot's gamma_n m_eff scales by
+    itself): every force per mass is unchanged, so from one start the positions agree to
+    round-off (bit for bit: 4 is a power of 2).  With gamma_t left at 7.5 the virtual-grain
+    walls' viscous friction breaks it by 8e-3 within 1 500 steps.  (Not from their own
+    pours: the pour stops on the kinetic energy per grain, which scales with the mass.)"""
     from jaxdem.scene.pour import pour
 
     heavy = [{"name": "h", "fraction": 1.0, "density": 4.0, "hertz_k": 4e5}]
     c = _cfg(species=heavy)
-    c["contact"] = {"hertz_k": 4e5}
+    c["contact"] = {"hertz_k": 4e5, "gamma_t": 4 * 7.5}
     unit = _cfg(species=[{"name": "u", "fraction": 1.0}])
     r = resolve(unit)
     spec, params, ch, N, _ = build(r)
