@@ -172,7 +172,7 @@ def report(quick=False):
     res["worst_abs_z"] = worst
     OUT.mkdir(exist_ok=True)
     (OUT / "lammps_flows.json").write_text(json.dumps(res, indent=1))
-    if not quick:
+    if not quick and all(res["models"].get(m) for m in WALLS):  # a checkout without the runs keeps the kept copy
         (HERE / "lammps_flows.json").write_text(json.dumps(res, indent=1))
     for model, tab in res["models"].items():
         print(f"\n{model}: mean +- s.e. over seeds (per time unit), z = (LAMMPS - jaxdem) / s.e.")
