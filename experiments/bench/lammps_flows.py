@@ -119,12 +119,6 @@ def run_one(lmp, model, nu_hz, seed, duration, warmup, runs, every=None):
     return r
 
 
-def stats(xs):
-    xs = np.asarray(xs, float)
-    n = len(xs)
-    return {"mean": float(xs.mean()), "se": float(xs.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan"), "n": n}
-
-
 def jaxdem_rows(model):
     from wall_models import read  # noqa: PLC0415
 
@@ -135,6 +129,8 @@ def jaxdem_rows(model):
 
 
 def report(quick=False):
+    from wall_models import nu_c_line, root_range, stats  # noqa: PLC0415
+
     runs = OUT / ("lammps_flows_quick" if quick else "lammps_flows")
     res = {"dt_lammps": DT, "exit_check_every_lammps": EVERY, "walls_lammps": WALLS, "pairs_lammps": lammps.MODEL,
            "freqs_hz": FREQS, "seeds": SEEDS, "models": {}}
@@ -151,8 +147,8 @@ def report(quick=False):
                 continue
             row = {}
             for k in FLOWS:
-                ls = stats([r[k] for r in L])
-                js = stats([r[k] for r in J]) if len(J) > 1 else None
+                ls = stats(L, k)
+                js = stats(J, k) if len(J) > 1 else None
                 ent = {"lammps": ls, "jaxdem": js}
                 if js:
                     se = math.hypot(ls["se"], js["se"])
@@ -161,7 +157,6 @@ def report(quick=False):
                 row[k] = ent
             tab[f"{nu:g}"] = row
         res["models"][model] = tab
-        from wall_models import nu_c_line, root_range  # noqa: PLC0415
 
         rng = root_range(jrows or lrows)  # the same frequencies in both codes
         lc = nu_c_line(lrows, *rng) if rng else None
@@ -184,7 +179,7 @@ def report(quick=False):
                 cells.append(f"{k} L {e['lammps']['mean']:+.4f}+-{e['lammps']['se']:.4f}"
                              + (f" J {j['mean']:+.4f}+-{j['se']:.4f} z {e['z']:+.1f}" if j else ""))
             print(f"  {nu:>4} Hz  " + " | ".join(cells))
-        print(f"  nu_c (line through 8-10 Hz): {res['nu_c_line'][model]}")
+        print(f"  nu_c (a fit next to the sign change, wall_models.nu_c_line): {res['nu_c_line'][model]}")
     return res
 
 

@@ -37,7 +37,7 @@ def cmd_sweep(args) -> int:
                               "or add a [sweep] section (configs/README.md)")
         sweep.checked_points(cfg)  # a bad axis or point is named before the output folder is looked at
         out_dir = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
-    except (ConfigError, OSError, sweep.SweepError) as e:
+    except (ConfigError, OSError) as e:  # a SweepError is a ConfigError
         err(e)
         return 2
     try:

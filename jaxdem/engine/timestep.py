@@ -20,8 +20,6 @@ class TimeStepError(ValueError):
     """dt is too large for the fastest expected contact."""
 
 
-
-
 def contact_time(spec: SceneSpec, params: Params, st: State, v_impact: float) -> float:
     """Shortest contact duration in the scene at relative impact speed v_impact.
 
