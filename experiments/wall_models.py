@@ -10,7 +10,14 @@ error from their scatter, and the difference between the models over its error) 
 flows.png.  The critical frequencies at A = 2 come from experiments/critical_study.py
 (``--wall-model``).
 
-    python experiments/wall_models.py [--only flat|virtual_grain] [--matched] [--report] [--markdown]
+``--planes --matched [--freqs F ...] [--seeds S ...]`` runs it with planes and LAMMPS's dt
+(5e-4) and first-order onset too, into <model>/lammps_settings_<freqs>_s<seeds>.
+
+``--planes`` runs the same sweep with ``channel.side_walls = "planes"`` (the side walls go
+on past the chamber's ends, as the LAMMPS deck's region planes do) into <model>/planes:
+the geometry of experiments/bench/lammps_flows.py.
+
+    python experiments/wall_models.py [--only flat|virtual_grain] [--matched] [--planes] [--report] [--markdown]
 """
 
 from __future__ import annotations
@@ -52,14 +59,17 @@ def _toml(cfg: dict) -> str:
 MATCHED = {"freqs": [7.0, 8.0], "seeds": [1, 2, 3], "scene": {"dt": 5e-4}, "contact": {"onset": "step"}}
 
 
-def sweep_file(model: str, name: str = "flows") -> Path:
+def sweep_file(model: str, name: str = "flows", freqs=None, seeds=None) -> Path:
     cfg = tomllib.loads(BASE.read_text())
     cfg.setdefault("contact", {})["wall_model"] = model
     cfg["scene"]["name"] = f"walls_{model}"
     cfg["run"]["progress"] = False
     cfg["sweep"] = {"frequency_hz": SWEEPS[name], "seed": SEEDS} if name in SWEEPS else \
+        {"frequency_hz": freqs or FREQS, "seed": seeds or SEEDS} if name.startswith(("planes", "lammps_settings")) else \
         {"frequency_hz": MATCHED["freqs"], "seed": MATCHED["seeds"]}
-    if name == "matched":
+    if name.startswith(("planes", "lammps_settings")):
+        cfg["channel"]["side_walls"] = "planes"
+    if name == "matched" or name.startswith("lammps_settings"):
         cfg["scene"].update(MATCHED["scene"])
         cfg["contact"].update(MATCHED["contact"])
     d = OUT / model
@@ -69,9 +79,9 @@ def sweep_file(model: str, name: str = "flows") -> Path:
     return f
 
 
-def run(model: str, names=tuple(SWEEPS)) -> None:
+def run(model: str, names=tuple(SWEEPS), freqs=None, seeds=None) -> None:
     for name in names:
-        f = sweep_file(model, name)
+        f = sweep_file(model, name, freqs, seeds)
         out = f.parent / name
         resume = ["--resume"] if (out / "workers" / "plan.json").exists() and not (out / "sweep.csv").exists() else []
         if (out / "sweep.csv").exists():
@@ -81,11 +91,16 @@ def run(model: str, names=tuple(SWEEPS)) -> None:
         subprocess.run(cmd, check=True)
 
 
-def read(model: str) -> list[dict]:
-    """Every run of the model's sweeps: frequency, seed and the three flows."""
+def read(model: str, names=tuple(SWEEPS)) -> list[dict]:
+    """Every run of the model's sweeps ``names`` (the finite side walls' by default):
+    frequency, seed and the three flows."""
     rows = []
-    for name in SWEEPS:
-        p = OUT / model / name / "sweep.csv"
+    # "planes": the full sweep and any with more seeds (planes_<freqs>_s<seeds>, --freqs/--seeds)
+    # "lammps_settings": planes at LAMMPS's dt and onset (--planes --matched)
+    globbed = ("planes", "lammps_settings")
+    paths = [q for name in names for q in ([OUT / model / name / "sweep.csv"] if name not in globbed else
+                                           sorted((OUT / model).glob(f"{name}*/sweep.csv")))]
+    for p in paths:
         if p.exists():
             with p.open() as fh:
                 rows += [{k: float(r[k]) for k in ("frequency_hz", "seed", *FLOWS)} for r in csv.DictReader(fh)]
@@ -165,6 +180,27 @@ def report() -> dict:
                      "se": math.hypot(v[nu][k]["se"], fl[nu][k]["se"]),
                      "z": (v[nu][k]["mean"] - fl[nu][k]["mean"]) / math.hypot(v[nu][k]["se"], fl[nu][k]["se"])}
                  for k in FLOWS} for nu in v if nu in fl}
+    for model in MODELS:  # the side walls as planes past the ends (--planes), against the finite ones
+        try:
+            rows = read(model, ("planes",))
+        except FileNotFoundError:
+            continue
+        fin = res["models"].get(model, {})
+        tab = {}
+        for nu in FREQS:
+            sel = [r for r in rows if abs(r["frequency_hz"] - nu) < 1e-9]
+            if len(sel) < 2:
+                continue
+            d = {k: stats(sel, k) for k in FLOWS}
+            if f"{nu:g}" in fin:
+                for k in FLOWS:
+                    a, b = d[k], fin[f"{nu:g}"][k]
+                    se = math.hypot(a["se"], b["se"])
+                    d[k]["minus_finite"] = {"diff": a["mean"] - b["mean"], "se": se, "z": (a["mean"] - b["mean"]) / se}
+            tab[f"{nu:g}"] = d
+        res.setdefault("side_walls_planes", {})[model] = tab
+        rng = root_range(rows)
+        res.setdefault("nu_c_line_planes", {})[model] = nu_c_line(rows, *rng) if rng else None
     (OUT / "study.json").write_text(json.dumps(res, indent=1))
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     for ax, k in zip(axes, FLOWS):
@@ -200,23 +236,40 @@ def markdown() -> str:
         for nu, d in diff.items():
             out.append(f"| {nu} | " + " | ".join(f"{d[k]['diff'] * 1e3:+.2f} ± {d[k]['se'] * 1e3:.2f}" for k in FLOWS)
                        + f" | {d['R_net']['z']:+.1f} |")
+    planes = res.get("side_walls_planes", {})
+    if planes:
+        out += ["", "| wall model | ν (Hz) | R_up planes (10⁻³) | R_down planes (10⁻³) | R_net planes (10⁻³) | "
+                "R_net planes − finite (10⁻³) | z |", "|---|---|---|---|---|---|---|"]
+        for model, tab in planes.items():
+            for nu, d in tab.items():
+                m = d["R_net"].get("minus_finite")
+                out.append(f"| `{model}` | {nu} | " + " | ".join(f(d[k]) for k in FLOWS)
+                           + (f" | {m['diff'] * 1e3:+.2f} ± {m['se'] * 1e3:.2f} | {m['z']:+.1f} |" if m else " | | |"))
     lf = HERE / "bench" / "lammps_flows.json"
     if lf.exists():
         lm = json.loads(lf.read_text())
-        out += ["", "| wall model | ν (Hz) | R_net LAMMPS (10⁻³) | R_net jaxdem (10⁻³) | z | R_up z | R_down z |",
-                "|---|---|---|---|---|---|---|"]
-        for model, tab in lm["models"].items():
-            for nu, row in tab.items():
-                e = row["R_net"]
-                if e.get("jaxdem"):
-                    out.append(f"| `{model}` | {nu} | {f(e['lammps'])} | {f(e['jaxdem'])} | {e['z']:+.1f} | "
-                               f"{row['R_up']['z']:+.1f} | {row['R_down']['z']:+.1f} |")
-        out += ["", "| wall model | ν_c LAMMPS (Hz) | ν_c jaxdem (Hz) | difference (Hz) |", "|---|---|---|---|"]
-        for model, c in lm.get("nu_c_line", {}).items():
-            if c.get("lammps") and c.get("jaxdem"):
-                out.append(f"| `{model}` | {c['lammps']['nu_c_hz']:.2f} ± {c['lammps']['se_hz']:.2f} | "
-                           f"{c['jaxdem']['nu_c_hz']:.2f} ± {c['jaxdem']['se_hz']:.2f} | "
-                           f"{c['diff_hz']:+.2f} ± {c['se_hz']:.2f} |")
+        for name, cmp in lm.get("comparisons", {}).items():
+            out += ["", f"*{name}*: {cmp['what']}", "",
+                    "| wall model | ν (Hz) | seeds L / J | R_net LAMMPS (10⁻³) | R_net jaxdem (10⁻³) | z | p (Welch) | "
+                    "R_up z | R_down z |", "|---|---|---|---|---|---|---|---|---|"]
+            for model, tab in cmp["models"].items():
+                for nu, row in tab.items():
+                    e = row["R_net"]
+                    if e.get("jaxdem") and "z" in e:
+                        out.append(f"| `{model}` | {nu} | {e['lammps']['n']} / {e['jaxdem']['n']} | {f(e['lammps'])} | "
+                                   f"{f(e['jaxdem'])} | {e['z']:+.1f} | {e['p']:.2f} | "
+                                   f"{row['R_up']['z']:+.1f} | {row['R_down']['z']:+.1f} |")
+            o = cmp.get("overall")
+            if o:
+                out += ["", f"R_net over the {o['n']} points: |z| > 2 at {o['n_abs_z_over_2']}; the Welch p's as normal "
+                        f"z's give χ² = {o['chi2_R_net']:.1f} on {o['n']} degrees of freedom (p = {o['p_chi2']:.2f}); "
+                        f"the smallest p is {o['min_p']:.3f}, {o['min_p_bonferroni']:.2f} after Bonferroni."]
+            out += ["", "| wall model | ν_c LAMMPS (Hz) | ν_c jaxdem (Hz) | difference (Hz) |", "|---|---|---|---|"]
+            for model, c in cmp.get("nu_c_line", {}).items():
+                if c.get("lammps") and c.get("jaxdem"):
+                    out.append(f"| `{model}` | {c['lammps']['nu_c_hz']:.2f} ± {c['lammps']['se_hz']:.2f} | "
+                               f"{c['jaxdem']['nu_c_hz']:.2f} ± {c['jaxdem']['se_hz']:.2f} | "
+                               f"{c['diff_hz']:+.2f} ± {c['se_hz']:.2f} |")
     return "\n".join(out)
 
 
@@ -227,6 +280,11 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print the results page's tables")
     ap.add_argument("--matched", action="store_true",
                     help="the runs at LAMMPS's dt (5e-4) and onset (step), 7 and 8 Hz, 3 seeds, into <model>/matched")
+    ap.add_argument("--planes", action="store_true",
+                    help="the sweep with channel.side_walls = 'planes' (the LAMMPS deck's geometry), into <model>/planes")
+    ap.add_argument("--freqs", type=float, nargs="*", help="with --planes: these frequencies and --seeds only, "
+                    "into <model>/planes_<freqs>_s<seeds> (more seeds where a comparison needs them)")
+    ap.add_argument("--seeds", type=int, nargs="*")
     a = ap.parse_args(argv)
     if a.markdown:
         print(markdown())
@@ -235,7 +293,11 @@ def main(argv=None) -> int:
         report()
         return 0
     for model in a.only or MODELS:
-        run(model, ("matched",) if a.matched else tuple(SWEEPS))
+        if a.planes and (a.freqs or a.matched):
+            tag = "-".join(f"{f:g}" for f in a.freqs or FREQS) + "hz_s" + "-".join(map(str, a.seeds or SEEDS))
+            run(model, (f"{'lammps_settings' if a.matched else 'planes'}_{tag}",), a.freqs, a.seeds)
+            continue
+        run(model, ("matched",) if a.matched else ("planes",) if a.planes else tuple(SWEEPS))
     report()
     return 0
 

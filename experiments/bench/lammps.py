@@ -157,11 +157,15 @@ run {steps}
     return d / "in.bed"
 
 
-def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242, wall=MODEL, dt=DT, pair=MODEL):
+def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242, wall=MODEL, dt=DT, pair=MODEL,
+                    exits_every_step=False):
     """The micro-sorter with open ends (no end walls, base and lid): every ``every``
     steps the grains past the ends are counted and deleted and as many re-inserted into
-    jaxdem's insertion block (shifted to the drive frame, at rest in the lab).  ``wall``,
-    ``pair``: the granular models of the walls and the pairs.  Returns (deck, LAMMPS steps)."""
+    jaxdem's insertion block (shifted to the drive frame, at rest in the lab).  With
+    ``exits_every_step`` the grains past the ends are counted and deleted at every step
+    (two ``fix evaporate``, as jaxdem does), and re-inserted every ``every`` steps.
+    ``wall``, ``pair``: the granular models of the walls and the pairs.  Returns (deck,
+    LAMMPS steps)."""
     d = Path(d)
     d.mkdir(parents=True, exist_ok=True)
     N, H, A = geo["N"], geo["H"], geo["A"]
@@ -173,17 +177,22 @@ def production_deck(d, pos, vel, omega, geo, n_steps, every, seed=4242, wall=MOD
     nch = -(-n_steps // every)
     ilo, ihi = geo["insert_lo"], geo["insert_hi"]
     blk = f"{ilo[0]:.15g} {ihi[0]:.15g}"
+    when = "counted and deleted every step" if exits_every_step else f"checked every {every} steps"
     inp = head("production.data", dt, pair) + "# jaxdem micro-sorter with open ends: drive frame, base + lid, side walls\n" + \
         _chamber_walls(geo, lid=True, ends=False, wall=wall, dt=dt) + \
-        f"""# exits: x < 0 (down), x > H (up); checked every {every} steps
+        f"""# exits: x < 0 (down), x > H (up); {when}
 region rdn block INF 0.0 INF INF INF INF units box
 region rup block {H:.15g} INF INF INF INF INF units box
 region rout union 2 rdn rup
-variable nup equal count(all,rup)
+""" + (f"""fix evdn all evaporate 1 {N} rdn {seed + 17}
+fix evup all evaporate 1 {N} rup {seed + 29}
+variable up equal f_evup
+variable dn equal f_evdn
+""" if exits_every_step else """variable nup equal count(all,rup)
 variable ndn equal count(all,rdn)
 variable up equal 0
 variable dn equal 0
-# re-insertion: jaxdem's lab-frame block shifted by -x_drive(t), velocity -x_drive'(t)
+""") + f"""# re-insertion: jaxdem's lab-frame block shifted by -x_drive(t), velocity -x_drive'(t)
 variable ylo equal {ilo[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{dt:.17g})
 variable yhi equal {ihi[1]:.15g}-{A:.15g}*sin({w:.15g}*step*{dt:.17g})
 variable vin equal -{A * w:.15g}*cos({w:.15g}*step*{dt:.17g})
@@ -195,10 +204,10 @@ region rins block {blk} {ilo[1]:.15g} {ihi[1]:.15g} {ilo[2]:.15g} {ihi[2]:.15g} 
 variable k loop {nch}
 label chunk
 run {every} post no
-variable up equal ${{up}}+${{nup}}
-variable dn equal ${{dn}}+${{ndn}}
+""" + ("" if exits_every_step else """variable up equal ${up}+${nup}
+variable dn equal ${dn}+${ndn}
 delete_atoms region rout
-region rins delete
+""") + f"""region rins delete
 region rins block {blk} ${{ylo}} ${{yhi}} {ilo[2]:.15g} {ihi[2]:.15g} units box
 if "${{miss}} > 0" then &
   "create_atoms 2 random ${{miss}} ${{sd}} rins overlap 1.0 maxtry 16 units box" &

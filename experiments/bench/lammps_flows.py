@@ -101,85 +101,148 @@ def flows(text, t0, t1, N, dt=DT):
             "n_down": int(rows[k1, 2] - rows[k0, 2]), "window": [float(t[k0]), float(t[k1])]}
 
 
-def run_one(lmp, model, nu_hz, seed, duration, warmup, runs, every=None):
+def run_one(lmp, model, nu_hz, seed, duration, warmup, runs, every=None, exits_every_step=False):
     every = EVERY if every is None else every
-    d = runs / model / (f"{nu_hz:g}hz_s{seed}" + ("" if every == EVERY else f"_every{every}"))
+    d = runs / model / (f"{nu_hz:g}hz_s{seed}" + ("" if every == EVERY else f"_every{every}")
+                        + ("_exits_every_step" if exits_every_step else ""))
     done = d / "flows.json"
     if done.exists():
         return json.loads(done.read_text())
     rcfg, pos, vel, om, geo = scene(config(model, nu_hz, seed, duration, warmup))
     n_steps = int(round(duration / DT))
-    deck, _ = lammps.production_deck(d, pos, vel, om, geo, n_steps, every, seed=1000 + seed, wall=WALLS[model], dt=DT)
+    deck, _ = lammps.production_deck(d, pos, vel, om, geo, n_steps, every, seed=1000 + seed, wall=WALLS[model], dt=DT,
+                                     exits_every_step=exits_every_step)
     lm = lammps.run(lmp, deck, timeout=3600)
     r = flows((d / "log.lammps").read_text(errors="replace"), warmup, duration, geo["N"])
-    r.update(model=model, frequency_hz=nu_hz, seed=seed, process_s=lm["process_s"], version=lm["version"], every=every)
+    r.update(model=model, frequency_hz=nu_hz, seed=seed, process_s=lm["process_s"], version=lm["version"], every=every,
+             exits_every_step=exits_every_step)
     done.write_text(json.dumps(r, indent=1))
     print(f"[lammps {model} {nu_hz:g} Hz seed {seed}] R_up {r['R_up']:.4g} R_down {r['R_down']:.4g} "
           f"R_net {r['R_net']:+.4g} ({lm['process_s']:.0f} s)", flush=True)
     return r
 
 
-def jaxdem_rows(model):
-    from wall_models import read  # noqa: PLC0415
+def jaxdem_rows(model, names=None):
+    from wall_models import SWEEPS, read  # noqa: PLC0415
 
     try:
-        return read(model)
+        return read(model, names or tuple(SWEEPS))
     except FileNotFoundError:
         return None
 
 
-def report(quick=False):
+#: the two comparisons: LAMMPS's runs (which of them) against jaxdem's sweeps (which of them)
+COMPARISONS = {
+    "matched": {"what": "LAMMPS with exits counted and deleted every step; jaxdem with channel.side_walls = 'planes' "
+                        "(the deck's side walls go on past the ends) at its own dt (8e-4) and second-order onset",
+                "lammps": lambda r: r.get("every", EVERY) == EVERY and r.get("exits_every_step", False),
+                "jaxdem": ("planes",)},
+    "matched_dt": {"what": "as matched, with jaxdem also at LAMMPS's dt (5e-4) and first-order onset "
+                           "(experiments/wall_models.py --planes --matched), where it has run",
+                   "lammps": lambda r: r.get("every", EVERY) == EVERY and r.get("exits_every_step", False),
+                   "jaxdem": ("lammps_settings",)},
+    "deck": {"what": f"LAMMPS with exits checked every {EVERY} steps; jaxdem with its finite side walls (the default)",
+             "lammps": lambda r: r.get("every", EVERY) == EVERY and not r.get("exits_every_step", False),
+             "jaxdem": None},
+}
+
+
+def welch(a, b, z):
+    """Welch's test of two means from few seeds each: its degrees of freedom
+    (Welch-Satterthwaite) and the two-sided p of |t| >= |z| (z is Welch's t).  With 3 and 4
+    seeds the standard errors are themselves uncertain, so |z| > 2 happens more often than
+    for a normal z: p says how often."""
+    from scipy import stats as st  # noqa: PLC0415
+
+    va, vb = a["se"] ** 2, b["se"] ** 2
+    den = va * va / (a["n"] - 1) + vb * vb / (b["n"] - 1)
+    dof = (va + vb) ** 2 / den if den > 0 else float("inf")
+    return {"welch_dof": dof, "p": float(2 * st.t.sf(abs(z), dof))}
+
+
+def compare(lrows, jrows):
+    """Per frequency and flow: LAMMPS's and jaxdem's mean +- s.e. over seeds, and z; the
+    parabola's nu_c in both codes over the same frequencies; the worst |z|."""
     from wall_models import nu_c_line, root_range, stats  # noqa: PLC0415
 
-    runs = OUT / ("lammps_flows_quick" if quick else "lammps_flows")
-    res = {"dt_lammps": DT, "exit_check_every_lammps": EVERY, "walls_lammps": WALLS, "pairs_lammps": lammps.MODEL,
-           "freqs_hz": FREQS, "seeds": SEEDS, "models": {}}
-    worst = 0.0
-    for model in WALLS:
-        lrows = [json.loads(p.read_text()) for p in sorted((runs / model).glob("*/flows.json"))
-                 if json.loads(p.read_text()).get("every", EVERY) == EVERY]
-        jrows = jaxdem_rows(model) or []
-        tab = {}
-        for nu in FREQS:
-            L = [r for r in lrows if abs(r["frequency_hz"] - nu) < 1e-9]
-            J = [r for r in jrows if abs(r["frequency_hz"] - nu) < 1e-9]
-            if not L:
-                continue
-            row = {}
-            for k in FLOWS:
-                ls = stats(L, k)
-                js = stats(J, k) if len(J) > 1 else None
-                ent = {"lammps": ls, "jaxdem": js}
-                if js:
-                    se = math.hypot(ls["se"], js["se"])
-                    ent["z"] = (ls["mean"] - js["mean"]) / se
-                    worst = max(worst, abs(ent["z"]))
-                row[k] = ent
-            tab[f"{nu:g}"] = row
-        res["models"][model] = tab
+    tab, worst = {}, 0.0
+    for nu in FREQS:
+        L = [r for r in lrows if abs(r["frequency_hz"] - nu) < 1e-9]
+        J = [r for r in jrows if abs(r["frequency_hz"] - nu) < 1e-9]
+        if not L:
+            continue
+        row = {}
+        for k in FLOWS:
+            ls = stats(L, k)
+            js = stats(J, k) if len(J) > 1 else None
+            ent = {"lammps": ls, "jaxdem": js}
+            if js and ls["n"] > 1:
+                se = math.hypot(ls["se"], js["se"])
+                ent["z"] = (ls["mean"] - js["mean"]) / se
+                ent.update(welch(ls, js, ent["z"]))
+                worst = max(worst, abs(ent["z"]))
+            row[k] = ent
+        tab[f"{nu:g}"] = row
+    rng = root_range(jrows or lrows)  # the same frequencies in both codes
+    lc = nu_c_line(lrows, *rng) if rng and lrows else None
+    jc = nu_c_line(jrows, *rng) if rng and jrows else None
+    nu_c = {"lammps": lc, "jaxdem": jc, "diff_hz": lc["nu_c_hz"] - jc["nu_c_hz"] if lc and jc else None,
+            "se_hz": math.hypot(lc["se_hz"], jc["se_hz"]) if lc and jc else None}
+    return tab, nu_c, worst
 
-        rng = root_range(jrows or lrows)  # the same frequencies in both codes
-        lc = nu_c_line(lrows, *rng) if rng else None
-        jc = nu_c_line(jrows, *rng) if rng and jrows else None
-        res.setdefault("nu_c_line", {})[model] = {"lammps": lc, "jaxdem": jc,
-                                                  "diff_hz": lc["nu_c_hz"] - jc["nu_c_hz"] if lc and jc else None,
-                                                  "se_hz": math.hypot(lc["se_hz"], jc["se_hz"]) if lc and jc else None}
-    res["worst_abs_z"] = worst
+
+def overall(models):
+    """Over every frequency and wall model, for R_net: how many |z| exceed 2; each Welch p
+    as the normal z it stands for, their squares summed against chi^2 with as many degrees
+    of freedom (the plain z's squares are not chi^2: their standard errors come from 3-4
+    seeds); and the smallest p with its Bonferroni bound (the chance that the smallest of n
+    p-values is that small if both codes run the same physics)."""
+    from scipy import stats as st  # noqa: PLC0415
+
+    zs = [row["R_net"]["z"] for tab in models.values() for row in tab.values() if "z" in row["R_net"]]
+    ps = [row["R_net"]["p"] for tab in models.values() for row in tab.values() if "p" in row["R_net"]]
+    if not zs:
+        return None
+    chi2 = float(sum(st.norm.isf(p / 2) ** 2 for p in ps))
+    return {"n": len(zs), "n_abs_z_over_2": sum(abs(z) > 2 for z in zs), "chi2_R_net": chi2,
+            "p_chi2": float(st.chi2.sf(chi2, len(ps))), "min_p": min(ps), "min_p_bonferroni": min(1.0, min(ps) * len(ps))}
+
+
+def report(quick=False):
+    runs = OUT / ("lammps_flows_quick" if quick else "lammps_flows")
+    res = {"dt_lammps": DT, "insert_every_lammps": EVERY, "walls_lammps": WALLS, "pairs_lammps": lammps.MODEL,
+           "freqs_hz": FREQS, "seeds": SEEDS, "comparisons": {}}
+    for name, c in COMPARISONS.items():
+        out = {"what": c["what"], "models": {}, "nu_c_line": {}, "worst_abs_z": 0.0}
+        for model in WALLS:
+            allrows = [json.loads(p.read_text()) for p in sorted((runs / model).glob("*/flows.json"))]
+            lrows = [r for r in allrows if c["lammps"](r)]
+            if not lrows:
+                continue
+            tab, nu_c, worst = compare(lrows, jaxdem_rows(model, c["jaxdem"]) or [])
+            out["models"][model], out["nu_c_line"][model] = tab, nu_c
+            out["worst_abs_z"] = max(out["worst_abs_z"], worst)
+        out["overall"] = overall(out["models"])
+        res["comparisons"][name] = out
     OUT.mkdir(exist_ok=True)
     (OUT / "lammps_flows.json").write_text(json.dumps(res, indent=1))
-    if not quick and all(res["models"].get(m) for m in WALLS):  # a checkout without the runs keeps the kept copy
+    full = all(res["comparisons"][n]["models"].get(m) for n in ("matched", "deck") for m in WALLS)
+    if not quick and full:  # a checkout without the runs keeps the kept copy
         (HERE / "lammps_flows.json").write_text(json.dumps(res, indent=1))
-    for model, tab in res["models"].items():
-        print(f"\n{model}: mean +- s.e. over seeds (per time unit), z = (LAMMPS - jaxdem) / s.e.")
-        for nu, row in tab.items():
-            cells = []
-            for k in FLOWS:
-                e = row[k]
-                j = e["jaxdem"]
-                cells.append(f"{k} L {e['lammps']['mean']:+.4f}+-{e['lammps']['se']:.4f}"
-                             + (f" J {j['mean']:+.4f}+-{j['se']:.4f} z {e['z']:+.1f}" if j else ""))
-            print(f"  {nu:>4} Hz  " + " | ".join(cells))
-        print(f"  nu_c (a fit next to the sign change, wall_models.nu_c_line): {res['nu_c_line'][model]}")
+    for name, out in res["comparisons"].items():
+        print(f"\n== {name}: {out['what']}")
+        for model, tab in out["models"].items():
+            print(f"{model}: mean +- s.e. over seeds (per time unit), z = (LAMMPS - jaxdem) / s.e.")
+            for nu, row in tab.items():
+                cells = []
+                for k in FLOWS:
+                    e = row[k]
+                    j = e["jaxdem"]
+                    cells.append(f"{k} L {e['lammps']['mean']:+.4f}+-{e['lammps']['se']:.4f}"
+                                 + (f" J {j['mean']:+.4f}+-{j['se']:.4f} z {e['z']:+.1f}" if j else ""))
+                print(f"  {nu:>4} Hz  " + " | ".join(cells))
+            print(f"  nu_c (a fit next to the sign change, wall_models.nu_c_line): {out['nu_c_line'][model]}")
+        print(f"  overall: {out['overall']}")
     return res
 
 
@@ -191,6 +254,9 @@ def main(argv=None):
     ap.add_argument("--every", type=int, default=EVERY, help="steps between LAMMPS's exit checks (the runs "
                     "with another value than EVERY go to their own folders and into cadence.json, not the tables)")
     ap.add_argument("--freqs", type=float, nargs="*", default=None)
+    ap.add_argument("--seeds", type=int, nargs="*", default=None, help="the seeds (default SEEDS)")
+    ap.add_argument("--exits-every-step", action="store_true",
+                    help="count and delete exits at every LAMMPS step (fix evaporate), as jaxdem does: the matched runs")
     a = ap.parse_args(argv)
     if not a.report:
         lmp = lammps.find()
@@ -199,9 +265,10 @@ def main(argv=None):
             return 0
         for model in a.models:
             for nu in ([10.0] if a.quick else a.freqs or FREQS):
-                for seed in ([1] if a.quick else SEEDS):
+                for seed in ([1] if a.quick else a.seeds or SEEDS):
                     run_one(lmp, model, nu, seed, *((20.0, 5.0) if a.quick else (300.0, 100.0)),
-                            OUT / ("lammps_flows_quick" if a.quick else "lammps_flows"), a.every)
+                            OUT / ("lammps_flows_quick" if a.quick else "lammps_flows"), a.every,
+                            a.exits_every_step)
         if a.every != EVERY:
             return 0
     report(a.quick)

@@ -86,7 +86,8 @@ def _validate_channel(args, cfg, src) -> int:
     lines = [f"{src}: OK (channel scene file, run by jaxdem.studies.sorter)",
              f"  channel      {channel.name}: N = {N} (eta = {ch['eta_resolved']:.3g}), H = {channel.H:.4g}, "
              f"U = {channel.U:.4g}, L = {channel.L:.4g}, nu = {nu:.4g} ({ch['frequency_hz_resolved']:.4g} Hz), "
-             f"A = {ch['A']:g}, {len(spec.walls)} wall(s) ({spec.wall_model})",
+             f"A = {ch['A']:g}, {len(spec.walls)} wall(s) ({spec.wall_model}"
+             f"{'; side walls as planes past the ends' if ch.get('side_walls') == 'planes' else ''})",
              f"  contact      {msg}"]
     if "sweep" in res:
         axes, n = res["sweep"]

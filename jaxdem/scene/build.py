@@ -71,6 +71,8 @@ def _chamber(geo, ch, R=0.5):
     kw: dict[str, Any] = dict(wall_height=ch["wall_height"], lid=ch["lid"], insert_lo=ch["insert_lo"],
                               insert_hi=ch["insert_hi"], n_candidates=ch["n_candidates"], max_insert=ch["max_insert"],
                               A=ch["A"], R=R)
+    if ch["kind"] != "zigzag":
+        kw["side_walls"] = ch["side_walls"]
     if ch["kind"] == "zigzag":
         from jaxdem.scene.zigzag import zigzag_channel
 

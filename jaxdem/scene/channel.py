@@ -17,12 +17,14 @@ import math
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, warner
-from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, DEFAULT_TIME_UNIT_S, ETA_MAX_2D, default, default_num
-from jaxdem.scene.sections import contact_section, guard_section
+from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, ETA_MAX_2D, default, default_num
+from jaxdem.scene.sections import contact_section, guard_section, solver_keys
 
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
 #: channel.start: the pour (every grain in the chamber) or an empty channel the feed fills
 STARTS = ("poured", "empty")
+#: the side walls end at the chamber's ends, or go on past them as planes
+SIDE_WALLS = ("finite", "planes")
 #: Length of the parallel and inclined channels when channel.H is not given (Sec. 4.3).
 PARALLEL_H = 19.05
 #: the largest chamber size (U, L, H) in grain diameters: beyond it the geometry overflows a float
@@ -34,7 +36,7 @@ TRAJECTORY_FORMATS = ("none", "xyz", "vtk")
 
 
 def _scene(t: Table):
-    from jaxdem.engine.spec import DTYPES, FRAMES, NEIGHBOR_MODES
+    from jaxdem.engine.spec import DTYPES, FRAMES
 
     d = lambda k: default("scene", k, True)
     dn = lambda k: default_num("scene", k, True)
@@ -44,12 +46,7 @@ def _scene(t: Table):
     dur = t.num("duration", dn("duration"), gt=0)
     if dur < dt:
         raise ConfigError(f"scene.duration = {dur:g} is shorter than one step (scene.dt = {dt:g})")
-    t.num("time_unit_s", DEFAULT_TIME_UNIT_S, gt=0)
-    t.choice("neighbor", NEIGHBOR_MODES, "auto")
-    t.num("skin", 0.3, gt=0)
-    t.num("capacity_multiplier", 1.5, ge=1)
-    t.int_or_auto("check_every", 1, ge=1)
-    t.bool("reorder", False)
+    solver_keys(t)
     t.choice("frame", FRAMES, d("frame"))
     t.int("seed", 0, ge=0)
     return t.out
@@ -231,6 +228,10 @@ def _channel(t: Table, tu, warn, species=None):
     t.out.update(N_resolved=N, eta_resolved=N * one)
     h = t.num("wall_height", dn("wall_height"), gt=0)
     t.bool("lid", d("lid"))
+    sides = t.choice("side_walls", SIDE_WALLS, d("side_walls"))
+    if sides != "finite" and kind == "zigzag":
+        raise ConfigError(f"channel.side_walls = {sides!r} is for one chamber; a zigzag's walls meet at its "
+                          f"shoulders: leave side_walls out")
     lo, hi = t.vec3("insert_lo", None), t.vec3("insert_hi", None)
     if lo is not None and hi is not None and any(b <= a for a, b in zip(lo, hi)):
         raise ConfigError(f"channel.insert_hi {hi} must exceed channel.insert_lo {lo} in every coordinate")

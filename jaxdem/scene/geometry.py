@@ -132,14 +132,17 @@ def micro_sorter(
     g=1.0,
     A=2.0,
     R=0.5,
+    side_walls="finite",
 ):
     """One trapezoidal chamber of the zigzag channel (Fig. 5.1).
 
     H defaults to (U - L)/(2 tan(phi)); if H is given, U follows from it (Table 5.2 keeps
     H fixed as phi varies) unless phi = 0, the parallel channel of width L.
     Walls: the base (plane z = 0), two slanted side walls (rectangles from x = 0 to H, of
-    height ``wall_height``) and, if ``lid``, a lid plane at z = wall_height (the thesis
-    does not say; a lid keeps grains thrown high at large amplitude inside).
+    height ``wall_height``; with ``side_walls = "planes"`` the planes of those rectangles,
+    which go on past both ends, as a LAMMPS deck's ``wall/gran/region plane``) and, if
+    ``lid``, a lid plane at z = wall_height (the thesis does not say; a lid keeps grains
+    thrown high at large amplitude inside).
     Exits at x < 0 (down) and x > H (up); re-insertion into the lab-frame block
     ``insert_lo..insert_hi`` (default: :func:`default_insertion`, which needs the
     vibration amplitude ``A`` the block must stay clear of, by the largest grain radius
@@ -160,11 +163,15 @@ def micro_sorter(
     # side walls: y = +-(L/2 + x tan phi), from x = 0 to x = H, z from 0 to h
     pts_r = [(0.0, L / 2, 0.0), (H, L / 2 + H * t, 0.0), (H, L / 2 + H * t, h), (0.0, L / 2, h)]
     pts_l = [(0.0, -L / 2, 0.0), (0.0, -L / 2, h), (H, -L / 2 - H * t, h), (H, -L / 2 - H * t, 0.0)]
-    walls = [
-        wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), name="base"),
-        wl.polygon(pts_r, name="side+"),
-        wl.polygon(pts_l, name="side-"),
-    ]
+    if side_walls == "planes":  # inward normals (tan phi, -+1) / |.|: a grain inside sees d > 0
+        c = math.cos(phi)
+        sides = [wl.plane((0.0, L / 2, 0.0), (t * c, -c, 0.0), name="side+"),
+                 wl.plane((0.0, -L / 2, 0.0), (t * c, c, 0.0), name="side-")]
+    elif side_walls == "finite":
+        sides = [wl.polygon(pts_r, name="side+"), wl.polygon(pts_l, name="side-")]
+    else:
+        raise ValueError(f"side_walls must be 'finite' or 'planes', got {side_walls!r}")
+    walls = [wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), name="base"), *sides]
     if lid:
         walls.append(wl.plane((0.0, 0.0, h), (0.0, 0.0, -1.0), name="lid"))
     if insert_lo is None or insert_hi is None:

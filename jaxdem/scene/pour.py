@@ -21,6 +21,8 @@ def pour_key(cfg, N):
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
     if cfg["channel"]["kind"] == "zigzag":
         c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
+    if cfg["channel"].get("side_walls", "finite") != "finite":  # the finite walls' keys stay as they were
+        c["side_walls"] = cfg["channel"]["side_walls"]
     body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}

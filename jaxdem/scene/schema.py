@@ -277,6 +277,9 @@ SCHEMA["channel"] = {
     "nu": Key("number >= 0", "none", "1/time", _FREQ_DOC),
     "wall_height": Key("number > 0", "", "length", "side-wall height; the lid sits at it"),
     "lid": Key("bool", "", "-", "a lid plane at the wall height (the thesis does not say; it keeps thrown grains in)"),
+    "side_walls": Key('"finite" | "planes"', "", "-",
+                      "the slanted side walls end at the chamber's ends (finite, the thesis's chamber) or go on past "
+                      "them as planes (LAMMPS's wall/gran/region plane); not for a zigzag"),
     "insert_lo": Key("3-vector", "x in H/2 +- 3.5, y in +-4, z in 1.5..4.5 (clear of the walls by A)", "length",
                      "lower corner of the lab-frame re-insertion block"),
     "insert_hi": Key("3-vector", "see insert_lo", "length", "upper corner of the re-insertion block"),
@@ -374,7 +377,7 @@ CHANNEL_DEFAULTS = {
     "scene": {"name": "micro_sorter", "dt": 8e-4, "duration": 300.0, "frame": "drive"},
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4, "wall_model": "virtual_grain"},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
-                "wall_height": 6.0, "lid": True, "n_candidates": 16, "max_insert": 4},
+                "wall_height": 6.0, "lid": True, "side_walls": "finite", "n_candidates": 16, "max_insert": 4},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
             "pour_max_time": 80.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
 }

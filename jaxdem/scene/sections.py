@@ -13,8 +13,21 @@ from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, pair_mat
 from jaxdem.scene.schema import DEFAULT_HERTZ_K, DEFAULT_OBSERVABLES, DEFAULT_TIME_UNIT_S, USED_BY, default, default_num
 
 
+def solver_keys(t: Table) -> None:
+    """The [scene] keys of the solver that general and channel scenes share: the time
+    unit, the neighbour search, its skin and capacity, the check cadence and the reorder."""
+    from jaxdem.engine.spec import NEIGHBOR_MODES
+
+    t.num("time_unit_s", DEFAULT_TIME_UNIT_S, gt=0)
+    t.choice("neighbor", NEIGHBOR_MODES, "auto")
+    t.num("skin", 0.3, gt=0)
+    t.num("capacity_multiplier", 1.5, ge=1)
+    t.int_or_auto("check_every", 1, ge=1)
+    t.bool("reorder", False)
+
+
 def scene_section(t: Table, default_name):
-    from jaxdem.engine.spec import DTYPES, FRAMES, NEIGHBOR_MODES
+    from jaxdem.engine.spec import DTYPES, FRAMES
 
     t.str("name", default_name)
     t.choice("dtype", DTYPES, "float64")
@@ -30,12 +43,7 @@ def scene_section(t: Table, default_name):
         if n < 1:
             raise ConfigError(f"{t.p('duration')} = {dur:g} is shorter than one step (dt = {dt:g})")
         t.out["n_steps"] = n
-    t.num("time_unit_s", DEFAULT_TIME_UNIT_S, gt=0)
-    t.choice("neighbor", NEIGHBOR_MODES, "auto")
-    t.num("skin", 0.3, gt=0)
-    t.num("capacity_multiplier", 1.5, ge=1)
-    t.int_or_auto("check_every", 1, ge=1)
-    t.bool("reorder", False)
+    solver_keys(t)
     t.num("max_radius", None, gt=0)
     lo, hi = t.vec3("domain_lo", None), t.vec3("domain_hi", None)
     if (lo is None) != (hi is None):

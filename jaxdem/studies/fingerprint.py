@@ -15,7 +15,7 @@ DRIVE_KEYS = ("A", "frequency_hz", "frequency_hz_resolved", "nu", "nu_resolved")
 #: channel keys whose resolved value is recorded instead (channel.H stands for H_resolved ...); eta follows from N
 RESOLVED = {"H": "H_resolved", "U": "U_resolved", "N": "N_resolved", "eta": None}
 #: the keys of a grain start that its positions depend on: never let through
-GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "N", "N_species")
+GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "side_walls", "N", "N_species")
 
 
 def _plain(v):
@@ -43,6 +43,8 @@ def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
     geo, other = {}, {}
     for k, v in ch.items():
         if k in DRIVE_KEYS or k in RESOLVED or k == "eta_resolved":
+            continue
+        if k == "side_walls" and v == "finite":  # the default, as states that do not record it have it
             continue
         name = next((a for a, b in RESOLVED.items() if b == k), k)
         (geo if name in GEOMETRY_KEYS else other)[f"channel.{name}"] = _plain(v)
