@@ -1,18 +1,25 @@
 """The micro-sorter's flows in LAMMPS and in jaxdem, compared by the scatter over seeds.
 
-    python experiments/bench/lammps_flows.py                 # both wall models, FREQS x SEEDS
-    python experiments/bench/lammps_flows.py --quick         # smoke: one short run per model
-    python experiments/bench/lammps_flows.py --report        # the tables from what has run
+    python experiments/bench/lammps_flows.py --exits-every-step   # both wall models, FREQS x SEEDS (matched)
+    python experiments/bench/lammps_flows.py                      # the same with exits every EVERY steps
+    python experiments/bench/lammps_flows.py --quick              # smoke: one short run per model
+    python experiments/bench/lammps_flows.py --report             # the tables from what has run
+
+The matched comparison counts and deletes LAMMPS's exits at every step (as jaxdem does)
+and takes jaxdem's sweeps with ``channel.side_walls = "planes"`` (the deck's side walls
+are planes that go on past the chamber's ends; experiments/wall_models.py --planes).
 
 The scene is configs/baseline.toml (N = 250, A = 2, theta = 1 deg, phi = 30 deg, lid at
 6, 300 time units, the window from 100 to 300) with ``contact.wall_model`` set, and the
 LAMMPS deck is lammps.production_deck: the chamber's frame (gravity along the incline,
 the drive's pseudo-force), the base, the lid and the two side walls, open ends counted
-and deleted every EVERY steps, as many grains re-inserted at random into jaxdem's
-insertion block, at rest in the lab.  Each LAMMPS run starts from jaxdem's pour of the
-same config and seed (the state ``jaxdem run`` starts from), with the seed also seeding
+and deleted every EVERY steps (every step with --exits-every-step), as many grains
+re-inserted every EVERY steps at random into jaxdem's insertion block, at rest in the lab.
+Each LAMMPS run starts from jaxdem's pour of the same config and seed (the state ``jaxdem
+run`` starts from), with the seed also seeding
 LAMMPS's insertions.  LAMMPS runs at its deck's dt = 5e-4 (its onset is first order in
-dt); jaxdem's figures are experiments/wall_models.py's sweeps (its defaults: dt 8e-4).
+dt); jaxdem's figures are experiments/wall_models.py's sweeps (its defaults: dt 8e-4;
+the "matched_dt" comparison takes its sweeps at LAMMPS's dt and onset, --planes --matched).
 
 The laws, set up in LAMMPS as jaxdem has them (``pair_style granular``, ``wall/gran``):
 
