@@ -118,6 +118,12 @@ def stats(rows, key):
     return {"mean": m, "se": sd / math.sqrt(n), "sd": sd, "n": n}
 
 
+def difference(a, b):
+    """a - b for two stats() entries, with its standard error and z."""
+    se = math.hypot(a["se"], b["se"])
+    return {"diff": a["mean"] - b["mean"], "se": se, "z": (a["mean"] - b["mean"]) / se}
+
+
 def root_range(rows):
     """[lo, hi]: the measured frequencies next to the sign change of the mean R_net, and
     one more on each side (the line of :func:`nu_c_line` is fitted there)."""
@@ -175,11 +181,8 @@ def report() -> dict:
         res.setdefault("nu_c_line", {})[model] = nu_c_line(rows, *rng) if rng else None
     if len(res["models"]) == 2:
         v, fl = res["models"]["virtual_grain"], res["models"]["flat"]
-        res["difference_virtual_minus_flat"] = {
-            nu: {k: {"diff": v[nu][k]["mean"] - fl[nu][k]["mean"],
-                     "se": math.hypot(v[nu][k]["se"], fl[nu][k]["se"]),
-                     "z": (v[nu][k]["mean"] - fl[nu][k]["mean"]) / math.hypot(v[nu][k]["se"], fl[nu][k]["se"])}
-                 for k in FLOWS} for nu in v if nu in fl}
+        res["difference_virtual_minus_flat"] = {nu: {k: difference(v[nu][k], fl[nu][k]) for k in FLOWS}
+                                                for nu in v if nu in fl}
     for model in MODELS:  # the side walls as planes past the ends (--planes), against the finite ones
         try:
             rows = read(model, ("planes",))
@@ -194,9 +197,7 @@ def report() -> dict:
             d = {k: stats(sel, k) for k in FLOWS}
             if f"{nu:g}" in fin:
                 for k in FLOWS:
-                    a, b = d[k], fin[f"{nu:g}"][k]
-                    se = math.hypot(a["se"], b["se"])
-                    d[k]["minus_finite"] = {"diff": a["mean"] - b["mean"], "se": se, "z": (a["mean"] - b["mean"]) / se}
+                    d[k]["minus_finite"] = difference(d[k], fin[f"{nu:g}"][k])
             tab[f"{nu:g}"] = d
         res.setdefault("side_walls_planes", {})[model] = tab
         rng = root_range(rows)

@@ -138,16 +138,18 @@ def jaxdem_rows(model, names=None):
         return None
 
 
-#: the two comparisons: LAMMPS's runs (which of them) against jaxdem's sweeps (which of them)
+def _exits_every_step(r):
+    return r.get("every", EVERY) == EVERY and r.get("exits_every_step", False)
+
+
+#: the comparisons: LAMMPS's runs (which of them) against jaxdem's sweeps (which of them)
 COMPARISONS = {
     "matched": {"what": "LAMMPS with exits counted and deleted every step; jaxdem with channel.side_walls = 'planes' "
                         "(the deck's side walls go on past the ends) at its own dt (8e-4) and second-order onset",
-                "lammps": lambda r: r.get("every", EVERY) == EVERY and r.get("exits_every_step", False),
-                "jaxdem": ("planes",)},
+                "lammps": _exits_every_step, "jaxdem": ("planes",)},
     "matched_dt": {"what": "as matched, with jaxdem also at LAMMPS's dt (5e-4) and first-order onset "
                            "(experiments/wall_models.py --planes --matched), where it has run",
-                   "lammps": lambda r: r.get("every", EVERY) == EVERY and r.get("exits_every_step", False),
-                   "jaxdem": ("lammps_settings",)},
+                   "lammps": _exits_every_step, "jaxdem": ("lammps_settings",)},
     "deck": {"what": f"LAMMPS with exits checked every {EVERY} steps; jaxdem with its finite side walls (the default)",
              "lammps": lambda r: r.get("every", EVERY) == EVERY and not r.get("exits_every_step", False),
              "jaxdem": None},
