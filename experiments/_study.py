@@ -2,14 +2,17 @@
 
 Every study script defines the base channel config and the sweep axes, then calls
 ``main``.  The default is a coarse grid (2-10 Hz in steps of 2) and 100 time units with 30 of
-warm-up, about half an hour per study on 2 CPU cores; ``--full`` is the thesis's grid (1-10 Hz, 300 time
-units, 100 of warm-up), meant for a GPU.  ``--wall-model`` sets ``contact.wall_model``
+warm-up: on 2 CPU cores, about half an hour per study of one sweep and an hour and a half
+per taper study (five sweeps, N up to 540); ``--full`` is the thesis's grid (1-10 Hz, 300
+time units, 100 of warm-up), meant for a GPU.  ``--resume`` carries on from a checkpoint,
+reads back a sweep that is complete and starts one that has not begun.  ``--wall-model`` sets ``contact.wall_model``
 (default: the channel scenes' ``virtual_grain``, the thesis's wall; the figures on the
 docs' thesis page ran with ``flat``).
 """
 
 import argparse
 import copy
+import csv
 import json
 from pathlib import Path
 
@@ -39,9 +42,39 @@ def main(name, base, axes, quick_axes=None, argv=None):
         cfg.setdefault("run", {}).update(warmup=30.0)
         sw = dict(quick_axes or axes, frequency_hz=QUICK_FREQS)
     cfg["sweep"] = sw
-    rows = sweep.run_sweep(cfg, a.out, resume=a.resume)
+    done = finished_rows(cfg, a.out) if a.resume else None
+    if done is not None:
+        print(f"{a.out}: this sweep is complete (sweep.csv); its rows are read back")
+        return done
+    resume = a.resume and (Path(a.out) / "checkpoint.npz").exists()
+    rows = sweep.run_sweep(cfg, a.out, resume=resume)
     print(json.dumps(rows, indent=1, default=str))
     return rows
+
+
+def finished_rows(cfg, out):
+    """The rows of a completed run of this very sweep in ``out`` (its sweep.json records the
+    same base config and axes), else None.  With this, ``--resume`` carries on a study of
+    several sweeps (the tapers) from the first one not yet complete, and starts afresh
+    where no run has begun."""
+    out = Path(out)
+    if not (out / "sweep.csv").exists() or not (out / "sweep.json").exists():
+        return None
+    meta = json.loads((out / "sweep.json").read_text())
+    base = {k: v for k, v in cfg.items() if k != "sweep"}
+    same = json.dumps(meta.get("base_config"), sort_keys=True) == json.dumps(base, sort_keys=True) and \
+        json.dumps(meta.get("axes"), sort_keys=True) == json.dumps(cfg["sweep"], sort_keys=True)
+    if not same:
+        return None
+    with (out / "sweep.csv").open() as fh:
+        return [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def _num(v):
+    try:
+        return float(v)
+    except ValueError:
+        return v
 
 
 # The parallel channel at 10 Hz drives wall impacts past the default overlap guard (5.05 %
@@ -63,8 +96,9 @@ def taper_study(name, theta_deg, argv=None):
     for phi, N in TABLE_5_2:
         base = {"channel": {"theta_deg": theta_deg, "A": 2.0, "L": 8.0, "H": 19.0526, "phi_deg": phi, "N": N},
                 "guard": dict(PARALLEL_GUARD)}
-        if phi == 0.0:
+        if phi == 0.0:  # the parallel channel of width L (it has no phi_deg)
             base["channel"]["kind"] = "parallel"
+            del base["channel"]["phi_deg"]
         for r in main(f"{name}/phi{phi:g}", base, {"seed": [0]}, argv=argv):
             rows.append(dict(r, phi_deg=phi))
     out = Path(__file__).parent / "out" / name

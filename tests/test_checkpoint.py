@@ -36,6 +36,7 @@ def _arrays(st):
     return checkpoint._state_arrays(st)
 
 
+@pytest.mark.slow  # compile-bound; tests/test_run_resume.py resumes a channel run bit for bit in the default run
 def test_a_run_saved_and_restored_mid_way_continues_bit_for_bit(tmp_path):
     spec, params, st0 = _scene()
     assert spec.history and stp.uses_cell_list(spec) and spec.exits is not None

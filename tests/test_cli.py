@@ -186,3 +186,18 @@ def test_use_cores_pins_before_the_backend_and_refuses_after():
 def test_bad_cores_argument_names_the_option():
     r = _run(["-m", "jaxdem", "run", DROP, "--cores", "0"])
     assert r.returncode == 2 and "--cores must be auto, all or a whole number" in r.stderr
+
+
+def test_backend_check_survives_a_jax_without_the_private_api(monkeypatch):
+    """``jax._src.xla_bridge`` is private: where it is gone (a later jax), the check says
+    "unknown" and neither the XLA flag nor use_cores fails on it."""
+    from jax._src import xla_bridge
+
+    from jaxdem.engine import backend
+
+    assert backend.backend_started() in (True, False)  # this jax has it
+    monkeypatch.delattr(xla_bridge, "backends_are_initialized")  # as if it moved
+    assert backend.backend_started() is None
+    monkeypatch.delenv("JAXDEM_NO_XLA_FLAGS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert backend._cpu_xla_flags() is False

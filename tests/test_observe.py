@@ -122,6 +122,20 @@ def test_tau_int_of_ar1_matches_closed_form():
         assert conv and tau == pytest.approx(exact, rel=0.1), (phi, tau, exact)
 
 
+def test_blocking_never_reports_a_zero_error_from_tied_blocks():
+    """Integer counts whose two halves tie (net 32 and 32) but whose quarters do not: the
+    fallback level of two blocks has a standard error of exactly 0, which is a tie, not a
+    precise mean; blocking takes the longest level whose blocks differ (four here)."""
+    x = np.array([1] * 16 + [3] * 16 + [3] * 16 + [1] * 16, float)
+    assert fs.block_se(x, 32)[0] == 0.0
+    bl = fs.blocking(x, weight=np.full(64, 10.0))
+    assert not bl["plateau"] and bl["b"] == 16 and bl["n_blocks"] == 4
+    assert bl["se"] == pytest.approx(fs.block_se(x, 16)[0]) and bl["se"] > 0
+    # counts equal in every unit (a strictly periodic flow): the 0 is the answer
+    const = fs.blocking(np.full(64, 2.0), weight=np.full(64, 10.0))
+    assert const["b"] is not None and const["se"] == 0.0
+
+
 def test_blocking_finds_the_error_of_correlated_counts():
     """Per-period counts correlated over many periods (AR(1) rate, phi = 0.8, a 1024-period
     window): the per-period standard error is far too small; the chosen block length is

@@ -27,7 +27,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _toml(tmp_path):
     p = tmp_path / "tiny.toml"
-    p.write_text(f"[channel]\nN = {N}\nfrequency_hz = 8.0\n[scene]\nduration = 1.0\ndt = 5e-4\n[run]\n"
+    p.write_text(f"[channel]\nN = {N}\nfrequency_hz = 8.0\nkind = 'micro_sorter'\n[contact]\nk_n = 3.0\n"
+                 f"[scene]\nduration = 1.0\ndt = 5e-4\n[run]\n"
                  + "".join(f"{k} = {str(v).lower()}\n" for k, v in TINY["run"].items()))
     return str(p)
 
@@ -58,6 +59,9 @@ def test_log_holds_what_stderr_showed_and_a_thermo_line_per_chunk(run):
     shown = [ln for ln in run["stderr"].splitlines() if ln.startswith("jaxdem: ")]
     assert shown == log[1:-1]  # every message, in order
     assert any(ln.startswith("jaxdem: warning: ") for ln in log)  # the short window is warned about, in the log
+    # a key with no effect is checked by the command, the run and the pour: shown and kept once
+    said = [ln for ln in run["stderr"].splitlines() if "contact.k_n has no effect" in ln]
+    assert len(said) == 1 and sum("contact.k_n has no effect" in ln for ln in log) == 1
     thermo = [ln for ln in log if ln.startswith("jaxdem: t ")]
     assert len(thermo) == 1 + 2  # the start, then 2 chunks of 0.5
     for ln in thermo:

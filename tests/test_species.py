@@ -291,6 +291,7 @@ def test_cell_list_equals_all_pairs_at_size_ratio_two():
     assert np.abs(forces["cell"]).max() > 1.0
 
 
+@pytest.mark.slow  # compile-bound; float32 end to end is also tested on one species (test_implementation)
 def test_float32_mixture_smoke():
     c = _cfg()
     c["scene"]["dtype"] = "float32"

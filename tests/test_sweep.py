@@ -252,8 +252,16 @@ def test_sweep_results_do_not_depend_on_the_device_count_and_resume_after_a_kill
     out, _ = p.communicate(timeout=900)
     assert p.returncode == 0, out
     assert "resume:" in out
-    assert len(json.loads((tmp_path / "killed" / "sweep.json").read_text())["devices"]) == 1
+    meta = json.loads((tmp_path / "killed" / "sweep.json").read_text())
+    assert len(meta["devices"]) == 1
     assert _rows(tmp_path / "killed" / "sweep.csv") == ref
+    # the group cut by the kill reports its rate over the steps this process ran, not all of them
+    cut = [g for g in meta["groups"] if g.get("resumed_at_step")]
+    assert len(cut) == 1
+    for g in meta["groups"]:
+        ran = g["steps"] - g.get("resumed_at_step", 0)
+        rate = g["n"] * g["points"] * ran / g["wall_time_s"] if ran else None
+        assert g["particle_steps_per_s"] == pytest.approx(rate)
 
 
 def _small_cfg():

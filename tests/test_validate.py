@@ -199,11 +199,13 @@ BAD = [
     ("species-ratio", _with(_mixture, ("species.1.diameter", 0.3)), "species[*].diameter"),
     ("species-same-name", _with(_mixture, ("species.1.name", "wheat")), "species[1].name"),
     ("species-density-negative", _with(_mixture, ("species.0.density", -1.0)), "species[0].density"),
+    ("species-density-overflows", _with(_mixture, ("species.0.density", 1e300)), "species[0].density"),
     ("species-no-name", _with(_mixture, ("species.1.name", DROP)), "species[1].name"),
     ("species-misspelled-key", _with(_mixture, ("species.0.diametr", 1.0)), "species[0].diametr"),
     # a general scene
     ("general-with-sweep", _with(_general, ("sweep.nu", [1.0, 2.0])), "sweep"),
     ("general-with-critical", _with(_general, ("critical.tol_hz", 0.1)), "critical"),
+    ("general-density-overflows", _with(_general, ("particles.density", 1e300)), "particles.density"),
 ]
 
 

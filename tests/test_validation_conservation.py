@@ -64,7 +64,8 @@ def _gas(dt, gravity, seed=0):
 
 @pytest.mark.parametrize(
     "gravity,divisors",
-    [(False, (25, 50, 100, 200)), (True, (25, 50, 100))],
+    # the four-step ladder without gravity is compile-bound: in the slow run
+    [pytest.param(False, (25, 50, 100, 200), marks=pytest.mark.slow), (True, (25, 50, 100))],
 )
 def test_elastic_gas_energy_error_is_second_order(gravity, divisors):
     """max |E(t) - E0| ~ dt^2: fitted log-log slope within 2 +- 0.3; the error at the

@@ -70,7 +70,7 @@ def _scene(tangential, neighbor, move, dtype, onset):
     ("viscous", "cell", False, "float64", "mixed"),   # the same, a wall without a list after two with one
     ("history", "cell", False, "float64", "touch"),   # history: every grain at every wall
     ("history", "all_pairs", True, "float64", "step"),  # moving walls, LAMMPS's onset
-    ("viscous", "cell", False, "float32", "touch"),
+    pytest.param("viscous", "cell", False, "float32", "touch", marks=pytest.mark.slow),  # compile-bound
 ])
 def test_one_pass_equals_each_wall_on_its_own(tangential, neighbor, move, dtype, onset):
     mixed = onset == "mixed"

@@ -17,7 +17,10 @@ def err(msg):
 
 
 def warn(msg):
+    from jaxdem.output import runlog
+
     print(f"jaxdem: warning: {msg}", file=sys.stderr)
+    runlog.shown(msg)  # the run's log keeps it without showing it again
 
 
 def default_config() -> Path:

@@ -35,16 +35,25 @@ def _cpu_xla_flags():
     cur = os.environ.get("XLA_FLAGS", "")
     if os.environ.get("JAXDEM_NO_XLA_FLAGS") or name in cur:
         return False
-    try:
-        import jax
-        from jax._src import xla_bridge
+    import jax
 
-        if tuple(jax.__version_info__[:2]) != (0, 10) or xla_bridge.backends_are_initialized():
-            return False
-    except Exception:  # pragma: no cover - private API moved
+    if tuple(jax.__version_info__[:2]) != (0, 10) or backend_started() is not False:
         return False
     os.environ["XLA_FLAGS"] = (cur + f" --{name}=").strip()
     return True
+
+
+def backend_started() -> bool | None:
+    """Whether a jax backend has started (its thread pool and XLA_FLAGS are then fixed), or
+    None where jax no longer has the private ``jax._src.xla_bridge.backends_are_initialized``
+    this reads (it is not public API).  Callers treat None as "unknown": the XLA flag is then
+    not set, and ``use_cores`` pins anyway (pinning after start-up only costs speed)."""
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except Exception:
+        return None
 
 
 class X64Error(RuntimeError):
@@ -107,9 +116,7 @@ def use_cores(n: int) -> bool:
     cores = sorted(os.sched_getaffinity(0))
     if n >= len(cores):
         return False
-    from jax._src import xla_bridge
-
-    if xla_bridge.backends_are_initialized():
+    if backend_started():
         raise RuntimeError("use_cores: the jax backend has already started, so its thread pool is sized; call "
                            "jaxdem.use_cores(n) before the first jax computation (in a notebook: restart the kernel "
                            "and call it first), or start Python under `taskset -c 0`")

@@ -176,7 +176,8 @@ def _stream(x, w, M, n_blocks, min_blocks, min_count, level):
     if n_blocks is not None:
         b = max(1, M // int(n_blocks))
         se, _, nb = block_se(x, b)
-        bl = {"b": b if nb >= 2 and float(np.sum(w)) / M * b >= min_count else None, "n_blocks": nb, "se": se,
+        tie = not se > 0 and bool(np.any(x != x[0]))  # equal blocks of unequal units (see blocking)
+        bl = {"b": b if nb >= 2 and not tie and float(np.sum(w)) / M * b >= min_count else None, "n_blocks": nb, "se": se,
               "plateau": False}
         method = "batch_means_fixed"
     if bl["b"] is None:

@@ -113,7 +113,12 @@ def blocking(x, weight=None, min_blocks=4, min_count=5.0, fallback_blocks=2):
         levels.append((b, nb, se, de))
         b *= 2
     w_per = None if weight is None else float(np.sum(weight)) / max(M, 1)
-    cand = [lv for lv in levels if lv[1] >= min_blocks and (w_per is None or w_per * lv[0] >= min_count)]
+    # a standard error of exactly 0 where shorter blocks differ is a tie of integer counts
+    # between a few blocks (two blocks with the same net count), not a precise mean: such a
+    # level is skipped.  Counts equal in every unit (a strictly periodic flow) keep their 0.
+    varies = any(lv[2] > 0 for lv in levels)
+    cand = [lv for lv in levels if lv[1] >= min_blocks and (w_per is None or w_per * lv[0] >= min_count)
+            and (lv[2] > 0 or not varies)]
     out = {"levels": [list(lv) for lv in levels], "b": None, "n_blocks": 0, "se": np.nan, "se_err": np.nan,
            "plateau": False}
     if not cand:
@@ -126,7 +131,10 @@ def blocking(x, weight=None, min_blocks=4, min_count=5.0, fallback_blocks=2):
             pick, plateau = lv, True
             break
     if pick is None:
-        longer = [lv for lv in levels if lv[1] >= fallback_blocks and (w_per is None or w_per * lv[0] >= min_count)]
+        longer = [lv for lv in levels if lv[1] >= fallback_blocks and (w_per is None or w_per * lv[0] >= min_count)
+                  and (lv[2] > 0 or not varies)]
+        if not longer:
+            return out
         pick = longer[-1]
     out.update(b=pick[0], n_blocks=pick[1], se=pick[2], se_err=pick[3], plateau=plateau)
     return out

@@ -31,6 +31,7 @@ class RunLog:
 
     def __init__(self, echo=print):
         self.echo, self.path, self._held = echo, None, []
+        self._seen: set[str] = set()
 
     def open(self, out_dir, append=False, what="run"):
         self.path = Path(out_dir) / NAME
@@ -56,13 +57,37 @@ class RunLog:
         self.echo(msg)
         self.note(msg)
 
+    def warning(self, msg) -> None:
+        """A ``warning: ...`` line, each message once per log: a scene's checks run more
+        than once (the command's, the run's, the pour's), and one the command printed
+        before the run (:func:`shown`) is kept in the log but not shown again."""
+        m = str(msg)
+        if m in self._seen:
+            return
+        self._seen.add(m)
+        if m in _SHOWN:
+            self.note(f"warning: {m}")
+        else:
+            self(f"warning: {m}")
+
     @contextmanager
     def warnings(self):
-        """Python warnings raised inside go through the log (shown and kept) as
-        ``warning: ...`` lines."""
+        """Python warnings raised inside go through :meth:`warning` (shown and kept, once)."""
         with warnings.catch_warnings():
-            warnings.showwarning = lambda message, category, *a, **k: self(f"warning: {message}")
-            yield
+            warnings.showwarning = lambda message, category, *a, **k: self.warning(message)
+            try:
+                yield
+            finally:
+                _SHOWN.clear()
+
+
+#: warnings a command printed before it started the run (cleared when the run's log closes)
+_SHOWN: set[str] = set()
+
+
+def shown(msg) -> None:
+    """Note that ``msg`` was printed already (a command's check before the run)."""
+    _SHOWN.add(str(msg))
 
 
 def append(out_dir, lines):

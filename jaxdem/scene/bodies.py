@@ -9,8 +9,17 @@ from typing import TypedDict
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, per_grain, show_value, vec3_list, vec3_per_grain
-from jaxdem.scene.schema import BOX_FACES, DEFAULT_DENSITY, WALL_COMMON, WALL_KIND_KEYS
+from jaxdem.scene.schema import BOX_FACES, DEFAULT_DENSITY, MASS_HINT, MASS_RANGE, WALL_COMMON, WALL_KIND_KEYS
 from jaxdem.scene.sections import material_index, motion_section
+
+
+def in_mass_range(vals, path):
+    """Each mass (or density) of ``vals`` (a number or a list) inside :data:`MASS_RANGE`."""
+    for i, x in enumerate(vals if isinstance(vals, list) else [vals]):
+        if not MASS_RANGE[0] <= x <= MASS_RANGE[1]:
+            where = f"{path}[{i}]" if isinstance(vals, list) else path
+            raise ConfigError(f"{where} = {x:g} is outside {MASS_RANGE[0]:g}..{MASS_RANGE[1]:g}: {MASS_HINT}")
+    return vals
 
 
 def walls_section(lst, M, names, tu):
@@ -188,10 +197,11 @@ def particles_section(t: Table | None, scene, M, names) -> tuple[Grains, dict]:
         raise ConfigError("give either particles.density or particles.mass, not both")
     density = mass = None
     if t.has("mass"):
-        mass = np.broadcast_to(np.asarray(per_grain(t.d["mass"], "particles.mass", N), float), (N,))
+        m = in_mass_range(per_grain(t.d["mass"], "particles.mass", N), "particles.mass")
+        mass = np.broadcast_to(np.asarray(m, float), (N,))
         t.out["mass"] = t.d["mass"]
     else:
-        d = per_grain(t.d.get("density", DEFAULT_DENSITY), "particles.density", N)
+        d = in_mass_range(per_grain(t.d.get("density", DEFAULT_DENSITY), "particles.density", N), "particles.density")
         density = np.broadcast_to(np.asarray(d, float), (N,))
         t.out["density"] = d
     mv = t.d.get("material", 0)

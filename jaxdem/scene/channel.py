@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, warner
-from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, ETA_MAX_2D, default, default_num
+from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, ETA_MAX_2D, MASS_HINT, MASS_RANGE, default, default_num
 from jaxdem.scene.sections import contact_section, guard_section, solver_keys
 
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
@@ -84,6 +84,9 @@ def _species(lst):
         if not math.isfinite(mass):
             raise ConfigError(f"species[{i}].diameter = {d:g} with species[{i}].density = {rho:g} gives a mass "
                               "density * diameter^3 beyond floating point: give values near 1 (the unit grain)")
+        if not MASS_RANGE[0] <= mass <= MASS_RANGE[1]:
+            raise ConfigError(f"species[{i}].density = {rho:g} with species[{i}].diameter = {d:g} gives a mass {mass:g}, "
+                              f"outside {MASS_RANGE[0]:g}..{MASS_RANGE[1]:g}: {MASS_HINT}")
         t.out["mass"] = mass
         out.append(t.out)
     missing = [i for i, s in enumerate(out) if s["fraction"] is None]

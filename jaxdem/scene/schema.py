@@ -19,6 +19,9 @@ DEFAULT_HERTZ_K = 1e5
 DEFAULT_DENSITY = 6.0 / math.pi  # a unit-diameter grain has m = 1
 DEFAULT_OBSERVABLES = ("t", "pos", "vel", "omega", "energy")
 BOX_FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+#: masses in reduced units (unit grain d = 1, m ~ 1); far outside, m_a m_b or m v^2 overflow
+MASS_RANGE = (1e-12, 1e12)
+MASS_HINT = "jaxdem works in reduced units (the unit grain has d = 1 and m ~ 1); rescale the masses or densities"
 #: Densest packing of equal discs on the base (hexagonal, pi / (2 sqrt 3)): the largest
 #: area fraction eta (eq. 5.4) a channel's base can hold in one layer.
 ETA_MAX_2D = math.pi / (2.0 * math.sqrt(3.0))
@@ -157,8 +160,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "vel": Key("3-vector or list of N 3-vectors", "0", "d / time", "initial velocities"),
         "omega": Key("3-vector or list of N 3-vectors", "0", "rad / time", "initial angular velocities"),
         "radius": Key("number > 0 or list of N", "0.5", "length", "radii"),
-        "density": Key("number > 0 or list of N", "6/pi (m = 1 for d = 1)", "m / d^3", "mass density; m = density 4/3 pi R^3"),
-        "mass": Key("number > 0 or list of N", "from density", "m", "masses (instead of density)"),
+        "density": Key("number (1e-12..1e12) or list of N", "6/pi (m = 1 for d = 1)", "m / d^3",
+                       "mass density; m = density 4/3 pi R^3"),
+        "mass": Key("number (1e-12..1e12) or list of N", "from density", "m", "masses (instead of density)"),
         "material": Key("integer, material name, or list of N", "0", "-", "material of each grain"),
         "active": Key("bool or list of N bools", "true", "-", "inactive grains keep a slot but take no part"),
         "generate": Key("table", "none", "", "generate the grains instead of pos (see particles.generate)"),
@@ -291,7 +295,8 @@ SCHEMA["species"] = {
     "fraction": Key("number in (0, 1]", "required (may be left out for one species: the rest)", "-",
                     "number fraction of the grains; the fractions sum to 1 (counts rounded, the largest takes the remainder)"),
     "diameter": Key("number > 0", "1", "length", "grain diameter d (a size ratio up to 2 is tested)"),
-    "density": Key("number > 0", "1", "m / d^3", "density relative to the unit grain: mass = density * diameter^3"),
+    "density": Key("number > 0 (mass 1e-12..1e12)", "1", "m / d^3",
+                   "density relative to the unit grain: mass = density * diameter^3"),
     "mu": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient of a like pair; an unlike pair takes the mean of the two"),
     "mu_wall": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient against the walls and the base"),
     "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5",

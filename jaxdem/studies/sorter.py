@@ -216,7 +216,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
 
     rcfg = resolve(cfg)
     for w in rcfg["warnings"]:
-        log(f"warning: {w}")
+        log.warning(w)
     spec, params, channel, N, nu = build(rcfg)
     sc, ru, gd = rcfg["scene"], rcfg["run"], rcfg["guard"]
     loaded = _load_from(from_dir, rcfg, channel, N, log, from_any_scene) if from_dir is not None else None

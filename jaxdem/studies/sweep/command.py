@@ -175,8 +175,10 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
                                   counts=cfgs[i]["channel"].get("N_species")) for j, i in enumerate(idxs)]
             for i, r in zip(idxs, res_g):
                 results[i] = r
+            ran = n_steps - min(n_steps, start_chunk * chunk)  # a resumed group ran only the rest here
             ginfo = {"n": spec.n, "points": len(idxs), "batch": Bp, "wall_time_s": wall, "steps": n_steps,
-                     "particle_steps_per_s": spec.n * len(idxs) * n_steps / wall if wall > 0 else None, **info}
+                     "particle_steps_per_s": spec.n * len(idxs) * ran / wall if wall > 0 and ran > 0 else None,
+                     **({"resumed_at_step": n_steps - ran} if ran < n_steps else {}), **info}
             group_info.append(ginfo)
             slack = max(slack, int(info["extra_capacity"]))
             done_groups[gi] = {"results": res_g, "info": ginfo}

@@ -1,0 +1,148 @@
+"""Rigid bodies: unit quaternions and the NO_SQUISH rotation step, and the map between a
+clump (a rigid union of spheres) and its component spheres.
+
+Conventions
+-----------
+* A quaternion is ``q = (q0, q1, q2, q3)``, scalar first, of unit norm; it maps the body
+  frame to the space frame, ``x_space = R(q) x_body``.
+* A body's frame is its principal frame: its centre of mass at the origin and its inertia
+  tensor diagonal, ``I = diag(I1, I2, I3)`` (:mod:`jaxdem.scene.clumps` puts a template
+  there).  A body's rotational state is ``(q, L)`` with ``L`` its angular momentum in the
+  body frame; the angular velocity in space is ``omega = R(q) (L / I)``.
+
+The rotation step (NO_SQUISH)
+-----------------------------
+T. F. Miller III et al., J. Chem. Phys. 116, 8649 (2002), eqs. 2.11-2.17 and 2.23: the
+free-rotor Hamiltonian ``H = sum_k L_k^2 / (2 I_k)`` is split into its three terms, and the
+flow of each is exact: ``H_k`` turns the body about its own axis k by the angle
+``L_k dt / I_k`` (``q <- q (cos a/2, sin a/2 e_k)``) and turns ``L`` the other way about the
+same axis, so that the space angular momentum does not change.  One free step of ``dt`` is
+the symmetric sequence ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)``; the torque enters as
+two half kicks of the space angular momentum around it, as the force enters velocity
+Verlet.  Miller et al. write the same map for the conjugate momentum ``p = 2 q (0, L)``;
+here it is written for ``L`` directly, which is what a contact law needs.
+
+Why this scheme: each sub-step is an exact rotation, so ``|q| = 1`` and the space angular
+momentum of a free body hold to round-off, not to a tolerance; the map is symplectic and
+time-reversible, so a free body's energy error stays bounded, O(dt^2), with no drift over
+long runs (tests/test_rigid.py measures both); and it is explicit, a fixed cost per step
+under ``jit`` and ``vmap``, where the Richardson-iterated quaternion scheme of
+Walton and Braun iterates to a tolerance and conserves neither quantity exactly.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+
+def qmul(a: Float[Array, "... 4"], b: Float[Array, "... 4"]) -> Float[Array, "... 4"]:
+    """The Hamilton product a b."""
+    a0, av = a[..., :1], a[..., 1:]
+    b0, bv = b[..., :1], b[..., 1:]
+    s = a0 * b0 - jnp.sum(av * bv, axis=-1, keepdims=True)
+    v = a0 * bv + b0 * av + jnp.cross(av, bv)
+    return jnp.concatenate([s, v], axis=-1)
+
+
+def qconj(q: Float[Array, "... 4"]) -> Float[Array, "... 4"]:
+    """The conjugate (the inverse of a unit quaternion)."""
+    return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+
+
+def rotate(q: Float[Array, "... 4"], v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """R(q) v: a body-frame vector in the space frame (q of unit norm)."""
+    q0, u = q[..., :1], q[..., 1:]
+    t = 2.0 * jnp.cross(u, v)
+    return v + q0 * t + jnp.cross(u, t)
+
+
+def unrotate(q: Float[Array, "... 4"], v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """R(q)^T v: a space-frame vector in the body frame."""
+    return rotate(qconj(q), v)
+
+
+def rotation_matrix(q: Float[Array, "... 4"]) -> Float[Array, "... 3 3"]:
+    """R(q) as a matrix, its columns the body axes in space."""
+    eye = jnp.eye(3, dtype=q.dtype)
+    return jnp.stack([rotate(q, eye[k]) for k in range(3)], axis=-1)
+
+
+def _axis_rotation(q, L, I_k, k: int, h):
+    """The exact flow of H_k = L_k^2 / (2 I_k) for a time h (Miller et al., eq. 2.15)."""
+    a = L[..., k] * h / I_k
+    c, s = jnp.cos(0.5 * a), jnp.sin(0.5 * a)
+    e = jnp.zeros(q.shape, q.dtype).at[..., 0].set(c).at[..., k + 1].set(s)
+    q = qmul(q, e)
+    i, j = (k + 1) % 3, (k + 2) % 3  # L turns by -a about axis k
+    ca, sa = jnp.cos(a), jnp.sin(a)
+    Li = ca * L[..., i] + sa * L[..., j]
+    Lj = -sa * L[..., i] + ca * L[..., j]
+    L = L.at[..., i].set(Li).at[..., j].set(Lj)
+    return q, L
+
+
+def free_rotation(q: Float[Array, "... 4"], L: Float[Array, "... 3"], I: Float[Array, "... 3"], dt):
+    """One torque-free NO_SQUISH step: ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)``.
+
+    ``q``: orientations; ``L``: body-frame angular momenta; ``I``: principal moments.
+    Returns the new ``(q, L)``; ``q`` is renormalised, which changes it only by round-off."""
+    for k, h in ((2, 0.5), (1, 0.5), (0, 1.0), (1, 0.5), (2, 0.5)):
+        q, L = _axis_rotation(q, L, I[..., k], k, h * dt)
+    return q / jnp.linalg.norm(q, axis=-1, keepdims=True), L
+
+
+def torque_kick(q: Float[Array, "... 4"], L: Float[Array, "... 3"], torque: Float[Array, "... 3"], h):
+    """``L_space += h torque`` for a space-frame torque, written in the body frame."""
+    return L + h * unrotate(q, torque)
+
+
+def angular_velocity(q: Float[Array, "... 4"], L: Float[Array, "... 3"], I: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """omega in the space frame, R(q) (L / I)."""
+    return rotate(q, L / I)
+
+
+def rotational_energy(L: Float[Array, "... 3"], I: Float[Array, "... 3"]) -> Float[Array, ...]:
+    """sum_k L_k^2 / (2 I_k)."""
+    return 0.5 * jnp.sum(L * L / I, axis=-1)
+
+
+def rotation_step(q, L, I, torque_fn, dt):
+    """One rotation step with torques: half kick, free rotation, half kick (a velocity-Verlet
+    splitting; Miller et al., eq. 2.23).  ``torque_fn(q)`` gives the space-frame torques at
+    the orientations q.  Returns ``(q, L)``."""
+    L = torque_kick(q, L, torque_fn(q), 0.5 * dt)
+    q, L = free_rotation(q, L, I, dt)
+    return q, torque_kick(q, L, torque_fn(q), 0.5 * dt)
+
+
+# --- clump <-> component spheres ------------------------------------------------------------
+
+
+def component_positions(pos: Float[Array, "B 3"], q: Float[Array, "B 4"], offsets: Float[Array, "S 3"],
+                        body: Float[Array, " S"]) -> Float[Array, "S 3"]:
+    """Each component sphere's centre: its body's centre plus its body-frame offset, rotated.
+
+    ``body[s]`` is the index of sphere s's body (an int array); ``offsets[s]`` its centre in
+    that body's principal frame."""
+    return pos[body] + rotate(q[body], offsets)
+
+
+def component_velocities(vel: Float[Array, "B 3"], omega: Float[Array, "B 3"], q: Float[Array, "B 4"],
+                         offsets: Float[Array, "S 3"], body) -> tuple[Float[Array, "S 3"], Float[Array, "S 3"]]:
+    """Each component sphere's velocity ``v + omega x r`` and angular velocity (its body's)."""
+    r = rotate(q[body], offsets)
+    return vel[body] + jnp.cross(omega[body], r), omega[body]
+
+
+def body_wrench(force: Float[Array, "S 3"], torque: Float[Array, "S 3"], pos_s: Float[Array, "S 3"],
+                pos: Float[Array, "B 3"], body, n_bodies: int) -> tuple[Float[Array, "B 3"], Float[Array, "B 3"]]:
+    """The force and the space-frame torque on each body from its spheres' forces and torques
+    (about the spheres' centres): ``F = sum f_s``, ``T = sum (r_s x f_s + t_s)``, with
+    ``r_s`` the sphere's centre from its body's centre of mass."""
+    import jax
+
+    r = pos_s - pos[body]
+    F = jax.ops.segment_sum(force, body, num_segments=n_bodies)
+    T = jax.ops.segment_sum(jnp.cross(r, force) + torque, body, num_segments=n_bodies)
+    return F, T
