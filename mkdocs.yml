@@ -71,6 +71,7 @@ nav:
       - Masking and exits: concepts/exits.md
       - Flow rates and their errors: concepts/flow-rates.md
       - Modelling choices: concepts/modelling-choices.md
+      - Rigid clumps: concepts/clumps.md
       - Design: concepts/design.md
   - Scene files: scene-files.md
   - How-to:

@@ -24,9 +24,14 @@ def energy(spec, params, st):
     (eqs. 3.6, 3.7, 3.10) over the pairs (each once: the half list) and the walls."""
     act = st.active
     m = jnp.where(act, st.mass, 0.0)
-    ke = 0.5 * jnp.sum(m[:, None] * st.vel**2)
-    rot = 0.5 * jnp.sum((inertia(st) * act)[:, None] * st.omega**2) if spec.rotation else jnp.zeros_like(ke)
-    pe_g = -jnp.sum(m[:, None] * params.gravity[None, :] * st.pos)
+    if st.bodies is not None:  # rigid clumps: the bodies' energies (jaxdem.engine.clump_step)
+        from jaxdem.engine.clump_step import energy as clump_energy
+
+        ke, rot, pe_g = clump_energy(spec, params, st)
+    else:
+        ke = 0.5 * jnp.sum(m[:, None] * st.vel**2)
+        rot = 0.5 * jnp.sum((inertia(st) * act)[:, None] * st.omega**2) if spec.rotation else jnp.zeros_like(ke)
+        pe_g = -jnp.sum(m[:, None] * params.gravity[None, :] * st.pos)
     law = NORMAL[spec.normal]
     el = jnp.zeros_like(ke)
     if spec.has_pairs:

@@ -47,10 +47,11 @@ class Grains(NamedTuple):
     mass: Any
     active: Any
     material: Any
+    body: Any = None  # (N,) each sphere's clump (spec.n_bodies > 0): spheres of one clump never touch
 
     @classmethod
     def of(cls, st):
-        return cls(st.radius, st.mass, st.active, st.material)
+        return cls(st.radius, st.mass, st.active, st.material, None if st.bodies is None else st.bodies.of)
 
 
 class PairStatic(NamedTuple):
@@ -104,6 +105,8 @@ def pair_contacts(spec: SceneSpec, consts: Callable[..., Constants], g: Grains, 
     vij = take(vel, i) - take(vel, j)
     # a padding slot is the pair (N-1, N-1): r2 = 0 masks it
     mask = g.active[i] & g.active[j] & (r2 > 0)
+    if g.body is not None:
+        mask = mask & (g.body[i] != g.body[j])
     touch = spec.touch_onset and dt is not None
     if not touch:
         rng = sigma * NORMAL[spec.normal].range_factor
@@ -167,7 +170,7 @@ def batched_pair_pass(spec: SceneSpec, params_b: Params, st_b: State, pos_b: Flo
         flat = flat._replace(static=PairStatic(*((a + uoff).reshape(-1) if k < 2 else a.reshape(-1)
                                                   for k, a in enumerate(ps))))
     copy = jnp.repeat(jnp.arange(B, dtype=jnp.int32), C)
-    g = Grains(*(a.reshape(-1) for a in Grains.of(st_b)))
+    g = Grains(*(None if a is None else a.reshape(-1) for a in Grains.of(st_b)))
     to_t = lambda x: x.reshape(B * N, 3).T
     consts = lambda mi, mj, R, sR: BatchConstants(params_b, mi, mj, R, copy, sR)
     hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)

@@ -129,6 +129,8 @@ class SceneSpec:
     exits: open ends with masked re-insertion (:class:`ExitSpec`), or None.
     n_species: grain species whose exits are counted apart (a grain's species is its
       material index, < n_species; walls take the materials after them).  1: one count.
+    n_bodies: B > 0: the n grains are the component spheres of B rigid clumps
+      (:mod:`jaxdem.engine.clump_step`); 0: free spheres.
     """
 
     n: int
@@ -154,6 +156,7 @@ class SceneSpec:
     check_domain: bool = True
     exits: ExitSpec | None = None
     n_species: int = 1
+    n_bodies: int = 0
 
     def __post_init__(self):
         _check_choice("spec.normal", self.normal, NORMAL_LAWS)
@@ -172,10 +175,12 @@ class SceneSpec:
                 "with normal='wca' use damping='none' or 'dashpot'"
             )
         if self.damping == "dashpot_e" and self.normal != "linear":
-            raise ValueError(
-                "spec.damping='dashpot_e' (gamma_n from e, eq. 3.13) is exact only for "
-                "normal='linear'; for Hertz use damping='tsuji'"
-            )
+            raise ValueError("spec.damping='dashpot_e' (gamma_n from e, eq. 3.13) is exact only for normal='linear'; "
+                             "for Hertz use damping='tsuji'")
+        if not isinstance(self.n_bodies, int) or not 0 <= self.n_bodies <= self.n or (
+                self.n_bodies and (self.exits is not None or self.reorder)):
+            raise ValueError(f"spec.n_bodies = {self.n_bodies!r} must be an integer in [0, n = {self.n}]; clumps "
+                             "run without exits and without reorder")
         for k, w in enumerate(self.walls):
             if not isinstance(w, WallSpec):
                 raise TypeError(f"spec.walls[{k}] must be a WallSpec, got {type(w).__name__}")
@@ -188,10 +193,8 @@ class SceneSpec:
                     f"[0, {self.n_materials}); add materials or fix the index"
                 )
         if self.resolved_neighbor == "cell" and (self.domain_lo is None or self.domain_hi is None):
-            raise ValueError(
-                "spec.neighbor='cell' needs spec.domain_lo and spec.domain_hi (the box the "
-                "cell list covers); give them, or use neighbor='all_pairs'"
-            )
+            raise ValueError("spec.neighbor='cell' needs spec.domain_lo and spec.domain_hi (the box the cell list covers); "
+                             "give them, or use neighbor='all_pairs'")
         k = self.check_every
         if k != "auto" and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
             raise ValueError(f"spec.check_every (steps per rebuild check) must be an integer >= 1 or \"auto\", got "
@@ -203,12 +206,9 @@ class SceneSpec:
         if not isinstance(self.n_species, int) or not 1 <= self.n_species <= self.n_materials:
             raise ValueError(f"spec.n_species = {self.n_species!r} must be an integer in [1, n_materials = "
                              f"{self.n_materials}]: a species is a material")
-        if self.domain_lo is not None and self.domain_hi is not None:
-            if any(h <= l for l, h in zip(self.domain_lo, self.domain_hi)):
-                raise ValueError(
-                    f"spec.domain_hi {self.domain_hi} must exceed spec.domain_lo "
-                    f"{self.domain_lo} in every coordinate"
-                )
+        if self.domain_lo is not None and self.domain_hi is not None and any(
+                h <= l for l, h in zip(self.domain_lo, self.domain_hi)):
+            raise ValueError(f"spec.domain_hi {self.domain_hi} must exceed spec.domain_lo {self.domain_lo} in every coordinate")
 
     # -- derived, static --------------------------------------------------------------
     @property

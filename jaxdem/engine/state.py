@@ -70,6 +70,27 @@ class Cadence(PyTreeNode):
 
 
 @pytree_dataclass
+class Bodies(PyTreeNode):
+    """Rigid clumps (``spec.n_bodies`` = B > 0): the State's N grains are their component
+    spheres.  pos, vel: (B, 3) centre of mass; q: (B, 4) orientation (unit quaternion,
+    body principal frame -> space); L: (B, 3) angular momentum in the body frame; force,
+    torque: (B, 3) at the current time (space frame); mass: (B,); moments: (B, 3)
+    principal moments of inertia; of: (N,) int32 each sphere's body; offset: (N, 3) each
+    sphere's centre in its body's principal frame.  :mod:`jaxdem.engine.clump_step`."""
+
+    pos: Float[Array, "B 3"]
+    vel: Float[Array, "B 3"]
+    q: Float[Array, "B 4"]
+    L: Float[Array, "B 3"]
+    force: Float[Array, "B 3"]
+    torque: Float[Array, "B 3"]
+    mass: Float[Array, " B"]
+    moments: Float[Array, "B 3"]
+    of: Int[Array, " N"]
+    offset: Float[Array, "N 3"]
+
+
+@pytree_dataclass
 class State(PyTreeNode):
     """Dynamic state of one scene.
 
@@ -91,6 +112,7 @@ class State(PyTreeNode):
     guard: :class:`Guard`.
     flow: :class:`Flow` exit and insertion counters (None without exits).
     cadence: :class:`Cadence` (only with ``spec.check_every`` > 1 and a cell list), or None.
+    bodies: :class:`Bodies` (the rigid clumps the grains make up), or None (free spheres).
     """
 
     pos: Float[Array, "N 3"]
@@ -114,6 +136,7 @@ class State(PyTreeNode):
     pairs: Pairs | None = None
     wall_lists: WallLists | None = None
     cadence: Cadence | None = None
+    bodies: Bodies | None = None
 
 
 def inertia(state: State) -> Float[Array, " N"]:

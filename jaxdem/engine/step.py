@@ -38,8 +38,8 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
+from jaxdem.engine import clump_step, guard
 from jaxdem.engine import exits as ex
-from jaxdem.engine import guard
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
 from jaxdem.engine.frame import body_acceleration
@@ -103,6 +103,8 @@ def forces(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "N 3"],
 
 def predict(spec: SceneSpec, params: Params, st: State) -> State:
     """Half kick and drift (3.27).  Leaves the half-step velocity in ``vel``."""
+    if spec.n_bodies:
+        return clump_step.predict(spec, params, st)
     with jax.named_scope("predict"):
         dt = params.dt
         act = st.active[:, None]
@@ -205,6 +207,8 @@ def _rebuild_each_copy(spec, params, need, ops):
 
 def predicted_velocities(spec: SceneSpec, params: Params, st: State) -> tuple[Float[Array, "N 3"], Float[Array, "N 3"]]:
     """v* = v' + dt/2 F(t)/m and the same for omega (see the module docstring)."""
+    if spec.n_bodies:
+        return clump_step.predicted_velocities(spec, params, st)
     dt = params.dt
     v_pred = st.vel + 0.5 * dt * st.force / st.mass[:, None]
     w_pred = st.omega
@@ -217,6 +221,8 @@ def correct(spec: SceneSpec, params: Params, st: State, pair_out: PairOut | None
     """Forces at t+dt and the second half kick (3.28), then the runtime guard.
 
     ``pair_out``: the pair forces, if computed for the whole batch (see batched_step)."""
+    if spec.n_bodies:
+        return clump_step.correct(spec, params, st, forces, pair_out)
     dt = params.dt
     inv_m = 1.0 / st.mass[:, None]
     v_pred, w_pred = predicted_velocities(spec, params, st)
@@ -357,6 +363,8 @@ _remap = jax.jit(nb.remap_history, static_argnums=3)
 @functools.partial(jax.jit, static_argnums=0)
 def init_forces(spec: SceneSpec, params: Params, st: State) -> State:
     """st with its forces, torques and wall forces at (pos, vel, omega, t)."""
+    if spec.n_bodies:
+        return clump_step.init_forces(spec, params, st, forces)
     F, T, hist, whist, wforce, _ = forces(spec, params, st, st.pos, st.vel, st.omega, st.t)
     st = replace(st, force=F, wall_force=wforce)
     if spec.rotation:
