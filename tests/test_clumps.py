@@ -100,3 +100,16 @@ def test_a_one_sphere_template_is_the_sphere():
 def test_bad_templates_are_refused(bad):
     with pytest.raises(ValueError, match="radius"):
         clumps.mass_properties(bad["centres"], bad["radii"])
+
+
+@pytest.mark.parametrize("flat", [1.5, 2.0, 3.0])
+def test_disc_template_is_flat_in_its_principal_plane(flat):
+    t = clumps.disc_template(flat)
+    off, r = np.array(t.offsets), np.array(t.radii)
+    assert t.volume == pytest.approx(math.pi / 6.0, rel=1e-12)  # scaled to the unit grain's volume
+    np.testing.assert_allclose(off[:, 2], 0.0, atol=1e-12)  # in the x-y plane of its principal frame
+    width = 2 * (np.linalg.norm(off[:, :2], axis=1).max() + r[0])
+    assert width / (2 * r[0]) == pytest.approx(flat, rel=1e-4)  # measured from the centre of mass
+    assert t.moments[2] > t.moments[1] * (1 + 1e-3) and t.moments[0] == pytest.approx(t.moments[1], rel=1e-3)
+    assert 0 < t.accuracy < 1e-4
+    assert clumps.disc_template(1.0).radii == (0.5,)

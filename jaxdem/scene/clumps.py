@@ -176,28 +176,47 @@ class Template:
                         mp.volume, tuple(float(m) for m in mp.principal_moments), mp.accuracy)
 
 
+def _scaled(centres, radii, diameter, rtol=1e-4) -> Template:
+    """The template of spheres ``centres``, ``radii`` (any scale) scaled to the volume of a
+    sphere of ``diameter``: the union's volume scales as the cube of the length."""
+    c, r = np.asarray(centres, float), np.asarray(radii, float)
+    V1 = mass_properties(c, r, rtol=rtol).volume
+    s = (math.pi / 6.0 * diameter**3 / V1) ** (1.0 / 3.0)
+    return Template.from_spheres(s * c, s * r, rtol=rtol)
+
+
 def line_template(aspect: float, n: int = 3, diameter: float = 1.0) -> Template:
     """n equal spheres on a line, of total length ``aspect`` times their width and of the
-    volume of a sphere of ``diameter`` (the grain it stands for).  aspect = 1 is the sphere."""
+    volume of a sphere of ``diameter`` (the grain it stands for).  aspect = 1 is the sphere.
+    The long axis is the principal frame's x (the smallest moment)."""
     if not aspect >= 1.0:
         raise ValueError(f"aspect must be >= 1 (length over width), got {aspect}")
     if aspect == 1.0 or n == 1:
         return Template.from_spheres([[0.0, 0.0, 0.0]], [0.5 * diameter])
     if n < 2:
         raise ValueError(f"a line of spheres needs n >= 2, got {n}")
-    target = math.pi / 6.0 * diameter**3
+    cx = np.linspace(-(aspect - 1.0), aspect - 1.0, n)  # spheres of radius 1: span 2 (aspect - 1)
+    return _scaled(np.stack([cx, 0 * cx, 0 * cx], 1), np.ones(n), diameter)
 
-    def volume(r):
-        span = (aspect - 1.0) * 2.0 * r
-        cx = np.linspace(-0.5 * span, 0.5 * span, n)
-        return _collinear(np.stack([cx, 0 * cx, 0 * cx], 1), np.full(n, r), np.array([1.0, 0, 0]))[0]
 
-    lo, hi = 1e-3 * diameter, 0.5 * diameter  # volume(r) grows as r^3; at r = d/2 it exceeds the target
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if volume(mid) < target else (lo, mid)
-    r = 0.5 * (lo + hi)
-    span = (aspect - 1.0) * 2.0 * r
-    cx = np.linspace(-0.5 * span, 0.5 * span, n)
-    # along x: the principal frame orders the moments ascending, so the long axis (smallest) is x
-    return Template.from_spheres(np.stack([cx, 0 * cx, 0 * cx], 1), np.full(n, r))
+def disc_template(flat: float, diameter: float = 1.0, rtol: float = 1e-4) -> Template:
+    """A flat grain: equal spheres with centres on a triangular lattice of spacing one
+    radius in a plane, within a circle, so that the disc is ``flat`` times as wide as it is
+    thick (its thickness is the spheres' diameter), of the volume of a sphere of
+    ``diameter``.  flat = 1 is the sphere.  The disc's plane is the principal frame's x-y
+    (its normal, z, has the largest moment)."""
+    if not flat >= 1.0:
+        raise ValueError(f"flat must be >= 1 (width over thickness), got {flat}")
+    if flat == 1.0:
+        return Template.from_spheres([[0.0, 0.0, 0.0]], [0.5 * diameter])
+    rho = flat - 1.0  # the centres' circle, for spheres of radius 1: width 2 (rho + 1) = flat x thickness 2
+    k = int(math.ceil(rho)) + 1
+    ij = np.array([(i, j) for i in range(-2 * k, 2 * k + 1) for j in range(-2 * k, 2 * k + 1)], float)
+    xy = np.stack([ij[:, 0] + 0.5 * ij[:, 1], ij[:, 1] * math.sqrt(3.0) / 2.0], 1)
+    xy = xy[np.linalg.norm(xy, axis=1) <= rho + 1e-9]
+    ring = max(6, int(math.ceil(2.0 * math.pi * rho)))  # the rim, one radius apart, so the edge is round
+    ang = 2.0 * math.pi * np.arange(ring) / ring
+    rim = rho * np.stack([np.cos(ang), np.sin(ang)], 1)
+    xy = np.concatenate([xy[np.linalg.norm(xy, axis=1) < rho - 0.5], rim])
+    c = np.concatenate([xy, np.zeros((len(xy), 1))], 1)
+    return _scaled(c, np.ones(len(c)), diameter, rtol)
