@@ -8,7 +8,8 @@ their tables to docs/figures/<study>_virtual_grain_sweep.csv, draws R_net for bo
 in docs/figures/<study>_walls_R_net.png and writes experiments/results/thesis_walls.json:
 per study and curve, the points of both models, the difference of R_net over its error
 (each run's block error; one seed, so this understates the scatter, see the flow-rates
-page) and where R_net first changes sign (linear between grid points).
+page) and where R_net first changes sign (linear between grid points; none where every
+point of the curve is within 3 sigma of zero, as in the parallel channel).
 
     python experiments/thesis_walls.py [--markdown]
 """
@@ -82,9 +83,12 @@ def compare(study: str, flat: list[dict], virt: list[dict]) -> dict:
             se = math.hypot(a["R_net_err"], b["R_net_err"])
             pts.append({"frequency_hz": f, **{f"{q}_virtual_grain": a[q] for q in Q}, **{f"{q}_flat": b[q] for q in Q},
                         "dR_net": a["R_net"] - b["R_net"], "z": (a["R_net"] - b["R_net"]) / se if se > 0 else None})
+        zero = {m: all(abs(rs[f]["R_net"]) <= 3 * rs[f]["R_net_err"] for f in fs) for m, rs in (("virtual_grain", vr),
+                                                                                              ("flat", fr))}
         out[f"{c:g}"] = {"points": pts,
                          "crossing_hz": {"virtual_grain": crossing([(f, vr[f]["R_net"]) for f in fs]),
                                          "flat": crossing([(f, fr[f]["R_net"]) for f in fs])},
+                         "zero_within_3_sigma": zero,
                          "mean_dR_net": sum(p["dR_net"] for p in pts) / len(pts) if pts else None}
     return out
 
@@ -129,11 +133,18 @@ def markdown(res: dict) -> str:
         out += [f"**{study}**", "", f"| {label} | R_net crossing, virtual grain (Hz) | flat (Hz) | mean ΔR_net (10⁻³) |"
                 " largest \\|z\\| |", "|---|---|---|---|---|"]
         for c, e in tab.items():
-            cr = e["crossing_hz"]
-            f = lambda x: f"{x:.1f}" if x is not None else "none in 2–10"  # noqa: E731
+            cr, zero = e["crossing_hz"], e.get("zero_within_3_sigma", {})
+
+            def f(m):
+                if zero.get(m):
+                    return "none: zero within 3σ"
+                if cr[m] is not None:
+                    return f"{cr[m]:.1f}"
+                first = e["points"][0][f"R_net_{m}"] if e["points"] else None
+                return "below 2: positive throughout" if first is not None and first > 0 else "none in 2–10"
+
             zs = [abs(p["z"]) for p in e["points"] if p["z"] is not None]
-            out.append(f"| {c} | {f(cr['virtual_grain'])} | {f(cr['flat'])} | {e['mean_dR_net'] * 1e3:+.2f} | "
-                       f"{max(zs):.1f} |")
+            out.append(f"| {c} | {f('virtual_grain')} | {f('flat')} | {e['mean_dR_net'] * 1e3:+.2f} | {max(zs):.1f} |")
         out.append("")
     return "\n".join(out)
 

@@ -11,7 +11,9 @@ flows.png.  The critical frequencies at A = 2 come from experiments/critical_stu
 (``--wall-model``).
 
 ``--planes --matched [--freqs F ...] [--seeds S ...]`` runs it with planes and LAMMPS's dt
-(5e-4) and first-order onset too, into <model>/lammps_settings_<freqs>_s<seeds>.
+(5e-4) and first-order onset too, into <model>/lammps_settings_<freqs>_s<seeds>; with
+``--lever-radius`` also with the walls' friction lever R (``contact.wall_lever = "radius"``,
+LAMMPS's wall/gran), into <model>/lever_radius_<freqs>_s<seeds>.
 
 ``--planes`` runs the same sweep with ``channel.side_walls = "planes"`` (the side walls go
 on past the chamber's ends, as the LAMMPS deck's region planes do) into <model>/planes:
@@ -64,14 +66,17 @@ def sweep_file(model: str, name: str = "flows", freqs=None, seeds=None) -> Path:
     cfg.setdefault("contact", {})["wall_model"] = model
     cfg["scene"]["name"] = f"walls_{model}"
     cfg["run"]["progress"] = False
+    tagged = ("planes", "lammps_settings", "lever_radius")
     cfg["sweep"] = {"frequency_hz": SWEEPS[name], "seed": SEEDS} if name in SWEEPS else \
-        {"frequency_hz": freqs or FREQS, "seed": seeds or SEEDS} if name.startswith(("planes", "lammps_settings")) else \
+        {"frequency_hz": freqs or FREQS, "seed": seeds or SEEDS} if name.startswith(tagged) else \
         {"frequency_hz": MATCHED["freqs"], "seed": MATCHED["seeds"]}
-    if name.startswith(("planes", "lammps_settings")):
+    if name.startswith(tagged):
         cfg["channel"]["side_walls"] = "planes"
-    if name == "matched" or name.startswith("lammps_settings"):
+    if name == "matched" or name.startswith(("lammps_settings", "lever_radius")):
         cfg["scene"].update(MATCHED["scene"])
         cfg["contact"].update(MATCHED["contact"])
+    if name.startswith("lever_radius"):  # and the walls' friction lever as LAMMPS's wall/gran: R
+        cfg["contact"]["wall_lever"] = "radius"
     d = OUT / model
     d.mkdir(parents=True, exist_ok=True)
     f = d / ("sweep.toml" if name == "flows" else f"sweep_{name}.toml")
@@ -286,6 +291,8 @@ def main(argv=None) -> int:
     ap.add_argument("--freqs", type=float, nargs="*", help="with --planes: these frequencies and --seeds only, "
                     "into <model>/planes_<freqs>_s<seeds> (more seeds where a comparison needs them)")
     ap.add_argument("--seeds", type=int, nargs="*")
+    ap.add_argument("--lever-radius", action="store_true", help="with --planes --matched: contact.wall_lever = "
+                    "'radius' too (LAMMPS's wall/gran lever), into <model>/lever_radius_<freqs>_s<seeds>")
     a = ap.parse_args(argv)
     if a.markdown:
         print(markdown())
@@ -296,7 +303,8 @@ def main(argv=None) -> int:
     for model in a.only or MODELS:
         if a.planes and (a.freqs or a.matched):
             tag = "-".join(f"{f:g}" for f in a.freqs or FREQS) + "hz_s" + "-".join(map(str, a.seeds or SEEDS))
-            run(model, (f"{'lammps_settings' if a.matched else 'planes'}_{tag}",), a.freqs, a.seeds)
+            kind = ("lever_radius" if a.lever_radius else "lammps_settings") if a.matched else "planes"
+            run(model, (f"{kind}_{tag}",), a.freqs, a.seeds)
             continue
         run(model, ("matched",) if a.matched else ("planes",) if a.planes else tuple(SWEEPS))
     report()

@@ -41,13 +41,13 @@ T_END = 2.0
 T_FIT = 1.0  # fit window [T_FIT, T_END]: after the transient
 
 
-def _incline(tangential, hertz_k, mu, gamma_t=0.0, k_t=0.0, slip0=0.3, dt=1e-4):
+def _incline(tangential, hertz_k, mu, gamma_t=0.0, k_t=0.0, slip0=0.3, dt=1e-4, wall_lever="contact"):
     """Run one grain on the incline; returns (K_wall, xi_static, records).
 
     The grain starts at its static normal equilibrium (no bounce) with a downhill
     velocity slip0 and no spin, i.e. slipping: friction must spin it up."""
     ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-    spec = jd.SceneSpec(n=1, normal="hertz", damping="dashpot", tangential=tangential, walls=(ws,))
+    spec = jd.SceneSpec(n=1, normal="hertz", damping="dashpot", tangential=tangential, walls=(ws,), wall_lever=wall_lever)
     p = jd.make_params(
         spec, dt=dt, gravity=jd.gravity_incline(THETA), hertz_k=hertz_k, gamma_n=20.0,
         mu=mu, gamma_t=gamma_t, k_t=k_t, walls=(wp,),
@@ -134,3 +134,22 @@ def test_soft_contact_rolls_with_lever_arm_R_minus_xi(tangential, kw):
     else:
         # the history spring holds the contact point: no slip at all
         assert np.max(np.abs(slip)) < 1e-6 * np.max(np.abs(vx))
+
+
+@pytest.mark.parametrize("wall_model", ["flat", "virtual_grain"])
+def test_the_radius_lever_rolls_at_five_sevenths_on_a_soft_contact(wall_model):
+    """``wall_lever = "radius"`` (LAMMPS's wall/gran): the friction's torque and the rolling
+    velocity both take R, whatever the overlap, so even the soft contact rolls at
+    (5/7) g sin(theta), where the contact-point lever gives the corrected law above."""
+    ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    spec = jd.SceneSpec(n=1, normal="hertz", damping="dashpot", tangential="viscous", walls=(ws,),
+                        wall_model=wall_model, wall_lever="radius")
+    p = jd.make_params(spec, dt=1e-4, gravity=jd.gravity_incline(THETA), hertz_k=1e5, gamma_n=20.0, mu=0.5,
+                       gamma_t=100.0, walls=(wp,))
+    st = jd.make_state(spec, pos=[[0.0, 0.0, R]], vel=[[-0.3, 0.0, 0.0]])  # touching; settles by T_FIT
+    n = int(round(T_END / 1e-4))
+    _, rec = run.simulate(spec, p, st, n, record_every=50, observables=("t", "pos", "vel", "omega"), chunk_steps=20000)
+    a = _fitted_acceleration(rec)
+    xi = R - float(np.mean(rec["pos"][rec["t"] >= T_FIT, 0, 2]))
+    assert 0.57 * xi / R > 3 * RTOL  # soft: the contact-point lever would be off by this much
+    assert abs(a / an.incline_acceleration(THETA, rolling=True, g=G) - 1.0) < RTOL

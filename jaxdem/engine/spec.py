@@ -35,6 +35,7 @@ NEIGHBOR_MODES = ("auto", "cell", "all_pairs")
 FRAMES = ("lab", "drive")
 ONSETS = ("touch", "step")
 WALL_MODELS = ("flat", "virtual_grain")
+WALL_LEVERS = ("contact", "radius")
 WALL_KINDS = ("plane", "polygon")
 DTYPES = ("float32", "float64")
 
@@ -106,25 +107,24 @@ class SceneSpec:
     normal / damping / tangential: names from :mod:`jaxdem.engine.contact.table`.
     clamp_normal: clamp the total normal force at >= 0 (the thesis's choice, Sec. 3.4);
       LAMMPS's ``limit_damping`` is off by default, so compare with LAMMPS with this off.
-    onset: ``"touch"``: the dashpot's and friction's jump at first touch is weighted by
-      the step's share in contact (second order; jaxdem.engine.contact.table.onset_weights);
-      ``"step"``: over whole steps, as LAMMPS (first order).
+    onset: ``"touch"``: the jump at first touch weighted by the step's share in contact (second
+      order; contact.table.onset_weights); ``"step"``: over whole steps, as LAMMPS (first order).
     wall_model: ``"flat"`` (R_eff = R, m_eff = m; LAMMPS ``wall/gran``) or ``"virtual_grain"``
       (the thesis's Fig. 3.7: R_eff = R/2, m_eff = m/2); :mod:`jaxdem.engine.wall_pass`.
+    wall_lever: a wall friction's lever arm: ``"contact"`` (to the contact point) or
+      ``"radius"`` (R, as LAMMPS's wall/gran takes it); :mod:`jaxdem.engine.wall_pass`.
     walls: tuple of :class:`WallSpec`.
-    frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with
-      ``Params.drive`` (the vibrating channel's frame).  Every grain then feels the
-      uniform pseudo-force -m x_drive''(t); walls attached to the channel are static.
+    frame: ``"lab"``, or ``"drive"``: solve in the frame that translates with ``Params.drive`` (the
+      channel's); every grain feels -m x_drive''(t), walls attached to the channel are static.
     neighbor: ``"auto"``, ``"cell"`` (jax-md cell list + Verlet list) or ``"all_pairs"``.
     domain_lo / domain_hi: the box the cell list covers (required for ``"cell"``).
     max_radius: the largest grain radius the scene will hold (sets the cutoff).
     skin: Verlet skin; the list is rebuilt when a grain moved more than skin/2.
-    check_every: k: the rebuild decision and the re-insertion once per k steps, with a
-      bound and a rerun if it broke (jaxdem.engine.cadence); ``"auto"``: k from the skin.
+    check_every: k: the rebuild decision and the re-insertion once per k steps, with a bound
+      and a rerun if it broke (jaxdem.engine.cadence); ``"auto"``: k from the skin.
     reorder: the grains in cell order through each chunk (jaxdem.engine.reorder).
     n_materials: number of materials (pair constants may be (M, M) matrices).
-    max_overlap: runtime guard: stop when an overlap exceeds this fraction of the
-      smaller diameter (None: off).
+    max_overlap: runtime guard: stop at an overlap past this fraction of the smaller diameter (None: off).
     check_domain: runtime guard: stop when an active grain leaves the domain box.
     exits: open ends with masked re-insertion (:class:`ExitSpec`), or None.
     n_species: grain species whose exits are counted apart (a grain's species is its
@@ -140,6 +140,7 @@ class SceneSpec:
     clamp_normal: bool = True
     onset: str = "touch"
     wall_model: str = "flat"
+    wall_lever: str = "contact"
     walls: tuple = ()
     frame: str = "lab"
     neighbor: str = "auto"
@@ -166,6 +167,7 @@ class SceneSpec:
         _check_choice("spec.frame", self.frame, FRAMES)
         _check_choice("spec.onset", self.onset, ONSETS)
         _check_choice("spec.wall_model", self.wall_model, WALL_MODELS)
+        _check_choice("spec.wall_lever", self.wall_lever, WALL_LEVERS)
         _check_choice("spec.dtype", self.dtype, DTYPES)
         if not isinstance(self.n, int) or self.n < 1:
             raise ValueError(f"spec.n (particle capacity) must be an integer >= 1, got {self.n!r}")
@@ -357,10 +359,8 @@ def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.
         return a
 
     if len(walls) != len(spec.walls):
-        raise ValueError(
-            f"params.walls has {len(walls)} entries but spec.walls has {len(spec.walls)}; "
-            "build them together (see jaxdem.engine.walls.plane / polygon)"
-        )
+        raise ValueError(f"params.walls has {len(walls)} entries but spec.walls has {len(spec.walls)}; "
+                         "build them together (see jaxdem.engine.walls.plane / polygon)")
     walls = tuple(cast_tree(w, dtype) for w in walls)
     drive = cast_tree(Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0)) if drive is None else drive, dtype)  # pyright: ignore[reportArgumentType]  # host values: cast_tree casts them
     pairs = dict(k_n=k_n, gamma_n=gamma_n, e=e, A_visc=A_visc, epsilon=epsilon, gamma_t=gamma_t, mu=mu, k_t=k_t)

@@ -99,9 +99,15 @@ def _tangential(spec, dt, c, k, fn, onset, d, v_rel, w, h, half=None):
     """The friction at the wall (eq. 3.16 with the wall's spin zero): v_t = v_rel -
     (n.v_rel) n - w x (x - contact point), the contact point at the foot (flat) or
     halfway to the virtual grain's centre (R_i / (R_i + R_j) of r = d + R, as for a
-    pair).  ``half``: the half-step (velocity relative to the wall, spin) for a history
-    spring's increment (pairs.py).  Returns (f_t, history, lever x - contact point)."""
-    lever = (0.5 * (d + _radius(c)) if spec.virtual_grain else d) * c.n  # x - contact point
+    pair); with ``spec.wall_lever = "radius"`` at R from the centre, as LAMMPS's wall/gran
+    takes it (the relative velocity R omega x n and the torque R n x f_t).  ``half``: the
+    half-step (velocity relative to the wall, spin) for a history spring's increment
+    (pairs.py).  Returns (f_t, history, lever x - contact point)."""
+    if spec.wall_lever == "radius":
+        arm = _radius(c) if spec.virtual_grain else c.sigma  # R (a flat contact's sigma is R)
+    else:
+        arm = 0.5 * (d + _radius(c)) if spec.virtual_grain else d
+    lever = arm * c.n  # x - contact point
     v_t = v_rel - c.vn * c.n - cross(w, lever)
     extra = {} if onset is None else {"onset": onset}
     if half is not None:

@@ -114,7 +114,8 @@ def build(cfg: dict):
         mu = _mu_matrix(sp, co["mu"])
     spec = SceneSpec(
         n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
-        onset=co["onset"], wall_model=co["wall_model"], walls=walls, frame=sc["frame"], neighbor=sc["neighbor"],
+        onset=co["onset"], wall_model=co["wall_model"], wall_lever=co["wall_lever"], walls=walls, frame=sc["frame"],
+        neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],
         capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"],
         exits=channel.exits, max_overlap=gd["max_overlap"], check_domain=gd["check_domain"], **mix,

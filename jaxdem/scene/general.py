@@ -218,7 +218,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
     try:
         spec = SceneSpec(
             n=N, normal=ct["normal"], damping=ct["damping"], tangential=ct["tangential"], clamp_normal=ct["clamp_normal"],
-            onset=ct["onset"], wall_model=ct["wall_model"],
+            onset=ct["onset"], wall_model=ct["wall_model"], wall_lever=ct["wall_lever"],
             walls=tuple(w[0] for w in built), frame=sc["frame"], neighbor=sc["neighbor"],
             domain_lo=None if not has_domain else tuple(sc["domain_lo"]),
             domain_hi=None if not has_domain else tuple(sc["domain_hi"]),

@@ -23,7 +23,9 @@ def pour_key(cfg, N):
         c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
     if cfg["channel"].get("side_walls", "finite") != "finite":  # the finite walls' keys stay as they were
         c["side_walls"] = cfg["channel"]["side_walls"]
-    body = {"channel": c, "N": N, "contact": cfg["contact"], "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
+    # the default lever adds nothing, so that the pours cached before the key existed still match
+    contact = {k: v for k, v in cfg["contact"].items() if not (k == "wall_lever" and v == "contact")}
+    body = {"channel": c, "N": N, "contact": contact, "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}
     if cfg.get("species"):

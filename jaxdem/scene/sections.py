@@ -110,10 +110,11 @@ def contact_section(t: Table, mats, M, warn, channel=False):
     damping = t.choice("damping", DAMPING_LAWS, dflt("damping"))
     tang = t.choice("tangential", TANGENTIAL_LAWS, dflt("tangential"))
     t.bool("clamp_normal", dflt("clamp_normal"))
-    from jaxdem.engine.spec import ONSETS, WALL_MODELS
+    from jaxdem.engine.spec import ONSETS, WALL_LEVERS, WALL_MODELS
 
     t.choice("onset", ONSETS, dflt("onset"))
     t.choice("wall_model", WALL_MODELS, dflt("wall_model"))
+    t.choice("wall_lever", WALL_LEVERS, dflt("wall_lever"))
     if normal == "wca" and damping in ("tsuji", "brilliantov", "dashpot_e"):
         raise ConfigError(f"contact.damping = {damping!r} needs an overlap-based elastic law; "
                           "with contact.normal = 'wca' use damping = 'none' or 'dashpot'")

@@ -57,6 +57,8 @@ def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
         for k, v in sp.items():
             (geo if k == "diameter" else other)[f"{tag}.{k}"] = _plain(v)
     for k, v in rcfg["contact"].items():
+        if k == "wall_lever" and v == "contact":  # the default, as states that do not record it have it
+            continue
         other[f"contact.{k}"] = _plain(v)
     return {"version": 1, "geometry": geo, "scene": other}
 

@@ -96,7 +96,8 @@ def modelling_choices(cfg, channel):
     ex = channel.exits
     return {
         "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"],
-        "wall_model": cfg["contact"]["wall_model"], "lid": cfg["channel"]["lid"],
+        "wall_model": cfg["contact"]["wall_model"], "wall_lever": cfg["contact"].get("wall_lever", "contact"),
+        "lid": cfg["channel"]["lid"],
         "side_walls": cfg["channel"].get("side_walls", "finite"),
         "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
         "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
