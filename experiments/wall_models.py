@@ -102,7 +102,8 @@ def read(model: str, names=tuple(SWEEPS)) -> list[dict]:
     rows = []
     # "planes": the full sweep and any with more seeds (planes_<freqs>_s<seeds>, --freqs/--seeds)
     # "lammps_settings": planes at LAMMPS's dt and onset (--planes --matched)
-    globbed = ("planes", "lammps_settings")
+    # "lever_radius": those with the walls' friction lever R as well (--lever-radius)
+    globbed = ("planes", "lammps_settings", "lever_radius")
     paths = [q for name in names for q in ([OUT / model / name / "sweep.csv"] if name not in globbed else
                                            sorted((OUT / model).glob(f"{name}*/sweep.csv")))]
     for p in paths:

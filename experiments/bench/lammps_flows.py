@@ -19,7 +19,9 @@ Each LAMMPS run starts from jaxdem's pour of the same config and seed (the state
 run`` starts from), with the seed also seeding
 LAMMPS's insertions.  LAMMPS runs at its deck's dt = 5e-4 (its onset is first order in
 dt); jaxdem's figures are experiments/wall_models.py's sweeps (its defaults: dt 8e-4;
-the "matched_dt" comparison takes its sweeps at LAMMPS's dt and onset, --planes --matched).
+the "matched_dt" comparison takes its sweeps at LAMMPS's dt and onset, --planes --matched;
+"matched_lever" those with the walls' friction lever R as well, as LAMMPS's wall/gran takes
+it, --planes --matched --lever-radius).  ``--markdown`` prints the validation page's tables.
 
 The laws, set up in LAMMPS as jaxdem has them (``pair_style granular``, ``wall/gran``):
 
@@ -150,6 +152,9 @@ COMPARISONS = {
     "matched_dt": {"what": "as matched, with jaxdem also at LAMMPS's dt (5e-4) and first-order onset "
                            "(experiments/wall_models.py --planes --matched), where it has run",
                    "lammps": _exits_every_step, "jaxdem": ("lammps_settings",)},
+    "matched_lever": {"what": "as matched_dt, with the walls' friction lever R in jaxdem too, as LAMMPS's wall/gran "
+                              "takes it (contact.wall_lever = 'radius'; wall_models.py --planes --matched --lever-radius)",
+                      "lammps": _exits_every_step, "jaxdem": ("lever_radius",)},
     "deck": {"what": f"LAMMPS with exits checked every {EVERY} steps; jaxdem with its finite side walls (the default)",
              "lammps": lambda r: r.get("every", EVERY) == EVERY and not r.get("exits_every_step", False),
              "jaxdem": None},
@@ -255,10 +260,42 @@ def report(quick=False):
     return res
 
 
+def markdown(res: dict) -> str:
+    """The validation page's tables from a report: per comparison, R_net in both codes per
+    point with z, Welch's p and the R_up and R_down z; the overall test; nu_c."""
+    out = []
+    for name, c in res["comparisons"].items():
+        out += [f"**{name}**: {c['what']}", "",
+                "| wall model | ν (Hz) | seeds L / J | R_net LAMMPS (10⁻³) | R_net jaxdem (10⁻³) | z | p (Welch) | R_up z "
+                "| R_down z |", "|---|---|---|---|---|---|---|---|---|"]
+        for model, tab in c["models"].items():
+            for nu, row in tab.items():
+                e, j = row["R_net"], row["R_net"]["jaxdem"]
+                if not j:
+                    continue
+                f = lambda s: f"{1e3 * s['mean']:+.2f} ± {1e3 * s['se']:.2f}"  # noqa: E731
+                out.append(f"| `{model}` | {nu} | {e['lammps']['n']} / {j['n']} | {f(e['lammps'])} | {f(j)} | "
+                           f"{e['z']:+.1f} | {e['p']:.2f} | {row['R_up']['z']:+.1f} | {row['R_down']['z']:+.1f} |")
+        o = c["overall"]
+        if o:
+            out += ["", f"R_net over the {o['n']} points: |z| > 2 at {o['n_abs_z_over_2']}; the Welch p's as normal z's "
+                    f"give χ² = {o['chi2_R_net']:.1f} on {o['n']} degrees of freedom (p = {o['p_chi2']:.2f}); the "
+                    f"smallest p is {o['min_p']:.3f}, {o['min_p_bonferroni']:.2f} after Bonferroni."]
+        out += ["", "| wall model | ν_c LAMMPS (Hz) | ν_c jaxdem (Hz) | difference (Hz) |", "|---|---|---|---|"]
+        for model, v in c["nu_c_line"].items():
+            if v and v.get("jaxdem"):
+                out.append(f"| `{model}` | {v['lammps']['nu_c_hz']:.2f} ± {v['lammps']['se_hz']:.2f} | "
+                           f"{v['jaxdem']['nu_c_hz']:.2f} ± {v['jaxdem']['se_hz']:.2f} | {v['diff_hz']:+.2f} ± "
+                           f"{v['se_hz']:.2f} |")
+        out.append("")
+    return "\n".join(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one 20-unit run per model (smoke)")
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--markdown", action="store_true", help="print the validation page's tables from lammps_flows.json")
     ap.add_argument("--models", nargs="*", default=list(WALLS), choices=list(WALLS))
     ap.add_argument("--every", type=int, default=EVERY, help="steps between LAMMPS's exit checks (the runs "
                     "with another value than EVERY go to their own folders and into cadence.json, not the tables)")
@@ -267,6 +304,9 @@ def main(argv=None):
     ap.add_argument("--exits-every-step", action="store_true",
                     help="count and delete exits at every LAMMPS step (fix evaporate), as jaxdem does: the matched runs")
     a = ap.parse_args(argv)
+    if a.markdown:
+        print(markdown(json.loads((HERE / "lammps_flows.json").read_text())))
+        return 0
     if not a.report:
         lmp = lammps.find()
         if lmp is None:
