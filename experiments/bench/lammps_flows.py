@@ -253,7 +253,8 @@ def report(quick=False):
                     e = row[k]
                     j = e["jaxdem"]
                     cells.append(f"{k} L {e['lammps']['mean']:+.4f}+-{e['lammps']['se']:.4f}"
-                                 + (f" J {j['mean']:+.4f}+-{j['se']:.4f} z {e['z']:+.1f}" if j else ""))
+                                 + (f" J {j['mean']:+.4f}+-{j['se']:.4f}" if j else "")
+                                 + (f" z {e['z']:+.1f}" if j and e.get("z") is not None else ""))
                 print(f"  {nu:>4} Hz  " + " | ".join(cells))
             print(f"  nu_c (a fit next to the sign change, wall_models.nu_c_line): {out['nu_c_line'][model]}")
         print(f"  overall: {out['overall']}")
@@ -271,7 +272,7 @@ def markdown(res: dict) -> str:
         for model, tab in c["models"].items():
             for nu, row in tab.items():
                 e, j = row["R_net"], row["R_net"]["jaxdem"]
-                if not j:
+                if not j or "z" not in e:  # no jaxdem runs here, or one seed a side (no scatter)
                     continue
                 f = lambda s: f"{1e3 * s['mean']:+.2f} ± {1e3 * s['se']:.2f}"  # noqa: E731
                 out.append(f"| `{model}` | {nu} | {e['lammps']['n']} / {j['n']} | {f(e['lammps'])} | {f(j)} | "
