@@ -205,6 +205,7 @@ def test_a_clump_gas_keeps_its_momentum():
     assert float(jnp.max(jnp.abs(L - L0))) < 1e-11 * float(jnp.linalg.norm(L0))
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_vmap_equals_each_run_and_float32_runs():
     spec, p, st = _gas()
     st = stp.prepare(spec, p, st)
@@ -224,6 +225,7 @@ def test_vmap_equals_each_run_and_float32_runs():
     np.testing.assert_allclose(np.asarray(s.bodies.pos), np.asarray(out.bodies.pos[0]), atol=1e-4)
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_jvp_through_clump_steps_matches_finite_differences():
     """d(final centre of mass)/d(initial velocity of one clump) over a short horizon with
     contacts, forward mode against central differences."""

@@ -80,6 +80,7 @@ def _fd(f, i):
     return (float(f(X0 + e)) - float(f(X0 - e))) / (2 * H_FD[i])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_forward_mode_matches_finite_differences(tiny):
     """d(window R̂)/d(nu, A, theta) by forward mode (jax.jacfwd) through 60 steps with
     exits and re-insertion equals the central differences of the same rollout, and

@@ -125,7 +125,8 @@ def test_batch_of_one_equals_the_single_run():
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
 
 
-@pytest.mark.parametrize("each", [pytest.param(True, marks=pytest.mark.slow), False])
+@pytest.mark.slow  # compile-bound (both variants); CI runs them with the slow tests
+@pytest.mark.parametrize("each", [True, False])
 def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
     """jaxdem.engine.step.maybe_rebuild on a batch with one need per copy: with ``each`` (a
     CPU's default) only copy 0, whose grain moved past skin/2, gets new lists; without

@@ -68,7 +68,7 @@ def _scene(tangential, neighbor, move, dtype, onset):
 @pytest.mark.parametrize("tangential,neighbor,move,dtype,onset", [
     ("viscous", "cell", False, "float64", "touch"),   # static walls with near-wall lists
     ("viscous", "cell", False, "float64", "mixed"),   # the same, a wall without a list after two with one
-    ("history", "cell", False, "float64", "touch"),   # history: every grain at every wall
+    pytest.param("history", "cell", False, "float64", "touch", marks=pytest.mark.slow),  # history at every wall; compile-bound
     ("history", "all_pairs", True, "float64", "step"),  # moving walls, LAMMPS's onset
     pytest.param("viscous", "cell", False, "float32", "touch", marks=pytest.mark.slow),  # compile-bound
 ])
