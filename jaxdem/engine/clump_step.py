@@ -68,13 +68,10 @@ def make_clump_state(spec, templates, kind, pos, q=None, vel=None, omega=None, d
     return replace(st, bodies=bodies)
 
 
-def _spheres(b: Bodies, vel, L):
-    """The spheres' centres, velocities and angular velocities for bodies ``b`` moving
-    with ``vel`` and body-frame angular momentum ``L``."""
-    omega = rigid.angular_velocity(b.q, L, b.moments)
-    ps = rigid.component_positions(b.pos, b.q, b.offset, b.of)
-    vs, ws = rigid.component_velocities(vel, omega, b.q, b.offset, b.of)
-    return ps, vs, ws
+def _velocities(b: Bodies, vel, L):
+    """The spheres' velocities and angular velocities for bodies ``b`` moving with ``vel``
+    and body-frame angular momentum ``L``."""
+    return rigid.component_velocities(vel, rigid.angular_velocity(b.q, L, b.moments), b.q, b.offset, b.of)
 
 
 def predict(spec, params, st: State) -> State:
@@ -85,8 +82,9 @@ def predict(spec, params, st: State) -> State:
     L_half = rigid.torque_kick(b.q, b.L, b.torque, 0.5 * dt)
     q, L = rigid.free_rotation(b.q, L_half, b.moments, dt)
     b = dataclasses.replace(b, pos=b.pos + dt * v_half, vel=v_half, q=q, L=L)
-    ps, vs, ws = _spheres(b, v_half, L)
-    return replace(st, pos=ps, vel=vs, omega=ws, bodies=b, t=st.t + dt)
+    vs, ws = _velocities(b, v_half, L)
+    return replace(st, pos=rigid.component_positions(b.pos, b.q, b.offset, b.of), vel=vs, omega=ws, bodies=b,
+                   t=st.t + dt)
 
 
 def predicted_velocities(spec, params, st: State):
@@ -96,8 +94,7 @@ def predicted_velocities(spec, params, st: State):
     assert b is not None
     v = b.vel + 0.5 * dt * b.force / b.mass[:, None]
     L = rigid.torque_kick(b.q, b.L, b.torque, 0.5 * dt)
-    _, vs, ws = _spheres(b, v, L)
-    return vs, ws
+    return _velocities(b, v, L)
 
 
 def wrench(spec, params, st: State, F, T):
@@ -122,7 +119,7 @@ def correct(spec, params, st: State, forces, pair_out=None) -> State:
     vel = b.vel + 0.5 * dt * Fb / b.mass[:, None]
     L = rigid.torque_kick(b.q, b.L, Tb, 0.5 * dt)
     b = dataclasses.replace(b, vel=vel, L=L, force=Fb, torque=Tb)
-    _, vs, ws = _spheres(b, vel, L)
+    vs, ws = _velocities(b, vel, L)
     st = replace(st, vel=vs, omega=ws, force=F, history=hist, wall_history=whist, wall_force=wforce, bodies=b,
                  step=st.step + 1)
     if spec.rotation:

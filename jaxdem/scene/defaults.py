@@ -31,6 +31,16 @@ CHANNEL_DEFAULTS = {
 }
 
 
+#: Keys added after pours were cached and states saved: at these values they are left out of
+#: the pour's cache key and the ``--from`` fingerprint, so that the older ones still match.
+SILENT_DEFAULTS = {("channel", "side_walls"): "finite", ("contact", "wall_lever"): "contact"}
+
+
+def silent(section, key, value) -> bool:
+    """Whether ``section.key = value`` is left out of cache keys and fingerprints."""
+    return SILENT_DEFAULTS.get((section, key), object()) == value
+
+
 def default(section, key, channel=False):
     """The default value of ``section.key`` (a channel scene's when ``channel``)."""
     if channel and key in CHANNEL_DEFAULTS.get(section, {}):

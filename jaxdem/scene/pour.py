@@ -11,6 +11,7 @@ import numpy as np
 
 from jaxdem.engine.cache import cache_dir
 from jaxdem.scene.build import channel_state, max_radius, pour_seed
+from jaxdem.scene.defaults import silent
 
 
 def pour_key(cfg, N):
@@ -21,10 +22,9 @@ def pour_key(cfg, N):
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
     if cfg["channel"]["kind"] == "zigzag":
         c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
-    if cfg["channel"].get("side_walls", "finite") != "finite":  # the finite walls' keys stay as they were
+    if not silent("channel", "side_walls", cfg["channel"].get("side_walls", "finite")):
         c["side_walls"] = cfg["channel"]["side_walls"]
-    # the default lever adds nothing, so that the pours cached before the key existed still match
-    contact = {k: v for k, v in cfg["contact"].items() if not (k == "wall_lever" and v == "contact")}
+    contact = {k: v for k, v in cfg["contact"].items() if not silent("contact", k, v)}
     body = {"channel": c, "N": N, "contact": contact, "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],
             "pour_max_time": cfg["run"]["pour_max_time"], "version": __version__}

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from jaxdem.scene.defaults import silent
 from jaxdem.scene.reader import ConfigError
 
 #: channel keys that drive the chamber, not shape it: a --from start may change them
@@ -44,7 +45,7 @@ def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
     for k, v in ch.items():
         if k in DRIVE_KEYS or k in RESOLVED or k == "eta_resolved":
             continue
-        if k == "side_walls" and v == "finite":  # the default, as states that do not record it have it
+        if silent("channel", k, v):  # states saved before the key existed do not record it
             continue
         name = next((a for a, b in RESOLVED.items() if b == k), k)
         (geo if name in GEOMETRY_KEYS else other)[f"channel.{name}"] = _plain(v)
@@ -57,7 +58,7 @@ def scene_fingerprint(rcfg: dict, channel: Any) -> dict:
         for k, v in sp.items():
             (geo if k == "diameter" else other)[f"{tag}.{k}"] = _plain(v)
     for k, v in rcfg["contact"].items():
-        if k == "wall_lever" and v == "contact":  # the default, as states that do not record it have it
+        if silent("contact", k, v):
             continue
         other[f"contact.{k}"] = _plain(v)
     return {"version": 1, "geometry": geo, "scene": other}
