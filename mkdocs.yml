@@ -88,6 +88,7 @@ nav:
       - Against the thesis: results/thesis.md
       - Critical frequency: results/critical.md
       - Mixtures and the zigzag chain: results/mixtures.md
+      - Grain shape: results/shape.md
       - Time step and precision: results/time-step.md
   - Benchmarks: benchmarks.md
   - API reference:

@@ -45,7 +45,8 @@ def _sorter(out, n_steps):
 
     cfg = resolve(tomllib.load(open("configs/baseline.toml", "rb")))
     spec, params, ch, N, nu = build(cfg)
-    pos, vel, om = pour(cfg, spec, params, ch, N, log=lambda *a: None)
+    g = pour(cfg, spec, params, ch, N, log=lambda *a: None)
+    pos, vel, om = g["pos"], g["vel"], g["omega"]
     out["sorter.pour_pos"] = np.asarray(pos)
     st = jaxdem.make_state(spec, pos=pos, vel=vel, omega=om, seed=int(cfg["scene"]["seed"]))
     st, rec = run.simulate(spec, params, st, n_steps, record_every=500, observables=("flow", "energy"))

@@ -196,3 +196,21 @@ def test_float32_smoke():
     assert float(jnp.max(jnp.abs(qn - 1.0))) < 10 * eps
     E0 = float(rigid.rotational_energy(L, I))
     assert float(jnp.max(jnp.abs(rigid.rotational_energy(Ls, I) - E0))) / E0 < 1e-4
+
+
+def test_the_polynomial_cos_sin_is_the_library_s_to_a_few_ulp():
+    """rigid.cos_sin (the rotation's half angles without XLA:CPU's slow float64 trig):
+    within 3 ulp of jnp.cos / jnp.sin, relative, for |x| <= 2 and down to 1e-12, and 1 ulp
+    for |x| <= 1/2 (a sub-step's half angle in any resolved run)."""
+    from jaxdem.engine.rigid import cos_sin
+
+    x = jnp.concatenate([jnp.linspace(-2.0, 2.0, 40001), jnp.logspace(-12, 0, 400)])
+    c, s = cos_sin(x)
+    ulp = np.finfo(np.float64).eps
+    assert float(jnp.max(jnp.abs(c - jnp.cos(x)))) <= 3 * ulp
+    nz = jnp.abs(x) > 0
+    rel = jnp.where(nz, jnp.abs(s / jnp.where(nz, jnp.sin(x), 1.0) - 1.0), 0.0)
+    assert float(jnp.max(rel)) <= 3 * ulp
+    small = jnp.abs(x) <= 0.5
+    assert float(jnp.max(jnp.where(small, rel, 0.0))) <= ulp
+    assert float(jnp.max(jnp.where(small, jnp.abs(c - jnp.cos(x)), 0.0))) <= ulp

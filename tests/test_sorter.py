@@ -232,7 +232,7 @@ def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
     p1 = pour(cfg, spec, params, ch, N, log=logs.append)
     p2 = pour(cfg, spec, params, ch, N, log=logs.append)
     assert "reusing" in logs[-1] and "reusing" not in logs[0]
-    np.testing.assert_array_equal(p1[0], p2[0])
+    np.testing.assert_array_equal(p1["pos"], p2["pos"])
     assert len(list((tmp_path / "c").glob("pour_*.npz"))) == 1
     # a different scene content gets its own entry; the frequency does not matter
     cfg2 = resolve({"channel": {"N": 40, "frequency_hz": 9.0}, "run": {"pour_max_time": 6.0}})
@@ -240,7 +240,7 @@ def test_pouring_is_cached_by_content(tmp_path, monkeypatch):
     cfg3 = resolve({"channel": {"N": 40, "frequency_hz": 5.0, "theta_deg": 2.0}, "run": {"pour_max_time": 6.0}})
     assert pour_key(cfg3, N) != pour_key(cfg, N)
     # settled: grains rest on the base inside the chamber
-    pos = p1[0]
+    pos = p1["pos"]
     assert (pos[:, 2] < 1.6).all() and (pos[:, 0] > 0).all() and (pos[:, 0] < ch.H).all()
 
 

@@ -188,8 +188,8 @@ def _rollout(cfg, n=1500, start=None):
 
     r = resolve(cfg)
     spec, params, ch, N, _ = build(r)
-    pos, vel, om = start if start is not None else pour(r, spec, params, ch, N, log=lambda *a: None)
-    st = stp.prepare(spec, params, channel_state(r, spec, pos, vel=vel, omega=om))
+    g = start if start is not None else pour(r, spec, params, ch, N, log=lambda *a: None)
+    st = stp.prepare(spec, params, channel_state(r, spec, **g))
     st, rec = rn.simulate(spec, params, st, n, record_every=n // 3, observables=("pos", "vel", "flow"),
                           check_dt_first=False, prepared=True)
     return st, rec
@@ -318,9 +318,9 @@ def test_zigzag_channel_from_the_schema_feeds_at_its_rate():
     assert r["channel"]["eta_resolved"] == pytest.approx(one["channel"]["eta_resolved"] / 2)
     from jaxdem.scene.pour import start
 
-    pos, vel, om, act = start(r, spec, params, ch, N)
-    assert not act.any()
-    st = stp.prepare(spec, params, channel_state(r, spec, pos, vel=vel, omega=om, active=act))
+    g = start(r, spec, params, ch, N)
+    assert not g["active"].any()
+    st = stp.prepare(spec, params, channel_state(r, spec, **g))
     st, rec = rn.simulate(spec, params, st, 1000, record_every=100, observables=("t", "flow", "flow_species", "pos", "active"),
                           check_dt_first=False, prepared=True)
     t, f = rec["t"], rec["flow"]

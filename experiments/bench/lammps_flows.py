@@ -89,7 +89,8 @@ def scene(cfg):
     jaxdem.setup_jax()
     rcfg = resolve(cfg)
     spec, params, ch, N, nu = build(rcfg)
-    pos, vel, om, act = start(rcfg, spec, params, ch, N, log=lambda *a: None)
+    g = start(rcfg, spec, params, ch, N, log=lambda *a: None)
+    pos, vel, om, act = g["pos"], g["vel"], g["omega"], g["active"]
     if not np.all(np.asarray(act)):
         raise RuntimeError("the start state has waiting grains; this comparison expects a full pour")
     geo = dict(U=ch.U, L=ch.L, H=ch.H, phi=ch.phi, theta=ch.theta, h=ch.wall_height, A=rcfg["channel"]["A"], nu=nu,

@@ -42,7 +42,8 @@ def poured(N=250, frequency_hz=5.0, log=print):
 
     c0 = resolve(sorter_cfg(N, frequency_hz))
     s0, p0, ch0, n0, _ = build(c0)
-    return pour(c0, s0, p0, ch0, n0, log=log)
+    g = pour(c0, s0, p0, ch0, n0, log=log)
+    return g["pos"], g["vel"], g["omega"]
 
 
 def sorter(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", poured_state=None, log=print,
@@ -76,7 +77,7 @@ def chamber(N=250, extra=0, log=lambda *a: None):
 
     cfg = resolve(sorter_cfg(N, 5.0, DT, "float64", "cell"))
     spec, params, ch, N, nu = build(cfg)
-    pos, _, _ = pour(cfg, spec, params, ch, N, log=log)
+    pos = pour(cfg, spec, params, ch, N, log=log)["pos"]
     ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"),
             wl.plane((ch.H, 0.0, 0.0), (-1.0, 0.0, 0.0), name="end+")]
     cspec = spec.replace(exits=None, walls=tuple(spec.walls) + tuple(e[0] for e in ends))

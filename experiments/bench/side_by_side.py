@@ -160,7 +160,8 @@ def production_scene(time_units, log=print):
     cfg, sets = production_cfg(time_units)
     rcfg = resolve(cfg)
     spec, params, ch, N, nu = build(rcfg)
-    pos, vel, om, act = start(rcfg, spec, params, ch, N, log=log)
+    g = start(rcfg, spec, params, ch, N, log=log)
+    pos, vel, om, act = g["pos"], g["vel"], g["omega"], g["active"]
     if not np.all(act):
         raise RuntimeError("production: the start state has waiting grains; this script expects a full pour")
     n_steps = (int(round(rcfg["scene"]["duration"] / DT)) // RECORD_STEPS) * RECORD_STEPS

@@ -26,14 +26,15 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike
 
 from jaxdem.engine import guard, rigid
 from jaxdem.engine.frame import body_acceleration
 from jaxdem.engine.state import Bodies, State, make_state, replace
 
 
-def make_clump_state(spec, templates, kind, pos, q=None, vel=None, omega=None, density=6.0 / np.pi, material=0,
-                     seed: int = 0) -> State:
+def make_clump_state(spec, templates, kind, pos, q=None, vel=None, omega=None, density: ArrayLike = 6.0 / np.pi,
+                     material: ArrayLike = 0, seed: int = 0) -> State:
     """The State of B clumps: clump b is ``templates[kind[b]]``
     (:class:`jaxdem.scene.clumps.Template`) at centre of mass ``pos[b]``, orientation
     ``q[b]`` (default: the template's frame), velocity ``vel[b]`` and angular velocity
@@ -63,15 +64,28 @@ def make_clump_state(spec, templates, kind, pos, q=None, vel=None, omega=None, d
     st = make_state(spec, pos[of] + r, vel=vel[of] + np.cross(omega[of], r), omega=omega[of], radius=radius,
                     mass=mass[of], material=mat[of], seed=seed)
     f = lambda a: jnp.asarray(a, spec.float_dtype)  # noqa: E731
+    M = max(len(templates[k].radii) for k in kind)
+    members = np.full((B, M), spec.n, np.int32)
+    for b in range(B):
+        idx = np.flatnonzero(of == b)
+        members[b, :len(idx)] = idx
     bodies = Bodies(pos=f(pos), vel=f(vel), q=f(q), L=f(L), force=f(np.zeros((B, 3))), torque=f(np.zeros((B, 3))),
-                    mass=f(mass), moments=f(moments), of=jnp.asarray(of, jnp.int32), offset=f(off))
+                    mass=f(mass), moments=f(moments), of=jnp.asarray(of, jnp.int32), offset=f(off),
+                    members=jnp.asarray(members))
     return replace(st, bodies=bodies)
 
 
-def _velocities(b: Bodies, vel, L):
+def _velocities(b: Bodies, vel, L, r):
     """The spheres' velocities and angular velocities for bodies ``b`` moving with ``vel``
-    and body-frame angular momentum ``L``."""
-    return rigid.component_velocities(vel, rigid.angular_velocity(b.q, L, b.moments), b.q, b.offset, b.of)
+    and body-frame angular momentum ``L``; ``r`` (N, 3): the spheres' offsets in space."""
+    return rigid.component_velocities(vel, rigid.angular_velocity(b.q, L, b.moments), b.q, b.offset, b.of, r)
+
+
+def _offsets(st: State):
+    """The spheres' space-frame offsets from their bodies' centres, x_s - x (the
+    orientation changes only in :func:`predict`, which places the spheres at x + R(q) s)."""
+    assert st.bodies is not None
+    return st.pos - st.bodies.pos[st.bodies.of]
 
 
 def predict(spec, params, st: State) -> State:
@@ -82,9 +96,9 @@ def predict(spec, params, st: State) -> State:
     L_half = rigid.torque_kick(b.q, b.L, b.torque, 0.5 * dt)
     q, L = rigid.free_rotation(b.q, L_half, b.moments, dt)
     b = dataclasses.replace(b, pos=b.pos + dt * v_half, vel=v_half, q=q, L=L)
-    vs, ws = _velocities(b, v_half, L)
-    return replace(st, pos=rigid.component_positions(b.pos, b.q, b.offset, b.of), vel=vs, omega=ws, bodies=b,
-                   t=st.t + dt)
+    r = rigid.rotate(q[b.of], b.offset)
+    vs, ws = _velocities(b, v_half, L, r)
+    return replace(st, pos=b.pos[b.of] + r, vel=vs, omega=ws, bodies=b, t=st.t + dt)
 
 
 def predicted_velocities(spec, params, st: State):
@@ -94,7 +108,7 @@ def predicted_velocities(spec, params, st: State):
     assert b is not None
     v = b.vel + 0.5 * dt * b.force / b.mass[:, None]
     L = rigid.torque_kick(b.q, b.L, b.torque, 0.5 * dt)
-    return _velocities(b, v, L)
+    return _velocities(b, v, L, _offsets(st))
 
 
 def wrench(spec, params, st: State, F, T):
@@ -105,7 +119,14 @@ def wrench(spec, params, st: State, F, T):
     a = body_acceleration(spec, params, st.t)
     Fc = jnp.where(st.active[:, None], F - st.mass[:, None] * a[None, :], 0.0)  # the contact forces
     Fb, Tb = rigid.body_wrench(Fc, jnp.zeros_like(F) if T is None else T, st.pos, b.pos, b.of, spec.n_bodies)
-    return Fb + b.mass[:, None] * a[None, :], Tb
+    return Fb + jnp.where(body_active(st)[:, None], b.mass[:, None] * a[None, :], 0.0), Tb
+
+
+def body_active(st: State):
+    """(B,) which bodies are in the scene (an exited clump waits, masked out, for
+    re-insertion: it feels no body force and stays where it left)."""
+    assert st.bodies is not None
+    return st.active[st.bodies.members[:, 0]]
 
 
 def correct(spec, params, st: State, forces, pair_out=None) -> State:
@@ -119,7 +140,7 @@ def correct(spec, params, st: State, forces, pair_out=None) -> State:
     vel = b.vel + 0.5 * dt * Fb / b.mass[:, None]
     L = rigid.torque_kick(b.q, b.L, Tb, 0.5 * dt)
     b = dataclasses.replace(b, vel=vel, L=L, force=Fb, torque=Tb)
-    vs, ws = _velocities(b, vel, L)
+    vs, ws = _velocities(b, vel, L, _offsets(st))
     st = replace(st, vel=vs, omega=ws, force=F, history=hist, wall_history=whist, wall_force=wforce, bodies=b,
                  step=st.step + 1)
     if spec.rotation:
@@ -137,13 +158,24 @@ def init_forces(spec, params, st: State, forces) -> State:
     return replace(st, torque=T) if spec.rotation else st
 
 
+def grain_view(st: State):
+    """(vel, active, material, mass) per grain: the State's arrays for spheres, the bodies'
+    (centre-of-mass velocity, one row per clump) for clumps."""
+    b = st.bodies
+    if b is None:
+        return st.vel, st.active, st.material, st.mass
+    first = b.members[:, 0]
+    return b.vel, st.active[first], st.material[first], b.mass
+
+
 def energy(spec, params, st: State):
     """The bodies' kinetic, rotational and gravitational energy (scalars)."""
     b = st.bodies
     assert b is not None
     ke = 0.5 * jnp.sum(b.mass[:, None] * b.vel**2)
     rot = jnp.sum(rigid.rotational_energy(b.L, b.moments))
-    pe_g = -jnp.sum(b.mass[:, None] * params.gravity[None, :] * b.pos)
+    on = body_active(st)[:, None]
+    pe_g = -jnp.sum(jnp.where(on, b.mass[:, None] * params.gravity[None, :] * b.pos, 0.0))
     return ke, rot, pe_g
 
 

@@ -59,9 +59,11 @@ def _contact_counts(spec, params, st):
         touch = c.mask & (c.xi > 0)
         walls = walls + jnp.sum(touch, dtype=jnp.int32)
         worst = jnp.maximum(worst, jnp.max(jnp.where(touch, c.xi / (2.0 * st.radius), 0.0), initial=0.0))
-    m = jnp.where(st.active, st.mass, 0.0)
-    ke = 0.5 * jnp.sum(m[:, None] * st.vel**2)
-    return jnp.sum(st.active, dtype=jnp.int32), ke, pairs, walls, worst
+    from jaxdem.engine.clump_step import grain_view
+
+    vel, act, _, mass = grain_view(st)  # a clump counts once, at its centre of mass
+    ke = 0.5 * jnp.sum(jnp.where(act, mass, 0.0)[:, None] * vel**2)
+    return jnp.sum(act, dtype=jnp.int32), ke, pairs, walls, worst
 
 
 def thermo(spec, params, st) -> dict:

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from jaxdem.engine import clump_exits
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.table import NORMAL
 from jaxdem.engine.frame import body_acceleration, lab_shift
@@ -32,7 +33,10 @@ from jaxdem.engine.state import Flow, State, replace
 
 
 def count_exits(spec: SceneSpec, st: State) -> State:
-    """Mask out and count the grains that crossed an end."""
+    """Mask out and count the grains that crossed an end (whole clumps:
+    :func:`jaxdem.engine.clump_exits.count_exits`)."""
+    if spec.n_bodies:
+        return clump_exits.count_exits(spec, st)
     ex = spec.exits
     x = st.pos[:, ex.axis]
     down = st.active & (x < ex.lo)
@@ -73,7 +77,10 @@ def _free(spec, params, st, cand, R):
 
 
 def insert(spec: SceneSpec, params: Params, st: State) -> State:
-    """Re-insert up to ``max_insert`` waiting grains (see module docstring)."""
+    """Re-insert up to ``max_insert`` waiting grains (see module docstring; whole clumps:
+    :func:`jaxdem.engine.clump_exits.insert`)."""
+    if spec.n_bodies:
+        return clump_exits.insert(spec, params, st)
     ex = spec.exits
     N, K, S = spec.n, ex.n_candidates, ex.max_insert
     dtype = st.pos.dtype
@@ -138,7 +145,7 @@ def insert(spec: SceneSpec, params: Params, st: State) -> State:
 
 
 # what an insertion writes; the cond carries only these (see _maybe_insert)
-_WRITES = ("pos", "vel", "omega", "force", "torque", "active", "key", "flow", "history", "wall_history")
+_WRITES = ("pos", "vel", "omega", "force", "torque", "active", "key", "flow", "history", "wall_history", "bodies")
 
 
 def _maybe_insert(spec, params, st, need, batched):

@@ -198,15 +198,27 @@ class Pairs(NamedTuple):
     static: Any = None
 
 
-def count_pairs(idx):
-    """Number of i < j pairs in a Dense (N, M) list (jittable)."""
+def _half(idx, body):
+    """The Dense list's i < j entries; with ``body`` (N,) (each sphere's clump), not
+    those of two spheres of one clump (they never touch: no slot of the pair pass)."""
     n = idx.shape[0]
-    return jnp.sum((idx < n) & (jnp.arange(n)[:, None] < idx), dtype=jnp.int32)
+    sel = (idx < n) & (jnp.arange(n)[:, None] < idx)
+    if body is not None:
+        sel = sel & (body[:, None] != body[jnp.minimum(idx, n - 1)])
+    return sel
 
 
-def pairs_from_dense(idx, capacity, overflow=False):
+def count_pairs(idx, body=None):
+    """Number of i < j pairs in a Dense (N, M) list (jittable); ``body``: as
+    :func:`pairs_from_dense`."""
+    return jnp.sum(_half(idx, body), dtype=jnp.int32)
+
+
+def pairs_from_dense(idx, capacity, overflow=False, body=None):
     """Compact the i < j entries of a Dense (N, M) list into a half list of ``capacity``
-    slots, sorted by (i, j).  Jittable; sets ``overflow`` if they do not fit.
+    slots, sorted by (i, j).  Jittable; sets ``overflow`` if they do not fit.  With
+    ``body`` (N,), each sphere's clump, pairs inside one clump are left out: a rod of
+    three spheres has one such pair per sphere, a third of its slots.
 
     jax-md's cell list orders a row's neighbours by where they sit in the cell buffers,
     which depends on the cell capacity; sorting the rows makes the half list, and with it
@@ -218,7 +230,7 @@ def pairs_from_dense(idx, capacity, overflow=False):
     if m == 0:  # nobody has a neighbour yet
         pad = jnp.full((capacity,), n, jnp.int32)
         return Pairs(pad, pad, jnp.asarray(overflow))
-    sel = (idx < n) & (jnp.arange(n)[:, None] < idx)
+    sel = _half(idx, body)
     flat = jnp.nonzero(sel.ravel(), size=capacity, fill_value=n * m)[0]
     ok = flat < n * m
     f = jnp.where(ok, flat, 0)
@@ -238,11 +250,12 @@ def pair_capacity(n_pairs: int, multiplier: float, extra_capacity: int, n: int) 
     return max(1, min(c, n * (n - 1) // 2))
 
 
-def allocate_pairs(idx, multiplier: float, extra_capacity: int = 0) -> Pairs:
-    """Host side: a half list sized from the Dense list ``idx``."""
+def allocate_pairs(idx, multiplier: float, extra_capacity: int = 0, body=None) -> Pairs:
+    """Host side: a half list sized from the Dense list ``idx`` (``body``: as
+    :func:`pairs_from_dense`)."""
     n = idx.shape[0]
-    cap = pair_capacity(int(_count_pairs(idx)), multiplier, extra_capacity, n)
-    return _pairs_from_dense(idx, cap)
+    cap = pair_capacity(int(_count_pairs(idx, body)), multiplier, extra_capacity, n)
+    return _pairs_from_dense(idx, cap, False, body)
 
 
 _count_pairs = jax.jit(count_pairs)

@@ -77,7 +77,7 @@ def permute(spec, params, st, perm):
     hist = st.history
     if hist is not None:
         hist = jnp.where(swap[:, None], -hist, hist)
-    ops = (new.pos, new.active, new.radius, new.mass, new.nbrs, mapped, hist, new.wall_lists)
+    ops = (new.pos, new.active, new.radius, new.mass, None, new.nbrs, mapped, hist, new.wall_lists)  # no clumps
     nbrs, pairs, hist, wlists = stp.rebuild_lists(spec, params, ops)
     return replace(new, nbrs=nbrs, pairs=pairs, history=hist, wall_lists=wlists)
 

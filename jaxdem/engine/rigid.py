@@ -68,17 +68,48 @@ def rotation_matrix(q: Float[Array, "... 4"]) -> Float[Array, "... 3 3"]:
     return jnp.stack([rotate(q, eye[k]) for k in range(3)], axis=-1)
 
 
+# q (0, e_k) for a unit axis e_k, as (sign, component of q) per component of the product
+_TIMES_AXIS = (((-1, 1), (1, 0), (1, 3), (-1, 2)),
+               ((-1, 2), (-1, 3), (1, 0), (1, 1)),
+               ((-1, 3), (1, 2), (-1, 1), (1, 0)))
+
+
+def _taylor_cos_sin(y):
+    y2 = y * y
+    s = y * (1 - y2 / 6 * (1 - y2 / 20 * (1 - y2 / 42 * (1 - y2 / 72 * (1 - y2 / 110 * (1 - y2 / 156 * (1 - y2 / 210)))))))
+    c = 1 - y2 / 2 * (1 - y2 / 12 * (1 - y2 / 30 * (1 - y2 / 56 * (1 - y2 / 90 * (1 - y2 / 132 * (1 - y2 / 182 * (
+        1 - y2 / 240)))))))
+    return c, s
+
+
+def cos_sin(x):
+    """(cos x, sin x) by polynomials: the Taylor series to x^15 and x^16 for |x| <= 1/2, and
+    beyond that of x/4 followed by two double-angle steps.  Within 3 ulp of
+    ``jnp.cos``/``jnp.sin`` for |x| <= 2 (relative; 1 ulp for |x| <= 1/2,
+    tests/test_rigid.py); each sub-step of :func:`free_rotation` turns a body by ``2x``,
+    and a clump turning 4 rad in one step is far outside a resolved DEM time step.
+    XLA:CPU evaluates float64 ``sin`` and ``cos`` at ~17 ns each, and its loop fusion
+    recomputed them once per component and later sub-step: with them the rotation was
+    the costliest part of a clump scene's step."""
+    c1, s1 = _taylor_cos_sin(x)
+    c, s = _taylor_cos_sin(0.25 * x)
+    for _ in range(2):
+        c, s = c * c - s * s, 2.0 * s * c
+    small = jnp.abs(x) <= 0.5
+    return jnp.where(small, c1, c), jnp.where(small, s1, s)
+
+
 def _axis_rotation(q, L, I_k, k: int, h):
-    """The exact flow of H_k = L_k^2 / (2 I_k) for a time h (Miller et al., eq. 2.15)."""
-    a = L[..., k] * h / I_k
-    c, s = jnp.cos(0.5 * a), jnp.sin(0.5 * a)
-    e = jnp.zeros(q.shape, q.dtype).at[..., 0].set(c).at[..., k + 1].set(s)
-    q = qmul(q, e)
-    i, j = (k + 1) % 3, (k + 2) % 3  # L turns by -a about axis k
-    ca, sa = jnp.cos(a), jnp.sin(a)
-    Li = ca * L[..., i] + sa * L[..., j]
-    Lj = -sa * L[..., i] + ca * L[..., j]
-    L = L.at[..., i].set(Li).at[..., j].set(Lj)
+    """The exact flow of H_k = L_k^2 / (2 I_k) for a time h (Miller et al., eq. 2.15), on
+    the components: ``q`` a list of 4 arrays, ``L`` of 3.  The body turns by ``a = L_k h /
+    I_k`` about its axis k (``q <- q (cos a/2, sin a/2 e_k)``) and L by -a about it."""
+    a = L[k] * h / I_k
+    c, s = cos_sin(0.5 * a)
+    q = [c * q[m] + s * (sg * q[n]) for m, (sg, n) in enumerate(_TIMES_AXIS[k])]
+    i, j = (k + 1) % 3, (k + 2) % 3
+    ca, sa = c * c - s * s, 2.0 * c * s
+    L = list(L)
+    L[i], L[j] = ca * L[i] + sa * L[j], -sa * L[i] + ca * L[j]
     return q, L
 
 
@@ -86,10 +117,14 @@ def free_rotation(q: Float[Array, "... 4"], L: Float[Array, "... 3"], I: Float[A
     """One torque-free NO_SQUISH step: ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)``.
 
     ``q``: orientations; ``L``: body-frame angular momenta; ``I``: principal moments.
-    Returns the new ``(q, L)``; ``q`` is renormalised, which changes it only by round-off."""
+    Returns the new ``(q, L)``; ``q`` is renormalised, which changes it only by round-off.
+    The sub-steps run on the components, one array each, stacked once at the end."""
+    qc = [q[..., m] for m in range(4)]
+    Lc = [L[..., m] for m in range(3)]
     for k, h in ((2, 0.5), (1, 0.5), (0, 1.0), (1, 0.5), (2, 0.5)):
-        q, L = _axis_rotation(q, L, I[..., k], k, h * dt)
-    return q / jnp.linalg.norm(q, axis=-1, keepdims=True), L
+        qc, Lc = _axis_rotation(qc, Lc, I[..., k], k, h * dt)
+    norm = jnp.sqrt(qc[0] * qc[0] + qc[1] * qc[1] + qc[2] * qc[2] + qc[3] * qc[3])
+    return jnp.stack([c / norm for c in qc], axis=-1), jnp.stack(Lc, axis=-1)
 
 
 def torque_kick(q: Float[Array, "... 4"], L: Float[Array, "... 3"], torque: Float[Array, "... 3"], h):
@@ -129,9 +164,10 @@ def component_positions(pos: Float[Array, "B 3"], q: Float[Array, "B 4"], offset
 
 
 def component_velocities(vel: Float[Array, "B 3"], omega: Float[Array, "B 3"], q: Float[Array, "B 4"],
-                         offsets: Float[Array, "S 3"], body) -> tuple[Float[Array, "S 3"], Float[Array, "S 3"]]:
-    """Each component sphere's velocity ``v + omega x r`` and angular velocity (its body's)."""
-    r = rotate(q[body], offsets)
+                         offsets: Float[Array, "S 3"], body, r=None) -> tuple[Float[Array, "S 3"], Float[Array, "S 3"]]:
+    """Each component sphere's velocity ``v + omega x r`` and angular velocity (its body's);
+    ``r`` (S, 3): the spheres' space-frame offsets R(q) s where the caller has them."""
+    r = rotate(q[body], offsets) if r is None else r
     return vel[body] + jnp.cross(omega[body], r), omega[body]
 
 
@@ -139,10 +175,11 @@ def body_wrench(force: Float[Array, "S 3"], torque: Float[Array, "S 3"], pos_s: 
                 pos: Float[Array, "B 3"], body, n_bodies: int) -> tuple[Float[Array, "B 3"], Float[Array, "B 3"]]:
     """The force and the space-frame torque on each body from its spheres' forces and torques
     (about the spheres' centres): ``F = sum f_s``, ``T = sum (r_s x f_s + t_s)``, with
-    ``r_s`` the sphere's centre from its body's centre of mass."""
+    ``r_s`` the sphere's centre from its body's centre of mass (one ``segment_sum`` of
+    both)."""
     import jax
 
     r = pos_s - pos[body]
-    F = jax.ops.segment_sum(force, body, num_segments=n_bodies)
-    T = jax.ops.segment_sum(jnp.cross(r, force) + torque, body, num_segments=n_bodies)
-    return F, T
+    FT = jax.ops.segment_sum(jnp.concatenate([force, jnp.cross(r, force) + torque], axis=1), body,
+                             num_segments=n_bodies)
+    return FT[:, :3], FT[:, 3:]

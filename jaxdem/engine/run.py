@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxdem.engine import clump_step
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine import reorder as ro
 from jaxdem.engine import step as stp
@@ -53,7 +54,11 @@ class SimulationError(RuntimeError):
 
 
 def _observe(spec, params, st, names):
+    """The observables ``names`` of ``st``.  The per-grain ones are the State's arrays (for
+    clumps, the component spheres'); the counts and sums over grains (n_active, mean_vx,
+    momentum, species_vx, n_active_species) count each clump once, at its centre of mass."""
     out = {}
+    grains = clump_step.grain_view(st)
     for n in names:
         if n == "t":
             out[n] = st.t
@@ -71,17 +76,19 @@ def _observe(spec, params, st, names):
         elif n == "flow_species":  # (S, 3) per species [up, down, inserted]
             out[n] = st.flow.species
         elif n == "species_vx":  # (S,) sum of v_x over each species' active grains
-            out[n] = jnp.zeros(spec.n_species, st.vel.dtype).at[st.material].add(
-                jnp.where(st.active, st.vel[:, 0], 0.0), mode="drop")
+            vel, act, mat, _ = grains
+            out[n] = jnp.zeros(spec.n_species, vel.dtype).at[mat].add(jnp.where(act, vel[:, 0], 0.0), mode="drop")
         elif n == "n_active_species":
-            out[n] = jnp.zeros(spec.n_species, jnp.int32).at[st.material].add(st.active.astype(jnp.int32), mode="drop")
+            _, act, mat, _ = grains
+            out[n] = jnp.zeros(spec.n_species, jnp.int32).at[mat].add(act.astype(jnp.int32), mode="drop")
         elif n == "n_active":
-            out[n] = jnp.sum(st.active, dtype=jnp.int32)
+            out[n] = jnp.sum(grains[1], dtype=jnp.int32)
         elif n == "mean_vx":
-            na = jnp.maximum(jnp.sum(st.active), 1)
-            out[n] = jnp.sum(jnp.where(st.active, st.vel[:, 0], 0.0)) / na
+            vel, act, _, _ = grains
+            out[n] = jnp.sum(jnp.where(act, vel[:, 0], 0.0)) / jnp.maximum(jnp.sum(act), 1)
         elif n == "momentum":
-            out[n] = jnp.sum(jnp.where(st.active[:, None], st.mass[:, None] * st.vel, 0.0), axis=0)
+            vel, act, _, mass = grains
+            out[n] = jnp.sum(jnp.where(act[:, None], mass[:, None] * vel, 0.0), axis=0)
         else:
             raise ValueError(f"unknown observable {n!r}; choose from {OBSERVABLES}")
     return out

@@ -180,9 +180,9 @@ class SceneSpec:
             raise ValueError("spec.damping='dashpot_e' (gamma_n from e, eq. 3.13) is exact only for normal='linear'; "
                              "for Hertz use damping='tsuji'")
         if not isinstance(self.n_bodies, int) or not 0 <= self.n_bodies <= self.n or (
-                self.n_bodies and (self.exits is not None or self.reorder)):
+                self.n_bodies and self.reorder):
             raise ValueError(f"spec.n_bodies = {self.n_bodies!r} must be an integer in [0, n = {self.n}]; clumps "
-                             "run without exits and without reorder")
+                             "run without reorder")
         for k, w in enumerate(self.walls):
             if not isinstance(w, WallSpec):
                 raise TypeError(f"spec.walls[{k}] must be a WallSpec, got {type(w).__name__}")

@@ -76,7 +76,9 @@ class Bodies(PyTreeNode):
     body principal frame -> space); L: (B, 3) angular momentum in the body frame; force,
     torque: (B, 3) at the current time (space frame); mass: (B,); moments: (B, 3)
     principal moments of inertia; of: (N,) int32 each sphere's body; offset: (N, 3) each
-    sphere's centre in its body's principal frame.  :mod:`jaxdem.engine.clump_step`."""
+    sphere's centre in its body's principal frame; members: (B, M) int32 each body's
+    spheres, padded with N (M: the most spheres of one clump).  A body is active when its
+    spheres are (``State.active``, the same for all of them).  :mod:`jaxdem.engine.clump_step`."""
 
     pos: Float[Array, "B 3"]
     vel: Float[Array, "B 3"]
@@ -88,6 +90,7 @@ class Bodies(PyTreeNode):
     moments: Float[Array, "B 3"]
     of: Int[Array, " N"]
     offset: Float[Array, "N 3"]
+    members: Int[Array, "B M"]
 
 
 @pytree_dataclass

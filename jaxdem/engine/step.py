@@ -125,8 +125,8 @@ def rebuild(spec: SceneSpec, st: State, params: Params | None = None) -> State:
     """Rebuild the neighbour list (and the wall lists: they need ``params``) and carry
     the contact history over to its slots."""
     _check_params_for_walls(st, params)
-    out = rebuild_lists(spec, params, (st.pos, st.active, st.radius, st.mass, st.nbrs, st.pairs, st.history,
-                                        st.wall_lists))
+    out = rebuild_lists(spec, params, (st.pos, st.active, st.radius, st.mass, _body(st), st.nbrs, st.pairs,
+                                        st.history, st.wall_lists))
     return replace(st, nbrs=out[0], pairs=out[1], history=out[2], wall_lists=out[3])
 
 
@@ -136,14 +136,21 @@ def _check_params_for_walls(st, params):
                          "geometry): pass params= to maybe_rebuild / rebuild")
 
 
+def _body(st):
+    """Each sphere's clump (N,), or None for a scene of spheres."""
+    return None if st.bodies is None else st.bodies.of
+
+
 def rebuild_lists(spec, params, ops):
-    pos, active, radius, mass, nbrs, old_pairs, hist, wlists = ops
+    """(nbrs, pairs, history, wall_lists) rebuilt; ``ops`` = (pos, active, radius, mass,
+    body, nbrs, pairs, history, wall_lists), ``body`` each sphere's clump or None."""
+    pos, active, radius, mass, body, nbrs, old_pairs, hist, wlists = ops
     # the lists are discrete (which grains are near which): no derivative flows through
     # their construction (forward: the identity; reverse mode: a far smaller graph)
     pos = lax.stop_gradient(pos)
     with jax.named_scope("neighbors"):
         new = nb.rebuild(layout(spec), pos, active, nbrs)
-        pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow), radius, mass)
+        pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow, body), radius, mass)
         if spec.history:
             hist = nb.remap_history(old_pairs, pairs, hist, spec.n)
         if wlists is not None:
@@ -174,7 +181,7 @@ def maybe_rebuild(spec: SceneSpec, st: State, need: Bool[Array, " *B"], batched:
     if pairs.static is None:  # a list made by hand: the rebuild branch returns it with one
         pairs = (jax.vmap(with_static) if batched else with_static)(pairs, st.radius, st.mass)
     _check_params_for_walls(st, params)
-    ops = (st.pos, st.active, st.radius, st.mass, st.nbrs, pairs, st.history, st.wall_lists)
+    ops = (st.pos, st.active, st.radius, st.mass, _body(st), st.nbrs, pairs, st.history, st.wall_lists)
     if batched and jnp.ndim(need) == 1:
         if each is None:  # a batch sharded over devices keeps one vectorised rebuild
             each = jax.default_backend() == "cpu" and jax.device_count() == 1
@@ -187,7 +194,7 @@ def maybe_rebuild(spec: SceneSpec, st: State, need: Bool[Array, " *B"], batched:
         fn = lambda o: jax.vmap(functools.partial(rebuild_lists, spec))(params, o)  # noqa: E731
     else:
         fn = functools.partial(rebuild_lists, spec, params)
-    nbrs, pairs, hist, wlists = lax.cond(need, fn, lambda o: o[4:], ops)
+    nbrs, pairs, hist, wlists = lax.cond(need, fn, lambda o: o[5:], ops)
     return replace(st, nbrs=nbrs, pairs=pairs, history=hist, wall_lists=wlists)
 
 
@@ -199,10 +206,10 @@ def _rebuild_each_copy(spec, params, need, ops):
     def body(b, lists):
         at = lambda tree: jax.tree.map(lambda a: a[b], tree)  # noqa: E731
         mine = at(lists)
-        new = lax.cond(need[b], lambda o: rebuild_lists(spec, at(params), at(ops[:4]) + o), lambda o: o, mine)
+        new = lax.cond(need[b], lambda o: rebuild_lists(spec, at(params), at(ops[:5]) + o), lambda o: o, mine)
         return jax.tree.map(lambda a, x: a.at[b].set(x), lists, new)
 
-    return lax.fori_loop(0, B, body, ops[4:])
+    return lax.fori_loop(0, B, body, ops[5:])
 
 
 def predicted_velocities(spec: SceneSpec, params: Params, st: State) -> tuple[Float[Array, "N 3"], Float[Array, "N 3"]]:
@@ -348,7 +355,8 @@ def allocate(spec: SceneSpec, st: State, extra_capacity: int = 0, params: Params
     """Host side: a new neighbour list, half list and (with ``params``) wall lists sized
     for st (the springs follow their pairs to the new slots)."""
     nbrs = nb.allocate(layout(spec), st.pos, st.active, extra_capacity=extra_capacity)
-    pairs = with_static(nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity), st.radius, st.mass)
+    pairs = with_static(nb.allocate_pairs(nbrs.idx, spec.capacity_multiplier, extra_capacity, _body(st)), st.radius,
+                        st.mass)
     hist = st.history
     if spec.history and st.pairs is not None and hist is not None:
         hist = _remap(st.pairs, pairs, hist, spec.n)

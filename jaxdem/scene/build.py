@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -27,10 +28,52 @@ def mixture(cfg):
 
 
 def max_radius(cfg) -> float:
-    """The largest grain radius of the scene (the neighbour cells and the insertion
-    clearance follow it)."""
+    """The largest sphere radius of the scene, clumps' components included (the neighbour
+    cells and the insertion clearance follow it)."""
     sp = cfg.get("species")
-    return 0.5 * max(s["diameter"] for s in sp) if sp else 0.5
+    if not sp:
+        return 0.5
+    return max(max(r[3] for r in s["template"]) if s.get("template") else 0.5 * s["diameter"] for s in sp)
+
+
+def bound_radius(cfg) -> float:
+    """The radius of the sphere about its centre of mass that holds the largest grain (a
+    clump's spheres included): the pour's lattice spacing follows it."""
+    sp = cfg.get("species")
+    return max(s.get("bound_radius", 0.5 * s["diameter"]) for s in sp) if sp else 0.5
+
+
+def clumps(cfg) -> bool:
+    """Some [[species]] is a rigid clump: the scene's grains are bodies, and the State's
+    grains their spheres (:mod:`jaxdem.engine.clump_step`)."""
+    return any(s.get("template") for s in cfg.get("species") or ())
+
+
+def templates(cfg):
+    """One :class:`jaxdem.scene.clumps.Template` per species (a sphere species: the
+    one-sphere template)."""
+    from jaxdem.scene.clumps import Template
+
+    out = []
+    for s in cfg["species"]:
+        tpl = s.get("template") or [[0.0, 0.0, 0.0, 0.5 * s["diameter"]]]
+        a = np.asarray(tpl, float)
+        out.append(Template.from_spheres(a[:, :3], a[:, 3]))
+    return out
+
+
+def n_spheres(cfg, N) -> int:
+    """The State's grain count: N, or for clumps the spheres of all N bodies."""
+    if not clumps(cfg):
+        return N
+    return int(sum(k * len(s["template"] or [0]) for k, s in zip(cfg["channel"]["N_species"], cfg["species"])))
+
+
+def species_of_grains(cfg):
+    """Each grain's species index, dealt in a random order drawn from the pour seed."""
+    mat = np.repeat(np.arange(len(cfg["species"]), dtype=np.int32), cfg["channel"]["N_species"])
+    np.random.default_rng(10_007 + pour_seed(cfg)).shuffle(mat)
+    return mat
 
 
 def grains(cfg, N=None):
@@ -41,18 +84,52 @@ def grains(cfg, N=None):
     sp = cfg.get("species")
     if not sp:  # make_state's defaults (the unit grain's mass is (6/pi)(4/3)pi/8 in floating point:
         return {}  # runs without [[species]] keep their numbers bit for bit)
-    counts = cfg["channel"]["N_species"]
-    mat = np.repeat(np.arange(len(sp), dtype=np.int32), counts)
-    np.random.default_rng(10_007 + pour_seed(cfg)).shuffle(mat)
+    mat = species_of_grains(cfg)
     d = np.array([s["diameter"] for s in sp])[mat]
     m = np.array([s["mass"] for s in sp])[mat]
     return {"radius": 0.5 * d, "mass": m, "material": mat}
 
 
-def channel_state(cfg, spec, pos, **kw):
-    """:func:`jaxdem.make_state` with the scene's grains (:func:`grains`)."""
+def channel_state(cfg, spec, pos, vel=None, omega=None, active=None, q=None, seed=0):
+    """The State of the scene's grains at ``pos`` (N, 3) etc.: :func:`jaxdem.make_state`
+    with the scene's grains (:func:`grains`), or for clumps
+    :func:`jaxdem.engine.clump_step.make_clump_state` with the bodies' centres, velocities,
+    space-frame angular velocities, orientations ``q`` (N, 4; default: a random one per
+    body, drawn from the pour seed) and ``active`` per body."""
+    if not spec.n_bodies:
+        return make_state(spec, pos=pos, vel=vel, omega=omega, active=active, **grains(cfg), seed=seed)
+    import jax.numpy as jnp
 
-    return make_state(spec, pos=pos, **grains(cfg), **kw)
+    from jaxdem.engine.clump_step import make_clump_state
+    from jaxdem.engine.state import replace
+
+    kind = species_of_grains(cfg)
+    if q is None:
+        g = np.random.default_rng(20_011 + pour_seed(cfg)).normal(size=(len(kind), 4))
+        q = g / np.linalg.norm(g, axis=1, keepdims=True)
+    rho = np.array([6.0 / math.pi * s["density"] for s in cfg["species"]])[kind]  # mass = density d^3
+    st = make_clump_state(spec, templates(cfg), kind, pos, q=q, vel=vel, omega=omega, density=rho, material=kind,
+                          seed=seed)
+    if active is not None:
+        assert st.bodies is not None
+        st = replace(st, active=jnp.asarray(np.asarray(active, bool)[np.asarray(st.bodies.of)]))
+    return st
+
+
+def grain_arrays(st) -> dict:
+    """The state's grains as numpy arrays (pos, vel, omega, active; for clumps the
+    bodies': centre of mass, space-frame angular velocity, and their orientations q),
+    what :func:`channel_state` takes back."""
+    b = st.bodies
+    if b is None:
+        return {"pos": np.asarray(st.pos), "vel": np.asarray(st.vel), "omega": np.asarray(st.omega),
+                "active": np.asarray(st.active)}
+    from jaxdem.engine import rigid
+
+    first = np.asarray(b.members[:, 0])
+    w = np.asarray(rigid.angular_velocity(b.q, b.L, b.moments))
+    return {"pos": np.asarray(b.pos), "vel": np.asarray(b.vel), "omega": w, "active": np.asarray(st.active)[first],
+            "q": np.asarray(b.q)}
 
 
 def _mu_matrix(sp, mu_walls):
@@ -112,8 +189,11 @@ def build(cfg: dict):
         walls = tuple(dataclasses.replace(w, material=S) for w in walls)
         mix = dict(n_materials=S + 1, n_species=S, max_radius=R)
         mu = _mu_matrix(sp, co["mu"])
+    if clumps(cfg):
+        mix["n_bodies"] = N
     spec = SceneSpec(
-        n=N, normal=co["normal"], damping=co["damping"], tangential=co["tangential"], clamp_normal=co["clamp_normal"],
+        n=n_spheres(cfg, N), normal=co["normal"], damping=co["damping"], tangential=co["tangential"],
+        clamp_normal=co["clamp_normal"],
         onset=co["onset"], wall_model=co["wall_model"], wall_lever=co["wall_lever"], walls=walls, frame=sc["frame"],
         neighbor=sc["neighbor"],
         domain_lo=channel.domain_lo, domain_hi=channel.domain_hi, skin=sc["skin"], dtype=sc["dtype"],

@@ -17,8 +17,9 @@ import math
 import numpy as np
 
 from jaxdem.scene.reader import ConfigError, Table, hz_to_nu, nu_to_hz, warner
-from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, ETA_MAX_2D, MASS_HINT, MASS_RANGE, default, default_num
+from jaxdem.scene.schema import CHANNEL_SCENE_KEYS, ETA_MAX_2D, default, default_num
 from jaxdem.scene.sections import contact_section, guard_section, solver_keys
+from jaxdem.scene.species import dmax_of, resolve_species, species_counts
 
 CHANNEL_KINDS = ("micro_sorter", "parallel", "inclined", "zigzag")
 #: channel.start: the pour (every grain in the chamber) or an empty channel the feed fills
@@ -50,81 +51,6 @@ def _scene(t: Table):
     t.choice("frame", FRAMES, d("frame"))
     t.int("seed", 0, ge=0)
     return t.out
-
-
-def _species(lst):
-    """[[species]] -> a list of resolved species (name, fraction, diameter, density, mass,
-    mu, mu_wall, hertz_k); one unit species when the file has none."""
-    if lst is None:
-        return None
-    if not isinstance(lst, list) or not all(isinstance(m, dict) for m in lst) or not lst:
-        raise ConfigError("species must be an array of tables: write one [[species]] header per species "
-                          "(name, fraction, diameter, density), or leave it out for one unit species")
-    out, names = [], {}
-    for i, m in enumerate(lst):
-        t = Table(m, f"species[{i}]", "species")
-        nm = t.str("name", None)
-        if nm is None:
-            raise ConfigError(f"species[{i}].name is required (e.g. name = \"wheat\"): outputs are labelled by it")
-        if nm in names:
-            raise ConfigError(
-                f"species[{i}].name = {nm!r} is already used by species[{names[nm]}]; give each species its own name"
-            )
-        names[nm] = i
-        t.num("fraction", None, gt=0, le=1)
-        d = t.num("diameter", 1.0, gt=0)
-        rho = t.num("density", 1.0, gt=0)
-        t.num("mu", None, ge=0)
-        t.num("mu_wall", None, ge=0)
-        t.num("hertz_k", None, gt=0)
-        try:
-            mass = rho * d**3
-        except OverflowError:
-            mass = math.inf
-        if not math.isfinite(mass):
-            raise ConfigError(f"species[{i}].diameter = {d:g} with species[{i}].density = {rho:g} gives a mass "
-                              "density * diameter^3 beyond floating point: give values near 1 (the unit grain)")
-        if not MASS_RANGE[0] <= mass <= MASS_RANGE[1]:
-            raise ConfigError(f"species[{i}].density = {rho:g} with species[{i}].diameter = {d:g} gives a mass {mass:g}, "
-                              f"outside {MASS_RANGE[0]:g}..{MASS_RANGE[1]:g}: {MASS_HINT}")
-        t.out["mass"] = mass
-        out.append(t.out)
-    missing = [i for i, s in enumerate(out) if s["fraction"] is None]
-    given = sum(s["fraction"] for s in out if s["fraction"] is not None)
-    if len(missing) > 1:
-        raise ConfigError(f"species[{missing[1]}].fraction is missing: give every species its number fraction "
-                          "(one species may leave it out and take the rest)")
-    if missing:
-        rest = 1.0 - given
-        if not rest > 1e-9:
-            raise ConfigError(f"species[{missing[0]}].fraction is left to take the rest, but the others already sum to {given:g}")
-        out[missing[0]]["fraction"] = rest
-    elif abs(given - 1.0) > 1e-6:
-        raise ConfigError(f"the species fractions sum to {given:g}, not 1: fix species[*].fraction "
-                          "(or leave one out to take the rest)")
-    dmax, dmin = max(s["diameter"] for s in out), min(s["diameter"] for s in out)
-    if dmax / dmin > 2.0 + 1e-9:
-        raise ConfigError(f"species[*].diameter spans a ratio of {dmax / dmin:g}: at most 2 is supported (the neighbour "
-                          "cells follow the largest grain, so a wider ratio wastes most of each cell); narrow the sizes")
-    return out
-
-
-def species_counts(species, N):
-    """Grains per species: round(fraction N), the largest fraction taking the remainder;
-    every species gets at least one grain (else an error naming channel.N)."""
-    n = [int(round(s["fraction"] * N)) for s in species]
-    big = max(range(len(species)), key=lambda i: species[i]["fraction"])
-    n[big] += N - sum(n)
-    for s, k in zip(species, n):
-        if k < 1:
-            raise ConfigError(f"species {s['name']!r} (fraction {s['fraction']:g}) gets no grain of channel.N = {N}; "
-                              "raise channel.N or its fraction")
-    return n
-
-
-def dmax_of(species):
-    """The largest grain diameter (1 without [[species]])."""
-    return max(s["diameter"] for s in species) if species else 1.0
 
 
 def _short_chamber(t: Table, nmax, phi_deg, H, dmax):
@@ -322,7 +248,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     if "channel" not in cfg:
         raise ConfigError("a channel scene file needs a [channel] section (e.g. [channel] N = 250, frequency_hz = 5)")
     sc = _scene(Table(cfg.get("scene", {}), "scene", "scene", allowed=CHANNEL_SCENE_KEYS))
-    sp = _species(species_in)
+    sp = resolve_species(species_in)
     ch = _channel(top.table("channel", "channel", {}), sc["time_unit_s"], warn, sp)
     check_drive_period(ch["nu_resolved"], sc["dt"], drive_key(ch))
     # materials: one per species, then the walls' (the contact's constants)

@@ -20,6 +20,7 @@ uniform density, not the sum over spheres (which counts each overlap twice).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -220,3 +221,21 @@ def disc_template(flat: float, diameter: float = 1.0, rtol: float = 1e-4) -> Tem
     xy = np.concatenate([xy[np.linalg.norm(xy, axis=1) < rho - 0.5], rim])
     c = np.concatenate([xy, np.zeros((len(xy), 1))], 1)
     return _scaled(c, np.ones(len(c)), diameter, rtol)
+
+
+def species_template(diameter: float, spheres=None, aspect=None, flat=None, n: int = 3) -> Template:
+    """The template of a ``[[species]]`` clump of the volume of a sphere of ``diameter``:
+    ``spheres`` ([[x, y, z, r], ...], any scale), or a line of ``n`` spheres of ``aspect``,
+    or a disc of ``flat`` (computed once per distinct species)."""
+    key = None if spheres is None else tuple(tuple(float(v) for v in r) for r in spheres)
+    return _species_template(float(diameter), key, aspect, flat, int(n))
+
+
+@functools.lru_cache(maxsize=64)
+def _species_template(diameter, spheres, aspect, flat, n):
+    if spheres is not None:
+        a = np.asarray(spheres, float)
+        return _scaled(a[:, :3], a[:, 3], diameter)
+    if aspect is not None:
+        return line_template(float(aspect), n=n, diameter=diameter)
+    return disc_template(float(flat), diameter=diameter)

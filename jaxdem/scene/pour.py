@@ -10,7 +10,7 @@ import os
 import numpy as np
 
 from jaxdem.engine.cache import cache_dir
-from jaxdem.scene.build import channel_state, max_radius, pour_seed
+from jaxdem.scene.build import bound_radius, channel_state, grain_arrays, pour_seed
 from jaxdem.scene.defaults import silent
 
 
@@ -37,9 +37,12 @@ def pour(cfg, spec, params, channel, N, log=print):
     """Initial configuration by pouring (Figs. 3.11-3.12): grains on a lattice above
     the base fall in under gravity, vibration off and ends closed, until the kinetic
     energy per grain is below ``run.pour_ke``.  Cached by the scene's content.
-    Returns (pos, vel, omega) as numpy arrays."""
+    Returns the grains as numpy arrays (:func:`jaxdem.scene.build.grain_arrays`: pos, vel,
+    omega and, for clumps, the orientations q; the clumps start on the lattice in random
+    orientations)."""
     import jax.numpy as jnp
 
+    from jaxdem.engine import clump_step
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
     from jaxdem.engine import walls as wl
@@ -49,9 +52,10 @@ def pour(cfg, spec, params, channel, N, log=print):
     key = pour_key(cfg, N)
     path = cache_dir() / f"pour_{key}.npz"
     if path.exists():
-        d = np.load(path)
+        with np.load(path) as d:
+            out = {k: d[k] for k in d.files}
         log(f"pour: reusing cached configuration {path}")
-        return d["pos"], d["vel"], d["omega"]
+        return out
     wm = spec.walls[0].material if spec.walls else 0  # the walls' material
     ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), material=wm, name="end-"),
             wl.plane((channel.H, 0.0, 0.0), (-1.0, 0.0, 0.0), material=wm, name="end+")]
@@ -60,7 +64,7 @@ def pour(cfg, spec, params, channel, N, log=print):
     walls = tuple(params.walls) + tuple(cast_tree(e[1], spec.float_dtype) for e in ends)
     pparams = dataclasses.replace(params, walls=walls)
 
-    R = max_radius(cfg)
+    R = bound_radius(cfg)
     pos0 = geo.pour_lattice(channel, N, spacing=2.2 * R, z0=max(1.0, R + 0.5), seed=pour_seed(cfg), R=R)
     st = channel_state(cfg, pspec, pos0)
     dt = float(params.dt)
@@ -77,7 +81,8 @@ def pour(cfg, spec, params, channel, N, log=print):
                             extra_capacity=extra, info=info)
         extra = info["extra_capacity"]
         t += chunk * dt
-        ke = float(0.5 * jnp.sum(st.mass[:, None] * st.vel**2)) / N  # per grain, in m (d/time)^2
+        vel, _, _, mass = clump_step.grain_view(st)
+        ke = float(0.5 * jnp.sum(mass[:, None] * vel**2)) / N  # per grain, in m (d/time)^2
         if ke < cfg["run"]["pour_ke"] and t >= 4.0:
             break
     if ke < cfg["run"]["pour_ke"]:
@@ -87,19 +92,21 @@ def pour(cfg, spec, params, channel, N, log=print):
             f"{cfg['run']['pour_ke']:.2g} (not fully settled; raise run.pour_max_time to pour longer)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: the processes of a distributed sweep pour alike
-    np.savez(tmp, pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega))
+    out = grain_arrays(st)
+    out.pop("active")
+    np.savez(tmp, **out)
     os.replace(tmp, path)
-    return np.asarray(st.pos), np.asarray(st.vel), np.asarray(st.omega)
+    return out
 
 
 def start(cfg, spec, params, channel, N, log=print):
-    """The start of a channel run: (pos, vel, omega, active).  ``channel.start =
+    """The start of a channel run: the grains' arrays (pos, vel, omega, active, and q for
+    clumps), what :func:`jaxdem.scene.build.channel_state` takes.  ``channel.start =
     "poured"``: the cached pour, every grain active; ``"empty"``: every grain waiting
     (masked out) for the feed, which inserts them into the insertion block."""
     if cfg["channel"].get("start", "poured") == "empty":
         ex = channel.exits
         c = 0.5 * (np.asarray(ex.insert_lo) + np.asarray(ex.insert_hi))
         z = np.zeros((N, 3))
-        return np.tile(c, (N, 1)), z, z, np.zeros(N, bool)
-    pos, vel, om = pour(cfg, spec, params, channel, N, log=log)
-    return pos, vel, om, np.ones(N, bool)
+        return {"pos": np.tile(c, (N, 1)), "vel": z, "omega": z, "active": np.zeros(N, bool)}
+    return {**pour(cfg, spec, params, channel, N, log=log), "active": np.ones(N, bool)}

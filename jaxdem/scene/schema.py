@@ -306,6 +306,13 @@ SCHEMA["species"] = {
     "mu_wall": Key("number >= 0", "contact.mu", "-", "Coulomb coefficient against the walls and the base"),
     "hertz_k": Key("number > 0", "contact.hertz_k", "m g / d^1.5",
                    "Hertz prefactor of two unit grains of this species' material (eq. 3.7; unlike pairs by eq. 3.9)"),
+    "shape": Key('"sphere" or "clump"', '"sphere" ("clump" when spheres, aspect or flat is given)', "-",
+                 "a sphere, or a rigid clump of overlapping spheres with the volume of a sphere of the diameter"),
+    "spheres": Key("list of [x, y, z, r]", "none", "any (scaled)",
+                   "the clump's spheres, scaled so that their union has the volume of a sphere of the diameter"),
+    "aspect": Key("number in 1..10", "none", "-", "an elongated clump: n_spheres equal spheres on a line, length / width"),
+    "n_spheres": Key("integer >= 2", "3", "-", "spheres along an aspect clump"),
+    "flat": Key("number in 1..10", "none", "-", "a flat clump: a disc of spheres, width / thickness"),
 }
 SCHEMA["run"] = {
     "warmup": Key("number >= 0, < scene.duration", "", "time",

@@ -21,7 +21,7 @@ import numpy as np
 
 from jaxdem.output.io import versions
 from jaxdem.output.runlog import RunLog
-from jaxdem.scene.build import build, channel_state, check_time_step, mixture
+from jaxdem.scene.build import build, channel_state, check_time_step, grain_arrays, mixture
 from jaxdem.scene.pour import start
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.fingerprint import check_from, scene_fingerprint
@@ -130,11 +130,11 @@ def _load_from(from_dir, cfg, channel, N, log, any_scene=False):
 def _start_state(spec, params, channel, N, cfg, from_dir, log, any_scene=False, loaded=None):
     seed = int(cfg["scene"]["seed"])
     if from_dir is None:
-        pos, vel, om, act = start(cfg, spec, params, channel, N, log=log)
-        return channel_state(cfg, spec, pos, vel=vel, omega=om, active=act, seed=seed), None
+        return channel_state(cfg, spec, **start(cfg, spec, params, channel, N, log=log), seed=seed), None
     d, src = loaded or _load_from(from_dir, cfg, channel, N, log, any_scene)
     log(f"from: starting at the final state of {src} (t = {float(d['t']):g} there; this run starts at t = 0)")
-    st = channel_state(cfg, spec, d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool), seed=seed)
+    st = channel_state(cfg, spec, d["pos"], vel=d["vel"], omega=d["omega"], active=d["active"].astype(bool),
+                       q=d["q"] if "q" in d.files else None, seed=seed)
     return st, str(src)
 
 
@@ -336,8 +336,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     (out / "summary.json").write_text(to_json(summary, indent=2))
     plot_flow(rows, out / "flow.png", summary)
     if status == "completed":
-        np.savez(out / "state.npz", pos=np.asarray(st.pos), vel=np.asarray(st.vel), omega=np.asarray(st.omega),
-                 active=np.asarray(st.active), t=np.asarray(st.t),
+        np.savez(out / "state.npz", **grain_arrays(st), t=np.asarray(st.t),
                  scene=np.asarray(json.dumps(scene_fingerprint(rcfg, channel))))
         ckpt.remove(ck_path)
     if status == "interrupted":

@@ -62,7 +62,7 @@ def pathwise_running(spec, params, st, H, time_unit_s, values, param, n_blocks, 
 
         def one(s, _):
             s = stp.step(spec, p, s)
-            return s, rhat(s, spec.n, H)
+            return s, rhat(s, spec.n_bodies or spec.n, H)
 
         def block(s, _):
             s, r = lax.scan(one, s, None, length=every)

@@ -104,8 +104,12 @@ def values_of(spec, params, time_unit_s: float) -> dict:
 
 
 def rhat(st, n, H):
-    """The instantaneous flux 2 sum_active v_x / (N H) (module docstring)."""
-    return 2.0 * jnp.sum(jnp.where(st.active, st.vel[:, 0], 0.0)) / (n * H)
+    """The instantaneous flux 2 sum_active v_x / (N H) (module docstring); a clump counts
+    once, with its centre-of-mass velocity."""
+    from jaxdem.engine.clump_step import grain_view
+
+    vel, act, _, _ = grain_view(st)
+    return 2.0 * jnp.sum(jnp.where(act, vel[:, 0], 0.0)) / (n * H)
 
 
 def default_segment(n_steps: int) -> int:
@@ -118,7 +122,7 @@ def _sum_rhat(spec, params, st, H, n, segment):
 
     def one(s, _):
         s = stp.step(spec, params, s)
-        return s, rhat(s, spec.n, H)
+        return s, rhat(s, spec.n_bodies or spec.n, H)
 
     one = jax.checkpoint(one)
     if n == 0:

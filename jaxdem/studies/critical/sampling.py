@@ -65,10 +65,9 @@ class WalkerScene:
         from jaxdem.scene.build import channel_state
         from jaxdem.scene.pour import start
 
-        pos, vel, om, act = start(self.rcfg, self.spec, self.params, self.channel, self.N, log=log)
+        g = start(self.rcfg, self.spec, self.params, self.channel, self.N, log=log)
         seed = int(self.rcfg["scene"]["seed"])
-        return [channel_state(self.rcfg, self.spec, pos, vel=vel, omega=om, active=act, seed=seed + 1000 * int(w))
-                for w in ids]
+        return [channel_state(self.rcfg, self.spec, **g, seed=seed + 1000 * int(w)) for w in ids]
 
     def initial(self, ids, restore=None, log=print):
         """(states, params) of walkers ``ids``: from the pour, or from their snapshots."""
@@ -84,7 +83,7 @@ class WalkerScene:
         from jaxdem.scene.build import channel_state
 
         st = channel_state(self.rcfg, self.spec, snap["pos"], vel=snap["vel"], omega=snap["omega"],
-                           active=np.asarray(snap["active"]).astype(bool))
+                           active=np.asarray(snap["active"]).astype(bool), q=snap.get("q"))
         return replace(st, key=jnp.asarray(snap["key"], st.key.dtype), t=jnp.asarray(snap["t"], st.t.dtype),
                        flow=new_flow(self.spec, snap["flow"], snap.get("flow_species")))
 
@@ -100,8 +99,9 @@ def snapshot(spec, params, st):
     """A walker's state and drive as numpy arrays (:data:`SNAPSHOT`)."""
     d = drive_of(spec, params)
     f = st.flow
-    return {"pos": np.asarray(st.pos), "vel": np.asarray(st.vel), "omega": np.asarray(st.omega),
-            "active": np.asarray(st.active), "key": np.asarray(st.key), "t": np.asarray(st.t),
+    from jaxdem.scene.build import grain_arrays
+
+    return {**grain_arrays(st), "key": np.asarray(st.key), "t": np.asarray(st.t),
             "flow": np.array([int(f.up), int(f.down), int(f.inserted)]), "nu": np.asarray(d.nu),
             "phase": np.asarray(d.phase), **({"flow_species": np.asarray(f.species)} if f.species is not None else {})}
 

@@ -71,10 +71,11 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
         # jitted (one compile each, not one per op)
         nbrs_b = jax.jit(jax.vmap(lambda p, a, t: nb.rebuild(lay, p, a, t), in_axes=(0, 0, None)))(
             st_b.pos, st_b.active, tmpl)
-        n_pairs = int(np.max(np.asarray(jax.jit(jax.vmap(nb.count_pairs))(nbrs_b.idx))))
+        body = None if st_b.bodies is None else st_b.bodies.of  # spheres of one clump: no slot
+        n_pairs = int(np.max(np.asarray(jax.jit(jax.vmap(nb.count_pairs))(nbrs_b.idx, body))))
         C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
-        pairs_b = jax.jit(jax.vmap(lambda idx, r, m: with_static(nb.pairs_from_dense(idx, C), r, m)))(
-            nbrs_b.idx, st_b.radius, st_b.mass)
+        pairs_b = jax.jit(jax.vmap(lambda idx, r, m, o: with_static(nb.pairs_from_dense(idx, C, False, o), r, m)))(
+            nbrs_b.idx, st_b.radius, st_b.mass, body)
         if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
             return nbrs_b, pairs_b, _wall_lists_batch(spec, st_b, extra_capacity, params_b)
         extra_capacity = grow_extra(extra_capacity)

@@ -59,8 +59,7 @@ def _group_batch(spec, idxs, cfgs, built, ndev):
     for i in idxs:
         c = cfgs[i]
         _, p, ch, N, _ = built[i]
-        pos, vel, om, act = start(c, spec, p, ch, N, log=lambda *a: None)
-        states.append(channel_state(c, spec, pos, vel=vel, omega=om, active=act, seed=int(c["scene"]["seed"])))
+        states.append(channel_state(c, spec, **start(c, spec, p, ch, N, log=lambda *a: None), seed=int(c["scene"]["seed"])))
         plist.append(p)
     pad = -(-len(idxs) // ndev) * ndev - len(idxs)
     states += [states[-1]] * pad

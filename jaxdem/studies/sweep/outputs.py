@@ -36,7 +36,8 @@ def point_result(spec, t, flow, run_cfg, nu=None, flow_species=None, species=Non
     grain of that species as R_up_NAME, R_up_err_NAME, ... R_net_err_NAME."""
     from jaxdem.observe import flows as observe
 
-    fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], spec.n, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"],
+    n_grains = spec.n_bodies or spec.n  # clumps count once each
+    fr = observe.flow_rates(t, flow[:, 0], flow[:, 1], n_grains, warmup=run_cfg["warmup"], n_blocks=run_cfg["n_blocks"],
                             period=1.0 / nu if nu else None)
     fr = {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in fr.items()
           if k not in ("streams", "mser")}  # the per-stream diagnostics stay out of the rows and checkpoints

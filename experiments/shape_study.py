@@ -1,0 +1,105 @@
+"""How much grain shape moves the critical frequency: ``jaxdem critical`` searches of the
+baseline micro-sorter (configs/baseline.toml, the thesis's walls: contact.wall_model =
+"virtual_grain") with one species of rigid clumps of the unit grain's volume and mass:
+
+* ``aspect1.5``, ``aspect2``: elongated grains, 3 spheres on a line (``aspect`` = length /
+  width), N = 250 as for the sphere;
+* the sphere itself is experiments/results/critical/virtual_grain/A2.0.
+
+Each job writes experiments/results/shape/<name>/critical.json and is skipped when done,
+so the study resumes; ``--report`` writes study.json (nu_c with its interval against the
+sphere's, and the shift with its interval from the two independent intervals).
+
+    python experiments/shape_study.py [--only NAME ...] [--tol HZ] [--max-time T] [--report]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results" / "shape"
+SPHERE = HERE / "results" / "critical" / "virtual_grain" / "A2.0" / "critical.json"
+# the sphere's bracket, [4, 12] Hz, holds no sign change of R for the aspect-2 grain (R > 0 from 4 Hz
+# up): the clumps are searched in [2, 10] Hz
+BRACKET = [2.0, 10.0]
+SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}) for a in (2.0, 1.5)]
+
+
+def run(name, over, tol, max_time):
+    """One search; where R has one sign over the whole bracket (no nu_c in it), the scan's
+    R at each frequency goes to <name>/no_sign_change.json instead of a critical.json."""
+    import critical_study  # noqa: PLC0415
+
+    from jaxdem.studies.critical.search import CriticalError
+
+    if (OUT / name / "no_sign_change.json").exists():
+        return
+    critical_study.WALL_MODEL = "virtual_grain"
+    try:
+        critical_study.run_search(name, over, {"tol_hz": tol, "max_time": max_time, "bracket_hz": BRACKET}, out=OUT)
+    except CriticalError as e:
+        if "does not change sign" not in str(e):
+            raise
+        scan = [{"frequency_hz": float(f), "rhat": float(r)} for r, f in re.findall(r"([-+0-9.e]+) at ([0-9.]+) Hz", str(e))]
+        (OUT / name / "no_sign_change.json").write_text(json.dumps({"message": str(e), "bracket_hz": BRACKET,
+                                                                    "scan": scan}, indent=1))
+        print(f"[{name}] {e}", flush=True)
+
+
+def report():
+    rows = []
+    s = json.loads(SPHERE.read_text())
+    sph = {"name": "sphere", "aspect": 1.0, "nu_c_hz": s["nu_c_hz"], "interval_hz": s["interval_hz"],
+           "status": s["status"], "simulated_time": s["simulated_time"], "wall_time_s": s["wall_time_s"]}
+    rows.append(sph)
+    half = lambda r: 0.5 * (r["interval_hz"][1] - r["interval_hz"][0])  # noqa: E731
+    for name, over in SEARCHES:
+        f = OUT / name / "critical.json"
+        if (OUT / name / "no_sign_change.json").exists():
+            d = json.loads((OUT / name / "no_sign_change.json").read_text())
+            rows.append({"name": name, "aspect": over["species"][0]["aspect"], "nu_c_hz": None,
+                         "status": "no sign change of R in the bracket", "bracket_hz": d["bracket_hz"], "scan": d["scan"]})
+            continue
+        if not f.exists():
+            continue
+        d = json.loads(f.read_text())
+        r = {"name": name, "aspect": over["species"][0]["aspect"], "nu_c_hz": d["nu_c_hz"], "interval_hz": d["interval_hz"],
+             "status": d["status"], "simulated_time": d["simulated_time"], "wall_time_s": d["wall_time_s"]}
+        if d["nu_c_hz"] is not None and d["interval_hz"] and None not in d["interval_hz"]:
+            r["shift_hz"] = d["nu_c_hz"] - sph["nu_c_hz"]
+            r["shift_halfwidth_hz"] = math.hypot(half(r), half(sph))  # independent intervals, in quadrature
+        rows.append(r)
+    out = {"rows": rows, "note": "95 % intervals (Fieller); the shift's half-width adds the two in quadrature; "
+           "modelling: the thesis's walls (virtual_grain), clamp on, lid on, the baseline chamber"}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "study.json").write_text(json.dumps(out, indent=1))
+    for r in rows:
+        print(r)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*")
+    ap.add_argument("--tol", type=float, default=0.3)
+    ap.add_argument("--max-time", type=float, default=2400.0)
+    ap.add_argument("--report", action="store_true")
+    a = ap.parse_args(argv)
+    if a.report:
+        return report()
+    sys.path.insert(0, str(HERE))
+    __import__("jaxdem").setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the first jax computation
+    for name, over in SEARCHES:
+        if a.only and name not in a.only:
+            continue
+        run(name, over, a.tol, a.max_time)
+    report()
+
+
+if __name__ == "__main__":
+    main()
