@@ -144,8 +144,6 @@ def insert(spec, params, st: State) -> State:
     zero = jnp.zeros(spec.n_species, jnp.int32) if spec.n_species > 1 else jnp.asarray(0, jnp.int32)
     st, placed = lax.fori_loop(0, S, place_one, (st, zero))
     key = jnp.where(jnp.any(slots < B), key, st.key)
-    f = st.flow
-    if f.species is not None:
-        return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + jnp.sum(placed, dtype=jnp.int32),
-                                              species=f.species.at[:, 2].add(placed)))
-    return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
+    from jaxdem.engine.exits import book_insertions  # exits imports this module
+
+    return book_insertions(st, key, placed)

@@ -137,6 +137,12 @@ def insert(spec: SceneSpec, params: Params, st: State) -> State:
     # a copy with nothing waiting keeps its key: in a batch, one copy's insertion must not
     # change another copy's random stream (a grid point then follows its own run)
     key = jnp.where(jnp.any(slots < N), key, st.key)
+    return book_insertions(st, key, placed)
+
+
+def book_insertions(st: State, key, placed) -> State:
+    """st with its key and the insertions ``placed`` (per species, or one count) added to
+    its flow counters (the sphere and the clump insertion share it)."""
     f = st.flow
     if f.species is not None:
         return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + jnp.sum(placed, dtype=jnp.int32),
