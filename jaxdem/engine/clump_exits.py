@@ -33,7 +33,7 @@ from jaxdem.engine.clump_step import body_active
 from jaxdem.engine.contact.table import NORMAL
 from jaxdem.engine.frame import body_acceleration, lab_shift
 from jaxdem.engine.pairs import pair_list
-from jaxdem.engine.state import Flow, State, replace
+from jaxdem.engine.state import Flow, State, book_insertions, replace
 
 
 def count_exits(spec, st: State) -> State:
@@ -144,6 +144,5 @@ def insert(spec, params, st: State) -> State:
     zero = jnp.zeros(spec.n_species, jnp.int32) if spec.n_species > 1 else jnp.asarray(0, jnp.int32)
     st, placed = lax.fori_loop(0, S, place_one, (st, zero))
     key = jnp.where(jnp.any(slots < B), key, st.key)
-    from jaxdem.engine.exits import book_insertions  # exits imports this module
 
     return book_insertions(st, key, placed)

@@ -29,7 +29,7 @@ from jaxdem.engine.contact.table import NORMAL
 from jaxdem.engine.frame import body_acceleration, lab_shift
 from jaxdem.engine.pairs import pair_list
 from jaxdem.engine.spec import Params, SceneSpec
-from jaxdem.engine.state import Flow, State, replace
+from jaxdem.engine.state import Flow, State, book_insertions, replace
 
 
 def count_exits(spec: SceneSpec, st: State) -> State:
@@ -138,16 +138,6 @@ def insert(spec: SceneSpec, params: Params, st: State) -> State:
     # change another copy's random stream (a grid point then follows its own run)
     key = jnp.where(jnp.any(slots < N), key, st.key)
     return book_insertions(st, key, placed)
-
-
-def book_insertions(st: State, key, placed) -> State:
-    """st with its key and the insertions ``placed`` (per species, or one count) added to
-    its flow counters (the sphere and the clump insertion share it)."""
-    f = st.flow
-    if f.species is not None:
-        return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + jnp.sum(placed, dtype=jnp.int32),
-                                              species=f.species.at[:, 2].add(placed)))
-    return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
 
 
 # what an insertion writes; the cond carries only these (see _maybe_insert)

@@ -256,3 +256,13 @@ def new_flow(spec: SceneSpec, total: Int[npt.ArrayLike, 3] | tuple[int, int, int
 
 def replace(state: State, **kw: Any) -> State:
     return dataclasses.replace(state, **kw)
+
+
+def book_insertions(st: State, key, placed) -> State:
+    """st with its key and the insertions ``placed`` (per species, or one count) added to
+    its flow counters (the sphere and the clump insertion share it)."""
+    f = st.flow
+    if f.species is not None:
+        return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + jnp.sum(placed, dtype=jnp.int32),
+                                              species=f.species.at[:, 2].add(placed)))
+    return replace(st, key=key, flow=Flow(up=f.up, down=f.down, inserted=f.inserted + placed))
