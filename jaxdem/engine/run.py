@@ -56,7 +56,8 @@ class SimulationError(RuntimeError):
 def _observe(spec, params, st, names):
     """The observables ``names`` of ``st``.  The per-grain ones are the State's arrays (for
     clumps, the component spheres'); the counts and sums over grains (n_active, mean_vx,
-    momentum, species_vx, n_active_species) count each clump once, at its centre of mass."""
+    momentum, species_vx, n_active_species) and grain_pos, grain_active count each clump
+    once, at its centre of mass."""
     out = {}
     grains = clump_step.grain_view(st)
     for n in names:
@@ -66,6 +67,14 @@ def _observe(spec, params, st, names):
             out[n] = getattr(st, n)
         elif n == "wall_force":
             out[n] = st.wall_force
+        elif n == "grain_pos":  # one row per grain: a clump's centre of mass
+            out[n] = st.pos if st.bodies is None else st.bodies.pos
+        elif n == "grain_active":
+            out[n] = grains[1]
+        elif n == "q":  # (B, 4) the clumps' orientations
+            if st.bodies is None:
+                raise ValueError("observable 'q' is for a scene with rigid clumps (spec.n_bodies > 0)")
+            out[n] = st.bodies.q
         elif n == "energy":
             out[n] = energy(spec, params, st)["total"]
         elif n == "energies":
@@ -94,7 +103,8 @@ def _observe(spec, params, st, names):
     return out
 
 
-OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "energy", "energies",
+OBSERVABLES = ("t", "pos", "vel", "omega", "force", "torque", "active", "wall_force", "q", "grain_pos", "grain_active",
+               "energy", "energies",
                "momentum", "flow", "n_active", "mean_vx", "flow_species", "species_vx", "n_active_species")
 
 

@@ -1,7 +1,9 @@
 """``jaxdem animate DIR``: a top view (x-y) and a side view (x-z) of a run, from the
 trajectory it wrote (``traj.xyz`` or ``traj.pvd``, and ``walls.pvd``), in the lab frame:
 the walls at their phase, the grains drawn to scale and coloured by their speed
-relative to the channel (|v - v_drive|) or by species (material).
+relative to the channel (|v - v_drive|) or by species (material).  In a clump scene
+every clump is drawn as its spheres, all in the colour of the clump (its centre of
+mass's speed, from ``bodies.xyz`` / ``bodies.pvd``), and the clumps are counted.
 
 An mp4 through the ffmpeg that pip installs with imageio-ffmpeg; a gif (Pillow) when
 no ffmpeg is present or ``fmt="gif"``.
@@ -71,6 +73,20 @@ def species_labels(out_dir, materials):
     return [names[m] if m < len(names) else f"material {m}" for m in materials]
 
 
+def _with_bodies(out_dir, frames):
+    """A clump scene's frames with each sphere's ``velo`` replaced by its clump's
+    centre-of-mass velocity and ``n_bodies`` set (frames without clumps unchanged)."""
+    if not frames or "body" not in frames[0]:
+        return frames
+    bodies = read_frames(out_dir, "bodies")
+    by_t = {round(b["t"], 9): b for b in bodies}
+    for f in frames:
+        b = by_t[round(f["t"], 9)]
+        row = np.searchsorted(b["id"], f["body"])
+        f["velo"], f["n_bodies"] = b["velo"][row], len(b["id"])
+    return frames
+
+
 def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
     """Yield the frames (H, W, 3) uint8 images of the run in ``out_dir``; ``pick``: the
     indices of the frames to draw (``[-1]``: the last), with the axes and colours of the
@@ -84,7 +100,7 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
 
     if color not in ("speed", "species"):
         raise ValueError(f"color = {color!r}: choose 'speed' or 'species'")
-    frames = read_frames(out_dir)
+    frames = _with_bodies(out_dir, read_frames(out_dir))
     walls = read_walls(out_dir) if (Path(out_dir) / "walls.pvd").exists() else []
     if max_frames:
         frames = frames[:max_frames]
@@ -138,7 +154,8 @@ def render_frames(out_dir, color="speed", max_frames=None, dpi=100, pick=None):
                                        offset_transform=ax.transData, facecolors=cols[k][order], edgecolors="k",
                                        linewidths=0.3)
                 drawn.append(ax.add_collection(ec))
-        stamp.set_text(f"t = {f['t']:.2f} time units   {len(f['pos'])} grains")
+        count = f"{f['n_bodies']} clumps ({len(f['pos'])} spheres)" if "n_bodies" in f else f"{len(f['pos'])} grains"
+        stamp.set_text(f"t = {f['t']:.2f} time units   {count}")
         canvas = cast(FigureCanvasAgg, fig.canvas)  # Agg, or the notebook's Agg-based inline backend
         canvas.draw()
         yield np.asarray(canvas.buffer_rgba())[..., :3].copy()

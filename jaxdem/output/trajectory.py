@@ -19,6 +19,10 @@ while the run goes and after a Ctrl-C:
   writer; pyevtk has one but cannot read).
 * ``trajectory.json``: the frame, the fields and, per frame, the time and the drive's
   offset and velocity (rewritten atomically with each frame).
+* Clumps (a scene with rigid clumps): the rows above are the component spheres, each
+  with its clump's index ``body`` and orientation ``orientation`` (x, y, z, w, as OVITO
+  reads it), and one row per clump goes to ``bodies.xyz`` or ``frames/bodies_NNNNNN.vtu``
+  (series ``bodies.pvd``): :mod:`jaxdem.output.clump_frames`.
 * Walls, in both cases: ``frames/walls_NNNNNN.vtu`` (one VTK polygon per wall: a polygon
   wall as it is, a plane as the finite patch where it cuts the domain box) and the
   series ``walls.pvd``; cell data ``wall`` (the wall's index) and ``plane`` (1 for a
@@ -42,6 +46,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from jaxdem.output.clump_frames import BODY_FIELDS, body_rows
 
 FORMATS = ("xyz", "vtk")
 FIELDS = {"radius": "grain radius (d)", "velo": "velocity, lab frame (d / time unit)",
@@ -142,7 +148,8 @@ def _write_vtu(path, points, cells, point_data=None, cell_data=None):
 class TrajectoryWriter:
     """Writes the frames of one run (see the module docstring).
 
-    ``static``: per-slot arrays radius, mass, material.  ``lo, hi``: the domain box the
+    ``static``: per-slot arrays radius, mass, material, and for a clump scene ``bodies``
+    (:func:`jaxdem.output.clump_frames.body_static`).  ``lo, hi``: the domain box the
     planes are cut to.  ``resume``: the dict :meth:`state` returned at the checkpoint
     being resumed (the files are cut back to it), or None to start afresh."""
 
@@ -150,20 +157,25 @@ class TrajectoryWriter:
         if fmt not in FORMATS:
             raise ValueError(f"trajectory format {fmt!r}: choose one of {FORMATS}")
         self.out, self.fmt, self.spec, self.params = Path(out_dir), fmt, spec, params
-        self.static = {k: np.asarray(v) for k, v in static.items()}
+        self.bodies = static.get("bodies")
+        self.static = {k: np.asarray(v) for k, v in static.items() if k != "bodies"}
         self.lo, self.hi = lo, hi
         (self.out / "frames").mkdir(parents=True, exist_ok=True)
-        self.times, self.drive, self.xyz_bytes = [], [], 0
-        self.xyz = self.out / "traj.xyz"
+        self.times, self.drive, self.xyz_bytes, self.bodies_bytes = [], [], 0, 0
+        self.xyz, self.bodies_xyz = self.out / "traj.xyz", self.out / "bodies.xyz"
         if resume and resume.get("format") == fmt:
             self.times = [float(t) for t in resume["times"]]
             self.drive = [list(d) for d in resume["drive"]]
             self.xyz_bytes = int(resume.get("xyz_bytes", 0))
-            if fmt == "xyz" and self.xyz.exists():
-                with open(self.xyz, "r+b") as fh:
-                    fh.truncate(self.xyz_bytes)
+            self.bodies_bytes = int(resume.get("bodies_bytes", 0))
+            for path, n in ((self.xyz, self.xyz_bytes), (self.bodies_xyz, self.bodies_bytes)):
+                if fmt == "xyz" and path.exists():
+                    with open(path, "r+b") as fh:
+                        fh.truncate(n)
         elif fmt == "xyz":
             self.xyz.write_text("")
+            if self.bodies is not None:
+                self.bodies_xyz.write_text("")
         n = len(self.times)
         for p in (self.out / "frames").glob("*_*.vtu"):  # frames past the checkpoint
             m = re.search(r"_(\d+)\.vtu$", p.name)
@@ -172,7 +184,8 @@ class TrajectoryWriter:
 
     def state(self) -> dict:
         """What a checkpoint keeps to resume the files."""
-        return {"format": self.fmt, "times": list(self.times), "drive": list(self.drive), "xyz_bytes": self.xyz_bytes}
+        return {"format": self.fmt, "times": list(self.times), "drive": list(self.drive), "xyz_bytes": self.xyz_bytes,
+                "bodies_bytes": self.bodies_bytes}
 
     def _write_index(self):
         """trajectory.json: the format, the frame, the fields and, per frame, the time and
@@ -181,14 +194,17 @@ class TrajectoryWriter:
 
         body = {"note": FRAME_NOTE, "frame": "lab", "format": self.fmt, "solver_frame": self.spec.frame,
                 "grains": "traj.xyz" if self.fmt == "xyz" else "traj.pvd", "walls": "walls.pvd",
-                "fields": FIELDS, "times": self.times, "drive_offset": [d[0] for d in self.drive],
+                "bodies": None if self.bodies is None else ("bodies.xyz" if self.fmt == "xyz" else "bodies.pvd"),
+                "fields": FIELDS if self.bodies is None else {**FIELDS, **BODY_FIELDS}, "times": self.times,
+                "drive_offset": [d[0] for d in self.drive],
                 "drive_velocity": [d[1] for d in self.drive]}
         tmp = self.out / ".trajectory.json.tmp"
         tmp.write_text(json.dumps(body, indent=1))
         os.replace(tmp, self.out / "trajectory.json")
 
-    def write(self, t, pos, vel, omega, active):
-        """One frame: the grains (solver-frame arrays, (N, 3)) and the walls at time t."""
+    def write(self, t, pos, vel, omega, active, q=None):
+        """One frame: the grains (solver-frame arrays, (N, 3)) and the walls at time t;
+        ``q``: the clumps' orientations (B, 4) in a clump scene."""
         t = float(t)
         off, dv = drive_shift(self.spec, self.params, t)
         a = np.asarray(active, dtype=bool)
@@ -200,23 +216,35 @@ class TrajectoryWriter:
         fields = {"radius": self.static["radius"][a].astype(np.float64), "velo": v, "omega": w,
                   "mass": self.static["mass"][a].astype(np.float64),
                   "material": self.static["material"][a].astype(np.int32), "id": ids.astype(np.int32)}
-        if self.fmt == "xyz":  # ASE's names for the masses, and the momenta it takes velocities from
-            m = fields.pop("mass")
-            fields = dict(fields, masses=m, momenta=m[:, None] * v)
-            self._xyz_frame(t, x, fields, off, dv)
-        else:
-            pd = dict(fields, speed_channel=np.linalg.norm(v - dv, axis=1))
-            cells = [("vertex", np.arange(len(x))[:, None])] if len(x) else []
-            _write_vtu(self.out / "frames" / f"grains_{k:06d}.vtu", x.reshape(-1, 3), cells, point_data=pd)
+        if self.bodies is not None:
+            if q is None:
+                raise ValueError("a clump scene's frame needs the clumps' orientations q")
+            xb, fb, per_sphere = body_rows(self.bodies, pos, vel, omega, active, q, off, dv)
+            fb["material"] = self.static["material"][self.bodies["first"][fb["id"]]].astype(np.int32)
+            fields.update(per_sphere)
+            self.bodies_bytes += self._grains(t, xb, fb, off, dv, "bodies", self.bodies_xyz, k)
+        self.xyz_bytes += self._grains(t, x, fields, off, dv, "grains", self.xyz, k)
         self._walls_frame(t, k)
         self.times.append(t)
         self.drive.append([off.tolist(), dv.tolist()])
         self._write_index()
         if self.fmt == "vtk":
-            write_pvd(self.out / "traj.pvd", [(s, f"frames/grains_{i:06d}.vtu") for i, s in enumerate(self.times)])
+            for series, name in (("traj.pvd", "grains"), ("bodies.pvd", "bodies"))[:1 if self.bodies is None else 2]:
+                write_pvd(self.out / series, [(s, f"frames/{name}_{i:06d}.vtu") for i, s in enumerate(self.times)])
         write_pvd(self.out / "walls.pvd", [(s, f"frames/walls_{i:06d}.vtu") for i, s in enumerate(self.times)])
 
-    def _xyz_frame(self, t, x, fields, off, dv):
+    def _grains(self, t, x, fields, off, dv, name, xyz, k):
+        """One frame of rows (grains or bodies) in the run's format; the bytes appended
+        to ``xyz`` (0 for VTK)."""
+        if self.fmt == "xyz":  # ASE's names for the masses, and the momenta it takes velocities from
+            m = fields.pop("mass")
+            return self._xyz_frame(t, x, dict(fields, masses=m, momenta=m[:, None] * fields["velo"]), off, dv, xyz)
+        pd = dict(fields, speed_channel=np.linalg.norm(fields["velo"] - dv, axis=1))
+        cells = [("vertex", np.arange(len(x))[:, None])] if len(x) else []
+        _write_vtu(self.out / "frames" / f"{name}_{k:06d}.vtu", x.reshape(-1, 3), cells, point_data=pd)
+        return 0
+
+    def _xyz_frame(self, t, x, fields, off, dv, path):
         import ase
         import ase.io
 
@@ -227,10 +255,10 @@ class TrajectoryWriter:
         buf = io.StringIO()
         ase.io.write(buf, atoms, format="extxyz")
         data = buf.getvalue().encode()
-        with open(self.xyz, "ab") as fh:  # one write: a frame is on disk whole or not at all
+        with open(path, "ab") as fh:  # one write: a frame is on disk whole or not at all
             fh.write(data)
             fh.flush()
-        self.xyz_bytes += len(data)
+        return len(data)
 
     def _walls_frame(self, t, k):
         polys = wall_polygons(self.spec, self.params, t, self.lo, self.hi)
@@ -248,33 +276,43 @@ class TrajectoryWriter:
                               "plane": [np.array(plane[n], dtype=np.int32) for n in blocks]})
 
 
-def read_frames(out_dir):
-    """The grains' frames a run wrote in ``out_dir`` (traj.xyz or traj.pvd): a list of
-    dicts t, pos, velo, omega, radius, mass, material, id, drive_velocity (lab frame)."""
+_OPTIONAL = ("body", "orientation", "aspherical_shape")  # clump scenes' fields
+
+
+def read_frames(out_dir, rows="grains"):
+    """The frames a run wrote in ``out_dir``: a list of dicts t, pos, velo, omega, radius,
+    mass, material, id, drive_velocity (lab frame), and in a clump scene body and
+    orientation.  ``rows``: "grains" (traj.xyz or traj.pvd: the spheres) or "bodies"
+    (bodies.xyz or bodies.pvd, a clump scene's clumps, with aspherical_shape)."""
     d = Path(out_dir)
+    xyz, pvd = {"grains": ("traj.xyz", "traj.pvd"), "bodies": ("bodies.xyz", "bodies.pvd")}[rows]
     frames = []
-    if (d / "traj.xyz").exists():
+    if (d / xyz).exists():
         import ase.io
 
-        for a in ase.io.iread(d / "traj.xyz", index=":", format="extxyz"):
+        for a in ase.io.iread(d / xyz, index=":", format="extxyz"):
             f: dict[str, Any] = {k: np.asarray(a.arrays[k]) for k in ("radius", "velo", "omega", "material", "id")}
+            f.update({k: np.asarray(a.arrays[k]) for k in _OPTIONAL if k in a.arrays})
             f["mass"] = np.asarray(a.arrays["masses"] if "masses" in a.arrays else a.arrays["mass"])
             f.update(t=float(a.info["time"]), pos=np.asarray(a.positions),
                      drive_velocity=np.asarray(a.info.get("drive_velocity", np.zeros(3)), dtype=float))
             frames.append(f)
         return frames
-    if (d / "traj.pvd").exists():
+    if (d / pvd).exists():
         import json
 
         import meshio
 
         dv = json.loads((d / "trajectory.json").read_text())["drive_velocity"]
-        for k, (t, p) in enumerate(read_pvd(d / "traj.pvd")):
+        for k, (t, p) in enumerate(read_pvd(d / pvd)):
             m = meshio.read(p)
             f: dict[str, Any] = {k: np.asarray(m.point_data[k]) for k in ("radius", "velo", "omega", "mass", "material", "id")}
+            f.update({k: np.asarray(m.point_data[k]) for k in _OPTIONAL if k in m.point_data})
             f.update(t=t, pos=np.asarray(m.points), drive_velocity=np.asarray(dv[k], float))
             frames.append(f)
         return frames
+    if rows == "bodies":
+        raise FileNotFoundError(f"{d}: no bodies.xyz or bodies.pvd (only a clump scene's trajectory has them)")
     raise FileNotFoundError(f"{d}: no traj.xyz or traj.pvd (run with `jaxdem run CONFIG --trajectory xyz|vtk --out {d}`)")
 
 

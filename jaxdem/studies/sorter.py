@@ -16,6 +16,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -145,11 +146,16 @@ def _trajectory(out, ru, spec, params, channel, st, meta):
         return None, 0
     from jaxdem.output.trajectory import TrajectoryWriter
 
-    static = {"radius": np.asarray(st.radius), "mass": np.asarray(st.mass), "material": np.asarray(st.material)}
+    static: dict[str, Any] = {"radius": np.asarray(st.radius), "mass": np.asarray(st.mass),
+                              "material": np.asarray(st.material)}
+    if st.bodies is not None:
+        from jaxdem.output.clump_frames import body_static
+
+        static["bodies"] = body_static(st.bodies, st.radius)
     tw = TrajectoryWriter(out, ru["trajectory"], spec, params, static, channel.domain_lo, channel.domain_hi,
                           resume=(meta or {}).get("trajectory"))
     if not tw.times:
-        tw.write(st.t, st.pos, st.vel, st.omega, st.active)
+        tw.write(st.t, st.pos, st.vel, st.omega, st.active, q=None if st.bodies is None else st.bodies.q)
     return tw, max(1, int(round(ru["trajectory_interval"] / ru["record_interval"])))
 
 
@@ -157,7 +163,8 @@ def _write_frames(tw, rec, first, k):
     """The chunk's records whose global index (from 1) is a multiple of k, as frames."""
     for j in range(len(rec["t"])):
         if (first + j + 1) % k == 0:
-            tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j])
+            tw.write(rec["t"][j], rec["pos"][j], rec["vel"][j], rec["omega"][j], rec["active"][j],
+                     q=rec["q"][j] if "q" in rec else None)
 
 
 class _CompileClock:
@@ -210,6 +217,7 @@ def run_sorter(cfg: dict, out_dir=None, log=print, *, resume=False, from_dir=Non
 def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clock):
     from jaxdem.engine import run as rn
     from jaxdem.engine import step as stp
+    from jaxdem.engine.clump_step import grain_view
     from jaxdem.engine.energy import thermo
     from jaxdem.output import checkpoint as ckpt
     from jaxdem.output.progress import Progress
@@ -257,8 +265,13 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
         log(f"resume: carrying on at step {done} of {n_steps} (t = {done * dt:g})")
     species = mixture(rcfg)
     obs = OBSERVABLES + (SPECIES_OBSERVABLES if species else ())
+    # the rows' pos and active are the grains' (a clump's centre of mass); the trajectory
+    # frames also need the component spheres' and the clumps' orientations
+    clumps = st.bodies is not None
+    asked = tuple({"pos": "grain_pos", "active": "grain_active"}.get(k, k) for k in obs) if clumps else obs
     start_flow_csv(out / "flow.csv", keep_rows=sum(len(r["t"]) for r in rows) if resume else None, species=species)
     traj, traj_every = _trajectory(out, ru, spec, params, channel, st, meta if resume else None)
+    frames = (("pos", "active", "vel", "omega", "q") if clumps else ("vel", "omega")) if traj else ()
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": rcfg["channel"]["eta_resolved"],
                "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
@@ -275,7 +288,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
             info = {}
             t_chunk, c_chunk = time.perf_counter(), clock.total
             st, rec = rn.simulate(spec, params, st, n, record_every=every, chunk_steps=chunk,
-                                  observables=obs + (("vel", "omega") if traj else ()),
+                                  observables=tuple(dict.fromkeys(asked + frames)),
                                   check_dt_first=False, prepared=True, extra_capacity=extra, info=info)
             stepping += max(time.perf_counter() - t_chunk - (clock.total - c_chunk), 0.0)
             th = thermo(spec, params, st)
@@ -287,7 +300,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
             lists = info
             if traj:
                 _write_frames(traj, rec, done // every, traj_every)
-                rec = {k: rec[k] for k in obs}
+            rec = {k: rec[a] for k, a in zip(obs, asked)}
             done += n
             rows.append(rec)
             append_flow_csv(out / "flow.csv", rec, th)
@@ -322,7 +335,7 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     from jaxdem.output.io import to_json
 
     if species and rows:  # how the mixture separates: segregation.json, segregation.png
-        seg = segregation_summary(rows, species, np.asarray(st.material), channel, window=ru["segregation_window"])
+        seg = segregation_summary(rows, species, np.asarray(grain_view(st)[2]), channel, window=ru["segregation_window"])
         summary["segregation"] = {k: seg[k] for k in seg if k.endswith("_total") or k.startswith("recovery")}
         summary["segregation"]["index_final"] = seg["index"][-1] if seg.get("index") else None
         (out / "segregation.json").write_text(to_json(seg, indent=1))
