@@ -4,7 +4,12 @@ baseline micro-sorter (configs/baseline.toml, the thesis's walls: contact.wall_m
 
 * ``aspect1.5``, ``aspect2``: elongated grains, 3 spheres on a line (``aspect`` = length /
   width), N = 250 as for the sphere;
-* the sphere itself is experiments/results/critical/virtual_grain/A2.0.
+* the sphere itself is experiments/results/critical/virtual_grain/A2.0;
+* ``mix_wheat``, ``mix_chaff``: the binary mixture of experiments/species_study.py
+  (50/50, N = 250, dt = 4e-4) with elongated heavy grains and flat light ones: "wheat"
+  (aspect 2, d = 1, density 1) and "chaff" (a disc of spheres, flat = 2, d = 0.8,
+  density 0.5); nu_c of each species (critical.species; chaff's search starts from
+  wheat's samples, which hold both species' R).
 
 Each job writes experiments/results/shape/<name>/critical.json and is skipped when done,
 so the study resumes; ``--report`` writes study.json (nu_c with its interval against the
@@ -28,10 +33,23 @@ SPHERE = HERE / "results" / "critical" / "virtual_grain" / "A2.0" / "critical.js
 # the sphere's bracket, [4, 12] Hz, holds no sign change of R for the aspect-2 grain (R > 0 from 4 Hz
 # up): the clumps are searched in [2, 10] Hz
 BRACKET = [2.0, 10.0]
-SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}) for a in (2.0, 1.5)]
+WHEAT = {"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0, "aspect": 2.0}
+CHAFF = {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5, "flat": 2.0}
+MIX = {"species": [WHEAT, CHAFF], "scene": {"dt": 4e-4}}
+#: (name, overrides of the baseline, [critical] settings, start from the samples of)
+SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, None) for a in (2.0, 1.5)] + [
+    ("mix_wheat", MIX, {"species": "wheat", "bracket_hz": [2.0, 12.0]}, None),
+    ("mix_chaff", MIX, {"species": "chaff", "bracket_hz": [2.0, 12.0]}, "mix_wheat")]
 
 
-def run(name, over, tol, max_time):
+def _shape(over, crit):
+    """The searched species' aspect (1 for a sphere) and flat (None unless a disc)."""
+    sp = over["species"]
+    s = next((x for x in sp if x["name"] == crit.get("species")), sp[0])
+    return s.get("aspect", 1.0), s.get("flat")
+
+
+def run(name, over, crit, start_from, tol, max_time):
     """One search; where R has one sign over the whole bracket (no nu_c in it), the scan's
     R at each frequency goes to <name>/no_sign_change.json instead of a critical.json."""
     import critical_study  # noqa: PLC0415
@@ -41,13 +59,15 @@ def run(name, over, tol, max_time):
     if (OUT / name / "no_sign_change.json").exists():
         return
     critical_study.WALL_MODEL = "virtual_grain"
+    src = OUT / start_from / "critical.json" if start_from else None
+    crit = {"tol_hz": tol, "max_time": max_time, "bracket_hz": BRACKET, **crit}
     try:
-        critical_study.run_search(name, over, {"tol_hz": tol, "max_time": max_time, "bracket_hz": BRACKET}, out=OUT)
+        critical_study.run_search(name, over, crit, out=OUT, samples_from=src)
     except CriticalError as e:
         if "does not change sign" not in str(e):
             raise
         scan = [{"frequency_hz": float(f), "rhat": float(r)} for r, f in re.findall(r"([-+0-9.e]+) at ([0-9.]+) Hz", str(e))]
-        (OUT / name / "no_sign_change.json").write_text(json.dumps({"message": str(e), "bracket_hz": BRACKET,
+        (OUT / name / "no_sign_change.json").write_text(json.dumps({"message": str(e), "bracket_hz": crit["bracket_hz"],
                                                                     "scan": scan}, indent=1))
         print(f"[{name}] {e}", flush=True)
 
@@ -59,17 +79,18 @@ def report():
            "status": s["status"], "simulated_time": s["simulated_time"], "wall_time_s": s["wall_time_s"]}
     rows.append(sph)
     half = lambda r: 0.5 * (r["interval_hz"][1] - r["interval_hz"][0])  # noqa: E731
-    for name, over in SEARCHES:
+    for name, over, crit, _ in SEARCHES:
         f = OUT / name / "critical.json"
+        aspect, flat = _shape(over, crit)
         if (OUT / name / "no_sign_change.json").exists():
             d = json.loads((OUT / name / "no_sign_change.json").read_text())
-            rows.append({"name": name, "aspect": over["species"][0]["aspect"], "nu_c_hz": None,
+            rows.append({"name": name, "aspect": aspect, "flat": flat, "nu_c_hz": None,
                          "status": "no sign change of R in the bracket", "bracket_hz": d["bracket_hz"], "scan": d["scan"]})
             continue
         if not f.exists():
             continue
         d = json.loads(f.read_text())
-        r = {"name": name, "aspect": over["species"][0]["aspect"], "nu_c_hz": d["nu_c_hz"], "interval_hz": d["interval_hz"],
+        r = {"name": name, "aspect": aspect, "flat": flat, "nu_c_hz": d["nu_c_hz"], "interval_hz": d["interval_hz"],
              "status": d["status"], "simulated_time": d["simulated_time"], "wall_time_s": d["wall_time_s"]}
         if d["nu_c_hz"] is not None and d["interval_hz"] and None not in d["interval_hz"]:
             r["shift_hz"] = d["nu_c_hz"] - sph["nu_c_hz"]
@@ -94,10 +115,10 @@ def main(argv=None):
         return report()
     sys.path.insert(0, str(HERE))
     __import__("jaxdem").setup_jax()  # float64 and jaxdem's XLA:CPU flag, before the first jax computation
-    for name, over in SEARCHES:
+    for name, over, crit, start_from in SEARCHES:
         if a.only and name not in a.only:
             continue
-        run(name, over, a.tol, a.max_time)
+        run(name, over, crit, start_from, a.tol, a.max_time)
     report()
 
 
