@@ -1,0 +1,125 @@
+"""Bayesian optimisation of a noisy, costly objective over bounded design variables.
+
+:func:`optimize` maximises ``objective(design) -> (value, se, cost)`` within a budget of
+cost (for a DEM objective: simulated time): a space-filling start (a Latin hypercube of
+``n_init`` designs), then one design at a time where the expected improvement of the
+Gaussian-process surrogate is largest (:mod:`jaxdem.studies.design.surrogate`).  Every
+evaluation goes to ``history`` as it comes, so a run stopped at any point carries on from
+it (``history=`` the list it returned or saved).
+
+What it reports, from the surrogate fitted to every evaluation:
+
+* ``best``: the evaluated design of largest posterior mean (not the largest noisy
+  value, which favours lucky draws), with that mean and its standard deviation;
+* ``region``: per variable, the range of the designs that may still be the optimum at
+  ``level``: those whose upper bound ``mu + z sigma`` reaches the largest lower bound
+  ``mu - z sigma`` over the box (from ``n_region`` points spread over it);
+* ``relevance``: each variable's fitted length scale in its own units (a long one marks
+  a variable the objective hardly depends on).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaxdem.studies.design.surrogate import fit, next_design
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One design variable, ``lo <= x <= hi``."""
+
+    name: str
+    lo: float
+    hi: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi) and self.lo < self.hi):
+            raise ValueError(f"design variable {self.name}: bounds [{self.lo}, {self.hi}] must be finite with lo < hi")
+
+
+def _to_unit(variables, x):
+    return np.array([(x[v.name] - v.lo) / (v.hi - v.lo) for v in variables])
+
+
+def _from_unit(variables, u):
+    return {v.name: float(v.lo + ui * (v.hi - v.lo)) for v, ui in zip(variables, u)}
+
+
+def latin_hypercube(n, d, rng):
+    """n points in [0, 1]^d, one in each of n equal slices of every axis."""
+    return (np.stack([rng.permutation(n) for _ in range(d)], axis=1) + rng.uniform(size=(n, d))) / n
+
+
+def _z(level):
+    from statistics import NormalDist
+
+    return NormalDist().inv_cdf(0.5 + 0.5 * level)
+
+
+def summarise(variables, history, level=0.95, n_region=4000, seed=0):
+    """The surrogate's ``best``, ``region`` and ``relevance`` (module docstring) from the
+    evaluations in ``history``."""
+    u = np.array([_to_unit(variables, h["design"]) for h in history])
+    y = np.array([h["value"] for h in history])
+    se = np.array([h["se"] for h in history])
+    gp = fit(u, y, se)
+    mu, sd = gp.predict(u)
+    k = int(np.argmax(mu))
+    z = _z(level)
+    rng = np.random.default_rng(seed)
+    grid = np.concatenate([rng.uniform(size=(n_region, len(variables))), u])
+    mg, sg = gp.predict(grid)
+    floor = float(np.max(mg - z * sg))
+    keep = grid[mg + z * sg >= floor]
+    region = {v.name: [float(v.lo + keep[:, i].min() * (v.hi - v.lo)), float(v.lo + keep[:, i].max() * (v.hi - v.lo))]
+              for i, v in enumerate(variables)}
+    return {"best": {"design": dict(history[k]["design"]), "value": float(mu[k]), "sd": float(sd[k]),
+                     "observed": float(y[k]), "observed_se": float(se[k])},
+            "region": region, "level": level, "region_fraction": float(len(keep) / len(grid)),
+            "relevance": {v.name: float(gp.ell[i] * (v.hi - v.lo)) for i, v in enumerate(variables)}}
+
+
+def optimize(objective, variables, budget, *, n_init=None, seed=0, history=None, level=0.95, log=None,
+             on_evaluation=None):
+    """Maximise ``objective(design: dict) -> (value, se, cost)`` over ``variables`` until
+    the costs add up to ``budget``.  ``history``: evaluations to carry on from (each
+    ``{"design", "value", "se", "cost", "how"}``).  ``on_evaluation(history)`` is called
+    after each one (to save it).  Returns ``{"history", **summarise(...)}``."""
+    variables = list(variables)
+    if not variables:
+        raise ValueError("optimize needs at least one design variable")
+    d = len(variables)
+    n_init = max(2 * d + 1, 5) if n_init is None else int(n_init)
+    if n_init < 2:
+        raise ValueError(f"n_init = {n_init} must be at least 2 (the surrogate needs two points)")
+    hist = [dict(h) for h in (history or [])]
+    rng = np.random.default_rng(seed)
+    start = latin_hypercube(n_init, d, rng)
+    spent = sum(h["cost"] for h in hist)
+    while spent < budget:
+        k = len(hist)
+        if k < n_init:
+            u, how = start[k], "latin hypercube"
+        else:
+            gp = fit(np.array([_to_unit(variables, h["design"]) for h in hist]), np.array([h["value"] for h in hist]),
+                     np.array([h["se"] for h in hist]))
+            u, ei = next_design(gp, np.random.default_rng([seed, k]))
+            how = f"expected improvement {ei:.3g}"
+        x = _from_unit(variables, u)
+        value, se, cost = objective(x)
+        if not (math.isfinite(value) and math.isfinite(se) and se >= 0 and cost > 0):
+            raise ValueError(f"the objective returned value {value}, se {se}, cost {cost} at {x}: it must give a finite "
+                             "value, a finite se >= 0 and a cost > 0")
+        hist.append({"design": x, "value": float(value), "se": float(se), "cost": float(cost), "how": how})
+        spent += cost
+        if on_evaluation is not None:
+            on_evaluation(hist)
+        if log is not None:
+            log(f"design {k + 1}: {x} -> {value:.4g} +- {se:.2g} ({how}); spent {spent:g} of {budget:g}")
+    if len(hist) < 2:
+        raise ValueError(f"the budget {budget:g} bought {len(hist)} evaluation(s); the surrogate needs at least 2")
+    return {"history": hist, **summarise(variables, hist, level=level, seed=seed)}
