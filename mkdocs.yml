@@ -78,6 +78,7 @@ nav:
       - Sweeps: howto/sweeps.md
       - The critical frequency: howto/critical.md
       - Mixtures: howto/mixtures.md
+      - Designing the sorter: howto/design.md
       - The zigzag chain: howto/zigzag.md
       - Trajectories in OVITO and ParaView: howto/trajectories.md
       - Resume and --from: howto/resume.md

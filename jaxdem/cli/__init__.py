@@ -5,6 +5,7 @@
     jaxdem validate CONFIG [--set KEY=VALUE ...] [--strict]
     jaxdem sweep CONFIG [--out DIR] [--workers K] [--resume | --overwrite]
     jaxdem critical CONFIG [--out DIR] [--tol HZ] [--strategy adaptive|grid] [--resume | --overwrite]
+    jaxdem design CONFIG [--out DIR] [--resume | --overwrite]
     jaxdem keys
     jaxdem animate DIR [--format auto|mp4|gif] [--color speed|species]
     jaxdem verify [--out DIR] [--cases A,B]
@@ -37,6 +38,7 @@ from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
 
 from jaxdem.cli import critical as _critical
+from jaxdem.cli import design as _design
 from jaxdem.cli.common import DEFAULT_CONFIG_NAME, cores_arg, default_config, err, workers_arg
 from jaxdem.cli.info import cmd_keys, cmd_validate
 from jaxdem.cli.run import cmd_run
@@ -136,6 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(w)
     w.set_defaults(func=cmd_sweep)
     _critical.add_parser(sub, overrides)
+    _design.add_parser(sub, overrides)
     add_see_parsers(sub)
     return p
 

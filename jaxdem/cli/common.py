@@ -64,9 +64,10 @@ def read_file(args):
 
 #: files that mark a folder as holding the outputs of a run, a sweep or a search
 RUN_FILES = ("summary.json", "checkpoint.npz", "flow.csv", "state.npz", "traj.npz", "sweep.csv", "sweep.json",
-             "critical.json", "critical_state.json", "walkers.npz", "workers/plan.json")
+             "critical.json", "critical_state.json", "walkers.npz", "workers/plan.json", "design.json",
+             "design_state.json")
 #: what a run carries on from (--resume, --from): removed by --overwrite, so that no stale one is taken up later
-CARRY_FILES = ("checkpoint.npz", "checkpoint.json", "state.npz", "critical_state.json", "walkers.npz")
+CARRY_FILES = ("checkpoint.npz", "checkpoint.json", "state.npz", "critical_state.json", "design_state.json", "walkers.npz")
 
 
 def output_dir(out_dir, *, resume=False, overwrite=False, start_from=False, checkpoints=("checkpoint.npz",)):

@@ -36,7 +36,9 @@ def check_channel_file(cfg, strict=False):
     * with [sweep]: every grid point, as ``jaxdem sweep`` checks it
       (:func:`jaxdem.studies.sweep.points.checked_points`, the time-step check included);
     * with [critical]: its settings and their sense against the scene, as ``jaxdem
-      critical`` checks them (:mod:`jaxdem.studies.critical.settings`).
+      critical`` checks them (:mod:`jaxdem.studies.critical.settings`);
+    * with [design]: its settings, and every corner of its box as a scene with the
+      time-step check, as ``jaxdem design`` checks them (:mod:`jaxdem.studies.design.settings`).
 
     Returns a dict for the report; raises ConfigError / TimeStepError."""
     from jaxdem.scene.build import build, check_time_step
@@ -64,6 +66,12 @@ def check_channel_file(cfg, strict=False):
                 raise ConfigError(w + " (strict mode)")
             warn(w)
         out["critical"] = c
+    if "design" in cfg:
+        from jaxdem.studies.design import settings as design_settings
+
+        d = design_settings.read(cfg)
+        design_settings.check_box(d, cfg)
+        out["design"] = d
     out.update(rcfg=rcfg, built=built)
     return out
 
@@ -99,6 +107,11 @@ def _validate_channel(args, cfg, src) -> int:
         lo, hi = c["bracket_hz"]
         lines.append(f"  critical     bracket [{lo:g}, {hi:g}] Hz, tol {c['tol_hz']:g} Hz, {c['strategy']}"
                      + (f", species {c['species']}" if c["species"] else ""))
+    if "design" in res:
+        d = res["design"]
+        lines.append(f"  design       {len(d['variables'])} variable(s) ({', '.join(n for n, _, _ in d['variables'])}), "
+                     f"contrast {d['species'][0]} - {d['species'][1]}, {d['seeds']} seeds, budget {d['budget']:g}: "
+                     "every corner of the box resolves and passes the dt check")
     print("\n".join(lines))
     return 0
 

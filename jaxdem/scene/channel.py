@@ -241,7 +241,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
     """
     if not isinstance(cfg, dict):
         raise ConfigError(f"a channel scene must be a table, got {type(cfg).__name__}")
-    cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k not in ("sweep", "critical")}
+    cfg = {k: v for k, v in copy.deepcopy(cfg).items() if k not in ("sweep", "critical", "design")}
     species_in = cfg.pop("species", None)
     warn, msgs = warner(strict)
     top = Table(cfg, "", "channel file")

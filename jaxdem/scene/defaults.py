@@ -12,6 +12,7 @@ DEFAULTS = {
                  "grid_points": 9, "window": 50.0, "warm": 20.0, "trust_hz": 1.0, "observable": "rhat",
                  "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0,
                  "species": None},
+    "design": {"objective": "contrast", "seeds": 3, "budget": 3000.0, "min_throughput": 0.0, "level": 0.95},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True, "onset": "touch",
                 "wall_model": "flat", "wall_lever": "contact", "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0,
                 "A_visc": 0.0, "epsilon": 1.0,

@@ -246,7 +246,8 @@ def _unknown(path, key, valid, keys, schema):
     if close:
         cp = f"{path}.{close[0]}" if path else close[0]
         msg += f"; did you mean '{cp}'?"
-    elsewhere = [s for s, ks in SCHEMA.items() if s not in ("", "channel file", "sweep", "critical", schema) and key in ks]
+    studies = ("", "channel file", "sweep", "critical", "design", schema)
+    elsewhere = [s for s, ks in SCHEMA.items() if s not in studies and key in ks]
     if elsewhere:
         msg += f" ('{key}' is a key of {', '.join(f'[{s}]' for s in elsewhere)})"
     if not close:

@@ -41,6 +41,7 @@ _TITLES = {
     "species": "`[[species]]` (channel scene files: the grains of a mixture; array of tables, one per species)",
     "sweep": "`[sweep]` (sweep files: a channel scene file plus the axes; each a list of values)",
     "critical": "`[critical]` (channel scene files: the critical-frequency search, `jaxdem critical`)",
+    "design": "`[design]` (channel scene files of a mixture: the design search, `jaxdem design`)",
 }
 
 

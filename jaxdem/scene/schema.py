@@ -258,6 +258,7 @@ SCHEMA["channel file"] = {
     "run": Key("table", "defaults", "", "flow measurement: warm-up, records, chunks, pouring"),
     "sweep": Key("table", "none", "", "a sweep file: axes and their values (jaxdem sweep)"),
     "critical": Key("table", "defaults", "", "the critical-frequency search (jaxdem critical)"),
+    "design": Key("table", "none", "", "the design search: variables, objective, budget (jaxdem design)"),
     "species": Key("array of tables", "one species: unit diameter and mass, contact.mu", "",
                    "grain species of a mixture ([[species]], one table each): size, density, friction, stiffness"),
 }
@@ -375,3 +376,17 @@ SCHEMA["critical"] = {
 #: The keys a channel scene file's [scene] takes (the builder sets the domain and radius).
 CHANNEL_SCENE_KEYS = ("name", "dtype", "dt", "duration", "time_unit_s", "neighbor", "skin", "capacity_multiplier",
                       "check_every", "reorder", "frame", "seed")
+
+SCHEMA["design"] = {
+    "variables": Key("table of name = [lo, hi]", "required", "-",
+                     "the design variables and their bounds: A, theta_deg, phi_deg, U_over_L (U = U_over_L * L), "
+                     "mu_wall (every species' grain-wall mu), frequency_hz"),
+    "objective": Key('"contrast"', "", "-", "maximise R_net(species[0]) - R_net(species[1]) at the design's frequency"),
+    "species": Key("[a, b] species names", "the first two [[species]]", "-", "the species whose contrast is maximised"),
+    "seeds": Key("integer >= 2", "", "-", "runs per design (the error is the scatter of the paired contrast over them)"),
+    "budget": Key("number > 0", "", "time", "simulated time over all designs and seeds; the search stops there"),
+    "n_init": Key("integer >= 2", "2 d + 1 (d variables), at least 5", "-", "designs of the space-filling start"),
+    "min_throughput": Key("number >= 0", "", "1 / time",
+                          "least R_up + R_down of the mixture; a design below it scores contrast - shortfall"),
+    "level": Key("number in (0, 1)", "", "-", "level of the region that may hold the optimum"),
+}

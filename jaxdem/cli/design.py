@@ -1,0 +1,64 @@
+"""``jaxdem design``: the design of a mixture scene that maximises its species' flow contrast."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from jaxdem.cli.common import err, guarded, output_dir, read_scene
+
+#: what a search carries on from (jaxdem.studies.design.command)
+CHECKPOINTS = ("design_state.json",)
+
+
+def cmd_design(args) -> int:
+    from jaxdem.scene import ConfigError, apply_overrides
+
+    try:
+        cfg = apply_overrides(read_scene(args.config), args.set)
+        from jaxdem.scene.channel import resolve
+        from jaxdem.studies.design import settings
+
+        resolve({k: v for k, v in cfg.items() if k != "design"})  # invalid input stops here
+        settings.read(cfg)
+    except (ConfigError, OSError) as e:
+        err(e)
+        return 2
+    out_dir = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem + "_design")
+    try:
+        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, checkpoints=CHECKPOINTS)
+    except ConfigError as e:
+        err(e)
+        return 2
+    again = f"jaxdem design {args.config} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
+    res = {}
+
+    def job():
+        from jaxdem.studies.design.command import run_design
+
+        res.update(run_design(cfg, out_dir, resume=args.resume, progress=not args.no_progress,
+                              log=lambda m: print(f"jaxdem: {m}", file=sys.stderr)))
+
+    code = guarded(job, out_dir, again, checkpoints=CHECKPOINTS)
+    if code:
+        return code
+    b = res["best"]
+    where = ", ".join(f"{k} = {v:.4g}" for k, v in b["design"].items())
+    print(f"jaxdem: best design {where}: {res['objective']} = {b['value']:.4g} +- {b['sd']:.2g} (surrogate), "
+          f"after {len(res['evaluations'])} designs and simulated time {res['simulated_time']:.0f}; outputs in {out_dir}/")
+    return 0
+
+
+def add_parser(sub, overrides):
+    c = sub.add_parser("design", help="search the chamber and drive that separate a mixture best",
+                       description="Maximise the flow contrast R_net(a) - R_net(b) of a mixture scene over the [design] "
+                       "variables within a budget of simulated time (Bayesian optimisation; configs/README.md); writes "
+                       "DIR/design.json and design.png.")
+    c.add_argument("config", metavar="CONFIG", help="channel scene file (.toml) of a mixture with a [design] section")
+    c.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>_design)")
+    c.add_argument("--resume", action="store_true", help="carry on from DIR/design_state.json after a stop")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace the search already in DIR (without it, a DIR that holds one is refused)")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    overrides(c)
+    c.set_defaults(func=cmd_design)

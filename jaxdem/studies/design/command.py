@@ -1,0 +1,159 @@
+"""``jaxdem design CONFIG``: the design of a mixture scene that maximises the species' flow
+contrast, within a budget of simulated time.
+
+Each design is evaluated by :func:`jaxdem.studies.design.objective.evaluate` (its seeds as
+one vmapped sweep, in ``DIR/evaluations/NNN``) and chosen by
+:func:`jaxdem.studies.design.optimize.optimize`.  After every evaluation ``DIR/design_state.json``
+holds the history (atomically), so ``--resume`` carries on where a stopped search was;
+at the end ``design.json`` (the best design, the region that may hold the optimum, each
+variable's relevance, every evaluation, the modelling choices in force) and
+``design.png`` (the surrogate over the two most relevant variables, the others at the
+best design, with the evaluated designs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxdem.scene.reader import ConfigError
+from jaxdem.studies.design import settings as ds
+from jaxdem.studies.design.optimize import Variable, optimize, summarise
+
+
+class DesignError(ConfigError):
+    """A design search that cannot start or carry on (the message names the fix)."""
+
+
+def _fingerprint(cfg):
+    """What a resumed search must share with the stopped one: the scene and the [design],
+    less its budget (a search may carry on with a larger one)."""
+    body = dict(cfg)
+    body["design"] = {k: v for k, v in (cfg.get("design") or {}).items() if k != "budget"}
+    return json.dumps(body, sort_keys=True, default=str)
+
+
+def _write(path, obj):
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    os.replace(tmp, path)
+
+
+def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evaluate=None) -> dict:
+    """Run the design search of a parsed scene file; returns design.json's content.
+    ``evaluate(design, k) -> (value, se, cost, details)`` replaces the DEM objective
+    (tests); by default each design runs as :func:`~jaxdem.studies.design.objective.evaluate`."""
+    from jaxdem.output.io import versions
+    from jaxdem.output.progress import Progress
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+    from jaxdem.studies.design import objective
+    from jaxdem.studies.sorter import modelling_choices
+
+    st = ds.read(cfg)
+    base = {k: v for k, v in cfg.items() if k != "design"}
+    rcfg = resolve(base)  # the base scene must be valid before anything runs
+    variables = [Variable(n, lo, hi) for n, lo, hi in st["variables"]]
+    ds.check_box(st, cfg)  # every corner of the box must make a valid scene
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / "design_state.json"
+    fp = _fingerprint(cfg)
+    history = []
+    if resume:
+        if not state_path.exists():
+            raise DesignError(f"--resume: no design_state.json in {out}/; drop --resume to start afresh")
+        saved = json.loads(state_path.read_text())
+        if saved.get("fingerprint") != fp:
+            raise DesignError(f"--resume: {out} holds the search of another scene or [design]; use another --out")
+        history = saved["history"]
+        log(f"resume: carrying on after {len(history)} design(s)")
+    details = {int(h["k"]): h.get("details") for h in history if "k" in h}
+
+    def f(design):
+        k = len(details)
+        if evaluate is not None:
+            value, se, cost, det = evaluate(design, k)
+        else:
+            value, se, cost, det = objective.evaluate(base, design, st, out / "evaluations" / f"{k:03d}",
+                                                      seed0=int(rcfg["scene"]["seed"]))
+        details[k] = det
+        return value, se, cost
+
+    spent0 = sum(h["cost"] for h in history)
+    bar = Progress(st["budget"], initial=min(spent0, st["budget"]), unit="time", desc="design", enabled=progress)
+    t0 = time.time()
+
+    def saved_each(hist):
+        for k, h in enumerate(hist):
+            h.setdefault("k", k)
+            h.setdefault("details", details.get(k))
+        _write(state_path, {"fingerprint": fp, "history": hist})
+        note = None
+        if len(hist) >= 2 and bar.active:
+            best = summarise(variables, hist, level=st["level"])["best"]
+            note = "best " + ", ".join(f"{k}={v:.3g}" for k, v in best["design"].items()) + f": {best['value']:.3g}"
+        bar.update(sum(h["cost"] for h in hist), note)
+
+    with bar:
+        res = optimize(f, variables, st["budget"], n_init=st["n_init"], seed=int(rcfg["scene"]["seed"]),
+                       history=history, level=st["level"], on_evaluation=saved_each,
+                       log=lambda m: log(m) if not progress else None)
+    for k, h in enumerate(res["history"]):
+        h.setdefault("details", details.get(k))
+    body = {"objective": f"contrast R_net({st['species'][0]}) - R_net({st['species'][1]})",
+            "settings": {**st, "variables": {n: [lo, hi] for n, lo, hi in st["variables"]}},
+            **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance")},
+            "simulated_time": float(sum(h["cost"] for h in res["history"])), "wall_time_s": time.time() - t0,
+            "evaluations": res["history"], "modelling": modelling_choices(rcfg, build(rcfg)[2]), "versions": versions()}
+    _write(out / "design.json", body)
+    plot_landscape(variables, res["history"], res["best"], out / "design.png")
+    return body
+
+
+def plot_landscape(variables, history, best, path):
+    """The surrogate's mean over the two most relevant variables (the others at the best
+    design), with the evaluated designs and the best one."""
+    from jaxdem.output.io import agg_unless_notebook
+    from jaxdem.studies.design.surrogate import fit
+
+    agg_unless_notebook()
+    import matplotlib.pyplot as plt
+
+    u = np.array([[(h["design"][v.name] - v.lo) / (v.hi - v.lo) for v in variables] for h in history])
+    gp = fit(u, np.array([h["value"] for h in history]), np.array([h["se"] for h in history]))
+    order = np.argsort(gp.ell)[:2]
+    b = np.array([(best["design"][v.name] - v.lo) / (v.hi - v.lo) for v in variables])
+    fig, ax = plt.subplots(figsize=(5.5, 4.2), layout="constrained")
+    if len(variables) == 1:
+        g = np.linspace(0, 1, 200)[:, None]
+        mu, sd = gp.predict(g)
+        x = variables[0].lo + g[:, 0] * (variables[0].hi - variables[0].lo)
+        ax.plot(x, mu, "k-")
+        ax.fill_between(x, mu - 2 * sd, mu + 2 * sd, color="0.8")
+        ax.errorbar([h["design"][variables[0].name] for h in history], [h["value"] for h in history],
+                    yerr=[2 * h["se"] for h in history], fmt="o", ms=3)
+        ax.set_xlabel(variables[0].name)
+        ax.set_ylabel("objective")
+    else:
+        i, j = (int(k) for k in order)
+        g = np.linspace(0, 1, 60)
+        G = np.tile(b, (60 * 60, 1))
+        G[:, i], G[:, j] = np.repeat(g, 60), np.tile(g, 60)
+        mu, _ = gp.predict(G)
+        vi, vj = variables[i], variables[j]
+        X = vi.lo + G[:, i].reshape(60, 60) * (vi.hi - vi.lo)
+        Y = vj.lo + G[:, j].reshape(60, 60) * (vj.hi - vj.lo)
+        cs = ax.contourf(X, Y, mu.reshape(60, 60), levels=20, cmap="viridis")
+        fig.colorbar(cs, ax=ax, label="surrogate mean of the objective")
+        ax.plot([h["design"][vi.name] for h in history], [h["design"][vj.name] for h in history], "w.", ms=5)
+        ax.plot([best["design"][vi.name]], [best["design"][vj.name]], "r*", ms=12)
+        ax.set_xlabel(vi.name)
+        ax.set_ylabel(vj.name)
+    ax.set_title("design search: surrogate and evaluated designs", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
