@@ -214,3 +214,39 @@ def test_the_polynomial_cos_sin_is_the_library_s_to_a_few_ulp():
     small = jnp.abs(x) <= 0.5
     assert float(jnp.max(jnp.where(small, rel, 0.0))) <= ulp
     assert float(jnp.max(jnp.where(small, jnp.abs(c - jnp.cos(x)), 0.0))) <= ulp
+
+
+def test_the_short_series_is_the_library_s_to_an_ulp_for_small_half_angles():
+    """rigid.small_cos_sin: within 1 ulp of jnp.cos / jnp.sin for |x| <= SMALL_HALF_ANGLE."""
+    from jaxdem.engine.rigid import SMALL_HALF_ANGLE, small_cos_sin
+
+    x = jnp.concatenate([jnp.linspace(-SMALL_HALF_ANGLE, SMALL_HALF_ANGLE, 40001), jnp.logspace(-12, -1.4, 400)])
+    c, s = small_cos_sin(x)
+    ulp = np.finfo(np.float64).eps
+    assert float(jnp.max(jnp.abs(c - jnp.cos(x)))) <= ulp
+    nz = jnp.abs(x) > 0
+    rel = jnp.where(nz, jnp.abs(s / jnp.where(nz, jnp.sin(x), 1.0) - 1.0), 0.0)
+    assert float(jnp.max(rel)) <= ulp
+    # just past the bound the series is no longer good to an ulp: the bound is where it is for a reason
+    c2, s2 = small_cos_sin(jnp.array(0.2))
+    assert abs(float(s2) / math.sin(0.2) - 1.0) > 10 * ulp
+
+
+@pytest.mark.parametrize("dt, short", [(1e-3, True), (0.5, False)])
+def test_free_rotation_takes_the_short_series_only_where_every_half_angle_is_small(dt, short):
+    """Bodies spinning at |omega| ~ 3: a step of 1e-3 turns each sub-step by < 0.04 rad
+    (the short series), one of 0.5 by more (the full polynomial, where the short series
+    is off by far more than round-off); the step gives the chosen branch's result."""
+    rng = np.random.default_rng(0)
+    I = jnp.asarray(rng.uniform(0.5, 2.0, (16, 3)))
+    L = I * jnp.asarray(rng.normal(size=(16, 3)) * 2.0)
+    q = jnp.asarray(rng.normal(size=(16, 4)))
+    q = q / jnp.linalg.norm(q, axis=1, keepdims=True)
+    assert bool(rigid.small_angles(L, I, dt)) is short
+    got = jax.jit(rigid.free_rotation)(q, L, I, dt)
+    want = rigid._free_rotation(q, L, I, dt, rigid.small_cos_sin if short else rigid.cos_sin)
+    other = rigid._free_rotation(q, L, I, dt, rigid.cos_sin if short else rigid.small_cos_sin)
+    for g, w, o in zip(got, want, other):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=0, atol=1e-14 * float(jnp.max(jnp.abs(w))))
+        gap = float(jnp.max(jnp.abs(w - o)))
+        assert gap < 1e-14 if short else gap > 1e-8

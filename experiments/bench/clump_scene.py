@@ -8,7 +8,9 @@ component-sphere-step.
 Both scenes are poured by ``jaxdem.scene.pour`` (cached), then stepped by ``run.simulate``
 (exits, re-insertion and neighbour-list checks included, as ``jaxdem run`` does) in equal
 chunks; the first chunk is left out of the rate, and the two scenes take turns
-``--repeats`` times (the median of the per-chunk rates of all turns is kept).  Also
+``--repeats`` times.  Kept: the median of the turns and their fastest, and the ratio of
+each (on a shared host the fastest turn is the one least slowed by other work; the two
+ratios bracket what the clumps cost).  Also
 recorded: each scene's neighbour-list width K and how many of the clump scene's list
 entries are pairs inside one clump (computed, then masked).  Writes
 experiments/bench/clump_scene.json.
@@ -82,14 +84,17 @@ def main():
     for k, (spec, _, st) in scenes.items():
         us = statistics.median(per[k][1:])
         w = widths(spec, st)
-        rec[k] = {"us_per_step": us, "us_per_step_turns": per[k][1:], "first_turn_us_per_step": per[k][0],
+        rec[k] = {"us_per_step": us, "us_per_step_min": min(per[k][1:]), "us_per_step_turns": per[k][1:],
+                  "first_turn_us_per_step": per[k][0],
                   "sphere_steps_per_s": 3 * B * 1e6 / us, "K": w[0], "neighbours_per_sphere": w[1], **info[k]}
         if len(w) > 2:
             rec[k]["same_clump_entries_per_sphere"] = w[2]
     rec["cost_ratio"] = rec["clumps"]["us_per_step"] / rec["spheres"]["us_per_step"]
+    rec["cost_ratio_fastest"] = rec["clumps"]["us_per_step_min"] / rec["spheres"]["us_per_step_min"]
     print(f"clumps {rec['clumps']['us_per_step']:.0f} us/step (K {rec['clumps']['K']}), spheres "
           f"{rec['spheres']['us_per_step']:.0f} us/step (K {rec['spheres']['K']}): {rec['cost_ratio']:.2f}x "
-          "per component-sphere-step", flush=True)
+          f"per component-sphere-step (fastest turns {rec['clumps']['us_per_step_min']:.0f} and "
+          f"{rec['spheres']['us_per_step_min']:.0f}: {rec['cost_ratio_fastest']:.2f}x)", flush=True)
     print(harness.write_json(HERE / "clump_scene.json", {**rec, "command": " ".join(["python", *sys.argv])}))
 
 

@@ -32,6 +32,7 @@ Walton and Braun iterates to a tolerance and conserves neither quantity exactly.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -99,12 +100,25 @@ def cos_sin(x):
     return jnp.where(small, c1, c), jnp.where(small, s1, s)
 
 
-def _axis_rotation(q, L, I_k, k: int, h):
+#: the largest half angle (rad) the short series of :func:`small_cos_sin` takes
+SMALL_HALF_ANGLE = 0.04
+
+
+def small_cos_sin(x):
+    """(cos x, sin x) by the Taylor series to x^8 and x^7: for |x| <= :data:`SMALL_HALF_ANGLE`
+    the first term left out is below 1 ulp of each (x^10 / 10! and x^9 / 9! relative to
+    cos and sin; tests/test_rigid.py), at a fifth of :func:`cos_sin`'s operations."""
+    y2 = x * x
+    return 1 - y2 / 2 * (1 - y2 / 12 * (1 - y2 / 30 * (1 - y2 / 56))), x * (1 - y2 / 6 * (1 - y2 / 20 * (1 - y2 / 42)))
+
+
+def _axis_rotation(q, L, I_k, k: int, h, cs=cos_sin):
     """The exact flow of H_k = L_k^2 / (2 I_k) for a time h (Miller et al., eq. 2.15), on
     the components: ``q`` a list of 4 arrays, ``L`` of 3.  The body turns by ``a = L_k h /
-    I_k`` about its axis k (``q <- q (cos a/2, sin a/2 e_k)``) and L by -a about it."""
+    I_k`` about its axis k (``q <- q (cos a/2, sin a/2 e_k)``) and L by -a about it;
+    ``cs`` gives (cos, sin) of the half angle."""
     a = L[k] * h / I_k
-    c, s = cos_sin(0.5 * a)
+    c, s = cs(0.5 * a)
     q = [c * q[m] + s * (sg * q[n]) for m, (sg, n) in enumerate(_TIMES_AXIS[k])]
     i, j = (k + 1) % 3, (k + 2) % 3
     ca, sa = c * c - s * s, 2.0 * c * s
@@ -113,18 +127,36 @@ def _axis_rotation(q, L, I_k, k: int, h):
     return q, L
 
 
+def _free_rotation(q, L, I, dt, cs):
+    qc = [q[..., m] for m in range(4)]
+    Lc = [L[..., m] for m in range(3)]
+    for k, h in ((2, 0.5), (1, 0.5), (0, 1.0), (1, 0.5), (2, 0.5)):
+        qc, Lc = _axis_rotation(qc, Lc, I[..., k], k, h * dt, cs)
+    norm = jnp.sqrt(qc[0] * qc[0] + qc[1] * qc[1] + qc[2] * qc[2] + qc[3] * qc[3])
+    return jnp.stack([c / norm for c in qc], axis=-1), jnp.stack(Lc, axis=-1)
+
+
 def free_rotation(q: Float[Array, "... 4"], L: Float[Array, "... 3"], I: Float[Array, "... 3"], dt):
     """One torque-free NO_SQUISH step: ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)``.
 
     ``q``: orientations; ``L``: body-frame angular momenta; ``I``: principal moments.
     Returns the new ``(q, L)``; ``q`` is renormalised, which changes it only by round-off.
-    The sub-steps run on the components, one array each, stacked once at the end."""
-    qc = [q[..., m] for m in range(4)]
-    Lc = [L[..., m] for m in range(3)]
-    for k, h in ((2, 0.5), (1, 0.5), (0, 1.0), (1, 0.5), (2, 0.5)):
-        qc, Lc = _axis_rotation(qc, Lc, I[..., k], k, h * dt)
-    norm = jnp.sqrt(qc[0] * qc[0] + qc[1] * qc[1] + qc[2] * qc[2] + qc[3] * qc[3])
-    return jnp.stack([c / norm for c in qc], axis=-1), jnp.stack(Lc, axis=-1)
+    The sub-steps run on the components, one array each, stacked once at the end.
+
+    Every sub-step's half angle is at most ``|L| dt / (2 min_k I_k)`` (a sub-step turns L
+    about a body axis, which keeps |L|).  When that bound is at most
+    :data:`SMALL_HALF_ANGLE` for every body, as in any resolved DEM step, one ``lax.cond``
+    takes the short series (:func:`small_cos_sin`); else :func:`cos_sin`.  Both are within
+    an ulp or so of the library's cos and sin, so the branch changes round-off only.
+    (Under ``vmap`` with a batched bound the cond becomes a select that runs both.)"""
+    return jax.lax.cond(small_angles(L, I, dt), lambda a: _free_rotation(a[0], a[1], a[2], a[3], small_cos_sin),
+                        lambda a: _free_rotation(a[0], a[1], a[2], a[3], cos_sin), (q, L, I, dt))
+
+
+def small_angles(L, I, dt):
+    """Whether every sub-step of :func:`free_rotation` turns every body by a half angle of
+    at most :data:`SMALL_HALF_ANGLE`: ``max |L| dt / (2 min_k I_k)`` over the bodies."""
+    return 0.5 * dt * jnp.max(jnp.sqrt(jnp.sum(L * L, axis=-1)) / jnp.min(I, axis=-1)) <= SMALL_HALF_ANGLE
 
 
 def torque_kick(q: Float[Array, "... 4"], L: Float[Array, "... 3"], torque: Float[Array, "... 3"], h):
@@ -177,8 +209,6 @@ def body_wrench(force: Float[Array, "S 3"], torque: Float[Array, "S 3"], pos_s: 
     (about the spheres' centres): ``F = sum f_s``, ``T = sum (r_s x f_s + t_s)``, with
     ``r_s`` the sphere's centre from its body's centre of mass (one ``segment_sum`` of
     both)."""
-    import jax
-
     r = pos_s - pos[body]
     FT = jax.ops.segment_sum(jnp.concatenate([force, jnp.cross(r, force) + torque], axis=1), body,
                              num_segments=n_bodies)
