@@ -65,6 +65,22 @@ def test_a_variable_the_objective_ignores_gets_the_longest_length_scale():
     assert r["region"]["ignored"][1] - r["region"]["ignored"][0] > 0.5 * 10.0  # the optimum does not pin it
 
 
+def test_the_slope_at_the_best_design_is_the_landscape_s():
+    """On a tilted plane with a ridge in b (value 0.3 a + bump in b), the surrogate's slope
+    in a at the best design is the plane's 0.3 (in objective units per unit of a), and
+    the best design sits at the top edge in a."""
+    vs = [Variable("a", 0.0, 2.0), Variable("b", 0.0, 1.0)]
+
+    def f(x):
+        r = np.random.default_rng(int(1e6 * (x["a"] + 3 * x["b"])) % 2**31)
+        return 0.3 * x["a"] + math.exp(-((x["b"] - 0.4) ** 2) / (2 * 0.15**2)) + 0.01 * r.normal(), 0.01, 1.0
+
+    r = optimize(f, vs, 30, seed=2)
+    assert r["best"]["design"]["a"] > 1.8
+    assert r["slope_at_best"]["a"] == pytest.approx(0.3, abs=0.08)
+    assert abs(r["slope_at_best"]["b"]) < 0.5  # near the ridge's crest in b
+
+
 def _random_search(f, n, rng):
     pts = rng.uniform(size=(n, 2))
     vals = [f({"a": p[0], "b": p[1]})[0] for p in pts]

@@ -107,7 +107,7 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
         h.setdefault("details", details.get(k))
     body = {"objective": f"contrast R_net({st['species'][0]}) - R_net({st['species'][1]})",
             "settings": {**st, "variables": {n: [lo, hi] for n, lo, hi in st["variables"]}},
-            **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance")},
+            **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance", "slope_at_best")},
             "simulated_time": float(sum(h["cost"] for h in res["history"])), "wall_time_s": time.time() - t0,
             "evaluations": res["history"], "modelling": modelling_choices(rcfg, build(rcfg)[2]), "versions": versions()}
     _write(out / "design.json", body)

@@ -15,7 +15,10 @@ What it reports, from the surrogate fitted to every evaluation:
   ``level``: those whose upper bound ``mu + z sigma`` reaches the largest lower bound
   ``mu - z sigma`` over the box (from ``n_region`` points spread over it);
 * ``relevance``: each variable's fitted length scale in its own units (a long one marks
-  a variable the objective hardly depends on).
+  a variable the objective hardly depends on);
+* ``slope_at_best``: the surrogate mean's derivative with respect to each variable at
+  the best design, in objective units per unit of the variable (central differences of
+  1e-4 of each range): which way, and how steeply, the objective moves there.
 """
 
 from __future__ import annotations
@@ -77,10 +80,18 @@ def summarise(variables, history, level=0.95, n_region=4000, seed=0):
     keep = grid[mg + z * sg >= floor]
     region = {v.name: [float(v.lo + keep[:, i].min() * (v.hi - v.lo)), float(v.lo + keep[:, i].max() * (v.hi - v.lo))]
               for i, v in enumerate(variables)}
+    h = 1e-4
+    slope = {}
+    for i, v in enumerate(variables):
+        up, dn = u[k].copy(), u[k].copy()
+        up[i], dn[i] = min(u[k, i] + h, 1.0), max(u[k, i] - h, 0.0)
+        m = gp.predict(np.stack([up, dn]))[0]
+        slope[v.name] = float((m[0] - m[1]) / ((up[i] - dn[i]) * (v.hi - v.lo)))
     return {"best": {"design": dict(history[k]["design"]), "value": float(mu[k]), "sd": float(sd[k]),
                      "observed": float(y[k]), "observed_se": float(se[k])},
             "region": region, "level": level, "region_fraction": float(len(keep) / len(grid)),
-            "relevance": {v.name: float(gp.ell[i] * (v.hi - v.lo)) for i, v in enumerate(variables)}}
+            "relevance": {v.name: float(gp.ell[i] * (v.hi - v.lo)) for i, v in enumerate(variables)},
+            "slope_at_best": slope}
 
 
 def optimize(objective, variables, budget, *, n_init=None, seed=0, history=None, level=0.95, log=None,
