@@ -47,7 +47,7 @@ def test_the_clump_rows_round_trip_and_rebuild_the_sphere_rows(tmp_path, fmt):
     act_b = np.array([True, True, False, True, True, True])
     active = act_b[np.asarray(st.bodies.of)]
     static = {"radius": np.asarray(st.radius), "mass": np.asarray(st.mass), "material": np.asarray(st.material),
-              "bodies": cf.body_static(st.bodies, st.radius)}
+              "bodies": cf.body_static(st.bodies, st.radius, st.material)}
     w = tr.TrajectoryWriter(tmp_path, fmt, spec, params, static, channel.domain_lo, channel.domain_hi)
     t = 0.137
     w.write(t, st.pos, st.vel, st.omega, active, q=st.bodies.q)
@@ -88,7 +88,7 @@ def test_a_clump_frame_without_orientations_is_refused(tmp_path):
     spec, params, channel, _, _ = build(resolve({"channel": {"N": 12, "frequency_hz": 8.0}}))
     st, *_ = _clumps(np.random.default_rng(0))
     static = {"radius": np.asarray(st.radius), "mass": np.asarray(st.mass), "material": np.asarray(st.material),
-              "bodies": cf.body_static(st.bodies, st.radius)}
+              "bodies": cf.body_static(st.bodies, st.radius, st.material)}
     w = tr.TrajectoryWriter(tmp_path, "xyz", spec, params, static, channel.domain_lo, channel.domain_hi)
     with pytest.raises(ValueError, match="orientations q"):
         w.write(0.0, st.pos, st.vel, st.omega, st.active)

@@ -110,6 +110,16 @@ def output_dir(out_dir, *, resume=False, overwrite=False, start_from=False, chec
     return out
 
 
+def study_output(args, command, checkpoints):
+    """(output folder, the command line that carries on) of a study command (``jaxdem
+    critical``, ``jaxdem design``): ``--out`` or ``runs/<file name>_<command>``, checked by
+    :func:`output_dir`; raises ConfigError."""
+    out = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem + f"_{command}")
+    output_dir(out, resume=args.resume, overwrite=args.overwrite, checkpoints=checkpoints)
+    again = f"jaxdem {command} {args.config} --out {out}" + "".join(f" --set {s}" for s in args.set) + " --resume"
+    return out, again
+
+
 def resolve_channel(cfg, strict):
     """Resolve a channel scene file; its warnings are printed (errors with --strict)."""
     import warnings

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from jaxdem.cli.common import err, guarded, output_dir, read_scene
+from jaxdem.cli.common import err, guarded, read_scene, study_output
 
 #: what a search carries on from (jaxdem.studies.critical.search)
 CHECKPOINTS = ("critical_state.json",)
@@ -27,13 +26,11 @@ def cmd_critical(args) -> int:
     except (ConfigError, OSError) as e:
         err(e)
         return 2
-    out_dir = Path(args.out) if args.out else Path("runs") / (Path(args.config).stem + "_critical")
     try:
-        output_dir(out_dir, resume=args.resume, overwrite=args.overwrite, checkpoints=CHECKPOINTS)
+        out_dir, again = study_output(args, "critical", CHECKPOINTS)
     except ConfigError as e:
         err(e)
         return 2
-    again = f"jaxdem critical {args.config} --out {out_dir}" + "".join(f" --set {s}" for s in args.set) + " --resume"
     res = {}
 
     def job():

@@ -40,9 +40,9 @@ def rotate(q, v):
     return v + w * t + np.cross(u, t)
 
 
-def body_static(bodies, radius):
+def body_static(bodies, radius, material):
     """What the writer keeps of ``State.bodies``: each sphere's body, the first sphere of
-    each body and its offset, the bodies' masses, half-extents and bounding radii."""
+    each body and its offset, the bodies' masses, materials, half-extents and bounding radii."""
     of = np.asarray(bodies.of, dtype=np.int64)
     off = np.asarray(bodies.offset, dtype=np.float64)
     r = np.asarray(radius, dtype=np.float64)
@@ -53,6 +53,7 @@ def body_static(bodies, radius):
     np.maximum.at(bound, of, np.linalg.norm(off, axis=1) + r)
     first = np.asarray(bodies.members, dtype=np.int64)[:, 0]
     return {"body": of, "first": first, "first_offset": off[first], "body_mass": np.asarray(bodies.mass, np.float64),
+            "body_material": np.asarray(material, dtype=np.int32)[first],
             "half_extents": half, "bound_radius": bound}
 
 
@@ -70,7 +71,7 @@ def body_rows(static, pos, vel, omega, active, q, off, dv):
     qo = ovito_order(q)
     bodies = {"velo": v[on] + dv, "omega": ws[on], "orientation": qo[on],
               "aspherical_shape": static["half_extents"][on], "radius": static["bound_radius"][on],
-              "mass": static["body_mass"][on], "material": None, "id": np.flatnonzero(on).astype(np.int32)}
+              "mass": static["body_mass"][on], "material": static["body_material"][on], "id": np.flatnonzero(on).astype(np.int32)}
     body_of = static["body"][a]
     spheres = {"body": body_of.astype(np.int32), "orientation": qo[body_of]}
     return x[on] + off, bodies, spheres

@@ -220,7 +220,6 @@ class TrajectoryWriter:
             if q is None:
                 raise ValueError("a clump scene's frame needs the clumps' orientations q")
             xb, fb, per_sphere = body_rows(self.bodies, pos, vel, omega, active, q, off, dv)
-            fb["material"] = self.static["material"][self.bodies["first"][fb["id"]]].astype(np.int32)
             fields.update(per_sphere)
             self.bodies_bytes += self._grains(t, xb, fb, off, dv, "bodies", self.bodies_xyz, k)
         self.xyz_bytes += self._grains(t, x, fields, off, dv, "grains", self.xyz, k)

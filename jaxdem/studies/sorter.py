@@ -151,7 +151,7 @@ def _trajectory(out, ru, spec, params, channel, st, meta):
     if st.bodies is not None:
         from jaxdem.output.clump_frames import body_static
 
-        static["bodies"] = body_static(st.bodies, st.radius)
+        static["bodies"] = body_static(st.bodies, st.radius, st.material)
     tw = TrajectoryWriter(out, ru["trajectory"], spec, params, static, channel.domain_lo, channel.domain_hi,
                           resume=(meta or {}).get("trajectory"))
     if not tw.times:

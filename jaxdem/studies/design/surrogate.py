@@ -38,19 +38,25 @@ class GP:
     ell: np.ndarray
     nugget: float
 
-    def _k(self, a, b):
-        d = (a[:, None, :] - b[None, :, :]) / self.ell
-        return self.amp2 * np.exp(-0.5 * np.sum(d * d, axis=-1)) + self.c2
-
     def predict(self, u):
         """(mean, standard deviation) of the objective's latent value at unit-cube points
         ``u`` (m, d), in the objective's units."""
         u = np.atleast_2d(np.asarray(u, dtype=np.float64))
-        ks = self._k(u, self.u)
+        ks = _kernel(u, self.u, self.amp2, self.c2, self.ell)
         mu = ks @ self.alpha
         w = np.linalg.solve(self.L, ks.T)
         var = np.maximum(self.amp2 + self.c2 - np.sum(w * w, axis=0), 1e-300)
         return self.y_mean + self.y_scale * mu, self.y_scale * np.sqrt(var)
+
+
+def _kernel(a, b, amp2, c2, ell):
+    """amp^2 exp(-|a - b|^2_ell / 2) + c^2 between the rows of a and b (numpy)."""
+    d = (a[:, None, :] - b[None, :, :]) / ell
+    return amp2 * np.exp(-0.5 * np.sum(d * d, axis=-1)) + c2
+
+
+#: Adam steps of the hyperparameter fit
+FIT_STEPS = 300
 
 
 def _bucket(n):
@@ -92,9 +98,6 @@ def _fit_hyper(U, v, s2, h0, lr):
     return jax.lax.scan(body, (h0, opt.init(h0)), None, length=FIT_STEPS)[0][0]
 
 
-FIT_STEPS = 300
-
-
 def fit(u, y, se, lr=0.05) -> GP:
     """The surrogate through observations ``y`` (n,) with standard errors ``se`` (n,) at
     unit-cube points ``u`` (n, d)."""
@@ -114,11 +117,10 @@ def fit(u, y, se, lr=0.05) -> GP:
     s2[:n] = (se / ys) ** 2
     h0 = {"log_amp": jnp.array(0.0), "log_c": jnp.array(-1.0), "log_ell": jnp.full(d, math.log(0.3)),
           "log_nug": jnp.array(-4.0)}
-    h = _fit_hyper(jnp.asarray(U), jnp.asarray(v), jnp.asarray(s2), h0, 0.05 if lr is None else lr)
+    h = _fit_hyper(jnp.asarray(U), jnp.asarray(v), jnp.asarray(s2), h0, lr)
     amp2, c2, nug = (float(np.exp(2 * float(h[k]))) for k in ("log_amp", "log_c", "log_nug"))
     ell = np.exp(np.asarray(h["log_ell"], dtype=np.float64))
-    D = (u[:, None, :] - u[None, :, :]) / ell
-    K = amp2 * np.exp(-0.5 * np.sum(D * D, axis=-1)) + c2 + np.diag(s2[:n] + nug) + 1e-9 * np.eye(n)
+    K = _kernel(u, u, amp2, c2, ell) + np.diag(s2[:n] + nug) + 1e-9 * np.eye(n)
     L = np.linalg.cholesky(K)
     alpha = np.linalg.solve(L.T, np.linalg.solve(L, v[:n]))
     return GP(u=u, y_mean=ym, y_scale=ys, L=L, alpha=alpha, amp2=amp2, c2=c2, ell=ell, nugget=nug)
