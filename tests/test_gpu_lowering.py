@@ -31,6 +31,7 @@ def scene():
     cfg = resolve({"channel": {"kind": "micro_sorter", "N": 20, "frequency_hz": 8.0},
                    "scene": {"duration": 1.0, "neighbor": "cell"}, "run": {"warmup": 0.0, "progress": False}})
     spec, params, channel, N, _ = build(cfg)
+    spec = spec.replace(kernel="xla")  # what kernel = "auto" resolves to off the CPU (the fused kernels are CPU's)
     st = jd.make_state(spec, pos=geo.pour_lattice(channel, N, z0=1.0, seed=0), seed=0)
     st = stp.allocate(spec, st, 0, params)  # prepare() without its forces: nothing compiled but the lists
     if spec.history:

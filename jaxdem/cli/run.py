@@ -194,6 +194,7 @@ def cmd_run(args) -> int:
         "n_records": int(len(records.get("t", ()))),
         "final_energy": _energy(scene, final),
         "device": str(jax.devices()[0]),
+        "kernel": scene.spec.kernel,
         "versions": versions(),
         "warnings": scene.warnings,
         "outputs": outputs,

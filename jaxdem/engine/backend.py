@@ -138,9 +138,9 @@ def auto_cores(n_grains: int) -> bool:
 # GPU readiness without a GPU
 # ----------------------------------------------------------------------------------
 
-CPU_ONLY_CALLS = ("lapack_", "ducc_", "xla_python_cpu_callback", "xla_ffi_python_cpu_callback", "cpu_")
+CPU_ONLY_CALLS = ("lapack_", "ducc_", "xla_python_cpu_callback", "xla_ffi_python_cpu_callback", "cpu_", "jaxdem_")
 """Prefixes of custom-call targets that exist only on XLA:CPU (LAPACK, DUCC FFTs, host
-callbacks): a program for the GPU must contain none of them."""
+callbacks, jaxdem's fused kernels): a program for the GPU must contain none of them."""
 
 
 def lower_for_cuda(fn, *args, static_argnums=(), platforms=("cuda",)):

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from jaxdem.engine.arraytypes import Array, Float, PairConstant, PairIn, PerMaterialIn, Sequence, UInt32, Vec3In
 from jaxdem.engine.backend import require_x64
+from jaxdem.engine.kernels.laws import unsupported
 from jaxdem.engine.pytree import PyTreeNode, pytree_dataclass
 
 NORMAL_LAWS = ("hertz", "linear", "wca")
@@ -38,6 +39,7 @@ WALL_MODELS = ("flat", "virtual_grain")
 WALL_LEVERS = ("contact", "radius")
 WALL_KINDS = ("plane", "polygon")
 DTYPES = ("float32", "float64")
+KERNELS = ("xla", "fused")
 
 AUTO_ALL_PAIRS_MAX_N = 48  # below it `neighbor="auto"` takes all pairs (the cell list wins from N ~ 64)
 
@@ -131,6 +133,7 @@ class SceneSpec:
       material index, < n_species; walls take the materials after them).  1: one count.
     n_bodies: B > 0: the n grains are the component spheres of B rigid clumps
       (:mod:`jaxdem.engine.clump_step`); 0: free spheres.
+    kernel: the grain-grain pass as XLA ops (``"xla"``, the reference) or one fused kernel (``"fused"``, engine.kernels).
     """
 
     n: int
@@ -158,24 +161,21 @@ class SceneSpec:
     exits: ExitSpec | None = None
     n_species: int = 1
     n_bodies: int = 0
+    kernel: str = "xla"
 
     def __post_init__(self):
-        _check_choice("spec.normal", self.normal, NORMAL_LAWS)
-        _check_choice("spec.damping", self.damping, DAMPING_LAWS)
-        _check_choice("spec.tangential", self.tangential, TANGENTIAL_LAWS)
-        _check_choice("spec.neighbor", self.neighbor, NEIGHBOR_MODES)
-        _check_choice("spec.frame", self.frame, FRAMES)
-        _check_choice("spec.onset", self.onset, ONSETS)
-        _check_choice("spec.wall_model", self.wall_model, WALL_MODELS)
-        _check_choice("spec.wall_lever", self.wall_lever, WALL_LEVERS)
-        _check_choice("spec.dtype", self.dtype, DTYPES)
+        for name, choices in (("normal", NORMAL_LAWS), ("damping", DAMPING_LAWS), ("tangential", TANGENTIAL_LAWS),
+                              ("neighbor", NEIGHBOR_MODES), ("frame", FRAMES), ("onset", ONSETS),
+                              ("wall_model", WALL_MODELS), ("wall_lever", WALL_LEVERS), ("dtype", DTYPES),
+                              ("kernel", KERNELS)):
+            _check_choice(f"spec.{name}", getattr(self, name), choices)
+        if self.kernel == "fused" and (why := unsupported(self)):
+            raise ValueError(f"spec.kernel = 'fused': {why}")
         if not isinstance(self.n, int) or self.n < 1:
             raise ValueError(f"spec.n (particle capacity) must be an integer >= 1, got {self.n!r}")
         if self.normal == "wca" and self.damping in ("tsuji", "brilliantov", "dashpot_e"):
-            raise ValueError(
-                f"spec.damping={self.damping!r} needs an overlap-based elastic law; "
-                "with normal='wca' use damping='none' or 'dashpot'"
-            )
+            raise ValueError(f"spec.damping={self.damping!r} needs an overlap-based elastic law; "
+                             "with normal='wca' use damping='none' or 'dashpot'")
         if self.damping == "dashpot_e" and self.normal != "linear":
             raise ValueError("spec.damping='dashpot_e' (gamma_n from e, eq. 3.13) is exact only for normal='linear'; "
                              "for Hertz use damping='tsuji'")

@@ -12,6 +12,7 @@ from jaxdem.engine.spec import Motion, SceneSpec, make_params
 from jaxdem.engine.state import make_state
 from jaxdem.scene.channel import PARALLEL_H
 from jaxdem.scene.reader import ConfigError
+from jaxdem.scene.sections import with_kernel
 
 
 def pour_seed(cfg) -> int:
@@ -200,6 +201,7 @@ def build(cfg: dict):
         capacity_multiplier=sc["capacity_multiplier"], check_every=sc["check_every"], reorder=sc["reorder"],
         exits=channel.exits, max_overlap=gd["max_overlap"], check_domain=gd["check_domain"], **mix,
     )
+    spec = with_kernel(spec, co["kernel"])
     drive = Motion(A=ch["A"], nu=nu,
                    phase=0.0, direction=channel.vib_direction)  # pyright: ignore[reportArgumentType]  # make_params casts them
     wparams = [w[1] for w in channel.walls]

@@ -14,8 +14,8 @@ DEFAULTS = {
                  "species": None},
     "design": {"objective": "contrast", "seeds": 3, "budget": 3000.0, "min_throughput": 0.0, "level": 0.95},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True, "onset": "touch",
-                "wall_model": "flat", "wall_lever": "contact", "poisson": 0.3, "k_n": 1e5, "gamma_n": 0.0, "e": 1.0,
-                "A_visc": 0.0, "epsilon": 1.0,
+                "kernel": "auto", "wall_model": "flat", "wall_lever": "contact", "poisson": 0.3, "k_n": 1e5,
+                "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
                 "gamma_t": 0.0, "mu": 0.0, "k_t": 0.0},
 }
 #: What a channel scene uses instead: the thesis's set-up and constants for soft 3.2 mm grains

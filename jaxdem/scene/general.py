@@ -24,6 +24,7 @@ from jaxdem.scene.sections import (
     motion_section,
     output_section,
     scene_section,
+    with_kernel,
 )
 
 
@@ -228,6 +229,7 @@ def load_scene(source, *, overrides=None, strict: bool = False, check_dt: bool |
         )
     except ValueError as err:
         raise ConfigError(f"invalid scene: {err}") from None
+    spec = with_kernel(spec, ct["kernel"])
     sc["neighbor_resolved"] = spec.resolved_neighbor
     if spec.resolved_neighbor == "all_pairs" and N > 1 and any(
         k in cfg["scene"] for k in ("skin", "capacity_multiplier", "check_every", "reorder")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import difflib
 import math
+from typing import Any
 
 import numpy as np
 
@@ -113,6 +114,9 @@ def contact_section(t: Table, mats, M, warn, channel=False):
     from jaxdem.engine.spec import ONSETS, WALL_LEVERS, WALL_MODELS
 
     t.choice("onset", ONSETS, dflt("onset"))
+    from jaxdem.engine.kernels.build import KERNEL_CHOICES
+
+    t.choice("kernel", KERNEL_CHOICES, dflt("kernel"))
     t.choice("wall_model", WALL_MODELS, dflt("wall_model"))
     t.choice("wall_lever", WALL_LEVERS, dflt("wall_lever"))
     if normal == "wca" and damping in ("tsuji", "brilliantov", "dashpot_e"):
@@ -300,3 +304,13 @@ def guard_section(t: Table | None, has_domain, warn):
     if not t.out["check_dt"] and (t.has("impact_velocity") or t.has("min_steps_per_contact")):
         warn("guard.impact_velocity / guard.min_steps_per_contact have no effect with guard.check_dt = false")
     return t.out
+
+
+def with_kernel(spec: Any, choice: str) -> Any:
+    """``spec`` with the grain-grain pass ``[contact] kernel`` resolves to (kernels.build.resolve)."""
+    from jaxdem.engine.kernels.build import resolve
+
+    try:
+        return spec.replace(kernel=resolve(choice, spec))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None

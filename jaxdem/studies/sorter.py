@@ -274,8 +274,8 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     frames = (("pos", "active", "vel", "omega", "q") if clumps else ("vel", "omega")) if traj else ()
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": rcfg["channel"]["eta_resolved"],
-               "modelling": modelling_choices(rcfg, channel), "from": from_src, "versions": versions(),
-               "warnings": rcfg["warnings"], "status": "running"}
+               "modelling": modelling_choices(rcfg, channel), "kernel": spec.kernel, "from": from_src,
+               "versions": versions(), "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
     steps_at_start = done
     th = thermo(spec, params, st)

@@ -1,0 +1,11 @@
+"""The contact passes as fused kernels: one compiled loop per pass in place of XLA's
+tens of kernels per pass (``[contact] kernel``).
+
+* :mod:`.build` compiles the C++ sources next to this file with the system's C++
+  compiler at first use into JAXDEM_CACHE_DIR/kernels, loads them and registers them as
+  XLA FFI targets (CPU).
+* :mod:`.laws` says which laws a kernel covers and packs the pair constants into the
+  table the kernels read.
+* :mod:`.pair_kernel` calls the pair kernel; :func:`jaxdem.engine.pairs.pair_pass`
+  routes through it with derivatives from the XLA pass (``jax.custom_jvp``).
+"""

@@ -1,0 +1,130 @@
+"""Compile, cache, load and register the fused kernels (CPU, XLA FFI).
+
+The sources ship with the package.  At first use they are compiled with the system's
+C++ compiler (``$CXX``, default ``g++``) against the XLA FFI headers jaxlib ships
+(``jax.ffi.include_dir()``) into JAXDEM_CACHE_DIR/kernels, under a name that hashes the
+source, the headers' version, the compiler and the host's CPU flags; later processes
+load the cached library (milliseconds).  Nothing is built at install time, so a
+``pip install`` needs no compiler: without one the kernels are unavailable and
+``kernel = "auto"`` takes the XLA pass.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import importlib.metadata
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import jax
+
+from jaxdem.engine.cache import cache_dir
+
+SOURCES = ("pairs.cc",)
+# handler symbol in the library -> FFI target name
+TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32"}
+FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native")
+
+
+class KernelUnavailable(RuntimeError):
+    """The fused kernels cannot be built or loaded here (the message says why)."""
+
+
+def _compiler() -> str:
+    cxx = os.environ.get("CXX", "g++")
+    if shutil.which(cxx) is None:
+        raise KernelUnavailable(f"no C++ compiler: {cxx!r} is not on PATH (set $CXX, or use kernel = \"xla\")")
+    return cxx
+
+
+def _cpu_flags() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return line
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def library_path() -> Path:
+    """Where the compiled library for this source, jaxlib, compiler and CPU lives."""
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for s in SOURCES:
+        h.update((here / s).read_bytes())
+    h.update(importlib.metadata.version("jaxlib").encode())  # the FFI headers' version
+    h.update(" ".join(FLAGS).encode())
+    h.update(_compiler().encode())
+    h.update(_cpu_flags().encode())
+    return cache_dir() / "kernels" / f"jaxdem_kernels-{h.hexdigest()[:20]}.so"
+
+
+def compile_library(out: Path) -> None:
+    """Compile the sources into ``out`` (atomically: concurrent processes may race)."""
+    here = Path(__file__).parent
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+    os.close(fd)
+    cmd = [_compiler(), *FLAGS, "-I", jax.ffi.include_dir(), *(str(here / s) for s in SOURCES), "-o", tmp]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise KernelUnavailable("compiling the fused kernels failed:\n" + " ".join(cmd) + "\n" + res.stderr[-4000:])
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+@functools.cache
+def load() -> ctypes.CDLL:
+    """The kernels' library, compiled if not cached, with its FFI targets registered
+    (CPU).  Raises :class:`KernelUnavailable` where that cannot be done."""
+    path = library_path()
+    if not path.exists():
+        compile_library(path)
+    try:
+        lib = ctypes.cdll.LoadLibrary(str(path))
+    except OSError as e:
+        raise KernelUnavailable(f"loading {path} failed: {e}") from e
+    for symbol, target in TARGETS.items():
+        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
+    return lib
+
+
+def available() -> str | None:
+    """None if the kernels run here (the default backend is the CPU and they build and
+    load), else why not."""
+    if jax.default_backend() != "cpu":
+        return f"the fused kernels are built for the CPU; this backend is {jax.default_backend()!r}"
+    try:
+        load()
+    except KernelUnavailable as e:
+        return str(e)
+    return None
+
+
+KERNEL_CHOICES = ("auto", "xla", "fused")
+
+
+def resolve(choice: str, spec) -> str:
+    """The pass a scene runs for ``[contact] kernel = choice``: "xla" as asked; "fused"
+    where the kernel covers the spec's laws and runs here (else ValueError, saying why);
+    "auto": "fused" where it can, else "xla"."""
+    from jaxdem.engine.kernels.laws import unsupported
+
+    if choice not in KERNEL_CHOICES:
+        raise ValueError(f"contact.kernel = {choice!r} is not one of {KERNEL_CHOICES}")
+    if choice == "xla":
+        return "xla"
+    why = unsupported(spec) or available()
+    if why and choice == "fused":
+        raise ValueError(f"contact.kernel = \"fused\" cannot run: {why}")
+    return "xla" if why else "fused"

@@ -1,0 +1,39 @@
+"""The fused pair kernel (pairs.cc) called from JAX: the grain-grain pass of one scene,
+or of a batch flattened into one half list, as one FFI call.
+
+Under ``vmap`` the call runs once per copy (``vmap_method="sequential"``): each copy is
+then exact.  Folding a vmapped batch into the kernel's first axis without offsetting
+the neighbour indices would read the wrong grains, so the batched step does not vmap
+this call; it flattens the copies itself (:func:`jaxdem.engine.pairs.batched_pair_pass`)
+and passes ``n_copies``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxdem.engine.kernels import build, laws
+
+
+def pair_pass(spec, params, g, pos, vel, omega, ps, B: int = 1, batched: bool = False):
+    """(force (3, N), torque (3, N), worst overlap (B,), its grain (B,)) of the half list
+    whose static part is ``ps`` (:class:`jaxdem.engine.pairs.PairStatic`), from the
+    component-first pos, vel, omega (3, N); N = B x the grains of one copy.  ``g`` holds
+    the grains' radius, mass, active, material and body (:class:`jaxdem.engine.pairs.Grains`)."""
+    build.load()
+    dtype = pos.dtype
+    target = "jaxdem_pair_pass_f64" if dtype == jnp.float64 else "jaxdem_pair_pass_f32"
+    N = pos.shape[1]
+    tab = laws.table(spec, params, B, batched).astype(dtype)
+    dt = jnp.broadcast_to(jnp.asarray(params.dt, dtype), (B,))
+    body = g.body.astype(jnp.int32) if g.body is not None else jnp.zeros((1,), jnp.int32)
+    out = (jax.ShapeDtypeStruct((3, N), dtype), jax.ShapeDtypeStruct((3, N), dtype),
+           jax.ShapeDtypeStruct((B,), dtype), jax.ShapeDtypeStruct((B,), jnp.int32))
+    attrs = {k: np.int64(v) for k, v in laws.codes(spec).items()}
+    attrs.update(has_body=np.int64(g.body is not None), n_copies=np.int64(B), n_materials=np.int64(spec.n_materials))
+    call = jax.ffi.ffi_call(target, out, vmap_method="sequential")
+    u32 = lambda a: a.astype(jnp.uint32)
+    return call(pos, vel, omega, g.active.astype(jnp.bool_), g.material.astype(jnp.int32), body, u32(ps.i), u32(ps.j),
+                ps.Ri, ps.Rj, ps.sigma, ps.sqrt_R_eff, ps.m_eff, tab, dt, **attrs)
