@@ -72,6 +72,7 @@ def test_a_run_saved_and_restored_mid_way_continues_bit_for_bit(tmp_path):
     assert (out.nbrs.max_occupancy, out.nbrs.cell_list_capacity) == (ref.nbrs.max_occupancy, ref.nbrs.cell_list_capacity)
 
 
+@pytest.mark.slow  # compile-bound; the slow run takes it
 def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refused(tmp_path):
     spec, params, st0 = _scene()
     _, _, st1 = _scene(seed=1)

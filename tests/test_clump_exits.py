@@ -6,6 +6,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxdem as jd
 from jaxdem.engine import clump_step, rigid, run
@@ -35,6 +36,7 @@ def _sites(B, z=1.0, x1=26.0):
     return np.stack([x, 0.3 * np.sin(x), np.full(B, z)], 1)
 
 
+@pytest.mark.slow  # compile-bound; the slow run takes it
 def test_one_sphere_clumps_exit_and_reinsert_as_spheres_do():
     """Twelve spheres and twelve one-sphere clumps: the same exit counts, insertions and
     positions (to round-off) over 6 000 steps with exits and re-insertion."""

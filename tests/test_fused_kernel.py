@@ -56,17 +56,26 @@ def _gas(normal="hertz", damping="dashpot", tangential="viscous", onset="touch",
     m2 = lambda a, b, c: np.array([[a, b], [b, c]])
     params = jd.make_params(spec, dt=2e-4, Y=np.array([2.7e5, 1.5e5]), poisson=np.array([0.3, 0.25]),
                             k_n=m2(1e5, 8e4, 6e4), gamma_n=m2(15.0, 10.0, 5.0), e=m2(0.7, 0.6, 0.8),
-                            A_visc=m2(1e-3, 2e-3, 3e-3), gamma_t=m2(7.5, 5.0, 2.5), mu=m2(0.5, 0.3, 0.4))
+                            A_visc=m2(1e-3, 2e-3, 3e-3), gamma_t=m2(7.5, 5.0, 2.5), mu=m2(0.5, 0.3, 0.4),
+                            k_t=m2(2e4, 1.5e4, 1e4))
     st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 1.0, (N, 3)), omega=rng.normal(0, 2.0, (N, 3)),
                        radius=rng.uniform(0.4, 0.55, N), material=mat, seed=seed)
     return spec, params, st
 
 
-def _args(spec, params, st, body=None):
+def _args(spec, params, st, body=None, seed=0):
+    """The fused pass's arguments; with a history law, random springs (some longer than
+    the Coulomb cap allows) and half-step velocities apart from the predicted ones."""
     g = pp.Grains.of(st)._replace(body=body)
     pairs = pp.pair_list(spec, st)
     ps = pairs.static if pairs.static is not None else pp.PairStatic.of(pairs, g.radius, g.mass, spec.n)
-    return (params, g, st.pos.T, st.vel.T, st.omega.T, ps)
+    hist = half = None
+    if spec.history:
+        rng = np.random.default_rng(seed)
+        hist = jnp.asarray(rng.normal(0, 3e-3, (ps.i.shape[0], 3)), st.pos.dtype)
+        if spec.touch_onset:
+            half = (st.vel.T * 0.9 + 0.05, st.omega.T * 1.1)
+    return (params, g, st.pos.T, st.vel.T, st.omega.T, ps, hist, half)
 
 
 def _both(spec, args, B=1, batched=False):
@@ -81,15 +90,18 @@ LAWS += [("linear", "dashpot_e", "viscous", "touch", True), ("hertz", "dashpot",
          ("hertz", "dashpot", "viscous", "step", True), ("linear", "dashpot", "viscous", "touch", False),
          ("hertz", "tsuji", "none", "touch", False)]
 # the default run takes the production job's laws and one of each other kind; the slow run all
+LAWS += [("hertz", "dashpot", "history", "touch", True), ("hertz", "dashpot", "history", "step", False),
+         ("linear", "tsuji", "history", "touch", False)]
 FAST = {("hertz", "dashpot", "viscous", "touch", True), ("linear", "dashpot_e", "viscous", "touch", True),
-        ("hertz", "dashpot", "none", "step", False)}
+        ("hertz", "dashpot", "none", "step", False), ("hertz", "dashpot", "history", "touch", True)}
 LAWS = [c if c in FAST else pytest.param(*c, marks=pytest.mark.slow) for c in LAWS]
 
 
 @pytest.mark.parametrize("normal,damping,tangential,onset,clamp", LAWS)
 def test_every_law_equals_the_xla_pass(normal, damping, tangential, onset, clamp):
     spec, params, st = _gas(normal, damping, tangential, onset, clamp)
-    (F, T, top, pick), (F0, T0, top0, _) = _both(spec, _args(spec, params, st))
+    args = _args(spec, params, st)
+    (F, T, top, pick, h), (F0, T0, top0, _, h0) = _both(spec, args)
     assert float(jnp.max(jnp.abs(F0))) > 1.0 and float(top0[0]) > 0.05  # real, overlapping contacts
     _close(F, F0)
     if tangential != "none":
@@ -98,19 +110,22 @@ def test_every_law_equals_the_xla_pass(normal, damping, tangential, onset, clamp
     else:
         assert float(jnp.max(jnp.abs(T))) == 0.0
     _close(top, top0)
+    if spec.history:
+        assert float(jnp.max(jnp.abs(h0))) > 1e-3 and h.shape == args[6].shape
+        _close(h, h0)
     # the worst overlap's grain, as guard.worst finds it from the XLA pass
-    rel = pp._pair_forces(spec, lambda *a: Constants(params, *a), params.dt,
-                          pp.Grains.of(st), st.pos.T, st.vel.T, st.omega.T, pp.pair_list(spec, st), None, spec.n, True)[3]
+    rel = pp._pair_forces(spec, lambda *a: Constants(params, *a), params.dt, pp.Grains.of(st), st.pos.T, st.vel.T,
+                          st.omega.T, pp.pair_list(spec, st), args[6], spec.n, True, args[7])[3]
     assert int(pick[0]) == int(pp.worst(rel, pp.pair_list(spec, st).i)[1])
 
 
 def test_spheres_of_one_clump_do_not_touch():
     spec, params, st = _gas()
     body = jnp.arange(spec.n, dtype=jnp.int32) // 2  # grains 2k and 2k+1 one body
-    (F, T, _, _), (F0, T0, _, _) = _both(spec, _args(spec, params, st, body))
+    (F, T, _, _, _), (F0, T0, _, _, _) = _both(spec, _args(spec, params, st, body))
     _close(F, F0)
     _close(T, T0)
-    (Fa, _, _, _), _ = _both(spec, _args(spec, params, st))
+    (Fa, _, _, _, _), _ = _both(spec, _args(spec, params, st))
     assert float(jnp.max(jnp.abs(Fa - F))) > 1.0  # the mask matters here
 
 
@@ -163,11 +178,55 @@ def test_mixture_pass_equals_the_xla_path():
     st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 1, (spec.n, 3)), omega=rng.normal(0, 1, (spec.n, 3)),
                        radius=np.where(mat == 0, 0.5, 0.4), material=mat, seed=0)
     st = stp.prepare(spec.replace(kernel="xla"), params, st)
-    (F, T, top, _), (F0, T0, top0, _) = _both(spec, _args(spec, params, st))
+    (F, T, top, _, _), (F0, T0, top0, _, _) = _both(spec, _args(spec, params, st))
     assert float(jnp.max(jnp.abs(F0))) > 1.0 and float(top0[0]) > 0.01
     _close(F, F0)
     _close(T, T0)
     _close(top, top0)
+
+
+def _squeezed(cfg, seed=0):
+    """(spec (XLA pass), params, prepared state) of a scene file's scene, its grains on
+    the pour lattice squeezed toward their centre (contacts from the first step) and
+    moving at random."""
+    from jaxdem.scene import geometry as geo
+    from jaxdem.scene.build import channel_state
+
+    rcfg = resolve(cfg)
+    spec, params, ch, N, _ = build(rcfg)
+    assert spec.kernel == "fused"
+    spec = spec.replace(kernel="xla")
+    rng = np.random.default_rng(seed)
+    pos = geo.pour_lattice(ch, N, z0=1.0, seed=seed)
+    pos = pos.mean(0) + 0.8 * (pos - pos.mean(0))
+    st = channel_state(rcfg, spec, pos, vel=rng.normal(0, 1, (N, 3)), omega=rng.normal(0, 1, (N, 3)), seed=seed)
+    return spec, params, stp.prepare(spec, params, st, extra_capacity=2)
+
+
+MIX = [{"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0},
+       {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5}]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cfg", [
+    {"channel": {"kind": "zigzag", "k": 2, "N": 160, "frequency_hz": 7.5, "feed_rate": 50.0}, "species": MIX,
+     "scene": {"dt": 4e-4}},
+    {"channel": {"N": 120, "frequency_hz": 8.0}, "contact": {"tangential": "history"}},
+], ids=["zigzag_chain", "history_friction"])
+def test_scenes_step_alike_on_both_paths(cfg):
+    """A zigzag chain of two chambers with the mixture, and the sorter with history
+    springs: 1 000 whole steps on the fused path end where the XLA path's do, to
+    round-off growth, with the same grains active and the same exits."""
+    spec, params, st = _squeezed(cfg)
+    n = 1000
+    roll = lambda sp: jax.jit(lambda s: jax.lax.scan(lambda q, _: (stp.step(sp, params, q), None), s, None, length=n)[0])
+    x, y = roll(spec)(st), roll(spec.replace(kernel="fused"))(st)
+    assert float(jnp.max(jnp.abs(x.pos - st.pos))) > 0.05  # the grains moved
+    assert float(jnp.max(jnp.abs(x.pos - y.pos))) < 1e-9
+    assert np.array_equal(np.asarray(x.active), np.asarray(y.active))
+    if spec.history:
+        assert float(jnp.max(jnp.abs(x.history))) > 1e-4
+        assert float(jnp.max(jnp.abs(x.history - y.history))) < 1e-9
 
 
 def _stack(trees):
@@ -251,7 +310,7 @@ def test_a_new_parameter_value_does_not_retrace():
 
 def test_float32_smoke():
     spec, params, st = _gas(dtype="float32", N=24)
-    (F, T, top, _), (F0, T0, top0, _) = _both(spec, _args(spec, params, st))
+    (F, T, top, _, _), (F0, T0, top0, _, _) = _both(spec, _args(spec, params, st))
     assert F.dtype == jnp.float32 and T.dtype == jnp.float32
     eps = float(np.finfo(np.float32).eps)
     _close(F, F0, rtol=1e3 * eps)
@@ -261,11 +320,11 @@ def test_float32_smoke():
 
 def test_bad_choices_name_the_field(monkeypatch):
     base = {"channel": {"N": 30, "frequency_hz": 5.0}}
-    with pytest.raises(ConfigError, match=r"contact.kernel = \"fused\".*contact.tangential = 'history'"):
-        build(resolve(dict(base, contact={"kernel": "fused", "tangential": "history"})))
+    with pytest.raises(ConfigError, match=r"contact.kernel = \"fused\".*contact.normal = 'wca'"):
+        build(resolve(dict(base, contact={"kernel": "fused", "normal": "wca", "damping": "none"})))
     with pytest.raises(ConfigError, match="contact.kernel"):
         build(resolve(dict(base, contact={"kernel": "fast"})))
-    assert build(resolve(dict(base, contact={"tangential": "history"})))[0].kernel == "xla"  # auto falls back
+    assert build(resolve(dict(base, contact={"normal": "wca", "damping": "none"})))[0].kernel == "xla"  # auto falls back
     assert build(resolve(dict(base, contact={"kernel": "xla"})))[0].kernel == "xla"
     with pytest.raises(ValueError, match="spec.kernel = 'fused'.*normal = 'wca'"):
         jd.SceneSpec(n=4, normal="wca", kernel="fused")
@@ -288,3 +347,21 @@ def test_a_fused_program_is_flagged_as_cpu_only():
     f = lambda sp: jax.jit(lambda p, s: pp.pair_pass(sp, p, s, s.pos.T, s.vel.T, s.omega.T, pp.pair_list(sp, s), None)[0])
     assert cpu_only_calls(f(spec.replace(kernel="fused")).trace(params, st).lower()) == ["jaxdem_pair_pass_f64"]
     assert cpu_only_calls(f(spec).trace(params, st).lower()) == []
+
+
+def test_the_kernel_choice_is_not_part_of_any_cache_key_or_fingerprint():
+    """The two passes agree to round-off: a pour, a run checkpoint or a search made with one
+    carries on with the other."""
+    from jaxdem.scene.pour import pour_key
+    from jaxdem.studies import sorter
+    from jaxdem.studies.critical import search
+    from jaxdem.studies.design import command as design
+
+    base = {"channel": {"N": 30, "frequency_hz": 5.0}}
+    a, b = resolve(base), resolve(dict(base, contact={"kernel": "xla"}))
+    assert a["contact"]["kernel"] == "auto" and b["contact"]["kernel"] == "xla"
+    assert pour_key(a, 30) == pour_key(b, 30)
+    assert sorter._fingerprint(a) == sorter._fingerprint(b)
+    assert search._fingerprint(a, {"bracket_hz": [4, 12]}) == search._fingerprint(b, {"bracket_hz": [4, 12]})
+    assert design._fingerprint(a) == design._fingerprint(b)
+    assert sorter._fingerprint(a) != sorter._fingerprint(resolve(dict(base, contact={"onset": "step"})))

@@ -4,7 +4,8 @@
     python experiments/bench/report.py --check    # exits 1 if the page is not up to date
 
 Sources: side_by_side.json (side_by_side.py, compact), lammps_restitution.json
-(lammps_restitution.py), startup.json (startup.py), fused_kernels.json (fused_kernels.py) and measured.json (measurements whose
+(lammps_restitution.py), startup.json (startup.py), fused_kernels.json (fused_kernels.py),
+kernel_routes.json (kernel_routes.py), step_parts.json (step_parts.py) and measured.json (measurements whose
 scripts are not kept, each with its command).
 """
 
@@ -44,7 +45,8 @@ def side_by_side(sbs):
          f"`{cmd}` (experiments/bench/side_by_side.py; raw numbers in experiments/bench/side_by_side.json).  "
          f"Each code is pinned to its own core, both started together, {len(sbs['scenes']['closed']['pairs'])} "
          "repeats with the cores swapped; best of each code over the repeats.  Ratio = jaxdem particle-steps/s ÷ "
-         "LAMMPS particle-steps/s (> 1: jaxdem faster).  The same contact law in both codes (experiments/bench/lammps.py).", ""]
+         "LAMMPS particle-steps/s (> 1: jaxdem faster).  The same contact law in both codes (experiments/bench/lammps.py); "
+         f"jaxdem's grain-grain pass: {sbs.get('jaxdem_kernel', 'xla')} (`contact.kernel`).", ""]
     rows = [["production job (`jaxdem run configs/baseline.toml` at 10 Hz, 100 time units, exits and re-insertion "
              "in both): stepping", _e(p["jaxdem_steady"]), _e(p["lammps_loop"]), f"{p['ratio_steady_over_loop']:.2f}"],
             ["the same, whole process", f"{p['jaxdem_process_s']:.1f} s ({_e(p['jaxdem_process'])})",
@@ -68,13 +70,42 @@ def fused(fk):
          f"`{cmd}` (experiments/bench/fused_kernels.py; experiments/bench/fused_kernels.json): whole steps with "
          "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass as one C++ kernel, everything else the "
          f"same XLA program), jitted scans timed round-robin in one process on one core (`taskset -c 1`), best of "
-         f"{fk['repeats']}.  The LAMMPS table above was measured with the XLA pass, before the kernel.", ""]
+         f"{fk['repeats']}.", ""]
     names = {"sorter_250": "micro-sorter, N = 250, 10 Hz, dt 8e-4", "bed_2000": "bed of 2 000 grains",
-             "bed_20000": "bed of 20 000 grains", "sorter_250_x8": "micro-sorter, 8 copies (a sweep's batch)"}
+             "bed_20000": "bed of 20 000 grains",
+             "bed_2000_history": "bed of 2 000, history friction", "sorter_250_x8": "micro-sorter, 8 copies (a sweep's batch)"}
     rows = [[names.get(k, k), f"{v['xla']['us_per_step_best']:.1f}", f"{v['fused']['us_per_step_best']:.1f}",
              f"{v['speedup_best']:.2f}", f"{v['max_position_difference']:.1e} after {v['steps']}"]
             for k, v in fk["scenes"].items()]
     L += _table(["scene", "XLA µs/step", "fused µs/step", "speed-up", "positions apart"], rows)
+    return L + [""]
+
+
+def routes(kr):
+    w = kr["meta"]["versions"].get("warp")
+    L = ["## Routes to a fused pair pass", "",
+         f"`{kr['meta']['command']}` (experiments/bench/kernel_routes.json): the micro-sorter's pair pass alone (Hertz, "
+         "dashpot, viscous friction, onset \"touch\") as XLA ops, as the C++ XLA FFI kernel jaxdem ships, and as an "
+         f"NVIDIA Warp {w} kernel through `warp.jax_kernel` (one thread per slot, atomic adds), on one core, best of "
+         f"{kr['repeats']}; forces relative to the XLA pass's.", ""]
+    names = {"xla": "XLA ops", "cpp_ffi": "C++ FFI kernel", "warp": "Warp kernel"}
+    rows = []
+    for k, v in kr["scenes"].items():
+        for r in ("xla", "cpp_ffi", "warp"):
+            if r in v:
+                rows.append([f"{k} ({v['pairs']} pairs)", names[r], f"{v[r]['us_per_pass_best']:.1f}",
+                             f"{v[r]['ns_per_pair']:.1f}", f"{v['force_difference_relative'][r]:.1e}"])
+    L += _table(["scene", "route", "µs per pass", "ns per pair", "forces apart"], rows)
+    return L + [""]
+
+
+def parts(sp):
+    L = ["## Where the micro-sorter's step goes", "",
+         f"`{sp['meta']['command']}` (experiments/bench/step_parts.json): each part alone as a jitted scan of "
+         f"{sp['steps']} calls, timed round-robin in one process on one core; the rest of the step is the integration, "
+         "the neighbour-list check and its amortised rebuilds.", ""]
+    rows = [[k, f"{v['us_per_step_best']:.1f}", f"{v['us_per_step_median']:.1f}"] for k, v in sp["parts"].items()]
+    L += _table(["part", "µs/step (best)", "µs/step (median)"], rows)
     return L + [""]
 
 
@@ -117,14 +148,15 @@ def facts(m):
 
 
 def render():
-    sbs, rest, st, m, fk = (_load(n) for n in ("side_by_side.json", "lammps_restitution.json", "startup.json",
-                                                "measured.json", "fused_kernels.json"))
+    sbs, rest, st, m, fk, kr, sp = (_load(n) for n in ("side_by_side.json", "lammps_restitution.json", "startup.json",
+                                                        "measured.json", "fused_kernels.json", "kernel_routes.json",
+                                                        "step_parts.json"))
     L = [f"_Generated by `{CMD}` from the JSON in experiments/bench/; edit the JSON or the script, not this page._", "",
          "# Benchmarks", "",
          "Every figure below comes with the command that produced it; the scripts are in experiments/bench/ "
          "(README.md there says what each measures).  The machine is shared, so only ratios measured within one "
          f"run, with the variants interleaved, carry weight.  Machine: {m['machine']}.", ""]
-    L += side_by_side(sbs) + fused(fk) + restitution(rest) + startup(m, st) + facts(m)
+    L += side_by_side(sbs) + fused(fk) + routes(kr) + parts(sp) + restitution(rest) + startup(m, st) + facts(m)
     return "\n".join(L).rstrip() + "\n"
 
 

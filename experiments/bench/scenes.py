@@ -3,7 +3,7 @@
 * ``sorter(N)``: the micro-sorter channel (jaxdem.scene: 5 Hz, A = 2, exits and
   re-insertion), poured once and cached (JAXDEM_CACHE_DIR).
 * ``chamber(N)``: the same chamber closed by end walls at x = 0 and x = H, no exits, at
-  rest: the scene LAMMPS runs in lammps_compare.py and side_by_side.py.
+  rest, with flat walls: the scene LAMMPS runs in lammps_compare.py and side_by_side.py.
 * ``bed(N)``: a granular bed in a box of six planes, random velocities; the box grows
   with N (about 3 layers deep), so N = 20 000 has a 82 x 82 footprint.
 
@@ -75,7 +75,9 @@ def chamber(N=250, extra=0, log=lambda *a: None):
     from jaxdem.scene.channel import resolve
     from jaxdem.scene.pour import pour
 
-    cfg = resolve(sorter_cfg(N, 5.0, DT, "float64", "cell"))
+    raw = sorter_cfg(N, 5.0, DT, "float64", "cell")
+    raw["contact"] = {"wall_model": "flat"}  # LAMMPS's wall/gran (a channel scene's default is the virtual grain)
+    cfg = resolve(raw)
     spec, params, ch, N, nu = build(cfg)
     pos = pour(cfg, spec, params, ch, N, log=log)["pos"]
     ends = [wl.plane((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), name="end-"),
@@ -91,8 +93,10 @@ def chamber(N=250, extra=0, log=lambda *a: None):
 
 
 def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", dt=DT, seed=0, layers=3,
-        capacity_multiplier=1.5, skin=0.3, extra=EXTRA):
-    """A granular bed of N grains in a closed box of six planes (prepared)."""
+        capacity_multiplier=1.5, skin=0.3, extra=EXTRA, kernel="auto"):
+    """A granular bed of N grains in a closed box of six planes (prepared); ``kernel`` as
+    ``[contact] kernel`` (kernels.build.resolve: "auto" takes the fused pair kernel where
+    it runs, as a scene file does)."""
     harness.setup()
     import jaxdem as jd
     from jaxdem.engine import step as stp
@@ -110,6 +114,9 @@ def bed(N=250, tangential="viscous", dtype="float64", neighbor="cell", dt=DT, se
     spec = jd.SceneSpec(n=N, normal="hertz", damping="dashpot", tangential=tangential, neighbor=neighbor,
                         domain_lo=(0, 0, 0), domain_hi=hi, walls=tuple(w[0] for w in walls), dtype=dtype,
                         capacity_multiplier=capacity_multiplier, skin=skin)
+    from jaxdem.engine.kernels.build import resolve
+
+    spec = spec.replace(kernel=resolve(kernel, spec))
     p = jd.make_params(spec, dt=dt, hertz_k=1e5, gamma_n=15.0, gamma_t=7.5, mu=0.5, k_t=2e4,
                        walls=tuple(w[1] for w in walls))
     st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 0.3, pos.shape))

@@ -116,7 +116,8 @@ import scenes  # noqa: E402
 DT = lammps.DT
 MODEL = lammps.MODEL
 CONFIG = "configs/baseline.toml"
-PROD_SETS = ("channel.frequency_hz=10", "scene.duration={T:g}", "run.warmup=0", "scene.dt=5e-4")  # LAMMPS's dt
+# LAMMPS's dt, and its walls: wall/gran is the flat wall (a channel scene's default is the virtual grain)
+PROD_SETS = ("channel.frequency_hz=10", "scene.duration={T:g}", "run.warmup=0", "scene.dt=5e-4", "contact.wall_model=flat")
 RECORD_STEPS = 1000  # run.record_interval 0.5 / dt: jaxdem run's step count is a multiple of it
 SCENES = ("production", "closed", "bed")
 
@@ -523,7 +524,7 @@ def compact(res):
         else:
             sc[name] = dict({k: v for k, v in rec.items() if k not in ("pairs", "geometry", "lammps_input")},
                             pairs=[pair(x) for x in rec["pairs"]])
-    keep = ("meta", "cores", "order", "dt", "model_lammps", "sync", "versions", "ratio_definition", "load_start",
+    keep = ("meta", "cores", "order", "dt", "model_lammps", "jaxdem_kernel", "sync", "versions", "ratio_definition", "load_start",
             "load_end", "summary")
     return dict({k: res[k] for k in keep if k in res}, scenes=sc)
 
@@ -612,7 +613,12 @@ def main():
         swap = a.order == "jaxdem0" or (a.order == "alternate" and k % 2 == 1)
         return (cores[1], cores[0]) if swap else (cores[0], cores[1])
 
+    harness.setup()
+    from jaxdem.engine.kernels.build import available
+
+    kernel = "fused" if available() is None else "xla"  # what contact.kernel = "auto" takes (every scene here)
     res = dict(meta=harness.meta(), cores=cores, order=a.order, dt=DT, model_lammps=MODEL, lammps_bin=lmp,
+               jaxdem_kernel=kernel,
                sync=a.sync, versions=harness.versions(), load_start=list(os.getloadavg()), scenes={},
                ratio_definition="jaxdem particle-steps/s divided by LAMMPS particle-steps/s (> 1: jaxdem faster)")
     json_path = out / "side_by_side.json"

@@ -139,13 +139,13 @@ def pair_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
     pos, vel, omega are component-first (3, N); hist is stored (C, 3).  Returns
     (force (3,N), torque (3,N) or None, history, worst overlap), the worst overlap being
     (largest xi / (2 min(R_i, R_j)), its grain)."""
+    half = (st.vel.T, st.omega.T) if _spring_at_half_step(spec) else None
     if spec.kernel == "fused":
         g = Grains.of(st)
         ps = pairs.static if pairs.static is not None else PairStatic.of(pairs, g.radius, g.mass, spec.n)
-        F, T, top, pick = _fused((spec, 1, False), (params, g, pos, vel, omega, ps))
-        return F, (T if spec.friction else None), hist, (top[0], pick[0])
+        F, T, top, pick, h = _fused((spec, 1, False), (params, g, pos, vel, omega, ps, hist, half))
+        return F, (T if spec.friction else None), (h if spec.history else hist), (top[0], pick[0])
     consts = functools.partial(Constants, params)
-    half = (st.vel.T, st.omega.T) if _spring_at_half_step(spec) else None
     F, T, hist, rel = _pair_forces(spec, consts, params.dt, Grains.of(st), pos, vel, omega, pairs, hist, spec.n, True,
                                    half)
     return F, T, hist, worst(rel, pairs.i)
@@ -178,15 +178,16 @@ def batched_pair_pass(spec: SceneSpec, params_b: Params, st_b: State, pos_b: Flo
     g = Grains(*(None if a is None else a.reshape(-1) for a in Grains.of(st_b)))
     to_t = lambda x: x.reshape(B * N, 3).T
     back = lambda x: x.T.reshape(B, N, 3)
+    hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
+    half = (to_t(st_b.vel), to_t(st_b.omega)) if _spring_at_half_step(spec) else None
     if spec.kernel == "fused":
         ps = flat.static if flat.static is not None else PairStatic.of(flat, g.radius, g.mass, B * N)
-        F, T, top, pick = _fused((spec, B, True), (params_b, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), ps))
-        return back(F), (back(T) if spec.friction else None), st_b.history, (top, pick)
+        F, T, top, pick, h = _fused((spec, B, True), (params_b, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), ps, hist, half))
+        return (back(F), (back(T) if spec.friction else None), (h.reshape(B, C, 3) if spec.history else st_b.history),
+                (top, pick))
     copy = jnp.repeat(jnp.arange(B, dtype=jnp.int32), C)
     consts = lambda mi, mj, R, sR: BatchConstants(params_b, mi, mj, R, copy, sR)
-    hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
     dt = params_b.dt[copy]
-    half = (to_t(st_b.vel), to_t(st_b.omega)) if _spring_at_half_step(spec) else None
     F, T, hist, rel = _pair_forces(spec, consts, dt, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), flat, hist,
                                    B * N, False, half)
     return (back(F), None if T is None else back(T), None if hist is None else hist.reshape(B, C, 3),
@@ -240,12 +241,13 @@ def _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, i_sorted,
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _fused(key, args):
-    """(force (3,N), torque (3,N), worst overlap (B,), its grain (B,)) by the fused kernel
-    (:mod:`jaxdem.engine.kernels.pair_kernel`).  key = (spec, B, batched); args =
-    (params, grains, pos, vel, omega, pair static part), pos, vel, omega (3, N)."""
+    """(force (3,N), torque (3,N), worst overlap (B,), its grain (B,), history) by the fused
+    kernel (:mod:`jaxdem.engine.kernels.pair_kernel`).  key = (spec, B, batched); args =
+    (params, grains, pos, vel, omega, pair static part, history or None, half-step (vel,
+    omega) or None), pos, vel, omega (3, N)."""
     spec, B, batched = key
-    params, g, pos, vel, omega, ps = args
-    return pair_kernel.pair_pass(spec, params, g, pos, vel, omega, ps, B, batched)
+    params, g, pos, vel, omega, ps, hist, half = args
+    return pair_kernel.pair_pass(spec, params, g, pos, vel, omega, ps, hist, half, B, batched)
 
 
 def _fused_reference(key, args):
@@ -253,7 +255,7 @@ def _fused_reference(key, args):
     derivative).  Its jvp is the fused pass's: linear in the tangents, so reverse mode
     transposes it."""
     spec, B, batched = key
-    params, g, pos, vel, omega, ps = args
+    params, g, pos, vel, omega, ps, hist, half = args
     N = pos.shape[1]
     pairs = nb.Pairs(ps.i, ps.j, None, ps)
     if batched:
@@ -262,9 +264,10 @@ def _fused_reference(key, args):
         dt = params.dt[copy]
     else:
         consts, dt = functools.partial(Constants, params), params.dt
-    F, T, _, rel = _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, None, N, not batched)
+    F, T, h, rel = _pair_forces(spec, consts, dt, g, pos, vel, omega, pairs, hist, N, not batched, half)
     top = jnp.max(rel.reshape(B, -1), axis=-1)
-    return F, jnp.zeros_like(F) if T is None else T, top, jnp.zeros((B,), jnp.int32)
+    return (F, jnp.zeros_like(F) if T is None else T, top, jnp.zeros((B,), jnp.int32),
+            h if spec.history else jnp.zeros((1, 3), F.dtype))
 
 
 @_fused.defjvp

@@ -37,9 +37,21 @@ CHANNEL_DEFAULTS = {
 SILENT_DEFAULTS = {("channel", "side_walls"): "finite", ("contact", "wall_lever"): "contact"}
 
 
+#: keys that choose how a result is computed, not what it is: never in cache keys or
+#: fingerprints (the fused and the XLA pair passes agree to round-off, so a pour, a
+#: checkpoint or a search made with one carries on with the other)
+EXECUTION_KEYS = {("contact", "kernel")}
+
+
 def silent(section, key, value) -> bool:
     """Whether ``section.key = value`` is left out of cache keys and fingerprints."""
-    return SILENT_DEFAULTS.get((section, key), object()) == value
+    return (section, key) in EXECUTION_KEYS or SILENT_DEFAULTS.get((section, key), object()) == value
+
+
+def without_execution_keys(cfg: dict) -> dict:
+    """``cfg`` less its :data:`EXECUTION_KEYS` (what a resume fingerprint records)."""
+    return {s: {k: v for k, v in sec.items() if (s, k) not in EXECUTION_KEYS} if isinstance(sec, dict) else sec
+            for s, sec in cfg.items()}
 
 
 def default(section, key, channel=False):

@@ -23,6 +23,7 @@ import numpy as np
 from jaxdem.output.io import versions
 from jaxdem.output.runlog import RunLog
 from jaxdem.scene.build import build, channel_state, check_time_step, grain_arrays, mixture
+from jaxdem.scene.defaults import without_execution_keys
 from jaxdem.scene.pour import start
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.fingerprint import check_from, scene_fingerprint
@@ -43,7 +44,7 @@ OBSERVABLES = ("t", "flow", "n_active", "mean_vx", "pos", "active")
 def _fingerprint(cfg):
     """What a checkpoint must share with the run that resumes it: the physics and the
     schedule, not the progress bar or the trajectory files."""
-    body = {k: v for k, v in cfg.items() if k != "warnings"}
+    body = {k: v for k, v in without_execution_keys(cfg).items() if k != "warnings"}
     body["run"] = {k: v for k, v in body["run"].items()
                    if k not in ("progress", "trajectory", "trajectory_interval", "segregation_window")}
     return json.dumps(body, sort_keys=True, default=str)

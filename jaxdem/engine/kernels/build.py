@@ -29,7 +29,7 @@ from jaxdem.engine.cache import cache_dir
 SOURCES = ("pairs.cc",)
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32"}
-FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native")
+FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
 
 
 class KernelUnavailable(RuntimeError):

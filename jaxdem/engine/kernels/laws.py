@@ -10,8 +10,8 @@ from jaxdem.engine.contact.damping import linear_beta, tsuji_alpha
 # law name -> the kernel's code for it (pairs.cc)
 NORMAL = {"hertz": 0, "linear": 1}
 DAMPING = {"none": 0, "dashpot": 1, "dashpot_e": 2, "tsuji": 3, "brilliantov": 4}
-TANGENTIAL = {"none": 0, "viscous": 1}
-TABLE_COLUMNS = ("inv", "k_n", "gamma_n", "gamma_t", "mu", "beta", "alpha", "A_visc")
+TANGENTIAL = {"none": 0, "viscous": 1, "history": 2}
+TABLE_COLUMNS = ("K4_3", "k_n", "gamma_n", "gamma_t", "mu", "beta", "alpha", "A_visc", "k_t")
 
 
 def unsupported(spec) -> str | None:
@@ -46,8 +46,8 @@ def _pair(a, M, B, batched):
 
 def table(spec, params, B: int, batched: bool):
     """The pair constants (B, M, M, len(TABLE_COLUMNS)) of B copies; columns a spec's laws
-    do not read are zero.  ``inv`` is the bracket of eq. 3.9, (1 - nu_i^2)/Y_i + (1 -
-    nu_j^2)/Y_j, so that K = (4/3) sqrt(R_eff) / inv."""
+    do not read are zero.  ``K4_3`` is (4/3) over the bracket of eq. 3.9, (1 - nu_i^2)/Y_i +
+    (1 - nu_j^2)/Y_j, so that K = K4_3 sqrt(R_eff)."""
     M = spec.n_materials
     dt_ = spec.float_dtype
     zero = jnp.zeros((B, M, M), dt_)
@@ -55,12 +55,12 @@ def table(spec, params, B: int, batched: bool):
     if need_K:
         Y, nu = _material(params.Y, batched), _material(params.poisson, batched)
         a = (1.0 - nu**2) / Y
-        inv = a[:, :, None] + a[:, None, :]
+        k43 = (4.0 / 3.0) / (a[:, :, None] + a[:, None, :])
     else:
-        inv = zero
+        k43 = zero
     pair = lambda name: _pair(getattr(params, name), M, B, batched)
     cols = {
-        "inv": inv,
+        "K4_3": k43,
         "k_n": pair("k_n") if spec.normal == "linear" or spec.damping == "dashpot_e" else zero,
         "gamma_n": pair("gamma_n") if spec.damping == "dashpot" else zero,
         "gamma_t": pair("gamma_t") if spec.friction else zero,
@@ -68,5 +68,6 @@ def table(spec, params, B: int, batched: bool):
         "beta": linear_beta(pair("e")) if spec.damping == "dashpot_e" else zero,
         "alpha": tsuji_alpha(pair("e")) if spec.damping == "tsuji" else zero,
         "A_visc": pair("A_visc") if spec.damping == "brilliantov" else zero,
+        "k_t": pair("k_t") if spec.history else zero,
     }
     return jnp.stack([cols[c].astype(dt_) for c in TABLE_COLUMNS], axis=-1)

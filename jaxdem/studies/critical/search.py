@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxdem.scene.defaults import without_execution_keys
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.critical import settings, stats
 from jaxdem.studies.critical.outputs import plot_search, result_of
@@ -57,7 +58,7 @@ class CriticalError(ConfigError):
 
 
 def _fingerprint(rcfg, c):
-    body = {k: v for k, v in rcfg.items() if k != "warnings"}
+    body = {k: v for k, v in without_execution_keys(rcfg).items() if k != "warnings"}
     # (a run.pour_seed left at its default does not change the physics of a checkpoint)
     body["run"] = {k: v for k, v in body["run"].items() if k != "progress" and not (k == "pour_seed" and v is None)}
     body["critical"] = {k: v for k, v in c.items() if k not in ("tol_hz", "max_time", "mode", "workers", "min_samples")}

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxdem.scene.defaults import without_execution_keys
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.design import settings as ds
 from jaxdem.studies.design.optimize import Variable, optimize, summarise
@@ -32,7 +33,7 @@ class DesignError(ConfigError):
 def _fingerprint(cfg):
     """What a resumed search must share with the stopped one: the scene and the [design],
     less its budget (a search may carry on with a larger one)."""
-    body = dict(cfg)
+    body = without_execution_keys(cfg)
     body["design"] = {k: v for k, v in (cfg.get("design") or {}).items() if k != "budget"}
     return json.dumps(body, sort_keys=True, default=str)
 
