@@ -327,7 +327,9 @@ def test_half_list_does_not_depend_on_list_capacity():
     assert np.all(np.diff(key) > 0)
 
 
-@pytest.mark.parametrize("mode", ["all_pairs", pytest.param("cell", marks=pytest.mark.slow)])
+# compile-bound: the slow run takes both (tests/test_fused_kernel.py differentiates the pair pass by default)
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["all_pairs", "cell"])
 def test_gradient_through_the_half_list_matches_finite_differences(mode):
     """d/dmu of a rollout (200 steps of a frictional bed) through the scatter of the half
     list: jax.grad against a central difference."""
