@@ -15,12 +15,21 @@ from jaxdem.engine import clump_step, rigid, run
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
+from jaxdem.engine.kernels import build as kb
 from jaxdem.engine.state import inertia, replace
 from jaxdem.scene.clumps import Template, line_template
 from jaxdem.verify import analytic as an
 
 DUMBBELL = Template.from_spheres([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]], [0.5, 0.5])  # two touching unit spheres
 RHO = 6.0 / math.pi
+
+
+@pytest.fixture(params=["xla", pytest.param("fused", marks=pytest.mark.skipif(
+    kb.available() is not None, reason=f"fused kernels unavailable: {kb.available()}"))])
+def kernel(request):
+    """Each known answer on both paths: the XLA step and the fused kernels (the pair pass
+    and the bodies' rotation, placement and wrench)."""
+    return request.param
 
 
 def _run(spec, p, st, n):
@@ -37,14 +46,14 @@ def _scan(spec, p, st, n, obs):
     return jax.jit(lambda s: jax.lax.scan(body, s, None, length=n))(stp.prepare(spec, p, st))
 
 
-def test_a_one_sphere_clump_is_the_sphere():
+def test_a_one_sphere_clump_is_the_sphere(kernel):
     """Four spheres with friction on a tilted floor, colliding with it and each other: as
     free spheres and as four one-sphere clumps the runs agree to 1e-12."""
     ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
     pos = np.array([[0.0, 0.0, 0.6], [1.05, 0.1, 0.55], [2.2, -0.1, 0.9], [0.4, 1.0, 1.4]])
     vel = np.array([[0.5, 0.0, -0.3], [-0.4, 0.1, 0.0], [-0.2, 0.0, -0.5], [0.0, -0.3, -0.2]])
     om = np.array([[0.0, 1.0, 0.0], [2.0, 0.0, -1.0], [0.0, 0.0, 0.5], [1.0, 1.0, 0.0]])
-    kw = dict(normal="hertz", damping="dashpot", tangential="viscous", walls=(ws,))
+    kw = dict(normal="hertz", damping="dashpot", tangential="viscous", walls=(ws,), kernel=kernel)
     sphere = jd.SceneSpec(n=4, **kw)
     clump = jd.SceneSpec(n=4, n_bodies=4, **kw)
     p = jd.make_params(sphere, dt=2e-4, gravity=jd.gravity_incline(np.deg2rad(15.0)), hertz_k=1e5, gamma_n=20.0,
@@ -63,10 +72,11 @@ def test_a_one_sphere_clump_is_the_sphere():
     np.testing.assert_allclose(np.asarray(b.bodies.pos), np.asarray(a.pos), rtol=0, atol=1e-12)
 
 
-def _drop(q, v0, hertz_k, gamma_n=0.0, n=4000, dt=None):
+def _drop(q, v0, hertz_k, gamma_n=0.0, n=4000, dt=None, kernel="xla"):
     """A dumbbell falling at v0 onto the plane z = 0, no gravity; returns (state, K_wall, dt)."""
     ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-    spec = jd.SceneSpec(n=2, n_bodies=1, normal="hertz", damping="dashpot", tangential="none", walls=(ws,))
+    spec = jd.SceneSpec(n=2, n_bodies=1, normal="hertz", damping="dashpot", tangential="none", walls=(ws,),
+                        kernel=kernel)
     p = jd.make_params(spec, dt=1.0, gravity=(0.0, 0.0, 0.0), hertz_k=hertz_k, gamma_n=gamma_n, walls=(wp,))
     K = float(hertz_prefactor(p, 0, 0, 0.5))
     M = RHO * DUMBBELL.volume
@@ -80,13 +90,13 @@ def _drop(q, v0, hertz_k, gamma_n=0.0, n=4000, dt=None):
 
 
 @pytest.mark.parametrize("gamma_n", [0.0, 20.0])
-def test_a_dumbbell_dropped_flat_rebounds_as_one_grain_of_half_its_mass(gamma_n):
+def test_a_dumbbell_dropped_flat_rebounds_as_one_grain_of_half_its_mass(gamma_n, kernel):
     """Both spheres touch at once: M xi'' = -2 (K xi^1.5 + gamma_n M xi'), each contact's
     effective mass being the body's, M.  That is the one-contact equation of a grain of
     mass M/2 with gamma_n doubled.  e, the contact time and the peak overlap against its
     integral; no rotation, by symmetry."""
     v0 = 0.5
-    spec, p, st, K, M, dt = _drop([1.0, 0.0, 0.0, 0.0], v0, 1e5, gamma_n)
+    spec, p, st, K, M, dt = _drop([1.0, 0.0, 0.0, 0.0], v0, 1e5, gamma_n, kernel=kernel)
     obs = lambda s: (jnp.any(s.wall_force != 0), jnp.min(s.pos[:, 2]))  # noqa: E731  (the force, clamped, ends first)
     n = int(round(3.0 * float(an.hertz_contact_duration(M / 2, K, v0)) / dt))
     st, (touching, zmin) = _scan(spec, p, st, n, obs)
@@ -113,7 +123,7 @@ def _impulse(q, v0, e=1.0):
     return np.array([0.0, 0.0, -v0]) + J * n / M, I_inv @ (J * rn)
 
 
-def test_a_tilted_dumbbell_leaves_as_the_impulse_analysis_says():
+def test_a_tilted_dumbbell_leaves_as_the_impulse_analysis_says(kernel):
     """Elastic, frictionless, tilted by 30 degrees: one sphere hits.  The rigid-body impulse
     result is the limit of an instantaneous contact; the body turns by omega t_c during the
     contact, so the error falls with t_c (a stiffer contact, 1/10 the time: about 1/10 the error)."""
@@ -123,7 +133,7 @@ def test_a_tilted_dumbbell_leaves_as_the_impulse_analysis_says():
     v_ref, w_ref = _impulse(q, v0)
     errs = []
     for k in (1e5, 1e5 * 10**2.5):  # t_c ~ k^(-2/5): a factor 10
-        spec, p, st, K, M, dt = _drop(q, v0, k)
+        spec, p, st, K, M, dt = _drop(q, v0, k, kernel=kernel)
         n = int(round(4.0 * float(an.hertz_contact_duration(M / 2, K, v0)) / dt))
         st = _run(spec, p, st, n)
         assert float(jnp.min(st.pos[:, 2])) > 0.5  # the contact is over, and the other sphere has not hit
@@ -139,7 +149,7 @@ def test_a_tilted_dumbbell_leaves_as_the_impulse_analysis_says():
 
 @pytest.mark.parametrize("tangential,mu,kw", [("none", 0.0, {}), ("viscous", 0.5, dict(gamma_t=200.0)),
                                                ("history", 0.5, dict(gamma_t=50.0, k_t=1e4))])
-def test_a_line_clump_across_an_incline_slides_or_rolls_as_the_rigid_body(tangential, mu, kw):
+def test_a_line_clump_across_an_incline_slides_or_rolls_as_the_rigid_body(tangential, mu, kw, kernel):
     """An aspect-2 clump lying across the slope (its axis along y): frictionless it slides
     at g sin(theta); with friction it rolls at g sin(theta) / (1 + I_axis / (M (r - xi)^2)),
     I_axis its moment about its own axis (the union's, not a sphere's), r its spheres'
@@ -151,7 +161,8 @@ def test_a_line_clump_across_an_incline_slides_or_rolls_as_the_rigid_body(tangen
     t = line_template(2.0, n=3)
     r = t.radii[0]
     ws, wp = wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-    spec = jd.SceneSpec(n=3, n_bodies=1, normal="hertz", damping="dashpot", tangential=tangential, walls=(ws,))
+    spec = jd.SceneSpec(n=3, n_bodies=1, normal="hertz", damping="dashpot", tangential=tangential, walls=(ws,),
+                        kernel=kernel)
     p = jd.make_params(spec, dt=1e-4, gravity=jd.gravity_incline(theta), hertz_k=1e7, gamma_n=20.0, mu=mu,
                        walls=(wp,), **kw)
     M = RHO * t.volume
@@ -175,11 +186,11 @@ def test_a_line_clump_across_an_incline_slides_or_rolls_as_the_rigid_body(tangen
         assert abs(w[1]) > 10 * max(abs(w[0]), abs(w[2]))
 
 
-def _gas(n_side=2, dtype="float64", tangential="viscous"):
+def _gas(n_side=2, dtype="float64", tangential="viscous", kernel="xla"):
     t = line_template(2.0, n=3)
     B = n_side**3
     spec = jd.SceneSpec(n=3 * B, n_bodies=B, normal="hertz", damping="dashpot", tangential=tangential, dtype=dtype,
-                        max_overlap=None)
+                        max_overlap=None, kernel=kernel)
     p = jd.make_params(spec, dt=2e-4, gravity=(0.0, 0.0, 0.0), hertz_k=1e5, gamma_n=10.0, mu=0.5, gamma_t=5.0)
     g = np.stack(np.meshgrid(*[np.arange(n_side)] * 3, indexing="ij"), -1).reshape(-1, 3) * 1.6
     rng = np.random.default_rng(3)
@@ -190,12 +201,12 @@ def _gas(n_side=2, dtype="float64", tangential="viscous"):
     return spec, p, st
 
 
-def test_a_clump_gas_keeps_its_momentum():
+def test_a_clump_gas_keeps_its_momentum(kernel):
     """Eight aspect-2 clumps colliding with friction and damping, no walls, no gravity: the
     contact forces on two spheres are equal and opposite and the torques follow from them
     about each body's centre of mass, so the total linear and angular momentum hold to
     round-off while the collisions dissipate energy."""
-    spec, p, st = _gas()
+    spec, p, st = _gas(kernel=kernel)
     st0 = stp.prepare(spec, p, st)
     P0, L0 = clump_step.momentum(st0)
     st2, (P, L) = _scan(spec, p, st, 5000, clump_step.momentum)
@@ -206,8 +217,8 @@ def test_a_clump_gas_keeps_its_momentum():
 
 
 @pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
-def test_vmap_equals_each_run_and_float32_runs():
-    spec, p, st = _gas()
+def test_vmap_equals_each_run_and_float32_runs(kernel):
+    spec, p, st = _gas(kernel=kernel)
     st = stp.prepare(spec, p, st)
     st_b = jax.tree.map(lambda a: jnp.stack([a, a]), st)
     p_b = jax.tree.map(lambda a: jnp.stack([a, a]), p)
@@ -219,17 +230,17 @@ def test_vmap_equals_each_run_and_float32_runs():
         one = jax.jit(lambda s: jax.lax.scan(lambda q, _: (stp.step(spec, pk, q), None), s, None, length=500)[0])(st)
         np.testing.assert_allclose(np.asarray(out.bodies.pos[k]), np.asarray(one.bodies.pos), rtol=0, atol=1e-13)
         np.testing.assert_allclose(np.asarray(out.bodies.L[k]), np.asarray(one.bodies.L), rtol=0, atol=1e-12)
-    spec32, p32, st32 = _gas(dtype="float32")
+    spec32, p32, st32 = _gas(dtype="float32", kernel=kernel)
     s = _run(spec32, p32, st32, 500)
     assert s.bodies.pos.dtype == jnp.float32 and s.bodies.q.dtype == jnp.float32
     np.testing.assert_allclose(np.asarray(s.bodies.pos), np.asarray(out.bodies.pos[0]), atol=1e-4)
 
 
 @pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
-def test_jvp_through_clump_steps_matches_finite_differences():
+def test_jvp_through_clump_steps_matches_finite_differences(kernel):
     """d(final centre of mass)/d(initial velocity of one clump) over a short horizon with
     contacts, forward mode against central differences."""
-    spec, p, st = _gas(tangential="none")
+    spec, p, st = _gas(tangential="none", kernel=kernel)
     st = stp.prepare(spec, p, st)
 
     def final(dv):

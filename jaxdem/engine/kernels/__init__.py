@@ -8,4 +8,6 @@ tens of kernels per pass (``[contact] kernel``).
   table the kernels read.
 * :mod:`.pair_kernel` calls the pair kernel; :func:`jaxdem.engine.pairs.pair_pass`
   routes through it with derivatives from the XLA pass (``jax.custom_jvp``).
+* :mod:`.body_kernel` runs the rigid clumps' per-step work (bodies.cc) for
+  :mod:`jaxdem.engine.clump_step`, with derivatives from the XLA references.
 """

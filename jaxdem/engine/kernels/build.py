@@ -26,9 +26,10 @@ import jax
 
 from jaxdem.engine.cache import cache_dir
 
-SOURCES = ("pairs.cc",)
+SOURCES = ("pairs.cc", "bodies.cc")
 # handler symbol in the library -> FFI target name
-TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32"}
+TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
+           **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
 
 
