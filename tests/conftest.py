@@ -47,6 +47,20 @@ def _drop_compiled_programs():
     gc.collect()
 
 
+def _fused_unavailable():
+    from jaxdem.engine.kernels import build
+
+    return build.available()
+
+
+@pytest.fixture(params=["xla", pytest.param("fused", marks=pytest.mark.skipif(
+    _fused_unavailable() is not None, reason="the fused kernels do not build or run here"))])
+def kernel(request):
+    """A known-answer test on both paths (``SceneSpec.kernel``): the XLA reference and the
+    fused kernels."""
+    return request.param
+
+
 @pytest.fixture(scope="session")
 def _pour_cache(tmp_path_factory):
     """One pour cache for the session (outside the repository): tests that pour the same

@@ -1,7 +1,9 @@
 """Rigid clumps in the engine (spec.n_bodies > 0), against known answers: a one-sphere clump
 is the sphere, a dumbbell dropped flat rebounds as one grain of half its mass, a tilted one
 as the rigid-body impulse analysis says, a clump rolls and slides down an incline as the
-rigid body does, and a clump gas keeps its momentum."""
+rigid body does, and a clump gas keeps its momentum.  Each on both paths (the ``kernel``
+fixture, tests/conftest.py): the XLA step, and the fused kernels (the pair pass and the
+bodies' rotation, placement and wrench)."""
 
 import math
 
@@ -15,21 +17,12 @@ from jaxdem.engine import clump_step, rigid, run
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import hertz_prefactor
-from jaxdem.engine.kernels import build as kb
 from jaxdem.engine.state import inertia, replace
 from jaxdem.scene.clumps import Template, line_template
 from jaxdem.verify import analytic as an
 
 DUMBBELL = Template.from_spheres([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]], [0.5, 0.5])  # two touching unit spheres
 RHO = 6.0 / math.pi
-
-
-@pytest.fixture(params=["xla", pytest.param("fused", marks=pytest.mark.skipif(
-    kb.available() is not None, reason=f"fused kernels unavailable: {kb.available()}"))])
-def kernel(request):
-    """Each known answer on both paths: the XLA step and the fused kernels (the pair pass
-    and the bodies' rotation, placement and wrench)."""
-    return request.param
 
 
 def _run(spec, p, st, n):

@@ -177,7 +177,7 @@ def _K_39(R_eff, i, j):
     return 4.0 / 3.0 * math.sqrt(R_eff) / ((1 - NU[i] ** 2) / Y[i] + (1 - NU[j] ** 2) / Y[j])
 
 
-def test_hertz_unlike_materials_pair():
+def test_hertz_unlike_materials_pair(kernel):
     """Grains of radius 0.5 (material 0) and 0.35 (material 1): xi(t) matches the
     integral of m_eff xi'' = -K xi^{3/2} with K from eq. 3.9 to 1e-4 of the peak overlap;
     the peak overlap and the contact time equal Hertz's closed forms to 1e-4 (measured
@@ -191,7 +191,7 @@ def test_hertz_unlike_materials_pair():
     assert t_c == pytest.approx(float(an.hertz_contact_duration(m_eff, K, v0, exact=True)), rel=1e-9)
     xi_max = float(an.hertz_peak_overlap(m_eff, K, v0))
     dt = t_c / 400
-    spec_kw = dict(normal="hertz", damping="none", n_materials=2)
+    spec_kw = dict(normal="hertz", damping="none", n_materials=2, kernel=kernel)
     t, r, v_rel_end, _ = _pair_run(spec_kw, dict(Y=Y, poisson=NU), R1, R2, v0, dt, 600, R1 + R2, material=(0, 1))
     xi = R1 + R2 - r
     err = _compare_in_contact(t, xi, PHASE * dt, sol, t_c)
@@ -255,7 +255,7 @@ def test_brilliantov_restitution_on_a_wall(clamp):
     assert np.all(np.diff(e_ref) < -0.02) and np.all(np.diff(e_sim) < -0.02)
 
 
-def test_brilliantov_unlike_pair():
+def test_brilliantov_unlike_pair(kernel):
     """Eq. 3.15: grains of materials 0 and 1 (unlike Y, nu, A) with the pair matrix
     A_visc = [[A_0, (A_0 + A_1)/2], [., A_1]]: e equals the integral with K from eq. 3.9
     and A = (A_0 + A_1)/2 to 1e-4 (0.5732; measured 3e-6), and differs from the integral
@@ -270,7 +270,7 @@ def test_brilliantov_unlike_pair():
     e_A0, e_A1 = (_brilliantov_e(K, A, m_eff, v0, clamp=True) for A in (A0, A1))
     assert min(abs(e_A0 - e_ref), abs(e_A1 - e_ref)) > 0.02
     dt = float(an.hertz_contact_duration(m_eff, K, v0)) / 500
-    spec_kw = dict(normal="hertz", damping="brilliantov", n_materials=2)
+    spec_kw = dict(normal="hertz", damping="brilliantov", n_materials=2, kernel=kernel)
     params = dict(Y=Y, poisson=NU, A_visc=[[A0, A01], [A01, A1]])
     _, r, v_rel_end, _ = _pair_run(spec_kw, params, R1, R2, v0, dt, 700, R1 + R2, material=(0, 1))
     assert r[-1] > R1 + R2, "the contact did not end within the run"

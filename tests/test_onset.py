@@ -85,14 +85,14 @@ def test_touch_onset_restitution_is_second_order(clamp):
     assert 1.6 < rs < 2.5, errs
 
 
-def test_touch_onset_unlike_pair_is_second_order():
+def test_touch_onset_unlike_pair_is_second_order(kernel):
     """A head-on pair of unlike grains (R 0.5 and 0.35, unclamped): e within 6e-5 of the
     RK4 integral at m_eff at 200 steps per contact, 4x closer than at 100."""
     R2, v0 = 0.35, 1.0
     m1, m2 = 1.0, (R2 / R) ** 3
     m_eff = m1 * m2 / (m1 + m2)
     spec = jd.SceneSpec(n=2, normal="hertz", damping="dashpot", tangential="none", clamp_normal=False,
-                        neighbor="all_pairs")
+                        neighbor="all_pairs", kernel=kernel)
     p0 = jd.make_params(spec, dt=1.0, gravity=(0.0, 0.0, 0.0), hertz_k=HERTZ_K, gamma_n=GAMMA_N)
     K = float(hertz_prefactor(p0, 0, 0, R * R2 / (R + R2)))
     e_ref = an.restitution_hertz_dashpot(v0, m_eff, K, GAMMA_N, False).e

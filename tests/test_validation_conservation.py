@@ -40,7 +40,7 @@ T_GAS = 3.0
 TC = float(an.hertz_contact_duration(0.5, HERTZ_K, 3.0))  # pair, v_rel = 3
 
 
-def _gas(dt, gravity, seed=0):
+def _gas(dt, gravity, seed=0, kernel="xla"):
     rng = np.random.default_rng(seed)
     g = np.arange(3) * 1.5 + 0.75
     pos = np.array([[x, y, z] for x in g for y in g for z in g])
@@ -50,7 +50,7 @@ def _gas(dt, gravity, seed=0):
     walls = wl.box_walls((0, 0, 0), (L_BOX,) * 3)
     spec = jd.SceneSpec(
         n=len(pos), normal="hertz", damping="none", tangential="none", neighbor="all_pairs",
-        walls=tuple(w[0] for w in walls), domain_lo=(0.0,) * 3, domain_hi=(L_BOX,) * 3,
+        walls=tuple(w[0] for w in walls), domain_lo=(0.0,) * 3, domain_hi=(L_BOX,) * 3, kernel=kernel,
     )
     p = jd.make_params(spec, dt=dt, gravity=(0, 0, -1.0) if gravity else (0, 0, 0), hertz_k=HERTZ_K,
                        walls=tuple(w[1] for w in walls))
@@ -67,13 +67,13 @@ def _gas(dt, gravity, seed=0):
     # the four-step ladder without gravity is compile-bound: in the slow run
     [pytest.param(False, (25, 50, 100, 200), marks=pytest.mark.slow), (True, (25, 50, 100))],
 )
-def test_elastic_gas_energy_error_is_second_order(gravity, divisors):
+def test_elastic_gas_energy_error_is_second_order(gravity, divisors, kernel):
     """max |E(t) - E0| ~ dt^2: fitted log-log slope within 2 +- 0.3; the error at the
     finest dt is below 1e-4 relative."""
     dts = np.array([TC / d for d in divisors])
     errs = []
     for dt in dts:
-        E0, rec = _gas(dt, gravity)
+        E0, rec = _gas(dt, gravity, kernel=kernel)
         E = rec["energy"]
         assert np.all(np.isfinite(E))
         errs.append(np.max(np.abs(E - E0)))
@@ -90,14 +90,15 @@ def test_elastic_gas_energy_error_is_second_order(gravity, divisors):
     assert errs[-1] / abs(E0) < 1e-4
 
 
-def _collide(tangential, damping):
+def _collide(tangential, damping, kernel="xla"):
     """Four grains of unlike radii thrown at each other, with spin; no walls, no gravity."""
     rng = np.random.default_rng(0)
     pos = np.array([[0.0, 0.0, 0.0], [1.5, 0.3, 0.1], [0.2, 1.6, -0.2], [1.4, 1.5, 0.4]])
     vel = -(pos - pos.mean(axis=0)) * 0.8 + rng.normal(0.0, 0.2, pos.shape)
     om = rng.normal(0.0, 1.0, pos.shape)
     radius = rng.uniform(0.4, 0.6, len(pos))
-    spec = jd.SceneSpec(n=len(pos), normal="hertz", damping=damping, tangential=tangential, neighbor="all_pairs")
+    spec = jd.SceneSpec(n=len(pos), normal="hertz", damping=damping, tangential=tangential, neighbor="all_pairs",
+                        kernel=kernel)
     p = jd.make_params(spec, dt=5e-5, gravity=(0, 0, 0), hertz_k=HERTZ_K, gamma_n=10.0, mu=0.3,
                        gamma_t=20.0, k_t=2e4)
     st = jd.make_state(spec, pos=pos, vel=vel, omega=om, radius=radius)
@@ -112,9 +113,9 @@ def _collide(tangential, damping):
     "tangential,damping",
     [("none", "none"), ("viscous", "dashpot"), ("history", "dashpot")],
 )
-def test_pair_collisions_conserve_momentum_to_roundoff(tangential, damping):
+def test_pair_collisions_conserve_momentum_to_roundoff(tangential, damping, kernel):
     eps = np.finfo(np.float64).eps
-    pos, vel, om, m, I, rec = _collide(tangential, damping)
+    pos, vel, om, m, I, rec = _collide(tangential, damping, kernel=kernel)
     # grains did collide, several times (force recorded on most grains at some point)
     hit = np.any(np.linalg.norm(rec["force"], axis=-1) > 0, axis=0)
     assert hit.sum() >= 3

@@ -53,8 +53,9 @@ def _n_steps():
     return int(1.3 * STEPS_PER_CONTACT) + 5
 
 
-def _pair_impact(v0, dtype="float64"):
-    spec = jd.SceneSpec(n=2, normal="hertz", damping="none", tangential="none", neighbor="all_pairs", dtype=dtype)
+def _pair_impact(v0, dtype="float64", kernel="xla"):
+    spec = jd.SceneSpec(n=2, normal="hertz", damping="none", tangential="none", neighbor="all_pairs", dtype=dtype,
+                        kernel=kernel)
     p0 = jd.make_params(spec, dt=1.0, gravity=(0.0, 0.0, 0.0), hertz_k=HERTZ_K)
     K = float(hertz_prefactor(p0, 0, 0, 0.25))
     m_eff = 0.5
@@ -118,9 +119,9 @@ def test_contact_constants_follow_the_documented_convention():
 
 
 @pytest.mark.parametrize("v0", [0.5, 2.0])
-def test_sphere_sphere_hertz_impact(v0):
+def test_sphere_sphere_hertz_impact(v0, kernel):
     """Head-on pair: t_c, xi_max and F_max = K xi_max^{3/2} to 1e-3; momentum stays zero."""
-    K, m_eff, st, t, xi, F = _pair_impact(v0)
+    K, m_eff, st, t, xi, F = _pair_impact(v0, kernel=kernel)
     _check(K, m_eff, v0, t, xi, F, RTOL)
     # elastic: the grains leave with their approach speeds reversed
     np.testing.assert_allclose(np.asarray(st.vel)[:, 0], [-0.5 * v0, 0.5 * v0], rtol=RTOL)
