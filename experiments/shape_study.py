@@ -3,13 +3,16 @@ baseline micro-sorter (configs/baseline.toml, the thesis's walls: contact.wall_m
 "virtual_grain") with one species of rigid clumps of the unit grain's volume and mass:
 
 * ``aspect1.5``, ``aspect2``: elongated grains, 3 spheres on a line (``aspect`` = length /
-  width), N = 250 as for the sphere;
+  width), N = 250 as for the sphere; ``aspect1.5_low`` carries aspect 1.5's search on in
+  [1.5, 4] Hz from its samples;
 * the sphere itself is experiments/results/critical/virtual_grain/A2.0;
 * ``mix_wheat``, ``mix_chaff``: the binary mixture of experiments/species_study.py
-  (50/50, N = 250, dt = 4e-4) with elongated heavy grains and flat light ones: "wheat"
+  (50/50, N = 250, dt = 4e-4, guard.max_overlap = 0.08) with elongated heavy grains and flat light ones: "wheat"
   (aspect 2, d = 1, density 1) and "chaff" (a disc of spheres, flat = 2, d = 0.8,
   density 0.5); nu_c of each species (critical.species; chaff's search starts from
-  wheat's samples, which hold both species' R).
+  wheat's samples, which hold both species' R); ``mix_wheat_narrow``,
+  ``mix_chaff_narrow``: the same in [3.4, 5] Hz, where the [2, 12] Hz samples put the sign
+  change.
 
 Each job writes experiments/results/shape/<name>/critical.json and is skipped when done,
 so the study resumes; ``--report`` writes study.json (nu_c with its interval against the
@@ -35,11 +38,22 @@ SPHERE = HERE / "results" / "critical" / "virtual_grain" / "A2.0" / "critical.js
 BRACKET = [2.0, 10.0]
 WHEAT = {"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0, "aspect": 2.0}
 CHAFF = {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5, "flat": 2.0}
-MIX = {"species": [WHEAT, CHAFF], "scene": {"dt": 4e-4}}
+# the guard at 0.08: at the default 0.05 a chaff disc's component sphere (d 0.49) passed it
+# in a walker's ordinary impacts (0.0505 of its diameter at t = 58)
+MIX = {"species": [WHEAT, CHAFF], "scene": {"dt": 4e-4}, "guard": {"max_overlap": 0.08}}
 #: (name, overrides of the baseline, [critical] settings, start from the samples of)
 SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, None) for a in (2.0, 1.5)] + [
+    # aspect 1.5's sign change lies between its samples at 2 and 3.3 Hz: carried on in a bracket
+    # that reaches below 2 Hz (one drive period there is 28 to 37 time units), from its samples
+    ("aspect1.5_low", {"species": [{"name": "grain", "aspect": 1.5}]}, {"bracket_hz": [1.5, 4.0], "max_time": 3600.0},
+     "aspect1.5"),
     ("mix_wheat", MIX, {"species": "wheat", "bracket_hz": [2.0, 12.0]}, None),
-    ("mix_chaff", MIX, {"species": "chaff", "bracket_hz": [2.0, 12.0]}, "mix_wheat")]
+    ("mix_chaff", MIX, {"species": "chaff", "bracket_hz": [2.0, 12.0]}, "mix_wheat"),
+    # in [2, 12] Hz both species' R is flat and negative up to 3.9 Hz and rises steeply past
+    # 4.3 Hz: the searches' straight line put the root near 2.6 Hz, between negative samples.
+    # Searched again, fresh, in the bracket that holds the sign change
+    ("mix_wheat_narrow", MIX, {"species": "wheat", "bracket_hz": [3.4, 5.0], "max_time": 900.0}, None),
+    ("mix_chaff_narrow", MIX, {"species": "chaff", "bracket_hz": [3.4, 5.0], "max_time": 1200.0}, "mix_wheat_narrow")]
 
 
 def _shape(over, crit):
