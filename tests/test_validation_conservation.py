@@ -32,6 +32,7 @@ from jaxdem.engine import run
 from jaxdem.engine import step as stp
 from jaxdem.engine import walls as wl
 from jaxdem.engine.energy import energy
+from jaxdem.engine.kernels.build import available
 from jaxdem.verify import analytic as an
 
 HERTZ_K = 1e5
@@ -67,6 +68,8 @@ def _gas(dt, gravity, seed=0, kernel="xla"):
     # the four-step ladder without gravity is compile-bound: in the slow run
     [pytest.param(False, (25, 50, 100, 200), marks=pytest.mark.slow), (True, (25, 50, 100))],
 )
+@pytest.mark.parametrize("kernel", ["xla", pytest.param("fused", marks=[pytest.mark.slow, pytest.mark.skipif(  # compile-bound
+    available() is not None, reason="the fused kernels do not build or run here")])])
 def test_elastic_gas_energy_error_is_second_order(gravity, divisors, kernel):
     """max |E(t) - E0| ~ dt^2: fitted log-log slope within 2 +- 0.3; the error at the
     finest dt is below 1e-4 relative."""
