@@ -87,6 +87,8 @@ def run(name, over, crit, start_from, tol, max_time):
 
 
 def report():
+    from jaxdem.studies.critical.outputs import sign_check
+
     rows = []
     s = json.loads(SPHERE.read_text())
     sph = {"name": "sphere", "aspect": 1.0, "nu_c_hz": s["nu_c_hz"], "interval_hz": s["interval_hz"],
@@ -106,6 +108,9 @@ def report():
         d = json.loads(f.read_text())
         r = {"name": name, "aspect": aspect, "flat": flat, "nu_c_hz": d["nu_c_hz"], "interval_hz": d["interval_hz"],
              "status": d["status"], "simulated_time": d["simulated_time"], "wall_time_s": d["wall_time_s"]}
+        # where the windows change sign, against the fitted interval (the searches of
+        # earlier versions did not record it)
+        r["sign_check"] = sign_check(d["samples"], d["critical"], d["interval_hz"])
         if d["nu_c_hz"] is not None and d["interval_hz"] and None not in d["interval_hz"]:
             r["shift_hz"] = d["nu_c_hz"] - sph["nu_c_hz"]
             r["shift_halfwidth_hz"] = math.hypot(half(r), half(sph))  # independent intervals, in quadrature

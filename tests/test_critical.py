@@ -228,6 +228,37 @@ def test_search_finds_a_known_root(tmp_path, strategy):
     if strategy == "adaptive":  # the samples crowd the root: most lie within 1 Hz of it
         nu = np.array([s["frequency_hz"] for s in res["samples"]])
         assert np.mean(np.abs(nu - FakeWalkers.nu_c) < 1.0) > 0.6
+    assert res["sign_check"] is not None and not res["sign_check"]["interval_misses"]
+
+
+def _windows(freqs_values, species=None):
+    out = []
+    for f, v in freqs_values:
+        s = {"frequency_hz": f, "T": 50.0, "rhat": 0.5 * v, "R_net": 0.0}
+        if species:
+            s["species"] = {species: {"rhat": v, "R_net": 0.0, "up": 0, "down": 0}, "other": {"rhat": -v}}
+        out.append(s)
+    return out
+
+
+def test_sign_check_finds_where_the_windows_change_sign():
+    """R flat and negative to 3.9 Hz, then rising (as a grain that stops walking down): the
+    windows change sign between 3.9 and 4.34 Hz; an interval fitted at 2.1-3.1 Hz lies where
+    every window is negative and is flagged, one inside the bracket is not.  In a mixture
+    the searched species' values count; samples of one sign give None."""
+    from jaxdem.studies.critical.outputs import sign_check
+
+    data = [(2.0, -1e-4), (2.0, -1.2e-4), (3.0, -0.9e-4), (3.9, -0.8e-4), (4.34, 2.5e-4), (4.83, 5e-4), (4.83, 4e-4)]
+    c = {"observable": "rhat"}
+    chk = sign_check(_windows(data), c, [2.1, 3.1])
+    assert chk["bracket_hz"] == [3.9, 4.34] and chk["one_sign_change"] and chk["interval_misses"]
+    assert not sign_check(_windows(data), c, [3.8, 4.4])["interval_misses"]
+    assert [m["windows"] for m in chk["means"]] == [2, 1, 1, 1, 2]
+    mix = sign_check(_windows(data, "wheat"), {"observable": "rhat", "species": "wheat"}, [2.1, 3.1])
+    assert mix["bracket_hz"] == [3.9, 4.34] and mix["interval_misses"]
+    mixed = sign_check(_windows(data + [(5.3, -2e-4)]), c, [4.0, 4.2])  # a negative window above a positive one
+    assert mixed["bracket_hz"] == [5.3, 4.34] and not mixed["one_sign_change"] and not mixed["interval_misses"]
+    assert sign_check(_windows([(2.0, -1e-4), (3.0, -2e-4)]), c, [1.0, 1.5]) is None
 
 
 def test_adaptive_needs_less_time_than_the_grid(tmp_path):

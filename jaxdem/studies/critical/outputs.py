@@ -44,6 +44,7 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
                    root_se_delta_hz=stats.delta_se(fit) if fit["b"] else None, model=an.get("model", "line"),
                    quadratic=an.get("quadratic"))
         res["curvature_check"] = _curvature(samples, c, an)
+        res["sign_check"] = sign_check(samples, c, res["interval_hz"])
         if c.get("species") and samples and "species" in samples[0]:
             res["species_contrast"] = species_contrast(samples, c, an, fit)
         # the same region fitted with the other observable: the two roots must agree
@@ -58,6 +59,33 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
     res["iterates"] = [{k: (_finite(v) if isinstance(v, float) else v) for k, v in i.items()} for i in state["iterates"]]
     res["samples"] = samples
     return res
+
+
+def sign_check(samples, c, interval=None, step=0.02):
+    """Where the windows change sign, from the samples alone, against the fitted interval.
+
+    Per frequency (grouped to ``step`` Hz) the mean of the windows' observable (the
+    searched species' in a mixture).  Returns ``bracket_hz``: [the highest frequency of
+    negative mean, the lowest of positive mean]; ``one_sign_change``: every negative
+    group lies below every positive one; ``interval_misses``: the fitted interval lies
+    wholly outside the bracket, i.e. where the windows have one sign.  That happens when R
+    is flat and then rises steeply (a grain that stops walking down below a frequency):
+    the line or parabola over the search region does not follow R there.  None with
+    samples of one sign only."""
+    y = values_y(samples, c)
+    groups: dict[float, list[float]] = {}
+    for s, v in zip(samples, y, strict=True):
+        groups.setdefault(round(s["frequency_hz"] / step) * step, []).append(float(v))
+    means = sorted((f, float(np.mean(v)), len(v)) for f, v in groups.items())
+    neg = [f for f, m, _ in means if m < 0]
+    pos = [f for f, m, _ in means if m > 0]
+    if not neg or not pos:
+        return None
+    lo, hi = max(neg), min(pos)
+    iv = interval or [None, None]
+    misses = bool(lo < hi and None not in iv and (iv[1] < lo or iv[0] > hi))
+    return {"bracket_hz": [round(lo, 4), round(hi, 4)], "one_sign_change": lo < hi, "interval_misses": misses,
+            "means": [{"frequency_hz": round(f, 4), "value": m, "windows": n} for f, m, n in means]}
 
 
 def species_contrast(samples, c, an, fit):

@@ -292,6 +292,13 @@ def find(cfg: dict, out_dir=None, *, resume=False, log=print, progress=True, wal
         walkers.close()
     state["wall_time_s"] = time.time() - t0
     res = result_of(rcfg, c, state, an, status, sc, mode, workers)
+    sc_ = res.get("sign_check")
+    if sc_ and sc_["interval_misses"]:
+        lo, hi = sc_["bracket_hz"]
+        log(f"critical: warning: the fitted interval {res['interval_hz']} Hz lies where every window's "
+            f"{c['observable']} has one sign; the windows change sign between {lo:g} and {hi:g} Hz. R is not "
+            f"close to the fitted {res.get('model', 'line')} there: narrow critical.bracket_hz to that stretch "
+            "and search again")
     if out is not None:
         from jaxdem.output.io import to_json
 
