@@ -107,8 +107,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): "
                      "at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
         "kernel": Key('"auto" | "xla" | "fused"', '"auto"', "-",
-                      "the grain-grain pass as XLA ops (the reference) or one fused C++ kernel (CPU, built at first use "
-                      "with the system's g++); auto: fused where its laws are covered and it builds, summary.json says which"),
+                      "the grain-grain pass, and a clump scene's body work, as XLA ops (the reference) or as fused C++ "
+                      "kernels (CPU, built at first use with the system's g++); auto: fused where its laws are covered "
+                      "and it builds, summary.json says which"),
         "wall_model": Key('"flat" | "virtual_grain"', '"flat" ("virtual_grain" in a channel scene)', "-",
                           "how a wall meets a grain: a flat contact (R_eff = R, m_eff = m; LAMMPS wall/gran), or the "
                           "thesis's virtual grain, a copy of the grain touching the wall (R_eff = R/2, m_eff = m/2)"),
