@@ -4,7 +4,8 @@ baseline micro-sorter (configs/baseline.toml, the thesis's walls: contact.wall_m
 
 * ``aspect1.5``, ``aspect2``: elongated grains, 3 spheres on a line (``aspect`` = length /
   width), N = 250 as for the sphere; ``aspect1.5_low`` carries aspect 1.5's search on in
-  [1.5, 4] Hz from its samples, and ``aspect1.5_narrow`` searches [3, 3.7] Hz afresh;
+  [1.5, 4] Hz from its samples, ``aspect1.5_narrow`` searches [3, 3.7] Hz afresh and
+  ``aspect1.5_grid`` runs a grid of 7 fixed walkers over [3.1, 3.5] Hz;
 * the sphere itself is experiments/results/critical/virtual_grain/A2.0;
 * ``mix_wheat``, ``mix_chaff``: the binary mixture of experiments/species_study.py
   (50/50, N = 250, dt = 4e-4, guard.max_overlap = 0.08) with elongated heavy grains and flat light ones: "wheat"
@@ -51,6 +52,9 @@ SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, 
     # in the bracket around where the windows change sign (3.28-3.34 Hz)
     ("aspect1.5_narrow", {"species": [{"name": "grain", "aspect": 1.5}]}, {"bracket_hz": [3.0, 3.7], "max_time": 1500.0},
      None),
+    # the adaptive walkers sat at that bracket's ends: a grid of walkers that stay put across the jump
+    ("aspect1.5_grid", {"species": [{"name": "grain", "aspect": 1.5}]},
+     {"bracket_hz": [3.1, 3.5], "strategy": "grid", "grid_points": 7, "max_time": 2400.0, "tol_hz": 0.05}, None),
     ("mix_wheat", MIX, {"species": "wheat", "bracket_hz": [2.0, 12.0]}, None),
     ("mix_chaff", MIX, {"species": "chaff", "bracket_hz": [2.0, 12.0]}, "mix_wheat"),
     # in [2, 12] Hz both species' R is flat and negative up to 3.9 Hz and rises steeply past
