@@ -61,7 +61,10 @@ SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, 
     # 4.3 Hz: the searches' straight line put the root near 2.6 Hz, between negative samples.
     # Searched again, fresh, in the bracket that holds the sign change
     ("mix_wheat_narrow", MIX, {"species": "wheat", "bracket_hz": [3.4, 5.0], "max_time": 900.0}, None),
-    ("mix_chaff_narrow", MIX, {"species": "chaff", "bracket_hz": [3.4, 5.0], "max_time": 1200.0}, "mix_wheat_narrow")]
+    ("mix_chaff_narrow", MIX, {"species": "chaff", "bracket_hz": [3.4, 5.0], "max_time": 1200.0}, "mix_wheat_narrow"),
+    # the adaptive walkers do not spread across a jump: a grid of fixed walkers over it, as for aspect 1.5
+    ("mix_wheat_grid", MIX, {"species": "wheat", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
+                             "max_time": 3000.0, "tol_hz": 0.05}, None)]
 
 
 def _shape(over, crit):
