@@ -129,10 +129,8 @@ def wrench(spec, params, st: State, F, T):
     friction): the uniform body force counted once per body, at its centre of mass."""
     b = st.bodies
     assert b is not None
-    a = body_acceleration(spec, params, st.t)
-    Fc = jnp.where(st.active[:, None], F - st.mass[:, None] * a[None, :], 0.0)  # the contact forces
-    Fb, Tb = rigid.body_wrench(Fc, jnp.zeros_like(F) if T is None else T, st.pos, b.pos, b.of, spec.n_bodies)
-    return Fb + jnp.where(body_active(st)[:, None], b.mass[:, None] * a[None, :], 0.0), Tb
+    return rigid.clump_wrench(F, T, st.pos, st.active, st.mass, b.pos, b.mass, b.of, b.members[:, 0],
+                              body_acceleration(spec, params, st.t))
 
 
 def body_active(st: State):

@@ -203,6 +203,16 @@ def component_velocities(vel: Float[Array, "B 3"], omega: Float[Array, "B 3"], q
     return vel[body] + jnp.cross(omega[body], r), omega[body]
 
 
+def clump_wrench(force, torque, pos_s, active, mass_s, pos, mass, body, first, a):
+    """:func:`body_wrench` of a clump scene's spheres: the contact forces ``force - m_s a``
+    of the active spheres (``force`` includes the uniform body force ``m_s a``), and the
+    body force ``M a`` once per body whose first sphere (``first``) is active, at its
+    centre of mass.  ``torque`` None: no torques."""
+    Fc = jnp.where(active[:, None], force - mass_s[:, None] * a[None, :], 0.0)
+    Fb, Tb = body_wrench(Fc, jnp.zeros_like(force) if torque is None else torque, pos_s, pos, body, mass.shape[0])
+    return Fb + jnp.where(active[first][:, None], mass[:, None] * a[None, :], 0.0), Tb
+
+
 def body_wrench(force: Float[Array, "S 3"], torque: Float[Array, "S 3"], pos_s: Float[Array, "S 3"],
                 pos: Float[Array, "B 3"], body, n_bodies: int) -> tuple[Float[Array, "B 3"], Float[Array, "B 3"]]:
     """The force and the space-frame torque on each body from its spheres' forces and torques

@@ -107,9 +107,7 @@ def spheres(b, vel, L, pos_s, h, place: bool):
 
 def _wrench_reference(has_torque, args):
     F, T, pos_s, active, mass_s, pos, vel, q, L, mass, of, first, a, dt = args
-    Fc = jnp.where(active[:, None], F - mass_s[:, None] * a[None, :], 0.0)
-    Fb, Tb = rigid.body_wrench(Fc, T if has_torque else jnp.zeros_like(F), pos_s, pos, of, mass.shape[0])
-    Fb = Fb + jnp.where(active[first][:, None], mass[:, None] * a[None, :], 0.0)
+    Fb, Tb = rigid.clump_wrench(F, T if has_torque else None, pos_s, active, mass_s, pos, mass, of, first, a)
     return Fb, Tb, vel + 0.5 * dt * Fb / mass[:, None], rigid.torque_kick(q, L, Tb, 0.5 * dt)
 
 
