@@ -64,7 +64,9 @@ SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, 
     ("mix_chaff_narrow", MIX, {"species": "chaff", "bracket_hz": [3.4, 5.0], "max_time": 1200.0}, "mix_wheat_narrow"),
     # the adaptive walkers do not spread across a jump: a grid of fixed walkers over it, as for aspect 1.5
     ("mix_wheat_grid", MIX, {"species": "wheat", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
-                             "max_time": 3000.0, "tol_hz": 0.05}, None)]
+                             "max_time": 3000.0, "tol_hz": 0.05}, None),
+    ("mix_chaff_grid", MIX, {"species": "chaff", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
+                             "max_time": 4500.0, "tol_hz": 0.05}, "mix_wheat_grid")]
 
 
 def _shape(over, crit):
@@ -98,6 +100,7 @@ def run(name, over, crit, start_from, tol, max_time):
 
 
 def report():
+    from jaxdem.studies.critical.crossing import crossing
     from jaxdem.studies.critical.outputs import sign_check
 
     rows = []
@@ -122,6 +125,8 @@ def report():
         # where the windows change sign, against the fitted interval (the searches of
         # earlier versions did not record it)
         r["sign_check"] = sign_check(d["samples"], d["critical"], d["interval_hz"])
+        if d["critical"].get("strategy") == "grid":  # the model-free zero (jaxdem.studies.critical.crossing)
+            r["crossing"] = crossing(d["samples"], d["critical"], level=d["critical"]["level"])
         if d["nu_c_hz"] is not None and d["interval_hz"] and None not in d["interval_hz"]:
             r["shift_hz"] = d["nu_c_hz"] - sph["nu_c_hz"]
             r["shift_halfwidth_hz"] = math.hypot(half(r), half(sph))  # independent intervals, in quadrature

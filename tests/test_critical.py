@@ -229,6 +229,9 @@ def test_search_finds_a_known_root(tmp_path, strategy):
         nu = np.array([s["frequency_hz"] for s in res["samples"]])
         assert np.mean(np.abs(nu - FakeWalkers.nu_c) < 1.0) > 0.6
     assert res["sign_check"] is not None and not res["sign_check"]["interval_misses"]
+    if strategy == "grid":  # the model-free zero of the grid's windows brackets the root too
+        lo, hi = on["crossing"]["interval_hz"]
+        assert lo is not None and hi is not None and lo <= FakeWalkers.nu_c <= hi
 
 
 def _windows(freqs_values, species=None):

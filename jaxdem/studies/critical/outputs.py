@@ -45,6 +45,10 @@ def result_of(rcfg, c, state, an, status, scene, mode, workers):
                    quadratic=an.get("quadratic"))
         res["curvature_check"] = _curvature(samples, c, an)
         res["sign_check"] = sign_check(samples, c, res["interval_hz"])
+        if c["strategy"] == "grid":  # where R jumps, the model-free zero of the windows (critical.crossing)
+            from jaxdem.studies.critical.crossing import crossing
+
+            res["crossing"] = crossing(samples, c, level=c["level"])
         if c.get("species") and samples and "species" in samples[0]:
             res["species_contrast"] = species_contrast(samples, c, an, fit)
         # the same region fitted with the other observable: the two roots must agree
