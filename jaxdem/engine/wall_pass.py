@@ -37,6 +37,7 @@ from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.geometry import Constants, Contact, cross, dot, take
 from jaxdem.engine.contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from jaxdem.engine.guard import merge_worst, worst
+from jaxdem.engine.kernels import wall_kernel
 from jaxdem.engine.spec import Params, SceneSpec
 from jaxdem.engine.state import State
 
@@ -153,7 +154,11 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
     worst_listed = (jnp.zeros((), pos.dtype), jnp.zeros((), jnp.int32))
     if flat:
         with jax.named_scope("flat_walls"):
-            F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
+            if wall_kernel.supports(spec):  # the fused kernel (kernels/walls.cc), differentiated as the XLA pass
+                F, T, fw, worst_listed = wall_kernel.flat_walls(spec, params, st, pos, vel, omega, t, flat, lists)
+                hw = None
+            else:
+                F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
         for a, kw in enumerate(flat):
             on_wall[kw] = fw[a]
             hists[kw] = None if hw is None else hw[a]

@@ -8,6 +8,8 @@ tens of kernels per pass (``[contact] kernel``).
   table the kernels read.
 * :mod:`.pair_kernel` calls the pair kernel; :func:`jaxdem.engine.pairs.pair_pass`
   routes through it with derivatives from the XLA pass (``jax.custom_jvp``).
+* :mod:`.wall_kernel` calls the planes' and rectangles' kernel (walls.cc) for
+  :func:`jaxdem.engine.wall_pass.wall_pass`, with derivatives from the XLA pass.
 * :mod:`.body_kernel` runs the rigid clumps' per-step work (bodies.cc) for
   :mod:`jaxdem.engine.clump_step`, with derivatives from the XLA references.
 """

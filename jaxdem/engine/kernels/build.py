@@ -26,9 +26,11 @@ import jax
 
 from jaxdem.engine.cache import cache_dir
 
-SOURCES = ("pairs.cc", "bodies.cc")
+SOURCES = ("pairs.cc", "bodies.cc", "walls.cc")
+HEADERS = ("contact_laws.h",)  # included by the sources: part of the library's hash
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
+           "JaxdemWallPassF64": "jaxdem_wall_pass_f64", "JaxdemWallPassF32": "jaxdem_wall_pass_f32",
            **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
 
@@ -58,7 +60,7 @@ def library_path() -> Path:
     """Where the compiled library for this source, jaxlib, compiler and CPU lives."""
     here = Path(__file__).parent
     h = hashlib.sha256()
-    for s in SOURCES:
+    for s in SOURCES + HEADERS:
         h.update((here / s).read_bytes())
     h.update(importlib.metadata.version("jaxlib").encode())  # the FFI headers' version
     h.update(" ".join(FLAGS).encode())

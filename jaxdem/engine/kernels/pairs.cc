@@ -12,29 +12,22 @@
 // computed only where they can differ from 1 and from the viscous branch.  The two agree
 // to round-off (the tests hold them to 1e-12 relative in float64).
 //
-// Laws (thesis Sec. 3.4): normal 0 hertz (eq. 3.7/3.9), 1 linear (3.6); damping 0 none,
-// 1 dashpot (3.11), 2 dashpot_e (3.11 with 3.13), 3 tsuji, 4 brilliantov (3.14/3.15);
-// tangential 0 none, 1 viscous (3.17), 2 history (3.18-3.19, Cundall-Strack); onset touch weights the jump by the step's share in
-// contact (contact/table.py onset_weights).
+// The laws are contact_laws.h's (thesis Sec. 3.4); the tangential history law (3.18-3.19,
+// Cundall-Strack) is here.
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 
+#include "contact_laws.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
 
 namespace {
 
-// columns of the constants table (B, M, M, NCOL): kernels/laws.py TABLE_COLUMNS
-enum Col { K4_3 = 0, K_N, GAMMA_N, GAMMA_T, MU, BETA, ALPHA, A_VISC, K_T, NCOL };
-
-constexpr double kOnsetSpeed = 20.0;  // contact/table.py ONSET_SPEED
-
-template <typename T>
-inline T sqrt_pos(T x) { return x > T(0) ? std::sqrt(x) : T(0); }
+using namespace jaxdem;
 
 template <typename T, ffi::DataType DT>
 ffi::Error PairPass(ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> omega,
@@ -113,31 +106,8 @@ ffi::Error PairPass(ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om
         if (touch) mask = xi > onset_cut;
         if (mask) {
           const T* k = tb + (int64_t(mat[i]) * M + mat[j]) * NCOL;
-          const T xp = std::max(xi, T(0));
-          T K = T(0);
-          if (normal == 0 || damping == 3 || damping == 4) K = sR[c] * k[K4_3];
-          const T fel = normal == 0 ? K * xp * sqrt_pos(xp) : k[K_N] * xp;
-          const T m = me[c];
-          T fd = T(0);
-          if (damping == 1) {
-            fd = -k[GAMMA_N] * m * vn;
-          } else if (damping == 2) {
-            const T g = T(2) * k[BETA] * std::sqrt(k[K_N] / m);
-            fd = -g * m * vn;
-          } else if (damping == 3) {
-            const T eta = k[ALPHA] * std::sqrt(T(2) * m * K) * std::sqrt(sqrt_pos(xp));
-            fd = -eta * vn;
-          } else if (damping == 4) {
-            fd = -K * k[A_VISC] * sqrt_pos(xp) * vn;
-          }
-          T wt = T(1);  // the step's share in contact (onset "touch")
-          if (touch) {  // w = clip(xi / (|vn| dt) + 1/2, 0, 1): 1 once xi >= |vn| dt / 2
-            const T a = std::abs(vn) * dt;
-            if (xi < T(0.5) * a)
-              wt = std::min(std::max(xi / std::max(a, T(1e-30)) + T(0.5), T(0)), T(1));
-          }
-          T fn = touch ? fel + wt * fd : fel + fd;
-          if (clamp) fn = std::max(fn, T(0));
+          T wt;  // the step's share in contact (onset "touch")
+          const T fn = normal_force(k, k[K4_3], sR[c], me[c], xi, vn, dt, normal, damping, touch, clamp, wt);
           T fx = fn * nx, fy = fn * ny, fz = fn * nz;
           if (tangential != 0) {
             const T ri = Ri[c], rj = Rj[c];
@@ -152,11 +122,7 @@ ffi::Error PairPass(ffi::Buffer<DT> pos, ffi::Buffer<DT> vel, ffi::Buffer<DT> om
             const T cap = std::abs(fn) * k[MU];
             T ftx, fty, ftz;
             if (tangential == 1) {  // viscous, capped by Coulomb (eq. 3.17)
-              const T sq = tx * tx + ty * ty + tz * tz;
-              const T g_t = touch ? wt * k[GAMMA_T] : k[GAMMA_T];
-              // coef = min(cap / |v_t|, g_t); |v_t| is needed only when the cap binds
-              const T coef = cap * cap >= g_t * g_t * sq ? g_t : cap / std::sqrt(sq);
-              ftx = -coef * tx; fty = -coef * ty; ftz = -coef * tz;
+              viscous(tx, ty, tz, cap, touch ? wt * k[GAMMA_T] : k[GAMMA_T], ftx, fty, ftz);
             } else {  // Cundall-Strack spring capped by Coulomb (eqs. 3.18-3.19; tangential.history)
               T* zo = Z + 3 * c;
               const T zx0 = H[3 * c], zy0 = H[3 * c + 1], zz0 = H[3 * c + 2];

@@ -1,0 +1,109 @@
+"""The planes' and rectangles' contact pass by the fused kernel (walls.cc), for
+:func:`jaxdem.engine.wall_pass.wall_pass` when ``spec.kernel == "fused"``.
+
+Its XLA reference is :func:`jaxdem.engine.wall_pass._flat_walls_pass`, the pass the XLA
+path runs; a ``jax.custom_jvp`` takes the reference's ``jvp`` as its rule, so forward and
+reverse derivatives are the reference's (its tangents are linear).  Under ``vmap`` every
+argument carries the batch axis (``vmap_method="broadcast_all"``) and the kernel runs all
+copies in one call.  The walls' geometry at time t (each wall's shifted origin, a
+rectangle's shifted vertex and unit edges, its velocity) is computed here, in XLA, as a
+(W, 21) table: a few dozen numbers a step.  A history spring at the walls stays on the XLA
+pass (:func:`supports`).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxdem.engine import walls as wl
+from jaxdem.engine.kernels import build, laws
+
+# a wall's row of the geometry table (walls.cc enum Geo)
+GEO_COLUMNS = ("kind", "nx", "ny", "nz", "ox", "oy", "oz", "vx", "vy", "vz", "ux", "uy", "uz", "wx", "wy", "wz", "lu", "lv",
+               "vwx", "vwy", "vwz")
+
+
+def supports(spec) -> bool:
+    """Whether the kernel computes this spec's planes and rectangles: every law of the pair
+    kernel but the history spring (whose walls run the XLA pass)."""
+    return spec.kernel == "fused" and not spec.history and spec.tangential in ("none", "viscous")
+
+
+def geometry(spec, params, t, order):
+    """The walls ``order``'s rows of the geometry table at time t (len(order), 21)."""
+    rows = []
+    for kw in order:
+        ws, wp = spec.walls[kw], params.walls[kw]
+        dtype = wp.origin.dtype
+        shift, vw = wl.offset(ws, wp, t)
+        z3, z1 = jnp.zeros(3, dtype), jnp.zeros(1, dtype)
+        if ws.kind == "plane":
+            kind, v0, u, w, lu, lv = z1, z3, z3, z3, z1, z1
+        else:  # a rectangle (walls._rectangle_foot)
+            v = wp.vertices + shift
+            eu, ev = v[1] - v[0], v[3] - v[0]
+            lu, lv = jnp.sqrt(jnp.sum(eu * eu)), jnp.sqrt(jnp.sum(ev * ev))
+            kind, v0, u, w = jnp.ones(1, dtype), v[0], eu / lu, ev / lv
+            lu, lv = lu[None], lv[None]
+        rows.append(jnp.concatenate([kind, wp.normal, wp.origin + shift, v0, u, w, lu, lv, vw]))
+    return jnp.stack(rows)
+
+
+def _slots(order, lists, N):
+    """(each slot's grain (S,) uint32, each wall's first slot (W+1,) int32): every grain for
+    a wall without a near-wall list, the listed grains for one with."""
+    full = lambda kw: lists is None or lists[kw] is None or lists[kw].shape[0] >= N  # noqa: E731
+    parts = [jnp.arange(N, dtype=jnp.uint32) if full(kw) else lists[kw].astype(jnp.uint32) for kw in order]
+    start = np.cumsum([0] + [p.shape[0] for p in parts]).astype(np.int32)
+    return jnp.concatenate(parts), jnp.asarray(start)
+
+
+def _reference(key, args):
+    from jaxdem.engine.wall_pass import _flat_walls_pass
+
+    spec, order = key
+    params, st, pos, vel, omega, t, lists = args
+    F, T, fw, _, top = _flat_walls_pass(spec, params, st, pos, vel, omega, t, None, list(order), lists)
+    return F, T, jnp.stack(fw), top
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _fused(key, args):
+    spec, order = key
+    params, st, pos, vel, omega, t, lists = args
+    build.load()
+    dtype = pos.dtype
+    N = pos.shape[1]
+    grain, start = _slots(order, lists, N)
+    geo = geometry(spec, params, t, order).astype(dtype)
+    wmat = jnp.asarray([spec.walls[kw].material for kw in order], jnp.int32)
+    tab = laws.table(spec, params, 1, False).astype(dtype)
+    dt = jnp.reshape(jnp.asarray(params.dt, dtype), (1,))
+    attrs = {k: np.int64(v) for k, v in laws.codes(spec).items()}
+    attrs.update(virtual_grain=np.int64(spec.virtual_grain), lever_radius=np.int64(spec.wall_lever == "radius"),
+                 n_materials=np.int64(spec.n_materials))
+    target = "jaxdem_wall_pass_f64" if dtype == jnp.float64 else "jaxdem_wall_pass_f32"
+    out = (jax.ShapeDtypeStruct((3, N), dtype), jax.ShapeDtypeStruct((3, N), dtype),
+           jax.ShapeDtypeStruct((len(order), 3), dtype), jax.ShapeDtypeStruct((1,), dtype),
+           jax.ShapeDtypeStruct((1,), jnp.int32))
+    F, T, fw, top, pick = jax.ffi.ffi_call(target, out, vmap_method="broadcast_all")(
+        pos, vel, omega, st.radius.astype(dtype), st.mass.astype(dtype), st.active.astype(jnp.bool_),
+        st.material.astype(jnp.int32), grain, start, geo, wmat, tab, dt, **attrs)
+    return F, (T if spec.friction else None), fw, (top[0], pick[0])
+
+
+@_fused.defjvp
+def _fused_jvp(key, primals, tangents):
+    _, t_out = jax.jvp(functools.partial(_reference, key), primals, tangents)
+    return _fused(key, *primals), t_out
+
+
+def flat_walls(spec, params, st, pos, vel, omega, t, order, lists):
+    """(force (3,N), torque (3,N) or None, force on each wall (len(order),3), worst overlap
+    (value, grain)) of the planes and rectangles ``order`` on the grains at component-first
+    pos, vel, omega (3, N) at time t; ``lists``: the near-wall lists (or None)."""
+    return _fused((spec, tuple(order)), (params, st, pos, vel, omega, t, lists))

@@ -1,0 +1,221 @@
+"""The fused wall kernel (kernels/walls.cc: planes and rectangles) against the XLA pass it
+replaces (wall_pass._flat_walls_pass), which stays the reference.
+
+* Every law the kernel covers (normal x damping, with and without friction, onset "touch"
+  and "step", with and without the clamp), both wall models and both friction levers, on
+  grains pressed against a box of planes and rectangles, one plane moving, with two
+  materials and unlike radii: forces, torques, each wall's force and the worst overlap
+  equal the XLA pass's to 1e-12 relative in float64.
+* Near-wall lists (padding slots included), the micro-sorter over 1 000 whole steps.
+* ``vmap`` over a batch equals each copy alone; derivatives are the XLA pass's
+  (jax.custom_jvp) and match central differences; no retrace when a parameter changes;
+  a history law keeps the XLA pass; float32 smoke test.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdem as jd
+from jaxdem.engine import step as stp
+from jaxdem.engine import wall_pass as wp
+from jaxdem.engine import walls as wl
+from jaxdem.engine.kernels import build as kb
+from jaxdem.engine.kernels import wall_kernel
+
+pytestmark = pytest.mark.skipif(kb.available() is not None, reason=f"fused kernels unavailable: {kb.available()}")
+
+RTOL = 1e-12
+
+
+def _close(a, b, rtol=RTOL):
+    a, b = np.asarray(a), np.asarray(b)
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    assert float(np.max(np.abs(a - b))) <= rtol * scale, (float(np.max(np.abs(a - b))), scale)
+
+
+def _box(normal="hertz", damping="dashpot", tangential="viscous", onset="touch", clamp=True, wall_model="flat",
+         lever="contact", N=60, dtype="float64", seed=0):
+    """N grains of two materials and unlike radii, each within reach of a wall of a box of
+    five planes (x- moving along x) and a rectangle lid with one grain past its edge, with
+    random velocities and spins: (spec, params, state)."""
+    L = 4.0
+    walls = list(wl.box_walls((0, 0, 0), (L, L, L)))[:5]
+    walls[0] = wl.plane((0, 0, 0), (1, 0, 0), move=wl.motion(A=0.05, nu=3.0, direction=(1, 0, 0), phase=0.3),
+                        material=2, name="x-")
+    walls.append(wl.rectangle((2.0, 2.0, L), (1, 0, 0), (0, 1, 0), 1.5, 1.5, material=2, name="lid"))
+    spec = jd.SceneSpec(n=N, normal=normal, damping=damping, tangential=tangential, onset=onset, clamp_normal=clamp,
+                        neighbor="all_pairs", n_materials=3, dtype=dtype, max_radius=0.55, wall_model=wall_model,
+                        wall_lever=lever, walls=tuple(w[0] for w in walls))
+    rng = np.random.default_rng(seed)
+    R = rng.uniform(0.4, 0.55, N)
+    pos = rng.uniform(0.6, L - 0.6, (N, 3))
+    for k in range(N):  # each grain at an overlap of up to 0.04 R, or just out of reach, with one wall
+        ax, side = k % 3, (k // 3) % 2
+        gap = R[k] * rng.uniform(-0.04, 0.01)
+        pos[k, ax] = R[k] + gap if side == 0 else L - R[k] - gap
+    pos[-1] = (3.6, 3.6, L - 0.45)  # beyond the lid's edge (x, y > 3.5): its edge or corner is nearest
+    m3 = lambda a, b, c, d, e, f: np.array([[a, b, c], [b, d, e], [c, e, f]])
+    params = jd.make_params(spec, dt=2e-4, Y=np.array([2.7e5, 1.5e5, 4e5]), poisson=np.array([0.3, 0.25, 0.2]),
+                            k_n=m3(1e5, 8e4, 9e4, 6e4, 7e4, 5e4), gamma_n=m3(15.0, 10.0, 12.0, 5.0, 8.0, 6.0),
+                            e=m3(0.7, 0.6, 0.65, 0.8, 0.75, 0.7), A_visc=m3(1e-3, 2e-3, 1.5e-3, 3e-3, 2.5e-3, 2e-3),
+                            gamma_t=m3(7.5, 5.0, 6.0, 2.5, 4.0, 3.0), mu=m3(0.5, 0.3, 0.45, 0.4, 0.35, 0.6),
+                            walls=tuple(w[1] for w in walls))
+    st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 1.0, (N, 3)), omega=rng.normal(0, 2.0, (N, 3)), radius=R,
+                       material=np.arange(N) % 2, seed=seed, t=0.11)
+    return spec, params, st
+
+
+def _passes(spec, params, st, lists=None):
+    """(fused, XLA) wall passes at st: (force, torque, wall forces, worst overlap)."""
+    flat = list(range(len(spec.walls)))
+    sf = spec.replace(kernel="fused")
+    args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists)
+    a = jax.jit(lambda x: wall_kernel._fused((sf, tuple(flat)), x))(args)
+    b = jax.jit(lambda x: wall_kernel._reference((sf, tuple(flat)), x))(args)
+    return a, b
+
+
+def _check(a, b):
+    _close(a[0], b[0])
+    if b[1] is not None:
+        _close(a[1], b[1])
+        assert float(jnp.max(jnp.abs(b[1]))) > 0
+    else:
+        assert a[1] is None
+    _close(a[2], b[2])
+    _close(a[3][0], b[3][0])
+    assert int(a[3][1]) == int(b[3][1])
+    assert float(jnp.max(jnp.abs(b[0]))) > 0
+
+
+LAWS = [(n, d, "viscous", "touch", True) for n in ("hertz", "linear") for d in ("none", "dashpot", "tsuji", "brilliantov")]
+LAWS += [("linear", "dashpot_e", "viscous", "touch", True), ("hertz", "dashpot", "none", "step", False),
+         ("hertz", "dashpot", "viscous", "step", True), ("linear", "dashpot", "viscous", "touch", False)]
+FAST = {("hertz", "dashpot", "viscous", "touch", True), ("linear", "dashpot_e", "viscous", "touch", True),
+        ("hertz", "dashpot", "none", "step", False)}
+
+
+@pytest.mark.parametrize("wall_model,lever", [("flat", "contact"), ("virtual_grain", "contact"), ("virtual_grain", "radius")])
+@pytest.mark.parametrize("normal,damping,tangential,onset,clamp",
+                         [c if c in FAST else pytest.param(*c, marks=pytest.mark.slow) for c in LAWS])
+def test_every_law_equals_the_xla_pass(normal, damping, tangential, onset, clamp, wall_model, lever):
+    spec, params, st = _box(normal, damping, tangential, onset, clamp, wall_model, lever)
+    a, b = _passes(spec, params, st)
+    _check(a, b)
+    assert int(jnp.sum(jnp.any(b[0] != 0, axis=0))) > 20  # most grains touch a wall
+
+
+def test_near_wall_lists_with_padding():
+    """Lists for some walls (the others every grain), padded with N: the same as the XLA
+    pass over the same lists."""
+    spec, params, st = _box(wall_model="virtual_grain")
+    N = spec.n
+    near = [np.flatnonzero(np.asarray(jax.jit(lambda s, k=k: wl.foot_point(spec.walls[k], params.walls[k], s.pos,
+                                                                            jnp.zeros(3))[2])(st)) < 0.8)
+            for k in range(len(spec.walls))]
+    lists = tuple(None if k % 2 else jnp.asarray(np.concatenate([near[k], [N, N + 3]]), jnp.int32)
+                  for k in range(len(spec.walls)))
+    a, b = _passes(spec, params, st, lists)
+    _check(a, b)
+
+
+def test_sorter_steps_alike_on_both_paths():
+    """The micro-sorter (virtual-grain rectangles and planes with near-wall lists, exits)
+    for 1 000 steps: positions apart by round-off growth only, the same grains active."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
+    import scenes
+
+    spec, params, st = scenes.sorter(120, dt=8e-4, log=lambda *a: None)
+    assert spec.virtual_grain and st.wall_lists is not None
+    roll = lambda sp: jax.jit(lambda s: jax.lax.scan(lambda q, _: (stp.step(sp, params, q), None), s, None, length=1000)[0])
+    x, y = roll(spec.replace(kernel="xla"))(st), roll(spec.replace(kernel="fused"))(st)
+    assert float(jnp.max(jnp.abs(x.pos - y.pos))) < 1e-10
+    assert np.array_equal(np.asarray(x.active), np.asarray(y.active))
+    _close(y.wall_force, x.wall_force, rtol=1e-9)
+
+
+def test_vmap_equals_each_copy_alone():
+    spec, params, st = _box(wall_model="virtual_grain")
+    sf = spec.replace(kernel="fused")
+    scales = jnp.array([0.5, 1.0, 3.0])
+
+    def f(s):
+        p = params.replace(gamma_n=params.gamma_n * s, dt=params.dt * s)
+        return wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t * s, None)
+
+    out = jax.jit(jax.vmap(f))(scales)
+    for k in range(3):
+        one = jax.jit(f)(scales[k])
+        for u, v in zip(jax.tree.leaves(out), jax.tree.leaves(one), strict=True):
+            np.testing.assert_array_equal(np.asarray(u[k]), np.asarray(v))
+    assert float(jnp.max(jnp.abs(out[0][0] - out[0][2]))) > 1e-3
+
+
+def test_derivatives_are_the_xla_passs_and_match_finite_differences():
+    spec, params, st = _box(N=30, seed=2)
+    rng = np.random.default_rng(5)
+    dx = jnp.asarray(rng.normal(size=st.pos.shape)) * 1e-2
+    dA = 1.0
+
+    def f_of(sp):
+        def f(x, A):
+            p = params.replace(walls=(params.walls[0].replace(motion=params.walls[0].motion.replace(A=A)),)
+                               + tuple(params.walls[1:]))
+            s = st.replace(pos=x)
+            out = wp.wall_pass(sp, p, s, x.T, s.vel.T, s.omega.T, s.t, None)
+            return out[0], out[1], out[3]
+        return f
+
+    f, f0 = f_of(spec.replace(kernel="fused")), f_of(spec.replace(kernel="xla"))
+    A0 = params.walls[0].motion.A
+    y, ty = jax.jit(lambda: jax.jvp(f, (st.pos, A0), (dx, dA)))()
+    y0, ty0 = jax.jit(lambda: jax.jvp(f0, (st.pos, A0), (dx, dA)))()
+    for u, v in zip(y + ty, y0 + ty0, strict=True):
+        _close(u, v)
+    h = 1e-6
+    fd = [(p - m) / (2 * h) for p, m in zip(f(st.pos + h * dx, A0 + h * dA), f(st.pos - h * dx, A0 - h * dA), strict=True)]
+    assert float(jnp.max(jnp.abs(ty[0]))) > 1.0
+    for u, v in zip(ty, fd, strict=True):
+        _close(u, v, rtol=1e-5)  # central differences: O(h^2) plus round-off / h
+    w = jnp.asarray(rng.normal(size=y[0].shape))
+    g = jax.jit(jax.grad(lambda x: jnp.sum(w * f(x, A0)[0])))(st.pos)
+    g0 = jax.jit(jax.grad(lambda x: jnp.sum(w * f0(x, A0)[0])))(st.pos)
+    _close(g, g0)
+
+
+def test_a_new_parameter_value_does_not_retrace():
+    spec, params, st = _box(N=16)
+    sf = spec.replace(kernel="fused")
+    traces = []
+
+    @jax.jit
+    def f(p):
+        traces.append(1)
+        return wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, None)[0]
+
+    a = f(params)
+    b = f(params.replace(gamma_n=params.gamma_n * 2.0, dt=params.dt * 0.5, mu=params.mu * 0.5))
+    assert len(traces) == 1 and float(jnp.max(jnp.abs(a - b))) > 0
+
+
+def test_a_history_law_keeps_the_xla_pass():
+    spec, _, _ = _box(tangential="history")
+    assert not wall_kernel.supports(spec.replace(kernel="fused"))
+    assert wall_kernel.supports(_box()[0].replace(kernel="fused"))
+    assert not wall_kernel.supports(_box()[0].replace(kernel="xla"))
+
+
+def test_float32_smoke():
+    spec, params, st = _box(dtype="float32", wall_model="virtual_grain")
+    a, b = _passes(spec, params, st)
+    assert a[0].dtype == jnp.float32
+    eps = float(np.finfo(np.float32).eps)
+    for u, v in ((a[0], b[0]), (a[1], b[1]), (a[2], b[2])):
+        _close(u, v, rtol=1e3 * eps)
