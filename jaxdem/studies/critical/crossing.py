@@ -77,8 +77,8 @@ def _interval(x, level, grid):
     """Percentile interval of the replicates x; an end is None where more than
     (1 - level)/2 of them lie beyond the grid on that side."""
     a = 0.5 * (1 - level)
-    lo = None if np.mean(x == -np.inf) > a else float(np.quantile(x, a))
-    hi = None if np.mean(x == np.inf) > a else float(np.quantile(x, 1 - a))
+    lo = None if np.mean(x == -np.inf) > a else float(np.quantile(x, a, method="lower"))
+    hi = None if np.mean(x == np.inf) > a else float(np.quantile(x, 1 - a, method="higher"))
     clip = lambda v: None if v is None or not np.isfinite(v) else float(np.clip(v, grid[0], grid[-1]))  # noqa: E731
     return [clip(lo), clip(hi)]
 
@@ -142,14 +142,15 @@ def crossing(samples, c, species=None, level=0.95, n_boot=2000, seed=0, step=0.0
     for a in names:
         for b in names:
             if a < b:
-                d = per[a][1] - per[b][1]
-                ok = np.isfinite(d)
+                with np.errstate(invalid="ignore"):  # +-inf where a zero lies beyond the grid, nan where both do alike
+                    d = per[a][1] - per[b][1]
                 est = per[a][0] - per[b][0]
+                lo = float(np.quantile(np.where(np.isnan(d), -np.inf, d), 0.5 * (1 - level), method="lower"))
+                hi = float(np.quantile(np.where(np.isnan(d), np.inf, d), 0.5 * (1 + level), method="higher"))
                 between[f"{a}-{b}"] = {
                     "window_hz": float(est) if np.isfinite(est) else None,
-                    "interval_hz": ([float(np.quantile(d[ok], 0.5 * (1 - level))), float(np.quantile(d[ok], 0.5 * (1 + level)))]
-                                    if ok.mean() > 1 - 0.5 * (1 - level) else [None, None]),
-                    "replicates_inside_grid": float(ok.mean()),
+                    "interval_hz": [lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None],
+                    "replicates_inside_grid": float(np.isfinite(d).mean()),
                     "note": f"nu_c({a}) - nu_c({b}), paired bootstrap (the species' means drawn together)"}
     out["windows_between"] = between
     tgt = c.get("species")
