@@ -1,5 +1,5 @@
 """The fused wall kernel (kernels/walls.cc: planes and rectangles) against the XLA pass it
-replaces (wall_pass._flat_walls_pass), which stays the reference.
+replaces (wall_pass._flat_walls_pass, through wall_pass._fused_walls), which stays the reference.
 
 * Every law the kernel covers (normal x damping, with and without friction, onset "touch"
   and "step", with and without the clamp), both wall models and both friction levers, on
@@ -74,8 +74,8 @@ def _passes(spec, params, st, lists=None):
     flat = list(range(len(spec.walls)))
     sf = spec.replace(kernel="fused")
     args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists)
-    a = jax.jit(lambda x: wall_kernel._fused((sf, tuple(flat)), x))(args)
-    b = jax.jit(lambda x: wall_kernel._reference((sf, tuple(flat)), x))(args)
+    a = jax.jit(lambda x: wp._fused_walls((sf, tuple(flat)), x))(args)
+    b = jax.jit(lambda x: wp._fused_walls_reference((sf, tuple(flat)), x))(args)
     return a, b
 
 

@@ -133,9 +133,8 @@ class SceneSpec:
       material index, < n_species; walls take the materials after them).  1: one count.
     n_bodies: B > 0: the n grains are the component spheres of B rigid clumps
       (:mod:`jaxdem.engine.clump_step`); 0: free spheres.
-    kernel: the grain-grain pass, the planes' and rectangles' pass and the clumps' body
-      work as XLA ops (``"xla"``, the reference) or as fused kernels (``"fused"``,
-      engine.kernels).
+    kernel: the contact passes, the list rebuild and the clumps' body work as XLA ops
+      (``"xla"``, the reference) or as fused kernels (``"fused"``, engine.kernels).
     """
 
     n: int

@@ -44,6 +44,7 @@ from jaxdem.engine import neighbors as nb
 from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
 from jaxdem.engine.frame import body_acceleration
 from jaxdem.engine.guard import merge_worst
+from jaxdem.engine.kernels import neighbor_kernel
 from jaxdem.engine.neighbors import layout, uses_cell_list
 from jaxdem.engine.pairs import batched_pair_pass, pair_list, pair_pass, with_static
 from jaxdem.engine.spec import Params, SceneSpec
@@ -149,8 +150,13 @@ def rebuild_lists(spec, params, ops):
     # their construction (forward: the identity; reverse mode: a far smaller graph)
     pos = lax.stop_gradient(pos)
     with jax.named_scope("neighbors"):
-        new = nb.rebuild(layout(spec), pos, active, nbrs)
-        pairs = with_static(nb.pairs_from_dense(new.idx, old_pairs.i.shape[0], old_pairs.overflow, body), radius, mass)
+        C = old_pairs.i.shape[0]
+        if spec.kernel == "fused":  # the same lists by one kernel (kernels/neighbors.cc)
+            new, half = neighbor_kernel.rebuild(layout(spec), pos, active, nbrs, C, old_pairs.overflow, body)
+        else:
+            new = nb.rebuild(layout(spec), pos, active, nbrs)
+            half = nb.pairs_from_dense(new.idx, C, old_pairs.overflow, body)
+        pairs = with_static(half, radius, mass)
         if spec.history:
             hist = nb.remap_history(old_pairs, pairs, hist, spec.n)
         if wlists is not None:

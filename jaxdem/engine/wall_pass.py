@@ -28,6 +28,8 @@ their slots (:func:`_flat_walls_pass`), each other wall on its own."""
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -155,7 +157,7 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
     if flat:
         with jax.named_scope("flat_walls"):
             if wall_kernel.supports(spec):  # the fused kernel (kernels/walls.cc), differentiated as the XLA pass
-                F, T, fw, worst_listed = wall_kernel.flat_walls(spec, params, st, pos, vel, omega, t, flat, lists)
+                F, T, fw, worst_listed = _fused_walls((spec, tuple(flat)), (params, st, pos, vel, omega, t, lists))
                 hw = None
             else:
                 F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
@@ -315,3 +317,31 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
     who = jnp.concatenate([gathers[r][1].astype(jnp.int32) if r in gathers else
                            jnp.tile(jnp.arange(N, dtype=jnp.int32), len(kws)) for r, (_, kws) in enumerate(runs)])
     return F, T, fw, hist_out, worst(r_k, who)
+
+
+# -- the fused pass (spec.kernel = "fused"): forward by the kernel, derivatives by the XLA pass
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _fused_walls(key, args):
+    """(force, torque or None, force on each wall (W,3), worst overlap) of the planes and
+    rectangles by the fused kernel (:func:`jaxdem.engine.kernels.wall_kernel.flat_walls`);
+    key = (spec, the walls in order), args = (params, st, pos, vel, omega, t, lists)."""
+    spec, order = key
+    params, st, pos, vel, omega, t, lists = args
+    return wall_kernel.flat_walls(spec, params, st, pos, vel, omega, t, order, lists)
+
+
+def _fused_walls_reference(key, args):
+    """:func:`_fused_walls` by the XLA pass (:func:`_flat_walls_pass`): its jvp is the
+    fused pass's, linear in the tangents, so reverse mode works too."""
+    spec, order = key
+    params, st, pos, vel, omega, t, lists = args
+    F, T, fw, _, top = _flat_walls_pass(spec, params, st, pos, vel, omega, t, None, list(order), lists)
+    return F, T, jnp.stack(fw), top
+
+
+@_fused_walls.defjvp
+def _fused_walls_jvp(key, primals, tangents):
+    _, t_out = jax.jvp(functools.partial(_fused_walls_reference, key), primals, tangents)
+    return _fused_walls(key, *primals), t_out

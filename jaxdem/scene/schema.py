@@ -107,7 +107,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "where a step puts the impulse of a force that jumps at first touch (dashpot, friction): "
                      "at the touch time, second order in dt; or over whole steps as LAMMPS, first order"),
         "kernel": Key('"auto" | "xla" | "fused"', '"auto"', "-",
-                      "the grain-grain pass, the planes' and rectangles' pass (without a history spring), and a clump scene's body work, as XLA ops (the reference) or as fused C++ "
+                      "the grain-grain pass, the neighbour-list rebuild, the planes' and rectangles' pass (without a "
+                      "history spring) and a clump scene's body work as XLA ops (the reference) or as fused C++ "
                       "kernels (CPU, built at first use with the system's g++); auto: fused where its laws are covered "
                       "and it builds, summary.json says which"),
         "wall_model": Key('"flat" | "virtual_grain"', '"flat" ("virtual_grain" in a channel scene)', "-",

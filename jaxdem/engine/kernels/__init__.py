@@ -10,6 +10,8 @@ tens of kernels per pass (``[contact] kernel``).
   routes through it with derivatives from the XLA pass (``jax.custom_jvp``).
 * :mod:`.wall_kernel` calls the planes' and rectangles' kernel (walls.cc) for
   :func:`jaxdem.engine.wall_pass.wall_pass`, with derivatives from the XLA pass.
+* :mod:`.neighbor_kernel` rebuilds the neighbour lists (neighbors.cc) for
+  :func:`jaxdem.engine.step.rebuild_lists`: the lists jax-md's cell list gives, sorted.
 * :mod:`.body_kernel` runs the rigid clumps' per-step work (bodies.cc) for
   :mod:`jaxdem.engine.clump_step`, with derivatives from the XLA references.
 """

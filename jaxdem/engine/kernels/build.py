@@ -26,11 +26,12 @@ import jax
 
 from jaxdem.engine.cache import cache_dir
 
-SOURCES = ("pairs.cc", "bodies.cc", "walls.cc")
+SOURCES = ("pairs.cc", "bodies.cc", "walls.cc", "neighbors.cc")
 HEADERS = ("contact_laws.h",)  # included by the sources: part of the library's hash
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
            "JaxdemWallPassF64": "jaxdem_wall_pass_f64", "JaxdemWallPassF32": "jaxdem_wall_pass_f32",
+           "JaxdemRebuildF64": "jaxdem_rebuild_f64", "JaxdemRebuildF32": "jaxdem_rebuild_f32",
            **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
 

@@ -1,9 +1,9 @@
 """The planes' and rectangles' contact pass by the fused kernel (walls.cc), for
 :func:`jaxdem.engine.wall_pass.wall_pass` when ``spec.kernel == "fused"``.
 
-Its XLA reference is :func:`jaxdem.engine.wall_pass._flat_walls_pass`, the pass the XLA
-path runs; a ``jax.custom_jvp`` takes the reference's ``jvp`` as its rule, so forward and
-reverse derivatives are the reference's (its tangents are linear).  Under ``vmap`` every
+Its XLA reference is the planes' and rectangles' pass the XLA path runs; wall_pass wraps
+the kernel in a ``jax.custom_jvp`` that takes the reference's ``jvp`` as its rule, so
+forward and reverse derivatives are the reference's (its tangents are linear).  Under ``vmap`` every
 argument carries the batch axis (``vmap_method="broadcast_all"``) and the kernel runs all
 copies in one call.  The walls' geometry at time t (each wall's shifted origin, a
 rectangle's shifted vertex and unit edges, its velocity) is computed here, in XLA, as a
@@ -12,8 +12,6 @@ pass (:func:`supports`).
 """
 
 from __future__ import annotations
-
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -62,19 +60,11 @@ def _slots(order, lists, N):
     return jnp.concatenate(parts), jnp.asarray(start)
 
 
-def _reference(key, args):
-    from jaxdem.engine.wall_pass import _flat_walls_pass
-
-    spec, order = key
-    params, st, pos, vel, omega, t, lists = args
-    F, T, fw, _, top = _flat_walls_pass(spec, params, st, pos, vel, omega, t, None, list(order), lists)
-    return F, T, jnp.stack(fw), top
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _fused(key, args):
-    spec, order = key
-    params, st, pos, vel, omega, t, lists = args
+def flat_walls(spec, params, st, pos, vel, omega, t, order, lists):
+    """(force (3,N), torque (3,N) or None, force on each wall (len(order),3), worst overlap
+    (value, grain)) of the planes and rectangles ``order`` on the grains at component-first
+    pos, vel, omega (3, N) at time t by the kernel; ``lists``: the near-wall lists (or
+    None).  No derivative rule: :func:`jaxdem.engine.wall_pass.wall_pass` gives it one."""
     build.load()
     dtype = pos.dtype
     N = pos.shape[1]
@@ -94,16 +84,3 @@ def _fused(key, args):
         pos, vel, omega, st.radius.astype(dtype), st.mass.astype(dtype), st.active.astype(jnp.bool_),
         st.material.astype(jnp.int32), grain, start, geo, wmat, tab, dt, **attrs)
     return F, (T if spec.friction else None), fw, (top[0], pick[0])
-
-
-@_fused.defjvp
-def _fused_jvp(key, primals, tangents):
-    _, t_out = jax.jvp(functools.partial(_reference, key), primals, tangents)
-    return _fused(key, *primals), t_out
-
-
-def flat_walls(spec, params, st, pos, vel, omega, t, order, lists):
-    """(force (3,N), torque (3,N) or None, force on each wall (len(order),3), worst overlap
-    (value, grain)) of the planes and rectangles ``order`` on the grains at component-first
-    pos, vel, omega (3, N) at time t; ``lists``: the near-wall lists (or None)."""
-    return _fused((spec, tuple(order)), (params, st, pos, vel, omega, t, lists))
