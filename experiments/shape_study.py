@@ -13,7 +13,9 @@ baseline micro-sorter (configs/baseline.toml, the thesis's walls: contact.wall_m
   density 0.5); nu_c of each species (critical.species; chaff's search starts from
   wheat's samples, which hold both species' R); ``mix_wheat_narrow``,
   ``mix_chaff_narrow``: the same in [3.4, 5] Hz, where the [2, 12] Hz samples put the sign
-  change.
+  change; ``mix_wheat_grid`` a grid of 7 fixed walkers over [3.4, 4.4] Hz, carried on for more
+  windows by ``mix_chaff_grid`` and ``mix_grid_more`` (each window measures both species;
+  the report gives each grid's crossing, jaxdem.studies.critical.crossing).
 
 Each job writes experiments/results/shape/<name>/critical.json and is skipped when done,
 so the study resumes; ``--report`` writes study.json (nu_c with its interval against the
@@ -66,7 +68,10 @@ SEARCHES = [(f"aspect{a:g}", {"species": [{"name": "grain", "aspect": a}]}, {}, 
     ("mix_wheat_grid", MIX, {"species": "wheat", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
                              "max_time": 3000.0, "tol_hz": 0.05}, None),
     ("mix_chaff_grid", MIX, {"species": "chaff", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
-                             "max_time": 4500.0, "tol_hz": 0.05}, "mix_wheat_grid")]
+                             "max_time": 4500.0, "tol_hz": 0.05}, "mix_wheat_grid"),
+    # both species' R̂ in every window: more windows of the same grid, for the window between them
+    ("mix_grid_more", MIX, {"species": "chaff", "bracket_hz": [3.4, 4.4], "strategy": "grid", "grid_points": 7,
+                            "max_time": 6600.0, "tol_hz": 0.05}, "mix_chaff_grid")]
 
 
 def _shape(over, crit):
