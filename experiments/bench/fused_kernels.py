@@ -1,5 +1,6 @@
-"""The grain-grain pass as the fused kernel (``contact.kernel = "fused"``) against the
-XLA pass, side by side in one process: whole steps (``step.step``, or
+"""The fused kernels (``contact.kernel = "fused"``: the grain-grain pass, the planes' and
+rectangles' pass, the neighbour-list rebuild) against the XLA path, side by side in one
+process: whole steps (``step.step``, or
 ``step.batched_step`` for a batch) as jitted ``lax.scan``s of ``--steps`` steps from
 the same prepared state, timed round-robin (harness.interleave), on one core.
 

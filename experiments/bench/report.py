@@ -47,12 +47,21 @@ def side_by_side(sbs):
          f"Each code is pinned to its own core, both started together, {len(sbs['scenes']['closed']['pairs'])} "
          "repeats with the cores swapped; best of each code over the repeats.  Ratio = jaxdem particle-steps/s ÷ "
          "LAMMPS particle-steps/s (> 1: jaxdem faster).  The same contact law in both codes (experiments/bench/lammps.py); "
-         f"jaxdem's grain-grain pass: {sbs.get('jaxdem_kernel', 'xla')} (`contact.kernel`).", ""]
+         f"jaxdem's contact passes and list rebuild: {sbs.get('jaxdem_kernel', 'xla')} (`contact.kernel`).  The "
+         "time to solution is LAMMPS's process time over jaxdem's for the same 100 time units; jaxdem's command ran "
+         "twice, untimed, before the timed runs (its compile cache and list capacities warm, as on a rerun).", ""]
     rows = [["production job (`jaxdem run configs/baseline.toml` at 10 Hz, 100 time units, exits and re-insertion "
              "in both): stepping", _e(p["jaxdem_steady"]), _e(p["lammps_loop"]), f"{p['ratio_steady_over_loop']:.2f}"],
             ["the same, whole process", f"{p['jaxdem_process_s']:.1f} s ({_e(p['jaxdem_process'])})",
              f"{p['lammps_process_s']:.1f} s ({_e(p['lammps_process'])})", f"{p['ratio_process']:.2f}"],
             ["closed chamber, N = 250, 5 Hz", _e(c["jaxdem"]), _e(c["lammps"]), f"{c['ratio']:.2f}"]]
+    own = s.get("production_own_dt")
+    if own:  # time to solution: each code at its own default dt, warm caches
+        rec = sbs["scenes"]["production_own_dt"]
+        rows.insert(2, [f"the same, each code at its own default dt (jaxdem {rec['jaxdem_dt']:g}, LAMMPS "
+                        f"{rec['lammps_dt']:g}), whole process with warm caches: time to solution",
+                        f"{own['jaxdem_process_s']:.2f} s", f"{own['lammps_process_s']:.2f} s",
+                        f"{own['ratio_time_to_solution']:.2f}"])
     for n in sorted(b, key=int):
         rows.append([f"bed of {int(n):,} grains".replace(",", " "), _e(b[n]["jaxdem"]), _e(b[n]["lammps"]),
                      f"{b[n]['ratio']:.2f}"])
@@ -67,10 +76,11 @@ def side_by_side(sbs):
 
 def fused(fk):
     cmd = fk["meta"]["command"]
-    L = ["## The fused pair kernel against the XLA pass", "",
+    L = ["## The fused kernels against the XLA path", "",
          f"`{cmd}` (experiments/bench/fused_kernels.py; experiments/bench/fused_kernels.json): whole steps with "
-         "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass as one C++ kernel, everything else the "
-         f"same XLA program), jitted scans timed round-robin in one process on one core (`taskset -c 1`), best of "
+         "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass, the planes' and rectangles' pass and the "
+         "neighbour-list rebuild as C++ kernels, everything else the same XLA program; a history law's walls stay on "
+         f"the XLA pass), jitted scans timed round-robin in one process on one core (`taskset -c 1`), best of "
          f"{fk['repeats']}.", ""]
     names = {"sorter_250": "micro-sorter, N = 250, 10 Hz, dt 8e-4", "bed_2000": "bed of 2 000 grains",
              "bed_20000": "bed of 20 000 grains",
@@ -103,8 +113,13 @@ def routes(kr):
 def parts(sp):
     L = ["## Where the micro-sorter's step goes", "",
          f"`{sp['meta']['command']}` (experiments/bench/step_parts.json): each part alone as a jitted scan of "
-         f"{sp['steps']} calls, timed round-robin in one process on one core; the rest of the step is the integration, "
-         "the neighbour-list check and its amortised rebuilds.", ""]
+         f"{sp['steps']} calls, timed round-robin in one process on one core (each part alone also scales the positions "
+         "by 1 + 1e-15 a call, so that XLA cannot hoist their share out of the loop).  A rebuild runs at every call "
+         "here; in the step it runs once every ~40 steps at 10 Hz (52 of 2 000 steps measured), so the fused "
+         "rebuild costs the step ~0.5 µs and jax-md's ~8 µs.  Alone, the XLA wall pass is faster than the wall "
+         "kernel with the XLA ops that feed it (the walls' geometry table, the slots); in the step the kernel "
+         "saves 1.5 µs (21.1 against 19.6 µs, and 660 against 512 µs on the bed of 20 000, measured with the "
+         "pair kernel in both).  The rest of the step is the integration and the neighbour-list check.", ""]
     rows = [[k, f"{v['us_per_step_best']:.1f}", f"{v['us_per_step_median']:.1f}"] for k, v in sp["parts"].items()]
     L += _table(["part", "µs/step (best)", "µs/step (median)"], rows)
     return L + [""]
@@ -116,8 +131,8 @@ def clumps(cs):
          f"`taskset -c 1 {cs['command']}` (experiments/bench/clump_scene.json): the production job's chamber with "
          f"{cs['bodies']} aspect-2 clumps ({cs['n_spheres']} component spheres) against the same chamber with "
          f"{cs['n_spheres']} free spheres of the component radius, each stepped by `run.simulate` (exits, re-insertion, "
-         "the cell list), the two in turn; `contact.kernel = \"auto\"` (the fused pair pass in both, the fused body "
-         "work in the clumps).", ""]
+         "the cell list), the two in turn; `contact.kernel = \"auto\"` (the fused contact passes and list rebuild in "
+         "both, the fused body work in the clumps).", ""]
     rows = [["clumps", f"{c['us_per_step']:.0f}", f"{c['us_per_step_min']:.0f}", f"{c['K']}"],
             ["spheres", f"{s['us_per_step']:.0f}", f"{s['us_per_step_min']:.0f}", f"{s['K']}"],
             ["ratio per component-sphere-step", f"**{cs['cost_ratio']:.2f}x**", f"{cs['cost_ratio_fastest']:.2f}x", ""]]
@@ -125,30 +140,52 @@ def clumps(cs):
     return L + [""]
 
 
-def restitution(r):
+def sweep(sw):
+    if sw is None:
+        return []
+    L = ["## A sweep of the production job, both cores", "",
+         f"`{sw['meta']['command']}` (experiments/bench/sweep_side_by_side.py; experiments/bench/sweep_side_by_side.json): "
+         f"{sw['points']} frequencies over 4..12 Hz, {sw['time_units']:g} time units each from the same poured state, "
+         f"each code at its own default dt (jaxdem {sw['jaxdem_dt']:g}, LAMMPS {sw['lammps_dt']:g}); jaxdem's whole "
+         "`jaxdem sweep` command (its caches warmed by two untimed runs of each mode), LAMMPS's runs as a queue of "
+         "independent processes, one per core at a time.  Ratio = LAMMPS's wall time ÷ jaxdem's, best of "
+         f"{len(sw['rounds'])} rounds.", ""]
+    rows = [[f"`jaxdem sweep {'--workers 2' if k == 'workers 2' else '--batch'}`", f"{v['jaxdem_wall_s']:.2f} s",
+             f"{v['lammps_wall_s']:.2f} s", f"{v['ratio_time_to_solution']:.2f}"] for k, v in sw["summary"].items()]
+    L += _table(["jaxdem mode", "jaxdem", "LAMMPS (2 ranks of runs)", "time to solution"], rows)
+    return L + [""]
+
+
+def restitution(r, sbs):
+    """The restitution error per steps per contact (lammps_restitution.json), priced at each
+    code's per-step cost on the production job from side_by_side.json (the accuracy per
+    step does not change with the speed; the price does)."""
+    p = sbs["summary"]["production"]
+    us_j, us_l = 250 * 1e6 / p["jaxdem_steady"], 250 * 1e6 / p["lammps_loop"]
     L = ["## Accuracy per cost against LAMMPS", "",
          "`python experiments/bench/lammps_restitution.py` (experiments/bench/lammps_restitution.json): the "
          "restitution error of head-on Hertz + dashpot impacts (clamped) against steps per contact, priced at each "
-         "code's per-step cost on the production job "
-         f"(jaxdem {r['us_per_step_production']['jaxdem']:.1f} µs, LAMMPS {r['us_per_step_production']['lammps']:.1f} "
-         "µs per step).  LAMMPS's error is first order, jaxdem's second order (contact onset \"touch\").", ""]
+         "code's per-step cost on the production job in experiments/bench/side_by_side.json "
+         f"(jaxdem {us_j:.1f} µs, LAMMPS {us_l:.1f} µs per step).  LAMMPS's error is first order, jaxdem's second "
+         "order (contact onset \"touch\").", ""]
     rows = [[f"{x['target']:.0e}", f"{x['lammps_steps_per_contact']:.0f}", f"{x['jaxdem_steps_per_contact']:.0f}",
-             f"{x['ratio_lammps_over_jaxdem']:.2f}"] for x in r["equal_error"] if x["ratio_lammps_over_jaxdem"]]
+             f"{x['lammps_steps_per_contact'] * us_l / (x['jaxdem_steps_per_contact'] * us_j):.2f}"]
+            for x in r["equal_error"] if x["ratio_lammps_over_jaxdem"]]
     L += _table(["restitution error", "LAMMPS steps/contact", "jaxdem steps/contact",
                  "LAMMPS wall time ÷ jaxdem's"], rows)
     return L + [""]
 
 
 def startup(m, st):
-    s = m["startup"]
-    warm = [w["first_step"] for w in st["trees"]["this"]["warm"]]
-    L = ["## Start-up", "", f"`{s['command']}`: {s['what']}.", "",
-         f"- warm compile cache: first step after {', '.join(f'{x:.2f}' for x in s['warm_first_step_s'])} s, "
-         f"**median {s['warm_first_step_median_s']:.2f} s**; `import jaxdem` {s['import_jaxdem_s']:.1f} s;",
-         f"- cold compile cache: first step after {s['cold_first_step_s']:.1f} s.",
-         f"- experiments/bench/startup.json holds another run of the same command: warm first step "
-         f"{', '.join(f'{w:.2f}' for w in warm)} s (median {statistics.median(warm):.2f} s), cold "
-         f"{st['trees']['this']['cold']['first_step']:.1f} s.", ""]
+    t = st["trees"]["this"]
+    warm = [w["first_step"] for w in t["warm"]]
+    L = ["## Start-up", "",
+         f"`{st['meta']['command']}` (experiments/bench/startup.json): a 1-unit `jaxdem run configs/baseline.toml` "
+         "in a fresh process, seconds to its first step with a warm compile cache (the fused kernels' library "
+         "included) and with a cold one (the kernels compiled by g++ and every program by XLA).", "",
+         f"- warm: first step after {', '.join(f'{x:.2f}' for x in warm)} s, **median {statistics.median(warm):.2f} s**; "
+         f"`import jaxdem` {t['warm_median']['import']:.2f} s, the whole process {t['warm_median']['process']:.2f} s;",
+         f"- cold: first step after {t['cold']['first_step']:.1f} s, the whole process {t['cold']['process']:.1f} s.", ""]
     return L
 
 
@@ -167,12 +204,14 @@ def render():
     sbs, rest, st, m, fk, kr, sp, cs = (_load(n) for n in ("side_by_side.json", "lammps_restitution.json",
                                                             "startup.json", "measured.json", "fused_kernels.json",
                                                             "kernel_routes.json", "step_parts.json", "clump_scene.json"))
+    sw = _load("sweep_side_by_side.json") if (HERE / "sweep_side_by_side.json").exists() else None
     L = [f"_Generated by `{CMD}` from the JSON in experiments/bench/; edit the JSON or the script, not this page._", "",
          "# Benchmarks", "",
          "Every figure below comes with the command that produced it; the scripts are in experiments/bench/ "
          "(README.md there says what each measures).  The machine is shared, so only ratios measured within one "
          f"run, with the variants interleaved, carry weight.  Machine: {m['machine']}.", ""]
-    L += side_by_side(sbs) + fused(fk) + routes(kr) + parts(sp) + clumps(cs) + restitution(rest) + startup(m, st) + facts(m)
+    L += side_by_side(sbs) + fused(fk) + routes(kr) + parts(sp) + clumps(cs) + sweep(sw)
+    L += restitution(rest, sbs) + startup(m, st) + facts(m)
     return "\n".join(L).rstrip() + "\n"
 
 

@@ -57,6 +57,13 @@ known difference, LAMMPS's 2x wall tangential damping):
    it acts, and ``fix deposit``/``fix pour`` insert on a clock, not to replace exits.)
    Both codes' exit counts (up, down, inserted) are reported side by side.
 
+   **Each code at its own default dt** (``production_own_dt``): the same pair with jaxdem's
+   command without ``scene.dt`` (jaxdem's default 8e-4, LAMMPS's deck 5e-4), over the same
+   simulated time: the ratio is LAMMPS's process time over jaxdem's, the time to solution.
+   Before the timed pairs each jaxdem command runs twice, untimed (``--no-warm`` skips it),
+   so that the timed runs find their compiled programs and neighbour-list capacities in
+   the cache, as a user's second run of a job does; LAMMPS has no such cache.
+
 2. ``closed``: lammps_compare.py's closed N = 250 chamber at 5 Hz (end walls at x = 0 and
    x = H, its pour, its LAMMPS input), jaxdem as lammps_compare.py's child runs it
    (``run.simulate`` in checked chunks, the median chunk after the first, as for the
@@ -148,6 +155,14 @@ def production_cfg(time_units):
 
     sets = [s.format(T=time_units) for s in PROD_SETS]
     return apply_overrides(read_toml(str(REPO / CONFIG)), sets), sets
+
+
+def resolve_cfg(sets):
+    """The baseline config with ``sets`` applied, resolved."""
+    from jaxdem.scene import apply_overrides, read_toml
+    from jaxdem.scene.channel import resolve
+
+    return resolve(apply_overrides(read_toml(str(REPO / CONFIG)), list(sets)))
 
 
 def production_scene(time_units, log=print):
@@ -306,13 +321,44 @@ def _overlap(a, b):
     return max(0.0, min(a[1], b[1]) - max(a[0], b[0])) / (a[1] - a[0])
 
 
-def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=False):
-    out_dir = Path(tempfile.mkdtemp(prefix="sbs_prod_", dir=work))
+def jaxdem_command(sets, out_dir):
+    """``jaxdem run CONFIG --set ... --out out_dir`` with this interpreter's console script."""
     jbin = Path(sys.executable).parent / "jaxdem"  # the console script of this interpreter's environment
     jbin = str(jbin) if jbin.exists() else shutil.which("jaxdem")
     if jbin is None:
         raise RuntimeError("no `jaxdem` command next to this Python or on PATH (pip install -e .)")
-    jcmd = [jbin, "run", CONFIG] + [a for s in sc["sets"] for a in ("--set", s)] + ["--out", str(out_dir)]
+    return [jbin, "run", CONFIG] + [a for s in sets for a in ("--set", s)] + ["--out", str(out_dir)]
+
+
+def own_dt_sets(sets):
+    """The production job's sets without ``scene.dt``: jaxdem at its own default dt."""
+    return [s for s in sets if not s.startswith("scene.dt=")]
+
+
+def warm_caches(sets, work, log=print, runs=2):
+    """Run the jaxdem command ``runs`` times, untimed, so that the timed runs find its
+    compiled programs and its neighbour-list capacities cached, as a user's rerun of a
+    job does.  Twice: a first run that reallocates its list in its last, shorter chunk
+    leaves the next run (which starts at the capacity it ended with) a whole chunk to
+    compile.  Returns each run's seconds."""
+    took = []
+    for _ in range(runs):
+        out_dir = Path(tempfile.mkdtemp(prefix="sbs_warm_", dir=work))
+        t0 = time.time()
+        r = subprocess.run(jaxdem_command(sets, out_dir), cwd=REPO, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"jaxdem warm-up run failed (rc {r.returncode}):\n{r.stderr[-3000:]}")
+        took.append(time.time() - t0)
+        shutil.rmtree(out_dir, ignore_errors=True)
+    log(f"warm-up runs ({' '.join(sets)}): " + ", ".join(f"{x:.1f}" for x in took) + " s")
+    return took
+
+
+def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=False, sets=None, jdt=DT):
+    """One production pair; ``sets``/``jdt``: jaxdem's sets and dt (default the scene's:
+    LAMMPS's dt)."""
+    out_dir = Path(tempfile.mkdtemp(prefix="sbs_prod_", dir=work))
+    jcmd = jaxdem_command(sc["sets"] if sets is None else sets, out_dir)
     (d / "log.lammps").unlink(missing_ok=True)
     r = run_pair(lammps.command(lmp, d / "in.production"), d, env, jcmd, REPO, dict(os.environ), cores, out_dir / "_pair",
                  watch=out_dir / "flow.csv", sync=sync, timeout=timeout)
@@ -331,8 +377,8 @@ def pair_production(lmp, env, d, sc, every, cores, work, timeout, tag="0", sync=
               particle_steps_per_s_process=N * steps / jx["process_s"])
     if len(st) >= 2:  # steady state: from the end of the first chunk to the end of the last
         (ta, _, sa), (tb, _, sb) = st[0], st[-1]
-        jx.update(steady_particle_steps_per_s=N * round((sb - sa) / DT) / (tb - ta), steady_window=[ta, tb],
-                  steady_steps=int(round((sb - sa) / DT)), first_chunk_done_s=ta - jx["start"])
+        jx.update(steady_particle_steps_per_s=N * round((sb - sa) / jdt) / (tb - ta), steady_window=[ta, tb],
+                  steady_steps=int(round((sb - sa) / jdt)), first_chunk_done_s=ta - jx["start"])
     else:
         jx.update(steady_particle_steps_per_s=None, steady_window=None,
                   first_chunk_done_s=(st[0][0] - jx["start"]) if st else None)
@@ -410,6 +456,13 @@ def summarise(res):
                                jaxdem_process_s=min(p["jaxdem"]["process_s"] for p in pr),
                                lammps_process_s=min(p["lammps"]["process_s"] for p in pr),
                                exits=[p["exits"] for p in pr])
+    ow = res["scenes"].get("production_own_dt", {}).get("pairs", [])
+    if ow:
+        js = min(p["jaxdem"]["process_s"] for p in ow)
+        ls = min(p["lammps"]["process_s"] for p in ow)
+        s["production_own_dt"] = dict(jaxdem_process_s=js, lammps_process_s=ls, ratio_time_to_solution=ls / js,
+                                      jaxdem_steady=_best(p["jaxdem"].get("steady_particle_steps_per_s") for p in ow),
+                                      exits=[p["exits"] for p in ow])
     cl = res["scenes"].get("closed", {}).get("pairs", [])
     if cl:
         j = _best(p["jaxdem"]["particle_steps_per_s"] for p in cl)
@@ -564,6 +617,9 @@ def main():
     ap.add_argument("--sync", choices=("start", "stepping"), default="start",
                     help="start both at once (default), or LAMMPS when jaxdem's first chunk is done (production: "
                          "when flow.csv first grows)")
+    ap.add_argument("--no-warm", action="store_true",
+                    help="time the production job's first jaxdem run as it comes (default: two untimed runs first, "
+                         "so the compile cache and the neighbour-list capacities are warm)")
     ap.add_argument("--timeout", type=float, default=3600, help="per pair, seconds")
     ap.add_argument("--out", default=str(HERE / "out"))
     ap.add_argument("--no-copy", action="store_true", help="do not write the compact JSON next to this script")
@@ -644,6 +700,24 @@ def main():
             jaxdem_command_equivalent=f"jaxdem run {CONFIG} " + " ".join(f"--set {s}" for s in sc["sets"]) + " --out DIR",
             pairs=[])
         print(f"production: jaxdem {sc['n_steps']} steps, LAMMPS {lsteps} steps (exits every {a.lmp_every})", flush=True)
+        own = own_dt_sets(sc["sets"])
+        own_dt = float(resolve_cfg(own)["scene"]["dt"])
+        if not a.no_warm:  # both of jaxdem's commands once, untimed: the timed runs find warm caches
+            rec["warm_up_s"] = [warm_caches(sc["sets"], work), warm_caches(own, work)]
+        rec["warm_caches"] = not a.no_warm
+        own_rec = res["scenes"]["production_own_dt"] = dict(
+            time_units=T, jaxdem_dt=own_dt, lammps_dt=DT, jaxdem_steps=int(round(T / own_dt)), lammps_steps=lsteps,
+            warm_caches=not a.no_warm,
+            jaxdem_command_equivalent=f"jaxdem run {CONFIG} " + " ".join(f"--set {s}" for s in own) + " --out DIR",
+            pairs=[])
+        for k in range(a.repeats):
+            r = pair_production(lmp, env, d, sc, a.lmp_every, cores_for(k), work, a.timeout, tag=f"own{k}",
+                                sync=a.sync == "stepping", sets=own, jdt=own_dt)
+            own_rec["pairs"].append(strip(r))
+            print(f"[production, each code's own dt {k}] jaxdem (dt {own_dt:g}) {r['jaxdem']['process_s']:.2f} s, "
+                  f"LAMMPS (dt {DT:g}) {r['lammps']['process_s']:.2f} s: time to solution "
+                  f"{r['lammps']['process_s'] / r['jaxdem']['process_s']:.2f}x; exits {r['exits']}", flush=True)
+            save()
         for k in range(a.repeats):
             r = pair_production(lmp, env, d, sc, a.lmp_every, cores_for(k), work, a.timeout, tag=str(k),
                                 sync=a.sync == "stepping")

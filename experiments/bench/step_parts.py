@@ -2,14 +2,16 @@
 job's laws), each part alone as a jitted ``lax.scan`` of ``--steps`` calls from the same
 prepared state, timed round-robin in one process (harness.interleave):
 
-* the whole step with the XLA pair pass and with the fused one; the fused step without
-  exits and without the guard (what those stages cost);
-* the pair pass alone (XLA, fused), the wall pass alone, the exits stage alone, and an
-  empty loop (the scan's own cost).  A part alone feeds its forces back into the
-  velocities by 1e-12, so that it is not dropped.
+* the whole step on the XLA path and with the fused kernels; the fused step without exits
+  and without the guard (what those stages cost);
+* the pair pass, the wall pass and a neighbour-list rebuild alone, each on both paths
+  (a rebuild runs at every call here; a step rebuilds once every ~40 steps at 10 Hz), the
+  exits stage alone, and an empty loop (the scan's own cost).  A part alone feeds its forces back into the
+  velocities by 1e-12, so that it is not dropped, and scales the positions by 1 + 1e-15,
+  so that XLA cannot hoist their share of the pass out of the loop.
 
-What the parts do not account for is the integration (predict, correct, rotation), the
-neighbour-list check and, amortised, its rebuilds.  Writes experiments/bench/step_parts.json.
+What the parts do not account for is the integration (predict, correct, rotation) and the
+neighbour-list check.  Writes experiments/bench/step_parts.json.
 
     taskset -c 1 python experiments/bench/step_parts.py [--steps 2000] [--repeats 5]
 """
@@ -47,21 +49,29 @@ def main():
     def loop(body):
         return jax.jit(lambda s: lax.scan(lambda q, _: (body(q), None), s, None, length=n)[0])
 
-    def nudged(s, F):
-        return s.replace(vel=s.vel + 1e-12 * F.T)
+    def nudged(s, F):  # the positions change too, so XLA cannot hoist their part out of the loop
+        return s.replace(vel=s.vel + 1e-12 * F.T, pos=s.pos * (1.0 + 1e-15))
 
     def pairs(sp):
         return lambda s: nudged(s, pp.pair_pass(sp, params, s, s.pos.T, s.vel.T, s.omega.T, pp.pair_list(sp, s), None)[0])
 
+    def walls(sp):
+        return lambda s: nudged(s, wp.wall_pass(sp, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, s.wall_history)[0])
+
+    def rebuilds(sp):  # a rebuild at positions that change every call (no loop-invariant hoisting)
+        return lambda s: stp.rebuild(sp, s.replace(pos=s.pos * (1.0 + 1e-15)), params).replace(pos=s.pos * (1.0 + 1e-15))
+
     parts = {
-        "step, XLA pair pass": loop(lambda s: stp.step(sx, params, s)),
-        "step, fused pair pass": loop(lambda s: stp.step(sf, params, s)),
+        "step, XLA path": loop(lambda s: stp.step(sx, params, s)),
+        "step, fused kernels": loop(lambda s: stp.step(sf, params, s)),
         "step, fused, no exits": loop(lambda s: stp.step(sf.replace(exits=None), params, s)),
         "step, fused, no guard": loop(lambda s: stp.step(sf.replace(max_overlap=None, check_domain=False), params, s)),
         "pair pass alone, XLA": loop(pairs(sx)),
         "pair pass alone, fused": loop(pairs(sf)),
-        "wall pass alone": loop(lambda s: nudged(s, wp.wall_pass(sf, params, s, s.pos.T, s.vel.T, s.omega.T, s.t,
-                                                                 s.wall_history)[0])),
+        "wall pass alone, XLA": loop(walls(sx)),
+        "wall pass alone, fused": loop(walls(sf)),
+        "list rebuild alone, XLA (jax-md)": loop(rebuilds(sx)),
+        "list rebuild alone, fused": loop(rebuilds(sf)),
         "exits stage alone": loop(lambda s: ex.exits_stage(sf, params, s)),
         "empty loop": loop(lambda s: s.replace(vel=s.vel * 1.0000001)),
     }

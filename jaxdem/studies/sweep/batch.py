@@ -53,7 +53,6 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
     Allocates each copy, takes the largest neighbour, cell, pair and wall capacities, and
     rebuilds every copy with them (so the static fields agree and the lists stack).
     Returns (nbrs_b, pairs_b, wall_lists_b)."""
-    import jax
 
     from jaxdem.engine import neighbors as nb
     from jaxdem.engine.run import grow_extra
@@ -68,14 +67,13 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
         tmpl = lists[k]
         if tmpl.cell_list_capacity is not None:
             tmpl = dataclasses.replace(tmpl, cell_list_capacity=cap)
-        # jitted (one compile each, not one per op)
-        nbrs_b = jax.jit(jax.vmap(lambda p, a, t: nb.rebuild(lay, p, a, t), in_axes=(0, 0, None)))(
-            st_b.pos, st_b.active, tmpl)
+        # jitted once per layout and capacity (_jitted): a sweep run point by point
+        # allocates every point, and a fresh jax.jit traces and lowers again each time
+        nbrs_b = _jitted("rebuild", lay)(st_b.pos, st_b.active, tmpl)
         body = None if st_b.bodies is None else st_b.bodies.of  # spheres of one clump: no slot
-        n_pairs = int(np.max(np.asarray(jax.jit(jax.vmap(nb.count_pairs))(nbrs_b.idx, body))))
+        n_pairs = int(np.max(np.asarray(_jitted("count")(nbrs_b.idx, body))))
         C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
-        pairs_b = jax.jit(jax.vmap(lambda idx, r, m, o: with_static(nb.pairs_from_dense(idx, C, False, o), r, m)))(
-            nbrs_b.idx, st_b.radius, st_b.mass, body)
+        pairs_b = _jitted("pairs", C)(nbrs_b.idx, st_b.radius, st_b.mass, body)
         if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
             return nbrs_b, pairs_b, _wall_lists_batch(spec, st_b, extra_capacity, params_b)
         extra_capacity = grow_extra(extra_capacity)
@@ -94,8 +92,7 @@ def _wall_lists_batch(spec, st_b, extra_capacity, params_b):
     most = [None if counts[0][k] is None else max(cast(int, c[k]) for c in counts) for k in range(len(spec.walls))]
     tmpl = allocate_wall_lists(spec, one(params_b, 0), st_b.pos[0], st_b.radius[0], st_b.active[0],
                                    extra_capacity, counts=most)
-    return jax.vmap(lambda p, x, r, a: build_wall_lists(spec, p, x, r, a, tmpl))(
-        params_b, st_b.pos, st_b.radius, st_b.active)
+    return _jitted("wall_lists", spec)(params_b, st_b.pos, st_b.radius, st_b.active, tmpl)
 
 
 def _with_lists(spec, st_b, extra_capacity, params_b=None):
@@ -123,7 +120,6 @@ def prepare_batch(spec, params_b, st_b, extra_capacity=0):
     import jax
     import jax.numpy as jnp
 
-    from jaxdem.engine import step as stp
     from jaxdem.engine.state import replace
 
     if uses_cell_list(spec):
@@ -134,7 +130,31 @@ def prepare_batch(spec, params_b, st_b, extra_capacity=0):
         B = st_b.pos.shape[0]
         if st_b.history is None or st_b.history.shape != (B, C, 3):
             st_b = replace(st_b, history=jnp.zeros((B, C, 3), st_b.pos.dtype))
-    return jax.vmap(lambda p, s: stp.init_forces(spec, p, s))(params_b, st_b)
+    return _jitted("init_forces", spec)(params_b, st_b)
+
+
+@functools.lru_cache(maxsize=64)
+def _jitted(kind, *static):
+    """The host-side set-up's batched functions, jitted once per static argument (a
+    layout, a capacity, a spec): ``rebuild``, ``count``, ``pairs``, ``wall_lists`` and
+    ``init_forces`` over the batch axis."""
+    import jax
+
+    from jaxdem.engine import neighbors as nb
+    from jaxdem.engine import step as stp
+
+    if kind == "rebuild":
+        (lay,) = static
+        return jax.jit(jax.vmap(lambda p, a, t: nb.rebuild(lay, p, a, t), in_axes=(0, 0, None)))
+    if kind == "count":
+        return jax.jit(jax.vmap(nb.count_pairs))
+    if kind == "pairs":
+        (C,) = static
+        return jax.jit(jax.vmap(lambda idx, r, m, o: with_static(nb.pairs_from_dense(idx, C, False, o), r, m)))
+    (spec,) = static
+    if kind == "wall_lists":
+        return jax.jit(jax.vmap(lambda p, x, r, a, t: build_wall_lists(spec, p, x, r, a, t), in_axes=(0, 0, 0, 0, None)))
+    return jax.jit(jax.vmap(lambda p, s: stp.init_forces(spec, p, s)))
 
 
 def _observe_b(st_b):
