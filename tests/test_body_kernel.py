@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from kernel_checks import counting_traces
 
 from jaxdem.engine import rigid
 from jaxdem.engine.kernels import body_kernel as bk
@@ -218,12 +219,8 @@ def test_a_new_parameter_value_does_not_retrace():
     st = clump_step.make_clump_state(spec, [line_template(2.0, n=3)], [0, 0], [[0.0, 0.0, 0.0], [0.0, 0.9, 0.0]],
                                      vel=[[0.0, 0.5, 0.0], [0.0, -0.5, 0.0]])
     st = stp.prepare(spec, p, st)
-    traces = []
-
-    @jax.jit
-    def go(p, s):
-        traces.append(1)
-        return jax.lax.scan(lambda c, _: (stp.step(spec, p, c), None), s, None, length=50)[0]
+    go, traces = counting_traces(lambda p, s: jax.lax.scan(lambda c, _: (stp.step(spec, p, c), None), s, None,
+                                                           length=50)[0])
 
     a = go(p, st)
     b = go(p.replace(dt=jnp.asarray(1e-4), Y=p.Y * 2, mu=jnp.asarray(p.mu) * 0.5), st)

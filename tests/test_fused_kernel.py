@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from kernel_checks import close, counting_traces
 
 import jaxdem as jd
 from jaxdem.engine import pairs as pp
@@ -39,9 +40,7 @@ RTOL = 1e-12  # about 5e3 eps: round-off of sums of ~10 contacts of forces ~1e2 
 
 
 def _close(a, b, rtol=RTOL):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(float(np.max(np.abs(b))), 1e-300)
-    assert float(np.max(np.abs(a - b))) <= rtol * scale, (float(np.max(np.abs(a - b))), scale)
+    close(a, b, rtol)
 
 
 def _gas(normal="hertz", damping="dashpot", tangential="viscous", onset="touch", clamp=True, N=40, dtype="float64",
@@ -296,13 +295,8 @@ def test_derivatives_are_the_xla_passs_and_match_finite_differences():
 def test_a_new_parameter_value_does_not_retrace():
     spec, params, st = _gas(N=16)
     sf = spec.replace(kernel="fused")
-    traces = []
-
-    @jax.jit
-    def f(p):
-        traces.append(1)
-        return pp.pair_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, pp.pair_list(sf, st), None)[0]
-
+    f, traces = counting_traces(lambda p: pp.pair_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, pp.pair_list(sf, st),
+                                                       None)[0])
     a = f(params)
     b = f(params.replace(gamma_n=params.gamma_n * 2.0, dt=params.dt * 0.5))
     assert len(traces) == 1 and float(jnp.max(jnp.abs(a - b))) > 0

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from kernel_checks import close, counting_traces
 
 import jaxdem as jd
 from jaxdem.engine import step as stp
@@ -32,9 +33,7 @@ RTOL = 1e-12
 
 
 def _close(a, b, rtol=RTOL):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(float(np.max(np.abs(b))), 1e-300)
-    assert float(np.max(np.abs(a - b))) <= rtol * scale, (float(np.max(np.abs(a - b))), scale)
+    close(a, b, rtol)
 
 
 def _box(normal="hertz", damping="dashpot", tangential="viscous", onset="touch", clamp=True, wall_model="flat",
@@ -193,13 +192,7 @@ def test_derivatives_are_the_xla_passs_and_match_finite_differences():
 def test_a_new_parameter_value_does_not_retrace():
     spec, params, st = _box(N=16)
     sf = spec.replace(kernel="fused")
-    traces = []
-
-    @jax.jit
-    def f(p):
-        traces.append(1)
-        return wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, None)[0]
-
+    f, traces = counting_traces(lambda p: wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t, None)[0])
     a = f(params)
     b = f(params.replace(gamma_n=params.gamma_n * 2.0, dt=params.dt * 0.5, mu=params.mu * 0.5))
     assert len(traces) == 1 and float(jnp.max(jnp.abs(a - b))) > 0

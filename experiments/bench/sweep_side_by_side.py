@@ -111,7 +111,8 @@ def main():
     harness.setup()
     cores = sorted(os.sched_getaffinity(0))[:2]
     freqs = np.linspace(4.0, 12.0, a.points)
-    work = Path(tempfile.mkdtemp(prefix="sweep_sbs_", dir=Path(a.out).mkdir(parents=True, exist_ok=True) or a.out))
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="sweep_sbs_", dir=a.out))
     cfg = sweep_file(work, freqs, a.time)
     sc = sbs.production_scene(a.time, log=lambda m: print(f"  {m}", flush=True))
     decks = []

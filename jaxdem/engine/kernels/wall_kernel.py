@@ -48,7 +48,9 @@ def geometry(spec, params, t, order):
             kind, v0, u, w = jnp.ones(1, dtype), v[0], eu / lu, ev / lv
             lu, lv = lu[None], lv[None]
         rows.append(jnp.concatenate([kind, wp.normal, wp.origin + shift, v0, u, w, lu, lv, vw]))
-    return jnp.stack(rows)
+    geo = jnp.stack(rows)
+    assert geo.shape[1] == len(GEO_COLUMNS)  # the kernel reads the rows by these columns
+    return geo
 
 
 def _slots(order, lists, N):
