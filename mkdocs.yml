@@ -90,6 +90,7 @@ nav:
       - Critical frequency: results/critical.md
       - Mixtures and the zigzag chain: results/mixtures.md
       - Grain shape: results/shape.md
+      - Designing the sorter: results/design.md
       - Time step and precision: results/time-step.md
   - Benchmarks: benchmarks.md
   - API reference:

@@ -361,7 +361,7 @@ def test_dt_too_large_raises_time_step_error():
     assert "guard.check_dt = false" in msg
     # the suggested dt passes
     dt_ok = float(re.search(r"Use dt <= ([0-9.e-]+)", msg).group(1))
-    load_scene(cfg(scene={"dt": dt_ok * 0.99, "duration": 0.05}))
+    load_scene(cfg(scene={"dt": dt_ok, "duration": 0.05}))
     # guard.check_dt = false overrides, at load and at run
     s = load_scene(cfg(scene={"dt": 5e-3, "duration": 0.05}, guard={"check_dt": False}))
     st, _ = s.run()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxdem.studies.design import surrogate
-from jaxdem.studies.design.optimize import Variable, latin_hypercube, optimize
+from jaxdem.studies.design.optimize import AVOID, DesignFailed, Variable, latin_hypercube, optimize, ran
 
 X_STAR = np.array([0.63, 0.27])
 WIDTH = 0.15
@@ -153,3 +153,104 @@ def test_a_bad_objective_value_is_refused_with_the_design(out):
 def test_too_small_a_budget_is_refused():
     with pytest.raises(ValueError, match="the surrogate needs at least 2"):
         optimize(lambda x: (1.0, 0.1, 10.0), VARS, 5, seed=0)
+
+
+def test_designs_that_fail_are_kept_left_out_of_the_surrogate_and_avoided():
+    """A disc of the box where the objective cannot be evaluated (a DEM run stopped by the
+    guard): the search records each failure with its reason and cost, goes on, proposes
+    no design within half the avoidance radius of a failed one, and still finds the
+    optimum outside the disc."""
+    f0 = noisy(X_STAR, 11)
+    bad = np.array([0.25, 0.75])
+
+    def f(x):
+        u = np.array([x["a"], x["b"]])
+        if np.linalg.norm(u - bad) < 0.2:
+            raise DesignFailed(f"the guard stopped a run at {u}", cost=0.5)
+        return f0(x)
+
+    r = optimize(f, VARS, 25, seed=4)
+    failed = [h for h in r["history"] if h.get("failed")]
+    assert failed and all(h["cost"] == 0.5 and "guard stopped" in h["failed"] for h in failed)
+    assert len(r["failed"]) == len(failed) and len(ran(r["history"])) + len(failed) == len(r["history"])
+    assert sum(h["cost"] for h in r["history"]) >= 25
+    U = np.array([[h["design"]["a"], h["design"]["b"]] for h in r["history"]])
+    for k, h in enumerate(r["history"]):
+        if h["how"].startswith("expected improvement"):
+            earlier = [np.array([g["design"]["a"], g["design"]["b"]]) for g in r["history"][:k] if g.get("failed")]
+            assert all(np.linalg.norm(U[k] - e) >= 0.5 * AVOID for e in earlier), (k, U[k])
+    best = np.array([r["best"]["design"]["a"], r["best"]["design"]["b"]])
+    assert np.linalg.norm(best - X_STAR) < 0.1
+    assert not any(r["best"]["design"] == h["design"] for h in failed)
+
+
+def test_a_search_whose_first_designs_fail_fills_the_box_until_two_run():
+    calls = []
+
+    def f(x):
+        calls.append(x)
+        if len(calls) <= 6:  # every design of the start fails
+            raise DesignFailed("stopped", cost=1.0)
+        return noisy(X_STAR, 3)(x)
+
+    r = optimize(f, VARS, 12, n_init=5, seed=0)
+    hows = [h["how"] for h in r["history"]]
+    assert hows[:5] == ["latin hypercube"] * 5 and hows[5] == "random (fewer than 2 designs ran)"
+    assert len(ran(r["history"])) >= 2 and "best" in r
+
+
+def test_in_six_variables_at_equal_cost_it_beats_random_search_and_a_coarse_grid():
+    """The sorter's search has six variables and about 30 designs.  On 4 landscapes of that
+    size (a bump with length scales 0.2 to 1 per variable, so two variables hardly matter,
+    noise 0.05, each evaluation of cost 1), 30 evaluations each: the mean true regret of
+    the surrogate's best against random search's and a two-level grid's (2^5 corners in
+    the first five variables, the sixth at the centre, the first 30) best observed."""
+    import itertools
+
+    d = 6
+    vs = [Variable(f"x{i}", 0.0, 1.0) for i in range(d)]
+    w = np.array([0.2, 0.2, 0.3, 0.5, 1.0, 1.0])
+    grid = np.concatenate([np.array(list(itertools.product((0.25, 0.75), repeat=5))), np.full((32, 1), 0.5)], 1)[:30]
+    regret = {"optimize": [], "random": [], "grid": []}
+    for seed in range(4):
+        c = np.random.default_rng(100 + seed).uniform(0.2, 0.8, d)
+
+        def height(u, c=c):
+            return math.exp(-0.5 * np.sum(((u - c) / w) ** 2))
+
+        def f(x, seed=seed, height=height):
+            u = np.array([x[v.name] for v in vs])
+            return height(u) + NOISE * np.random.default_rng([seed, *np.round(u * 1e9).astype(np.int64)]).normal(), NOISE, 1.0
+
+        def best_observed(pts, f=f):
+            return pts[int(np.argmax([f({v.name: p[i] for i, v in enumerate(vs)})[0] for p in pts]))]
+
+        r = optimize(f, vs, 30, seed=seed)
+        assert sum(h["cost"] for h in r["history"]) == 30
+        regret["optimize"].append(1 - height(np.array([r["best"]["design"][v.name] for v in vs])))
+        regret["random"].append(1 - height(best_observed(np.random.default_rng(seed).uniform(size=(30, d)))))
+        regret["grid"].append(1 - height(best_observed(grid)))
+    m = {k: float(np.mean(v)) for k, v in regret.items()}
+    assert m["optimize"] < 0.5 * m["random"], m
+    assert m["optimize"] < 0.5 * m["grid"], m
+
+
+def test_a_failing_half_of_the_box_is_learnt_and_rarely_proposed():
+    """Designs with a + b > 1.1 fail (as a drive too violent for the contact model does); the
+    landscape rises towards that edge, its best feasible point on it.  The outcome
+    surrogate keeps most proposals by expected improvement feasible, and the reported best
+    design ran and lies near the feasible optimum."""
+    centre = np.array([0.75, 0.75])  # inside the failing half: the feasible optimum is on the edge a + b = 1.1
+    f0 = noisy(centre, 5)
+
+    def f(x):
+        if x["a"] + x["b"] > 1.1:
+            raise DesignFailed("the guard stopped a run", cost=0.2)
+        return f0(x)
+
+    r = optimize(f, VARS, 25, seed=6)
+    ei = [h for h in r["history"] if h["how"].startswith("expected improvement")]
+    assert len(ei) >= 10
+    assert sum(bool(h.get("failed")) for h in ei) <= 0.3 * len(ei), [h["design"] for h in ei if h.get("failed")]
+    b = r["best"]["design"]
+    assert b["a"] + b["b"] <= 1.1 and abs(b["a"] - 0.55) < 0.15 and abs(b["b"] - 0.55) < 0.15

@@ -112,3 +112,28 @@ def test_bad_side_walls_name_the_key(ch, words):
         resolve_channel({"channel": {"N": 250, "frequency_hz": 8.0, **ch}})
     for w in words:
         assert w in str(e.value)
+
+
+@pytest.mark.parametrize("lid", [True, False])
+def test_without_a_lid_a_grain_thrown_above_the_walls_flies_and_falls_back(lid):
+    """A grain launched straight up from z = 1 at v = sqrt(2 g (h + 2 - 1)), no drive: with
+    a lid it bounces off it; without one the domain's top is a wall height above the walls
+    (2 h + 1), so the grain rises to the ballistic apex h + 2 (to O(dt)), above the walls,
+    and falls back with no guard stop."""
+    from jaxdem.engine import run as rn
+    from jaxdem.scene.build import channel_state
+
+    rcfg, spec, params, ch = _chamber(N=1, A=0.0, frequency_hz=0.0, lid=lid, theta_deg=0.0)
+    h = ch.wall_height
+    assert spec.domain_hi[2] == pytest.approx((h if lid else 2 * h) + 1.0)
+    g = float(np.linalg.norm(np.asarray(params.gravity)))
+    v0 = math.sqrt(2 * g * (h + 2 - 1.0))
+    st = channel_state(rcfg, spec, np.array([[ch.H / 2, 0.0, 1.0]]), vel=np.array([[0.0, 0.0, v0]]))
+    n = int(round(2 * v0 / g / float(params.dt) / 100)) * 100
+    st, rec = rn.simulate(spec, params, st, n, record_every=10, observables=("t", "pos"))
+    z = np.asarray(rec["pos"])[:, 0, 2]
+    if lid:
+        assert z.max() < h - 0.5 + 0.05  # the lid (at h) turns the grain one radius below it, less the overlap
+    else:
+        assert z.max() == pytest.approx(h + 2, abs=v0 * 10 * float(params.dt))
+        assert z[-1] < 1.5  # back down

@@ -348,7 +348,8 @@ def test_bad_zigzag_keys_name_the_field(kw, msg):
 
 def test_search_targets_the_named_species(tmp_path):
     """critical.species: the search fits that species' R̂ (FakeWalkers: wheat's root at
-    7 Hz, chaff's at 9 Hz, the total's between)."""
+    7 Hz with slope b, chaff's at 9 Hz with slope 2 b, the total's between), and the paired
+    contrast gives nu_c(target) - nu_c(other) with the other species' own slope."""
     from test_critical import FakeWalkers
 
     from jaxdem.studies.critical import find
@@ -359,8 +360,8 @@ def test_search_targets_the_named_species(tmp_path):
             for s in out:
                 nu = s["frequency_hz"]
                 noise = s["rhat"] - (self.b * (nu - self.nu_c) + self.c * (nu - self.nu_c) ** 2)
-                s["species"] = {n: {"rhat": self.b * (nu - r) + noise, "up": 0, "down": 0,
-                                    "R_net": self.b * (nu - r) + noise} for n, r in (("wheat", 7.0), ("chaff", 9.0))}
+                s["species"] = {n: {"rhat": k * self.b * (nu - r) + noise, "up": 0, "down": 0,
+                                    "R_net": k * self.b * (nu - r) + noise} for n, r, k in (("wheat", 7.0, 1), ("chaff", 9.0, 2))}
             return out
 
     for name, root in (("wheat", 7.0), ("chaff", 9.0)):
@@ -370,12 +371,17 @@ def test_search_targets_the_named_species(tmp_path):
         res = find(c, tmp_path / name, progress=False, walkers_class=Two, log=lambda *a: None)
         lo, hi = res["interval_hz"]
         assert lo <= root <= hi and hi - lo < 0.6, (name, res["nu_c_hz"], res["interval_hz"])
-        # the paired contrast: the shared noise cancels in D = R_other - R_target = b (nu_t - nu_o)
+        # the paired contrast: the shared noise cancels in D = R_other - R_target, which at the target's root is
+        # R_other = b_other (nu_t - nu_o); divided by the other's slope (not the target's: they differ by 2 here)
         other = "chaff" if name == "wheat" else "wheat"
         ct = res["species_contrast"][other]
         dn = root - (9.0 if name == "wheat" else 7.0)
-        assert ct["D"] == pytest.approx(Two.b * dn, rel=1e-9) and ct["D_se"] < 1e-12
-        assert ct["delta_nu_hz"] == pytest.approx(dn, rel=0.05)  # / the fitted (noisy) slope
+        k = {"wheat": (1, 7.0), "chaff": (2, 9.0)}
+        nu = res["root_estimate_hz"]  # D is read at the fitted root, where the true lines give exactly:
+        D = k[other][0] * Two.b * (nu - k[other][1]) - k[name][0] * Two.b * (nu - k[name][1])
+        assert ct["D"] == pytest.approx(D, rel=1e-9) and ct["D_se"] < 1e-12
+        # / the other's fitted slope; the fitted root's error enters times (1 - b_target / b_other)
+        assert abs(ct["delta_nu_hz"] - dn) < 3 * ct["delta_nu_se_hz"] and ct["delta_nu_se_hz"] < 0.25 * abs(dn)
 
 
 def test_sweep_rows_carry_each_species_and_a_seed_only_sweep_plots(tmp_path):

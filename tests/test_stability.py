@@ -17,6 +17,7 @@ t_c does not, for soft and for steel-like grains.  ``_box_scene`` and ``outcome`
 also used by that benchmark."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -167,8 +168,9 @@ def test_dt_check_refuses_a_coarse_dt():
         timestep.check_dt(spec, p.replace(dt=tc / 5), st)
     msg = str(ei.value)
     assert f"dt = {tc / 5:.4g} is too large" in msg and f"t_c = {tc:.4g}" in msg and "5.0 steps per contact" in msg
-    assert f"Use dt <= {tc / 20:.3g}" in msg
-    t_c, steps = timestep.check_dt(spec, p.replace(dt=float(f"{tc / 20:.3g}")), st)
+    named = float(re.search(r"Use dt <= ([0-9.e-]+),", msg).group(1))
+    assert tc / 20 * (1 - 1e-3) <= named <= tc / 20  # t_c / 20 rounded down to 3 digits
+    t_c, steps = timestep.check_dt(spec, p.replace(dt=named), st)
     assert t_c == pytest.approx(tc, rel=1e-12) and steps >= 20
 
 
@@ -268,3 +270,19 @@ def test_large_amplitude_and_frequency(A, nu_hz):
         assert e.value < bound
     else:
         assert max(pair, wall) < 0.05  # far from the guard
+
+
+def test_the_dt_named_passes_where_rounding_up_would_not():
+    """At a dt just over t_c / 20 (19.996 steps), the message says 19.9 steps, not 20.0,
+    and names a dt that passes (t_c / 20 rounded down, not to the nearest)."""
+    spec, p, st = _box_scene()
+    tc = _t_c(spec, p, st)
+    dt = tc / 19.996
+    with pytest.raises(timestep.TimeStepError) as ei:
+        timestep.check_dt(spec, p.replace(dt=dt), st)
+    msg = str(ei.value)
+    assert "19.9 steps per contact" in msg
+    named = float(re.search(r"Use dt <= ([0-9.e-]+),", msg).group(1))
+    timestep.check_dt(spec, p.replace(dt=named), st)
+    assert timestep.floor_digits(4.9996e-4, 3) == pytest.approx(4.99e-4, rel=1e-12)
+    assert timestep.floor_digits(5.0e-4, 3) == pytest.approx(5.0e-4, rel=1e-12)

@@ -110,7 +110,10 @@ def _validate_channel(args, cfg, src) -> int:
     if "design" in res:
         d = res["design"]
         lines.append(f"  design       {len(d['variables'])} variable(s) ({', '.join(n for n, _, _ in d['variables'])}), "
-                     f"contrast {d['species'][0]} - {d['species'][1]}, {d['seeds']} seeds, budget {d['budget']:g}: "
+                     + (f"window nu_c({d['species'][0]}) - nu_c({d['species'][1]}), one critical search a design"
+                        if d["objective"] == "window" else
+                        f"contrast {d['species'][0]} - {d['species'][1]}, {d['seeds']} seeds")
+                     + f", budget {d['budget']:g}: "
                      "every corner of the box resolves and passes the dt check")
     print("\n".join(lines))
     return 0

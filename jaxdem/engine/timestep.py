@@ -87,6 +87,12 @@ def expected_impact_speed(spec: SceneSpec, params: Params, st: State) -> float:
     return v + 1.0
 
 
+def floor_digits(x: float, digits: int) -> float:
+    """x > 0 rounded down to ``digits`` significant digits (a bound that must still hold)."""
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.floor(x / 10.0**e) * 10.0**e
+
+
 def check_dt(spec: SceneSpec, params: Params, st: State, v_impact: float | None = None, min_steps: float = 20) -> tuple:
     """Raise TimeStepError if dt resolves the fastest expected contact with fewer than
     ``min_steps`` steps.  Returns (t_c, steps per contact)."""
@@ -97,10 +103,11 @@ def check_dt(spec: SceneSpec, params: Params, st: State, v_impact: float | None 
     if not dt > 0:
         raise TimeStepError(f"dt must be > 0, got {dt}")
     if tc / dt < min_steps:
+        # both figures rounded down, so that the dt named passes and 19.96 steps never reads as 20.0
         raise TimeStepError(
             f"dt = {dt:.4g} is too large: the contact time at the fastest expected impact "
-            f"(v = {v_impact:.3g}) is t_c = {tc:.4g}, only {tc / dt:.1f} steps per contact "
-            f"(need >= {min_steps}).  Use dt <= {tc / min_steps:.3g}, or override with "
+            f"(v = {v_impact:.3g}) is t_c = {tc:.4g}, only {math.floor(10 * tc / dt) / 10:.1f} steps per contact "
+            f"(need >= {min_steps}).  Use dt <= {floor_digits(tc / min_steps, 3):.3g}, or override with "
             "guard.check_dt = false (scene file) / check_dt=False."
         )
     return tc, tc / dt

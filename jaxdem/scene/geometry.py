@@ -142,7 +142,8 @@ def micro_sorter(
     height ``wall_height``; with ``side_walls = "planes"`` the planes of those rectangles,
     which go on past both ends, as a LAMMPS deck's ``wall/gran/region plane``) and, if
     ``lid``, a lid plane at z = wall_height (the thesis does not say; a lid keeps grains
-    thrown high at large amplitude inside).
+    thrown high at large amplitude inside; without one, the domain's top is a wall height
+    above the walls, where a thrown grain stops the run by the domain guard).
     Exits at x < 0 (down) and x > H (up); re-insertion into the lab-frame block
     ``insert_lo..insert_hi`` (default: :func:`default_insertion`, which needs the
     vibration amplitude ``A`` the block must stay clear of, by the largest grain radius
@@ -184,7 +185,8 @@ def micro_sorter(
     W = U / 2 + 1.0
     margin = 2.0
     domain_lo = (-margin, -W - 4.0, -1.0)
-    domain_hi = (H + margin, W + 4.0, h + 1.0)
+    # without a lid a thrown grain may rise above the walls: the domain's top leaves it one more wall height
+    domain_hi = (H + margin, W + 4.0, (h if lid else 2 * h) + 1.0)
     gravity = (-g * math.sin(theta), 0.0, -g * math.cos(theta))
 
     def footprint(x, y, inset=0.0):

@@ -291,7 +291,8 @@ SCHEMA["channel"] = {
     "frequency_hz": Key("number >= 0", "required (or nu)", "Hz", _HZ_DOC),
     "nu": Key("number >= 0", "none", "1/time", _FREQ_DOC),
     "wall_height": Key("number > 0", "", "length", "side-wall height; the lid sits at it"),
-    "lid": Key("bool", "", "-", "a lid plane at the wall height (the thesis does not say; it keeps thrown grains in)"),
+    "lid": Key("bool", "", "-", "a lid plane at the wall height (the thesis does not say; it keeps thrown grains in; "
+               "without it a grain thrown a wall height above the walls stops the run)"),
     "side_walls": Key('"finite" | "planes"', "", "-",
                       "the slanted side walls end at the chamber's ends (finite, the thesis's chamber) or go on past "
                       "them as planes (LAMMPS's wall/gran/region plane); not for a zigzag"),
@@ -386,7 +387,9 @@ SCHEMA["design"] = {
     "variables": Key("table of name = [lo, hi]", "required", "-",
                      "the design variables and their bounds: A, theta_deg, phi_deg, U_over_L (U = U_over_L * L), "
                      "mu_wall (every species' grain-wall mu), frequency_hz"),
-    "objective": Key('"contrast"', "", "-", "maximise R_net(species[0]) - R_net(species[1]) at the design's frequency"),
+    "objective": Key('"contrast" | "window"', "", "-", "contrast: maximise R_net(species[0]) - R_net(species[1]) at the "
+                     "design's frequency; window: maximise nu_c(species[0]) - nu_c(species[1]) (one critical search of "
+                     "species[0] per design, the scene's [critical] settings; no frequency_hz variable)"),
     "species": Key("[a, b] species names", "the first two [[species]]", "-", "the species whose contrast is maximised"),
     "seeds": Key("integer >= 2", "", "-", "runs per design (the error is the scatter of the paired contrast over them)"),
     "budget": Key("number > 0", "", "time", "simulated time over all designs and seeds; the search stops there"),

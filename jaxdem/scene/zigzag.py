@@ -239,7 +239,8 @@ def zigzag_channel(
     W = U / 2 + 1.0
     margin = 2.0
     domain_lo = (-margin, -W - 4.0, -1.0)
-    domain_hi = (Ht + margin, W + 4.0, h + 1.0)
+    # without a lid a thrown grain may rise above the walls: the domain's top leaves it one more wall height
+    domain_hi = (Ht + margin, W + 4.0, (h if lid else 2 * h) + 1.0)
     gravity = (-g * math.sin(theta), 0.0, -g * math.cos(theta))
     off = _SHIFT[variant] * Hc
 

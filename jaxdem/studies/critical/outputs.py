@@ -97,10 +97,14 @@ def species_contrast(samples, c, an, fit):
     difference of the two R̂ in the same windows (paired: the noise the species share
     cancels, so this is tighter than the difference of two searches' roots).
 
-    Near the root both R are lines of nearly one slope b, so D(nu) = R̂_o - R̂_target =
-    b (nu_target - nu_o); D is fitted by a line over the region's samples and read at the
-    root: nu_target - nu_o = D(nu*) / b, its SE by the delta method.  Returns {species:
-    {D, D_se, delta_nu_hz (target minus that species), delta_nu_se_hz, z, n}}."""
+    Near the roots each R is a line, R_s = b_s (nu - nu_s), so at the target's root nu*
+    (R_target = 0) D = R̂_o - R̂_target = b_o (nu* - nu_o).  D is fitted by a line over the
+    region's samples and read at the root, b_o is the slope of a line through the other
+    species' R̂ over the same samples: nu_target - nu_o = D(nu*) / b_o, its SE by the delta
+    method, with the root's own error times (1 - b_target / b_o).  (The species' slopes
+    differ, by 0.6 to 1.7 times in the mixtures measured, so the target's slope would not
+    do.)  Returns {species: {D, D_se, slope, slope_se,
+    delta_nu_hz (target minus that species), delta_nu_se_hz, z, n}}."""
     from jaxdem.studies.critical import stats
 
     key = "rhat" if c["observable"] == "rhat" else "R_net"
@@ -120,10 +124,14 @@ def species_contrast(samples, c, an, fit):
         x = an["root"] - f["nu_bar"]
         D = f["a"] + f["b"] * x
         D_se = math.sqrt(f["var_a"] + x * x * f["var_b"])
-        b, b_se = fit["b"], math.sqrt(fit["var_b"])
+        fo = stats.fit_line(nu[sel], (d + tgt)[sel], T[sel])  # the other species' own R̂
+        b, b_se = fo["b"], math.sqrt(fo["var_b"])
         dn = D / b
-        dn_se = math.sqrt((D_se / b) ** 2 + (D * b_se / b**2) ** 2)
-        out[name] = {"D": D, "D_se": D_se, "delta_nu_hz": dn, "delta_nu_se_hz": dn_se, "z": dn / dn_se if dn_se else None,
+        # where the slopes differ, D read at a root that is off by e is off by (b_o - b_target) e
+        root_se = stats.delta_se(fit) if fit["b"] else 0.0
+        dn_se = math.sqrt((D_se / b) ** 2 + (D * b_se / b**2) ** 2 + ((1.0 - fit["b"] / b) * root_se) ** 2)
+        out[name] = {"D": D, "D_se": D_se, "slope": b, "slope_se": b_se, "delta_nu_hz": dn, "delta_nu_se_hz": dn_se,
+                     "z": dn / dn_se if dn_se else None,
                      "n": int(sel.sum()), "note": f"nu_c({c['species']}) - nu_c({name}) from R̂_{name} - R̂_{c['species']} "
                      "in the same windows"}
     return out

@@ -17,11 +17,12 @@ from jaxdem.studies.critical import stats
 
 
 def slope(cfg, param, at: dict, delta: float, rounds: int, window=None, warm=None, mode=None, workers=None,
-          log=print):
+          log=print, walkers_class=None):
     """dR̂/dparam at ``at`` (a dict of values, frequency_hz included) by 2 walkers held at
     ``at`` with param = at[param] -+ delta, ``rounds`` samples each: the slope of the line
     through the samples (weighted by window) and its standard error.  Returns a dict with
-    the slope, its error, the samples and the simulated time."""
+    the slope, its error, the samples and the simulated time.  ``walkers_class``: a
+    stand-in for :class:`~jaxdem.studies.critical.walkers.Walkers` (tests)."""
     from jaxdem.scene.channel import resolve
     from jaxdem.studies.critical import settings
     from jaxdem.studies.critical.walkers import Walkers
@@ -32,7 +33,7 @@ def slope(cfg, param, at: dict, delta: float, rounds: int, window=None, warm=Non
     warm = c["warm"] if warm is None else warm
     if mode is None:
         mode, workers = settings.pick_mode(c)
-    W = Walkers(rcfg, 2, mode=mode, workers=workers or 2, log=log)
+    W = (walkers_class or Walkers)(rcfg, 2, mode=mode, workers=workers or 2, log=log)
     pts = [{**at, param: at[param] - delta}, {**at, param: at[param] + delta}]
     samples, sim = [], 0.0
     try:

@@ -23,7 +23,7 @@ import numpy as np
 from jaxdem.scene.defaults import without_execution_keys
 from jaxdem.scene.reader import ConfigError
 from jaxdem.studies.design import settings as ds
-from jaxdem.studies.design.optimize import Variable, optimize, summarise
+from jaxdem.studies.design.optimize import DesignFailed, Variable, optimize, ran, summarise
 
 
 class DesignError(ConfigError):
@@ -35,6 +35,8 @@ def _fingerprint(cfg):
     less its budget (a search may carry on with a larger one)."""
     body = without_execution_keys(cfg)
     body["design"] = {k: v for k, v in (cfg.get("design") or {}).items() if k != "budget"}
+    if body["design"].get("objective", "contrast") == "contrast":
+        body.pop("critical", None)  # the contrast does not use it
     return json.dumps(body, sort_keys=True, default=str)
 
 
@@ -48,6 +50,9 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
     """Run the design search of a parsed scene file; returns design.json's content.
     ``evaluate(design, k) -> (value, se, cost, details)`` replaces the DEM objective
     (tests); by default each design runs as :func:`~jaxdem.studies.design.objective.evaluate`."""
+    import jax
+
+    from jaxdem.engine.run import SimulationError
     from jaxdem.output.io import versions
     from jaxdem.output.progress import Progress
     from jaxdem.scene.build import build
@@ -77,11 +82,30 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
 
     def f(design):
         k = len(details)
-        if evaluate is not None:
-            value, se, cost, det = evaluate(design, k)
-        else:
-            value, se, cost, det = objective.evaluate(base, design, st, out / "evaluations" / f"{k:03d}",
-                                                      seed0=int(rcfg["scene"]["seed"]))
+        try:
+            where = out / "evaluations" / f"{k:03d}"
+            # every design its own seeds: a design proposed again is a new draw, as the surrogate's noise assumes
+            seed = int(rcfg["scene"]["seed"]) + k * st["seeds"]
+            if evaluate is not None:
+                value, se, cost, det = evaluate(design, k)
+            elif st["objective"] == "window":
+                value, se, cost, det = objective.evaluate_window(base, design, st, where, seed=seed)
+            else:
+                value, se, cost, det = objective.evaluate(base, design, st, where, seed0=seed)
+        except SimulationError as e:  # the guard stopped a run: the design fails, the search goes on
+            details[k] = {"failed": str(e)}
+            t_stop = e.step * float(rcfg["scene"]["dt"]) if e.step is not None else float(rcfg["scene"]["duration"])
+            log(f"design {k + 1} failed: {e}")
+            runs = st["seeds"] if st["objective"] == "contrast" else 1  # a window's search: at least one walker's time
+            raise DesignFailed(str(e), cost=runs * max(t_stop, float(rcfg["scene"]["dt"]))) from None
+        except DesignFailed as e:  # the objective's own: a window search that brackets no nu_c
+            details[k] = {"failed": str(e)}
+            log(f"design {k + 1} failed: {e}")
+            raise
+        finally:
+            # each design compiles its own programs (its chamber, its N): drop them, or a long search runs out of the
+            # process's memory maps for compiled code (about 750 a design even for a 12-grain scene)
+            jax.clear_caches()
         details[k] = det
         return value, se, cost
 
@@ -95,20 +119,26 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
             h.setdefault("details", details.get(k))
         _write(state_path, {"fingerprint": fp, "history": hist})
         note = None
-        if len(hist) >= 2 and bar.active:
+        if len(ran(hist)) >= 2 and bar.active:
             best = summarise(variables, hist, level=st["level"])["best"]
             note = "best " + ", ".join(f"{k}={v:.3g}" for k, v in best["design"].items()) + f": {best['value']:.3g}"
         bar.update(sum(h["cost"] for h in hist), note)
 
     with bar:
-        res = optimize(f, variables, st["budget"], n_init=st["n_init"], seed=int(rcfg["scene"]["seed"]),
-                       history=history, level=st["level"], on_evaluation=saved_each,
-                       log=lambda m: log(m) if not progress else None)
+        try:
+            res = optimize(f, variables, st["budget"], n_init=st["n_init"], seed=int(rcfg["scene"]["seed"]),
+                           history=history, level=st["level"], on_evaluation=saved_each,
+                           log=lambda m: log(m) if not progress else None)
+        except ValueError as e:  # the budget bought fewer than two designs that ran
+            raise DesignError(f"{e}: raise design.budget, or narrow design.variables away from the failed designs "
+                              f"(their reasons are in {state_path}); then --resume") from None
     for k, h in enumerate(res["history"]):
         h.setdefault("details", details.get(k))
-    body = {"objective": f"contrast R_net({st['species'][0]}) - R_net({st['species'][1]})",
+    a, b = st["species"]
+    body = {"objective": f"window nu_c({a}) - nu_c({b}) (Hz)" if st["objective"] == "window" else
+            f"contrast R_net({a}) - R_net({b})",
             "settings": {**st, "variables": {n: [lo, hi] for n, lo, hi in st["variables"]}},
-            **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance", "slope_at_best")},
+            **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance", "slope_at_best", "failed")},
             "simulated_time": float(sum(h["cost"] for h in res["history"])), "wall_time_s": time.time() - t0,
             "evaluations": res["history"], "modelling": modelling_choices(rcfg, build(rcfg)[2]), "versions": versions()}
     _write(out / "design.json", body)
@@ -125,6 +155,8 @@ def plot_landscape(variables, history, best, path):
     agg_unless_notebook()
     import matplotlib.pyplot as plt
 
+    failed = [h for h in history if h.get("failed")]
+    history = ran(history)
     u = np.array([[(h["design"][v.name] - v.lo) / (v.hi - v.lo) for v in variables] for h in history])
     gp = fit(u, np.array([h["value"] for h in history]), np.array([h["se"] for h in history]))
     order = np.argsort(gp.ell)[:2]
@@ -152,7 +184,11 @@ def plot_landscape(variables, history, best, path):
         cs = ax.contourf(X, Y, mu.reshape(60, 60), levels=20, cmap="viridis")
         fig.colorbar(cs, ax=ax, label="surrogate mean of the objective")
         ax.plot([h["design"][vi.name] for h in history], [h["design"][vj.name] for h in history], "w.", ms=5)
+        ax.plot([h["design"][vi.name] for h in failed], [h["design"][vj.name] for h in failed], "rx", ms=6,
+                label="failed (the guard stopped a run)" if failed else None)
         ax.plot([best["design"][vi.name]], [best["design"][vj.name]], "r*", ms=12)
+        if failed:
+            ax.legend(loc="upper right", fontsize=7)
         ax.set_xlabel(vi.name)
         ax.set_ylabel(vj.name)
     ax.set_title("design search: surrogate and evaluated designs", fontsize=9)

@@ -1,4 +1,5 @@
-"""The DEM objective of a design: the signed flow contrast of two species of a mixture.
+"""The DEM objectives of a design: the signed flow contrast of two species of a mixture
+at the design's frequency, or the window between their critical frequencies.
 
 A design (values of the ``[design]`` variables) is put into the scene file
 (:func:`design_config`), which then runs once per seed, every seed its own pour, as the
@@ -8,6 +9,12 @@ the objective is their mean with the standard error of the mean over the seeds (
 calibrated error of a flow is the scatter over seeds: one run's blocks underestimate it),
 and the cost the simulated time of all seeds.  ``min_throughput``: a design whose mixture
 leaves at R_up + R_down below it scores its contrast less the shortfall.
+
+The window (:func:`evaluate_window`): W = nu_c(a) - nu_c(b), the frequencies solved for
+by one ``jaxdem critical`` search of species a (the scene's ``[critical]`` settings) with
+the paired contrast it gives (``species_contrast``: both species' R̂ in the same windows,
+read at a's root; :func:`jaxdem.studies.critical.outputs.species_contrast`), and its
+delta-method error; the cost is the search's simulated time.
 """
 
 from __future__ import annotations
@@ -56,7 +63,8 @@ def contrast(rows, a, b, min_throughput=0.0):
 
 
 def evaluate(base: dict, design: dict, settings: dict, out_dir, seed0=0, log=None):
-    """Run one design (``settings``: the resolved [design]); returns (value, se, cost, details)."""
+    """Run one design (``settings``: the resolved [design]) with seeds seed0, seed0 + 1, ...;
+    returns (value, se, cost, details)."""
     from jaxdem.studies.sweep.command import run_sweep
 
     cfg = design_config(base, design)
@@ -64,3 +72,37 @@ def evaluate(base: dict, design: dict, settings: dict, out_dir, seed0=0, log=Non
     rows = run_sweep(cfg, out_dir, progress=False, log=log or (lambda *a: None), one_by_one=False, write=False)
     a, b = settings["species"]
     return contrast(rows, a, b, settings["min_throughput"])
+
+
+def evaluate_window(base: dict, design: dict, settings: dict, out_dir, log=None, walkers_class=None, seed=None):
+    """The window W = nu_c(a) - nu_c(b) at a design (``settings``: the resolved [design],
+    species (a, b)); returns (value, se, cost, details).  A search that brackets no nu_c
+    of a raises :class:`~jaxdem.studies.design.optimize.DesignFailed`.
+    ``walkers_class``: as :func:`jaxdem.studies.critical.search.find`'s (tests); ``seed``:
+    the search's scene.seed (its walkers' pours and insertion streams), if given."""
+    import json
+    from pathlib import Path
+
+    from jaxdem.studies.critical.search import STATE, CriticalError, find
+    from jaxdem.studies.design.optimize import DesignFailed
+
+    a, b = settings["species"]
+    cfg = design_config(base, design)
+    cfg["critical"] = {**(cfg.get("critical") or {}), "species": a}
+    if seed is not None:
+        cfg.setdefault("scene", {})["seed"] = int(seed)
+    try:
+        res = find(cfg, out_dir, progress=False, log=log or (lambda *x: None), walkers_class=walkers_class)
+    except CriticalError as e:  # R of one sign over the whole bracket: this design has no nu_c of a there
+        state = Path(out_dir) / STATE
+        spent = json.loads(state.read_text())["simulated_time"] if state.exists() else 0.0
+        raise DesignFailed(str(e), cost=max(spent, 1e-9)) from None
+    cost = float(res["simulated_time"])
+    pair = (res.get("species_contrast") or {}).get(b)
+    if res.get("nu_c_hz") is None or pair is None or not math.isfinite(pair["delta_nu_se_hz"]):
+        raise DesignFailed(f"the critical search brackets no nu_c of {a} in critical.bracket_hz "
+                           f"{res['critical']['bracket_hz']} (root estimate {res.get('root_estimate_hz')})", cost=cost)
+    return float(pair["delta_nu_hz"]), float(pair["delta_nu_se_hz"]), cost, {
+        "window_hz": float(pair["delta_nu_hz"]), "window_se_hz": float(pair["delta_nu_se_hz"]),
+        f"nu_c_{a}_hz": float(res["nu_c_hz"]), f"nu_c_{a}_interval_hz": res["interval_hz"],
+        f"nu_c_{b}_hz": float(res["nu_c_hz"]) - float(pair["delta_nu_hz"]), "converged": bool(res.get("converged"))}

@@ -50,7 +50,10 @@ def read(cfg: dict) -> dict:
             raise ConfigError(f"design.variables.{name} = [{lo:g}, {hi:g}]: both bounds must be {VARIABLES[name][2]}")
         out_vars.append((name, lo, hi))
     t.out["variables"] = out_vars
-    t.choice("objective", ("contrast",), D["objective"])
+    t.choice("objective", ("contrast", "window"), D["objective"])
+    if t.out["objective"] == "window" and any(n == "frequency_hz" for n, _, _ in out_vars):
+        raise ConfigError("design.objective = 'window' solves for the frequencies (each species' nu_c): remove "
+                          "design.variables.frequency_hz, or use design.objective = 'contrast'")
     t.int("seeds", D["seeds"], ge=2)
     t.num("budget", D["budget"], gt=0)
     t.num("min_throughput", D["min_throughput"], ge=0)
@@ -58,7 +61,7 @@ def read(cfg: dict) -> dict:
     t.int("n_init", None, ge=2)
     names = [s["name"] for s in cfg.get("species") or [] if isinstance(s, dict)]
     if len(names) < 2:
-        raise ConfigError(f"design.objective = 'contrast' needs a mixture: give two or more [[species]] "
+        raise ConfigError(f"design.objective = '{t.out['objective']}' needs a mixture: give two or more [[species]] "
                           f"(the scene has {len(names)})")
     sp = t.raw("species", names[:2])
     if (not isinstance(sp, (list, tuple)) or len(sp) != 2 or not all(isinstance(x, str) for x in sp) or sp[0] == sp[1]):
@@ -67,12 +70,17 @@ def read(cfg: dict) -> dict:
         if x not in names:
             raise ConfigError(f"design.species: '{x}' is not one of the scene's [[species]] ({', '.join(names)})")
     t.out["species"] = list(sp)
+    if t.out["objective"] == "window":  # each design is a critical search of species[0]: its settings must hold
+        from jaxdem.studies.critical import settings as cs
+
+        cs.read({**cfg, "critical": {**(cfg.get("critical") or {}), "species": sp[0]}})
     return t.out
 
 
 def check_box(st: dict, cfg: dict):
     """Every corner of the design box makes a valid scene that passes the time-step check
-    ``jaxdem run`` makes (``st``: the resolved [design]); raises ConfigError naming the
+    ``jaxdem run`` makes, and for the window objective the critical search's checks up to
+    the top of its bracket (``st``: the resolved [design]); raises ConfigError naming the
     corner."""
     import itertools
 
@@ -83,10 +91,18 @@ def check_box(st: dict, cfg: dict):
 
     base = {k: v for k, v in cfg.items() if k != "design"}
     names = [n for n, _, _ in st["variables"]]
+    crit = None
+    if st["objective"] == "window":  # each design's critical search must hold at every corner, up its bracket
+        from jaxdem.studies.critical import settings as cs
+
+        crit = cs.read({**base, "critical": {**(base.get("critical") or {}), "species": st["species"][0]}})
     for corner in itertools.product(*[(lo, hi) for _, lo, hi in st["variables"]]):
         d = dict(zip(names, corner))
         try:
-            check_time_step(resolve(design_config(base, d)))
+            rcfg = resolve(design_config(base, d))
+            check_time_step(rcfg)
+            if crit is not None:
+                cs.check_scene(crit, rcfg)
         except (ConfigError, TimeStepError) as e:
             where = ", ".join(f"{k} = {v:g}" for k, v in d.items())
             raise ConfigError(f"the design box's corner {where} (design.variables) makes an invalid scene: {e}") from None

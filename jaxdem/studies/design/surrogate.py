@@ -132,26 +132,44 @@ def _norm_cdf(z):
 
 def expected_improvement(gp: GP, u, best):
     """EI (for maximisation) at unit-cube points ``u`` over the value ``best``."""
+    return _ei(gp, u, best)
+
+
+def _ei(gp: GP, u, best):
     mu, sd = gp.predict(u)
     z = (mu - best) / sd
     return (mu - best) * _norm_cdf(z) + sd * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
 
 
-def next_design(gp: GP, rng, n_candidates=2000, n_polish=20):
+def next_design(gp: GP, rng, n_candidates=2000, n_polish=20, avoid=None, radius=0.1, feasible=None):
     """The unit-cube point of largest EI over the best posterior mean at the evaluated
     designs: ``n_candidates`` uniform points and Gaussian steps about the evaluated ones,
-    then ``n_polish`` rounds of shrinking local steps about the best candidate."""
+    then ``n_polish`` rounds of shrinking local steps about the best candidate.
+    ``avoid`` (m, d): points (failed designs) about which the EI is damped by
+    ``1 - exp(-|u - a|^2 / (2 radius^2))``; ``feasible(u)``: the probability that a design
+    runs, which weights the EI."""
     d = gp.u.shape[1]
     best = float(np.max(gp.predict(gp.u)[0]))
+    avoid = np.zeros((0, d)) if avoid is None else np.asarray(avoid, dtype=np.float64).reshape(-1, d)
+
+    def score(u):  # the EI, weighted by the chance that the design runs and damped about the failed ones
+        e = _ei(gp, u, best)
+        if feasible is not None:
+            e = e * feasible(u)
+        if len(avoid):
+            r2 = np.sum((np.asarray(u)[:, None, :] - avoid[None]) ** 2, axis=-1)
+            e = e * np.prod(1.0 - np.exp(-0.5 * r2 / radius**2), axis=1)
+        return e
+
     cand = np.concatenate([rng.uniform(size=(n_candidates, d)),
                            np.clip(gp.u[rng.integers(len(gp.u), size=n_candidates // 2)]
                                    + 0.05 * rng.normal(size=(n_candidates // 2, d)), 0.0, 1.0)])
-    ei = expected_improvement(gp, cand, best)
+    ei = score(cand)
     x, e = cand[int(np.argmax(ei))], float(np.max(ei))
     step = 0.05
     for _ in range(n_polish):
         trial = np.clip(x + step * rng.normal(size=(64, d)), 0.0, 1.0)
-        et = expected_improvement(gp, trial, best)
+        et = score(trial)
         if et.max() > e:
             x, e = trial[int(np.argmax(et))], float(et.max())
         else:

@@ -313,9 +313,9 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
             one = jax.tree_util.tree_map(lambda x: x[b], seen)
             if reorder:  # name the grain as the caller knows it
                 one = replace(one, guard=ro.guard_back(one.guard, np.asarray(perm)[b]))
-            msg, *_ = rn.guard_error(spec, one, float(np.asarray((params_host if multi else params_b).dt)[b]))
+            msg, code, step, p, val = rn.guard_error(spec, one, float(np.asarray((params_host if multi else params_b).dt)[b]))
             raise rn.SimulationError(f"batch copy {b}: {msg}", state=start_host if multi else (st_b if reorder else start),
-                                     records=recs)
+                                     records=recs, code=code, step=step, particle=p, value=val)
         st_b = ro.back(spec, params_b, new, perm, batched=True) if reorder else new
         if reorder:
             seen = local(st_b) if multi else st_b
