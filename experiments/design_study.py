@@ -37,9 +37,10 @@ ROOT = HERE.parent
 OUT = HERE / "results" / "design"
 MIXTURES = {"mixture_design": ROOT / "configs" / "species" / "mixture_design.toml",
             "mixture_window": ROOT / "configs" / "species" / "mixture_window.toml",
-            "density4_design": ROOT / "configs" / "species" / "density4_design.toml"}
+            "density4_design": ROOT / "configs" / "species" / "density4_design.toml",
+            "density4_window": ROOT / "configs" / "species" / "density4_window.toml"}
 #: searches of one scene share its baseline's window and chains
-BASELINE_OF = {"mixture_window": "mixture_design"}
+BASELINE_OF = {"mixture_window": "mixture_design", "density4_window": "density4_design"}
 ZIGZAG = ROOT / "configs" / "zigzag" / "tree_k10.toml"
 #: the window searches: tolerance, budget, and the half width of the bracket about the design's frequency
 WINDOW = {"tol_hz": 0.15, "max_time": 6000.0, "mode": "batch"}
