@@ -119,8 +119,9 @@ def window(name, which):
         base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": slow}
     else:  # about the design's frequency, where the contrast was largest
         base["critical"] = {**WINDOW, "species": slow, "bracket_hz": [max(2.0, f - HALF_BRACKET), f + HALF_BRACKET]}
-    again = (out / "critical_state.json").exists() and (out / "walkers.npz").exists()
-    from jaxdem.studies.critical.search import CriticalError
+    from jaxdem.studies.critical.search import STATE, WALKERS, CriticalError
+
+    again = (out / STATE).exists() and (out / WALKERS).exists()
 
     try:
         return find(base, out, resume=again, progress=False, log=quiet(f"{name} {which}"))
@@ -133,10 +134,10 @@ def contrast_of(res):
     """The paired contrast (species_contrast) of a critical.json, recomputed from its
     samples with this version's estimator (each species' own slope)."""
     from jaxdem.studies.critical.outputs import species_contrast
+    from jaxdem.studies.critical.search import reanalyse
 
-    lo, hi = res["region_hz"]
-    an = {"center": 0.5 * (lo + hi), "D": 0.5 * (hi - lo), "root": res["root_estimate_hz"]}
-    return species_contrast(res["samples"], res["critical"], an, res["fit"])
+    an = reanalyse(res)
+    return species_contrast(res["samples"], res["critical"], an, an["fit"])
 
 
 def recompute_contrasts():

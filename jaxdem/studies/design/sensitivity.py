@@ -42,6 +42,8 @@ def species_ift(cfg: dict, crit: dict, params=CHEAP, deltas=None, rounds=6, log=
     0.25 deg for the incline).  Returns {"at", "species", "window": "a-b", "params": {p:
     {"species": {s: {dnu_c_dp, se, dR_dp, dR_dp_se, dR_dnu, dR_dnu_se}}, "dW_dp", "dW_dp_se"}},
     "simulated_time"}."""
+    from jaxdem.scene.channel import resolve
+
     c = crit["critical"]
     a = c.get("species")
     samples = crit["samples"]
@@ -57,8 +59,6 @@ def species_ift(cfg: dict, crit: dict, params=CHEAP, deltas=None, rounds=6, log=
     T = np.array([s["T"] for s in samples])
     sel = (nu >= lo - 1e-9) & (nu <= hi + 1e-9)
     dR_dnu = {n: _line(nu[sel], np.array([s["species"][n][key] for s in samples])[sel], T[sel]) for n in names}
-    from jaxdem.scene.channel import resolve
-
     ch = resolve(cfg)["channel"]  # every default filled
     at = {"frequency_hz": float(crit["nu_c_hz"]), **{p: float(ch[p]) for p in params}}
     deltas = dict(deltas or {})
