@@ -38,13 +38,18 @@ OUT = HERE / "results" / "design"
 MIXTURES = {"mixture_design": ROOT / "configs" / "species" / "mixture_design.toml",
             "mixture_window": ROOT / "configs" / "species" / "mixture_window.toml",
             "density4_design": ROOT / "configs" / "species" / "density4_design.toml",
-            "density4_window": ROOT / "configs" / "species" / "density4_window.toml"}
+            "density4_window": ROOT / "configs" / "species" / "density4_window.toml",
+            "mixture_chain_window": ROOT / "configs" / "species" / "mixture_chain_window.toml"}
 #: searches of one scene share its baseline's window and chains
-BASELINE_OF = {"mixture_window": "mixture_design", "density4_window": "density4_design"}
+BASELINE_OF = {"mixture_window": "mixture_design", "density4_window": "density4_design",
+               "mixture_chain_window": "mixture_design"}
 ZIGZAG = ROOT / "configs" / "zigzag" / "tree_k10.toml"
 #: the window searches: tolerance, budget, and the half width of the bracket about the design's frequency
 WINDOW = {"tol_hz": 0.15, "max_time": 6000.0, "mode": "batch"}
 HALF_BRACKET = 4.0
+#: the bracket of a shouldered chamber's search where design +- HALF_BRACKET fails: the
+#: lidless density-4 chamber throws a light grain out of the domain's top at 13 Hz
+SHOULDER_BRACKET = {"density4_design": [6.0, 12.5]}
 
 
 def slow_fast(name):
@@ -99,26 +104,34 @@ def search(name):
     run_design(scene(name), out, resume=(out / "design_state.json").exists(), progress=False, log=quiet(name))
 
 
-def window(name, which):
+def window(name, which, shoulders=False):
     """One critical search of the slow species (design.species[1]) at a design, frequency
-    solved for; its species_contrast is the window."""
+    solved for; its species_contrast is the window.  ``shoulders``: the chamber with the
+    next chamber's shoulders across its wide end (channel.shoulders), bracketed about the
+    design's frequency (results/design/<name>/window_<which>_shoulders)."""
     from jaxdem.studies.critical.search import find
     from jaxdem.studies.design.objective import design_config
 
     if which == "baseline" and name in BASELINE_OF:
         return None
-    out = OUT / name / f"window_{which}"
+    out = OUT / name / f"window_{which}{'_shoulders' if shoulders else ''}"
     if (out / "critical.json").exists() or (out / "failed.json").exists():
         return json.loads((out / "critical.json").read_text())
     cfg = scene(name)
     d = designs(name)[which]
     f = d.pop("frequency_hz", None)
     base = design_config({k: v for k, v in cfg.items() if k != "design"}, d)
+    if shoulders:  # the shoulders' hardest impacts near 13 Hz overlap a grain by 5.05 %, past the default guard
+        base["channel"]["shoulders"] = True
+        base.setdefault("guard", {})["max_overlap"] = 0.08
     slow, _ = slow_fast(name)
-    if f is None or "bracket_hz" in (cfg.get("critical") or {}):  # the scene's own bracket
+    if f is None or ("bracket_hz" in (cfg.get("critical") or {}) and not shoulders):  # the scene's own bracket
         base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": slow}
     else:  # about the design's frequency, where the contrast was largest
-        base["critical"] = {**WINDOW, "species": slow, "bracket_hz": [max(2.0, f - HALF_BRACKET), f + HALF_BRACKET]}
+        bracket = [max(2.0, f - HALF_BRACKET), f + HALF_BRACKET]
+        if shoulders:
+            bracket = SHOULDER_BRACKET.get(name, bracket)
+        base["critical"] = {**WINDOW, "species": slow, "bracket_hz": bracket}
     from jaxdem.studies.critical.search import STATE, WALKERS, CriticalError
 
     again = (out / STATE).exists() and (out / WALKERS).exists()
@@ -186,7 +199,8 @@ def reanalyse_window_search(name="mixture_window"):
 
 
 def window_row(name, which):
-    if which == "baseline" and name in BASELINE_OF:
+    """``which``: best, baseline, or either with _shoulders."""
+    if which.startswith("baseline") and name in BASELINE_OF:
         return window_row(BASELINE_OF[name], which)
     p = OUT / name / f"window_{which}" / "critical.json"
     if not p.exists():
@@ -217,20 +231,30 @@ def sensitivity(name):
     out.write_text(json.dumps(r, indent=1, default=float))
 
 
-def chain_config(name, which, k, tau, mid=False):
+def _tag(which, mid, shoulders, at_hz=None):
+    if at_hz is not None:
+        return f"{which}_at{at_hz:g}"
+    return f"{which}{'_mid' if mid else ''}{'_shoulders' if shoulders else ''}"
+
+
+def chain_config(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
     """The tree chain of k chambers of a design, fed at the centre, N = k times the design
     chamber's N, the mixture's species, dt and the design's frequency (``mid``: the
-    middle of the design's window instead)."""
+    middle of the design's window instead; with ``shoulders``, of the window of the
+    design's chamber with shoulders, window_<which>_shoulders; ``at_hz``: that frequency)."""
     from jaxdem.scene.channel import resolve
     from jaxdem.studies.design.objective import design_config
 
     cfg = scene(name)
     d = designs(name)[which]
-    if mid:
+    if mid or at_hz is not None:
         d.pop("frequency_hz", None)
+    if at_hz is not None:
+        d["frequency_hz"] = float(at_hz)
     if "frequency_hz" not in d:  # a window search's design: the middle of its window
-        w = window_row(name, which)
+        w = window_row(name, f"{which}_shoulders" if shoulders else which)
         d["frequency_hz"] = w["nu_c_slow_hz"] - 0.5 * w["window_hz"]
+    cfg["channel"].pop("shoulders", None)  # the chain has its own
     one = design_config({k_: v for k_, v in cfg.items() if k_ != "design"}, d)
     r1 = resolve(one)
     z = tomllib.loads(ZIGZAG.read_text())
@@ -244,20 +268,24 @@ def chain_config(name, which, k, tau, mid=False):
     z["species"] = copy.deepcopy(one["species"])
     if one.get("contact"):
         z["contact"] = copy.deepcopy(one["contact"])
-    z["scene"].update(dt=float(r1["scene"]["dt"]), duration=float(tau), name=f"{name}_chain_{which}{'_mid' if mid else ''}_k{k}")
+    tag = _tag(which, mid, shoulders, at_hz)
+    z["scene"].update(dt=float(r1["scene"]["dt"]), duration=float(tau), name=f"{name}_chain_{tag}_k{k}")
     z["run"].update(warmup=100.0, segregation_window=100.0, chunk_time=10.0, progress=False, pour_max_time=40.0)
+    # at 11 Hz and more the chain's hardest impacts overlap a grain by 5.03 %, past the default
+    # guard (the guard changes no physics until it stops a run)
+    z.setdefault("guard", {})["max_overlap"] = 0.08
     return z
 
 
-def chain(name, which, k, tau, mid=False):
+def chain(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
     from jaxdem.studies.sorter import run_sorter
 
     if which == "baseline" and name in BASELINE_OF:
         return
-    out = OUT / name / f"chain_{which}{'_mid' if mid else ''}_k{k}"
+    out = OUT / name / f"chain_{_tag(which, mid, shoulders, at_hz)}_k{k}"
     if (out / "segregation.json").exists():
         return
-    run_sorter(chain_config(name, which, k, tau, mid), out, log=quiet(f"{name} chain {which} k{k}"))
+    run_sorter(chain_config(name, which, k, tau, mid, shoulders, at_hz), out, log=quiet(f"{name} chain {which} k{k}"))
 
 
 def chain_row(name, which, k):
@@ -281,6 +309,39 @@ def chain_row(name, which, k):
             "R_net": {n: v["flow"].get("R_net") for n, v in summ.get("species", {}).items()},
             "R_net_err": {n: v["flow"].get("R_net_err") for n, v in summ.get("species", {}).items()},
             "wall_time_s": summ.get("wall_time_s")}
+
+
+def shoulder_flows(name="mixture_design", k=4, seeds=3, tau=300.0):
+    """The isolated baseline chamber with shoulders across its wide end at the chain's
+    frequency: both species' R_net over ``seeds`` seeds, against the same chamber without
+    them (occupancy.json's row at the chamber's own N) and the k-chamber chain
+    (results/design/<name>/shoulder_flows.json)."""
+    from jaxdem.studies.design.objective import design_config
+    from jaxdem.studies.sweep.command import run_sweep
+
+    out = OUT / name / "shoulder_flows.json"
+    if out.exists():
+        return
+    c = chain_row(name, "baseline", k)
+    base = design_config({k_: v for k_, v in scene(name).items() if k_ != "design"}, designs(name)["baseline"])
+    base["channel"]["shoulders"] = True
+    base["scene"]["duration"] = tau
+    base["run"]["warmup"] = 100.0
+    base["sweep"] = {"seed": list(range(seeds))}
+    rows = run_sweep(base, OUT / name / "shoulder_flows", progress=False, log=quiet(f"{name} shoulder flows"))
+    import numpy as np
+
+    slow, fast = slow_fast(name)
+    res = {"frequency_hz": c["frequency_hz"], "seeds": seeds, "time": tau, "chain_R_net": c["R_net"],
+           "chain_R_net_err": c["R_net_err"],
+           "shoulders": {sp: {"R_net": float(np.mean([r[f"R_net_{sp}"] for r in rows])),
+                              "se": float(np.std([r[f"R_net_{sp}"] for r in rows], ddof=1) / math.sqrt(len(rows)))}
+                         for sp in (slow, fast)}}
+    occ = OUT / name / "occupancy.json"
+    if occ.exists():
+        o = json.loads(occ.read_text())
+        res["no_shoulders"] = o["by_N"][str(o["N_own"])]
+    out.write_text(json.dumps(res, indent=1))
 
 
 def occupancy(name="mixture_design", k=4, seeds=3, tau=300.0):
@@ -321,6 +382,15 @@ def occupancy(name="mixture_design", k=4, seeds=3, tau=300.0):
     out.write_text(json.dumps(res, indent=1))
 
 
+def chain_tags(name):
+    """The chain runs stored for a search (chain_<tag>_k<k>: baseline, baseline_mid,
+    best, ..._shoulders, baseline_at<nu>), its scene's baseline's included."""
+    dirs = [OUT / name] + ([OUT / BASELINE_OF[name]] if name in BASELINE_OF else [])
+    tags = {p.name[len("chain_"):p.name.rindex("_k")] for d in dirs for p in d.glob("chain_*_k*")}
+    return sorted(t for t in tags if t.startswith("baseline") or (OUT / name / f"chain_{t}_k4").exists()
+                  or (OUT / name / f"chain_{t}_k10").exists())
+
+
 def report(names, ks):
     out = {}
     for name in names:
@@ -332,9 +402,11 @@ def report(names, ks):
                "slope_at_best": dj["slope_at_best"], "failed": len(dj.get("failed", [])),
                "designs": len(dj["evaluations"]), "simulated_time": dj["simulated_time"], "wall_time_s": dj["wall_time_s"],
                "baseline": designs(name)["baseline"],
-               "window": {w: window_row(name, w) for w in ("baseline", "best")},
-               "chain": {w: {k: chain_row(name, w, k) for k in ks} for w in ("baseline", "baseline_mid", "best")}}
-        wb, wo = row["window"]["baseline"], row["window"]["best"]
+               "window": {w: window_row(name, w) for w in ("baseline", "best", "baseline_shoulders")},
+               # a shouldered scene's baseline is its baseline chamber with the shoulders
+               "baseline_window": "baseline_shoulders" if scene(name)["channel"].get("shoulders") else "baseline",
+               "chain": {w: {k: chain_row(name, w, k) for k in ks} for w in chain_tags(name)}}
+        wb, wo = row["window"][row["baseline_window"]], row["window"]["best"]
         if wb and wo and wb["window_hz"] is not None and wo["window_hz"] is not None:
             z = 1.959963984540054
             row["window_ratio"] = wo["window_hz"] / wb["window_hz"] if wb["window_hz"] else None
@@ -342,6 +414,7 @@ def report(names, ks):
             se = math.hypot(wo["window_se_hz"], wb["window_se_hz"])
             row["window_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
         for key, f in (("sensitivity", "sensitivity_best.json"), ("occupancy", "occupancy.json"),
+                       ("shoulder_flows", "shoulder_flows.json"),
                        ("reanalysed", "reanalysed.json")):
             if (OUT / name / f).exists():
                 row[key] = json.loads((OUT / name / f).read_text())
@@ -364,7 +437,7 @@ def tables(out):
                      f"{r['best']['value']:.3g} ± {r['best']['sd']:.2g} |")
     lines += ["", "| search | W baseline (Hz) | W best (Hz) | ratio | W best − W baseline, 95 % |", "|---|---|---|---|---|"]
     for name, r in out.items():
-        wb, wo = r["window"]["baseline"], r["window"]["best"]
+        wb, wo = r["window"][r["baseline_window"]], r["window"]["best"]
         g = r.get("window_gain_hz")
         lines.append(f"| {name} | {_f(wb and wb['window_hz'])} ± {_f(wb and wb['window_se_hz'], '.2g')} | "
                      f"{_f(wo and wo['window_hz'])} ± {_f(wo and wo['window_se_hz'], '.2g')} | {_f(r.get('window_ratio'))} | "
@@ -404,7 +477,11 @@ def main(argv=None):
     ap.add_argument("--which", nargs="*", default=["best", "baseline"], choices=["best", "baseline"])
     ap.add_argument("--time", type=float, default=1000.0, help="the chain runs' simulated time")
     ap.add_argument("--mid", action="store_true", help="the chains at the middle of each design's window")
+    ap.add_argument("--at-hz", type=float, nargs="*", default=None, help="the chains at these frequencies")
     ap.add_argument("--occupancy", action="store_true", help="the chain's chamber occupancies in the isolated chamber")
+    ap.add_argument("--shoulders", action="store_true",
+                    help="the window of each --which design with the next chamber's shoulders across the wide end; "
+                         "with --chain, the chains at the middle of that window")
     ap.add_argument("--recompute-contrasts", action="store_true",
                     help="every stored mixture search's paired window, with each species' own slope")
     ap.add_argument("--report", action="store_true")
@@ -414,17 +491,20 @@ def main(argv=None):
         (OUT / name).mkdir(exist_ok=True)
         if a.search:
             search(name)
-        if a.window:
+        if a.window or (a.shoulders and not a.chain):
             for w in a.which:
-                window(name, w)
+                window(name, w, shoulders=a.shoulders)
         if a.sensitivity:
             sensitivity(name)
         if a.chain:
             for k in a.ks:
                 for w in a.which:
-                    chain(name, w, k, a.time, a.mid)
+                    for f in a.at_hz or [None]:
+                        chain(name, w, k, a.time, a.mid or a.shoulders, a.shoulders, f)
     if a.occupancy:
         occupancy()
+    if a.shoulders and not a.chain and "mixture_design" in a.only:
+        shoulder_flows()
     if a.recompute_contrasts:
         recompute_contrasts()
         reanalyse_window_search()

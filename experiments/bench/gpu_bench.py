@@ -3,7 +3,9 @@
 * the N = 250 micro-sorter step (exits, re-insertion; batched_step over B copies),
 * a granular bed (scenes.bed) at N = 2000 and N = 20 000,
 
-at batch sizes 1, 8, 64 (B copies stacked on a leading axis, jaxdem.engine.step.batched_step
+after the check that the fused pair kernel of the backend (on a GPU the CUDA one, pairs.cu)
+agrees with the XLA pass on the sorter (jaxdem.engine.pairs.fused_agreement), at
+batch sizes 1, 8, 64 (B copies stacked on a leading axis, jaxdem.engine.step.batched_step
 under jit + lax.scan, as throughput.py), float32 and float64.  Steady state (the first
 call compiles and is reported apart), best of --repeats, block_until_ready.  A time
 budget (--budget, seconds) stops starting new cases once spent; the JSON is rewritten
@@ -69,6 +71,23 @@ def main():
     def save():
         res["wall_s_total"] = time.time() - t_start
         harness.write_json(out, res)
+
+    # first: the fused pair kernel of this backend (CUDA's pairs.cu on a GPU) against the XLA pass
+    res["pair_kernel"] = []
+    for dtype in a.dtypes:
+        try:
+            from jaxdem.engine.pairs import fused_agreement
+
+            spec, p, st = scenes.sorter(250, dtype=dtype, neighbor="cell" if have_md else "all_pairs", log=lambda *x: None)
+            r = fused_agreement(spec, p, st)
+            print(f"pair kernel {dtype} on {r['backend']}: force rel diff {r['force_rel_diff']:.2g}, torque "
+                  f"{r['torque_rel_diff']:.2g}, worst overlap {r['worst_overlap_rel_diff']:.2g}; {1e6 * r['fused_s']:.0f} us "
+                  f"against the XLA pass's {1e6 * r['xla_s']:.0f} us", flush=True)
+        except Exception as e:  # noqa: BLE001  (no nvcc and no JAXDEM_CUDA_KERNELS, a driver error ...)
+            r = {"dtype": dtype, "failed": f"{type(e).__name__}: {str(e)[:600]}"}
+            print(f"FAILED pair kernel {dtype}: {r['failed']}", flush=True)
+        res["pair_kernel"].append(r)
+        save()
 
     # order: most wanted first (the budget may cut the tail)
     cases = []

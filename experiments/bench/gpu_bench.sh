@@ -22,6 +22,13 @@
 # markdown-it-py/mdurl/pygments.  scipy and numpy come with jax.  Wheels the image
 # already has are harmless: --target puts ours first on PYTHONPATH.)
 #
+# The CUDA pair kernel (jaxdem/engine/kernels/pairs.cu) is built with nvcc on first use.  If
+# the GPU machine has no nvcc, build it here and carry it in .whl/ (it then sets
+# JAXDEM_CUDA_KERNELS):
+#
+#   python -c "from pathlib import Path; from jaxdem.engine.kernels import build; \
+#     build.compile_cuda_library(Path('.whl/jaxdem_kernels_cuda.so'))"
+#
 # The cached pour of the N = 250 sorter (JAXDEM_CACHE_DIR, default here
 # experiments/bench/out/cache) is git-ignored: carry that folder to the GPU machine, or
 # the first sorter case pours (about a minute).  If jax_md still does not import, the
@@ -34,6 +41,7 @@ if compgen -G ".whl/*.whl" > /dev/null; then
   export PYTHONPATH=/tmp/site:${PYTHONPATH:-}
 fi
 export PYTHONPATH=$PWD:${PYTHONPATH:-}     # jaxdem from this tree (no install needed)
+if [[ -f .whl/jaxdem_kernels_cuda.so ]]; then export JAXDEM_CUDA_KERNELS=$PWD/.whl/jaxdem_kernels_cuda.so; fi
 export JAXDEM_CACHE_DIR=${JAXDEM_CACHE_DIR:-$PWD/experiments/bench/out/cache}
 "$PY" -c "import jax; print('jax', jax.__version__, jax.devices())"
 ARGS=(--budget "${BUDGET:-400}")

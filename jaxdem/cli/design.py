@@ -48,9 +48,11 @@ def cmd_design(args) -> int:
 
 def add_parser(sub, overrides):
     c = sub.add_parser("design", help="search the chamber and drive that separate a mixture best",
-                       description="Maximise the flow contrast R_net(a) - R_net(b) of a mixture scene over the [design] "
-                       "variables within a budget of simulated time (Bayesian optimisation; configs/README.md); writes "
-                       "DIR/design.json and design.png.")
+                       description="Maximise a mixture scene's separation over the [design] variables within a budget "
+                       "of simulated time (Bayesian optimisation; configs/README.md): the flow contrast R_net(a) - R_net(b) "
+                       "at the design's frequency (design.objective = 'contrast'), or the window nu_c(a) - nu_c(b) "
+                       "('window'); writes DIR/design.json and design.png. --resume carries on, with a larger "
+                       "design.budget if given.")
     c.add_argument("config", metavar="CONFIG", help="channel scene file (.toml) of a mixture with a [design] section")
     c.add_argument("--out", "-o", default=None, metavar="DIR", help="output directory (default: runs/<file name>_design)")
     c.add_argument("--resume", action="store_true", help="carry on from DIR/design_state.json after a stop")

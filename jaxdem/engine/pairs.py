@@ -275,3 +275,36 @@ def _fused_jvp(key, primals, tangents):
     out = _fused(key, *primals)
     _, t_out = jax.jvp(functools.partial(_fused_reference, key), primals, tangents)
     return out, t_out
+
+
+def fused_agreement(spec, params, st, repeats: int = 5) -> dict:
+    """The fused pair pass of the default backend against the XLA pass at the state ``st``
+    (a scene with a pair list): the largest differences of force and torque relative to
+    the largest of the XLA pass's, whether the worst overlaps agree, and each pass's time
+    per call (seconds, the best of ``repeats`` after a compiling call).  The check a new
+    platform's kernel must pass before it is trusted (experiments/bench/gpu_bench.py runs
+    it first)."""
+    import time
+
+    g = Grains.of(st)
+    pairs = pair_list(spec, st)
+    ps = pairs.static if pairs.static is not None else PairStatic.of(pairs, g.radius, g.mass, spec.n)
+    hist = st.history if spec.history else None
+    half = (st.vel.T, st.omega.T) if spec.history and spec.touch_onset else None
+    args = (params, g, st.pos.T, st.vel.T, st.omega.T, ps, hist, half)
+    fused = jax.jit(lambda a: _fused((spec, 1, False), a))
+    xla = jax.jit(lambda a: _fused_reference((spec, 1, False), a))
+    out, times = {}, {}
+    for name, f in (("fused", fused), ("xla", xla)):
+        out[name] = jax.block_until_ready(f(args))
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(args))
+            best = min(best, time.perf_counter() - t0)
+        times[name] = best
+    (F, T, top, _, _), (Fx, Tx, topx, _, _) = out["fused"], out["xla"]
+    rel = lambda a, b: float(jnp.max(jnp.abs(a - b)) / jnp.maximum(jnp.max(jnp.abs(b)), jnp.finfo(b.dtype).tiny))
+    return {"backend": jax.default_backend(), "dtype": str(st.pos.dtype), "slots": int(ps.i.shape[0]),
+            "force_rel_diff": rel(F, Fx), "torque_rel_diff": rel(T, Tx) if spec.rotation else 0.0,
+            "worst_overlap_rel_diff": rel(top, topx), "fused_s": times["fused"], "xla_s": times["xla"]}

@@ -151,6 +151,8 @@ def _chamber(geo, ch, R=0.5):
                               A=ch["A"], R=R)
     if ch["kind"] != "zigzag":
         kw["side_walls"] = ch["side_walls"]
+    if ch["kind"] == "micro_sorter" and ch.get("shoulders"):
+        kw["shoulders"] = True
     if ch["kind"] == "zigzag":
         from jaxdem.scene.zigzag import zigzag_channel
 

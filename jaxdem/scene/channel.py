@@ -161,6 +161,9 @@ def _channel(t: Table, tu, warn, species=None):
     if sides != "finite" and kind == "zigzag":
         raise ConfigError(f"channel.side_walls = {sides!r} is for one chamber; a zigzag's walls meet at its "
                           f"shoulders: leave side_walls out")
+    if t.bool("shoulders", d("shoulders")) and kind != "micro_sorter":
+        why = "zigzag has its own shoulders between its chambers" if kind == "zigzag" else f"{kind} channel has no wide end"
+        raise ConfigError(f"channel.shoulders is for one tapered chamber (kind = 'micro_sorter'); a {why}: remove it")
     lo, hi = t.vec3("insert_lo", None), t.vec3("insert_hi", None)
     if lo is not None and hi is not None and any(b <= a for a, b in zip(lo, hi)):
         raise ConfigError(f"channel.insert_hi {hi} must exceed channel.insert_lo {lo} in every coordinate")

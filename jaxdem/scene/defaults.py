@@ -26,7 +26,7 @@ CHANNEL_DEFAULTS = {
     "scene": {"name": "micro_sorter", "dt": 8e-4, "duration": 300.0, "frame": "drive"},
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4, "wall_model": "virtual_grain"},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
-                "wall_height": 6.0, "lid": True, "side_walls": "finite", "n_candidates": 16, "max_insert": 4},
+                "wall_height": 6.0, "lid": True, "side_walls": "finite", "shoulders": False, "n_candidates": 16, "max_insert": 4},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
             "pour_max_time": 80.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
 }
@@ -34,7 +34,7 @@ CHANNEL_DEFAULTS = {
 
 #: Keys added after pours were cached and states saved: at these values they are left out of
 #: the pour's cache key and the ``--from`` fingerprint, so that the older ones still match.
-SILENT_DEFAULTS = {("channel", "side_walls"): "finite", ("contact", "wall_lever"): "contact"}
+SILENT_DEFAULTS = {("channel", "side_walls"): "finite", ("channel", "shoulders"): False, ("contact", "wall_lever"): "contact"}
 
 
 #: keys that choose how a result is computed, not what it is: never in cache keys or

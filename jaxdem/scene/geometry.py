@@ -133,6 +133,7 @@ def micro_sorter(
     A=2.0,
     R=0.5,
     side_walls="finite",
+    shoulders=False,
 ):
     """One trapezoidal chamber of the zigzag channel (Fig. 5.1).
 
@@ -144,6 +145,9 @@ def micro_sorter(
     ``lid``, a lid plane at z = wall_height (the thesis does not say; a lid keeps grains
     thrown high at large amplitude inside; without one, the domain's top is a wall height
     above the walls, where a thrown grain stops the run by the domain guard).
+    ``shoulders``: two transverse walls across the wide end, x = H, from |y| = L/2 to U/2
+    (the next chamber's shoulders in a tree chain, :mod:`jaxdem.scene.zigzag`), so that a
+    grain leaves upward only through a neck of width L.
     Exits at x < 0 (down) and x > H (up); re-insertion into the lab-frame block
     ``insert_lo..insert_hi`` (default: :func:`default_insertion`, which needs the
     vibration amplitude ``A`` the block must stay clear of, by the largest grain radius
@@ -173,6 +177,12 @@ def micro_sorter(
     else:
         raise ValueError(f"side_walls must be 'finite' or 'planes', got {side_walls!r}")
     walls = [wl.plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), name="base"), *sides]
+    if shoulders:
+        if not U > L:
+            raise ValueError(f"shoulders need a wide end: U = {U} must exceed L = {L}")
+        # vertices ordered as the side walls' (and the zigzag's shoulders), facing -x into the chamber
+        walls += [wl.polygon([(H, U / 2, 0.0), (H, L / 2, 0.0), (H, L / 2, h), (H, U / 2, h)], name="shoulder+"),
+                  wl.polygon([(H, -U / 2, 0.0), (H, -U / 2, h), (H, -L / 2, h), (H, -L / 2, 0.0)], name="shoulder-")]
     if lid:
         walls.append(wl.plane((0.0, 0.0, h), (0.0, 0.0, -1.0), name="lid"))
     if insert_lo is None or insert_hi is None:

@@ -24,6 +24,8 @@ def pour_key(cfg, N):
         c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
     if not silent("channel", "side_walls", cfg["channel"].get("side_walls", "finite")):
         c["side_walls"] = cfg["channel"]["side_walls"]
+    if not silent("channel", "shoulders", cfg["channel"].get("shoulders", False)):
+        c["shoulders"] = cfg["channel"]["shoulders"]
     contact = {k: v for k, v in cfg["contact"].items() if not silent("contact", k, v)}
     body = {"channel": c, "N": N, "contact": contact, "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],

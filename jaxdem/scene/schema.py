@@ -288,14 +288,15 @@ SCHEMA["channel"] = {
              "number of grains (at most an area fraction of pi/(2 sqrt 3) on the base)"),
     "eta": Key("number in (0, 0.907]", "none", "-", "base area fraction, eq. 5.4, instead of N"),
     "A": Key("number >= 0", "", "length", "vibration amplitude: y_w = A sin(2 pi nu t) (along x for inclined)"),
-    "frequency_hz": Key("number >= 0", "required (or nu)", "Hz", _HZ_DOC),
-    "nu": Key("number >= 0", "none", "1/time", _FREQ_DOC),
+    "frequency_hz": Key("number >= 0", "required (or nu)", "Hz", _HZ_DOC), "nu": Key("number >= 0", "none", "1/time", _FREQ_DOC),
     "wall_height": Key("number > 0", "", "length", "side-wall height; the lid sits at it"),
     "lid": Key("bool", "", "-", "a lid plane at the wall height (the thesis does not say; it keeps thrown grains in; "
                "without it a grain thrown a wall height above the walls stops the run)"),
     "side_walls": Key('"finite" | "planes"', "", "-",
                       "the slanted side walls end at the chamber's ends (finite, the thesis's chamber) or go on past "
                       "them as planes (LAMMPS's wall/gran/region plane); not for a zigzag"),
+    "shoulders": Key("bool", "", "-", "walls across the wide end from |y| = L/2 to U/2: grains leave up only through "
+                     "a neck of width L, as from a tree chain's chamber (micro_sorter)"),
     "insert_lo": Key("3-vector", "x in H/2 +- 3.5, y in +-4, z in 1.5..4.5 (clear of the walls by A)", "length",
                      "lower corner of the lab-frame re-insertion block"),
     "insert_hi": Key("3-vector", "see insert_lo", "length", "upper corner of the re-insertion block"),
@@ -372,8 +373,7 @@ SCHEMA["critical"] = {
                     "the budget: simulated time summed over walkers; the search stops there, unconverged"),
     "min_samples": Key("integer >= 4", "", "-", "samples in the fitted region before the search may stop"),
     "mode": Key('"auto" | "serial" | "batch" | "workers"', "", "-",
-                "how a stencil runs: one vmapped batch, one by one, "
-                "or worker processes; auto = workers on a CPU, batch on a GPU"),
+                "one vmapped batch, one by one, or worker processes; auto = workers on a CPU, batch on a GPU"),
     "workers": Key("integer >= 0", "", "-", "worker processes (mode workers); 0 = one per available core"),
     "species": Key("string", "none: all grains", "-",
                    "a [[species]] name: find that species' nu_c in the mixture (its R̂_s = 2 sum_s v_x / (N_s H))"),

@@ -16,7 +16,8 @@ DRIVE_KEYS = ("A", "frequency_hz", "frequency_hz_resolved", "nu", "nu_resolved")
 #: channel keys whose resolved value is recorded instead (channel.H stands for H_resolved ...); eta follows from N
 RESOLVED = {"H": "H_resolved", "U": "U_resolved", "N": "N_resolved", "eta": None}
 #: the keys of a grain start that its positions depend on: never let through
-GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "side_walls", "N", "N_species")
+GEOMETRY_KEYS = ("kind", "k", "variant", "L", "U", "H", "phi_deg", "wall_height", "lid", "side_walls", "shoulders", "N",
+                 "N_species")
 
 
 def _plain(v):

@@ -93,14 +93,14 @@ def remember_slack(cfg, extra: int):
 
 def modelling_choices(cfg, channel):
     """The modelling choices that move the flows by more than their error bars (the
-    attraction clamp, the wall model, the lid, the insertion block and its frame), as in
-    force."""
+    attraction clamp, the wall model, the lid, the side walls and shoulders, the insertion
+    block and its frame), as in force."""
     ex = channel.exits
     return {
         "clamp_normal": cfg["contact"]["clamp_normal"], "onset": cfg["contact"]["onset"],
         "wall_model": cfg["contact"]["wall_model"], "wall_lever": cfg["contact"].get("wall_lever", "contact"),
         "lid": cfg["channel"]["lid"],
-        "side_walls": cfg["channel"].get("side_walls", "finite"),
+        "side_walls": cfg["channel"].get("side_walls", "finite"), "shoulders": bool(cfg["channel"].get("shoulders", False)),
         "wall_height": cfg["channel"]["wall_height"], "frame": cfg["scene"]["frame"],
         "insertion_block": {"lo": list(ex.insert_lo), "hi": list(ex.insert_hi), "frame": "lab",
                             "velocity": "at rest in the lab frame",

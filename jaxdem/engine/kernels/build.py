@@ -1,4 +1,4 @@
-"""Compile, cache, load and register the fused kernels (CPU, XLA FFI).
+"""Compile, cache, load and register the fused kernels (XLA FFI; CPU, and the pair pass for CUDA).
 
 The sources ship with the package.  At first use they are compiled with the system's
 C++ compiler (``$CXX``, default ``g++``) against the XLA FFI headers jaxlib ships
@@ -7,6 +7,11 @@ source, the headers' version, the compiler and the host's CPU flags; later proce
 load the cached library (milliseconds).  Nothing is built at install time, so a
 ``pip install`` needs no compiler: without one the kernels are unavailable and
 ``kernel = "auto"`` takes the XLA pass.
+
+The pair pass also has a CUDA source (pairs.cu), built with nvcc (``$NVCC``) the same way
+by :func:`load_cuda`.  A step on a GPU still runs the XLA passes: the walls, the list
+rebuild and the bodies have no CUDA kernel, so ``available`` refuses that backend, and
+the CUDA pair pass is reached only through :func:`jaxdem.engine.pairs.fused_agreement`.
 """
 
 from __future__ import annotations
@@ -27,13 +32,20 @@ import jax
 from jaxdem.engine.cache import cache_dir
 
 SOURCES = ("pairs.cc", "bodies.cc", "walls.cc", "neighbors.cc")
-HEADERS = ("contact_laws.h",)  # included by the sources: part of the library's hash
+HEADERS = ("contact_laws.h", "pair_slot.h", "pair_ffi.h")  # included by the sources: part of the library's hash
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
            "JaxdemWallPassF64": "jaxdem_wall_pass_f64", "JaxdemWallPassF32": "jaxdem_wall_pass_f32",
            "JaxdemRebuildF64": "jaxdem_rebuild_f64", "JaxdemRebuildF32": "jaxdem_rebuild_f32",
            **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
+# The CUDA sources (nvcc): the pair pass, sharing its slot with pairs.cc (pair_slot.h), for
+# the GPUs of compute capability 8.0 and 9.0 (A100, H100/H200) and as PTX for later ones.
+CUDA_SOURCES = ("pairs.cu",)
+CUDA_TARGETS = {"JaxdemPairPassCudaF64": "jaxdem_pair_pass_f64", "JaxdemPairPassCudaF32": "jaxdem_pair_pass_f32"}
+CUDA_FLAGS = ("-O3", "-std=c++17", "-shared", "-Xcompiler", "-fPIC", "--expt-relaxed-constexpr",
+              "-gencode", "arch=compute_80,code=sm_80", "-gencode", "arch=compute_90,code=sm_90",
+              "-gencode", "arch=compute_90,code=compute_90")
 
 
 class KernelUnavailable(RuntimeError):
@@ -72,11 +84,43 @@ def library_path() -> Path:
 
 def compile_library(out: Path) -> None:
     """Compile the sources into ``out`` (atomically: concurrent processes may race)."""
+    _compile([_compiler(), *FLAGS], SOURCES, out)
+
+
+def _nvcc() -> str:
+    nvcc = os.environ.get("NVCC", "nvcc")
+    if shutil.which(nvcc) is None:
+        raise KernelUnavailable(f"no CUDA compiler: {nvcc!r} is not on PATH (set $NVCC, or $JAXDEM_CUDA_KERNELS to a "
+                                "library built elsewhere)")
+    return nvcc
+
+
+def cuda_library_path() -> Path:
+    """Where the CUDA library for this source, jaxlib and nvcc lives; $JAXDEM_CUDA_KERNELS
+    names one built elsewhere (a GPU machine without nvcc)."""
+    if os.environ.get("JAXDEM_CUDA_KERNELS"):
+        return Path(os.environ["JAXDEM_CUDA_KERNELS"])
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for s in CUDA_SOURCES + HEADERS:
+        h.update((here / s).read_bytes())
+    h.update(importlib.metadata.version("jaxlib").encode())
+    h.update(" ".join(CUDA_FLAGS).encode())
+    h.update(subprocess.run([_nvcc(), "--version"], capture_output=True, text=True).stdout.encode())
+    return cache_dir() / "kernels" / f"jaxdem_kernels_cuda-{h.hexdigest()[:20]}.so"
+
+
+def compile_cuda_library(out: Path) -> None:
+    """Compile the CUDA sources into ``out`` with nvcc (no GPU needed to build)."""
+    _compile([_nvcc(), *CUDA_FLAGS], CUDA_SOURCES, out)
+
+
+def _compile(compiler, sources, out: Path) -> None:
     here = Path(__file__).parent
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
-    cmd = [_compiler(), *FLAGS, "-I", jax.ffi.include_dir(), *(str(here / s) for s in SOURCES), "-o", tmp]
+    cmd = [*compiler, "-I", jax.ffi.include_dir(), *(str(here / s) for s in sources), "-o", tmp]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
@@ -101,6 +145,28 @@ def load() -> ctypes.CDLL:
     for symbol, target in TARGETS.items():
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
     return lib
+
+
+@functools.cache
+def load_cuda() -> ctypes.CDLL:
+    """The CUDA library (the pair pass), compiled if not cached, its FFI targets registered
+    for CUDA under the CPU kernels' names, so that one ffi_call serves both.  Raises
+    :class:`KernelUnavailable` where that cannot be done."""
+    path = cuda_library_path()
+    if not path.exists():
+        compile_cuda_library(path)
+    try:
+        lib = ctypes.cdll.LoadLibrary(str(path))
+    except OSError as e:
+        raise KernelUnavailable(f"loading {path} failed: {e}") from e
+    for symbol, target in CUDA_TARGETS.items():
+        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="CUDA")
+    return lib
+
+
+def load_for(backend: str):
+    """The library of the kernels for ``backend`` ("cpu", or "gpu" for CUDA's pair pass)."""
+    return load_cuda() if backend in ("gpu", "cuda") else load()
 
 
 def available() -> str | None:

@@ -1,5 +1,5 @@
 // The contact laws of one contact, shared by the fused pair and wall kernels (pairs.cc,
-// walls.cc): the same expressions as the XLA pass's contact.table and contact.tangential,
+// walls.cc, pairs.cu): the same expressions as the XLA pass's contact.table and contact.tangential,
 // with fewer square roots and divisions.
 //
 // Laws (thesis Sec. 3.4): normal 0 hertz (eq. 3.7/3.9), 1 linear (3.6); damping 0 none,
@@ -13,6 +13,17 @@
 #include <cmath>
 #include <cstdint>
 
+// Host and device: the CPU kernels (g++) and the CUDA ones (nvcc, kernels/*.cu) share
+// these functions; under nvcc, std::min, std::max (constexpr) need --expt-relaxed-constexpr,
+// and std::sqrt, std::abs are CUDA's device overloads.
+#ifdef __CUDACC__
+#define JAXDEM_HD __host__ __device__
+#define JAXDEM_INLINE __forceinline__
+#else
+#define JAXDEM_HD
+#define JAXDEM_INLINE __attribute__((always_inline)) inline
+#endif
+
 namespace jaxdem {
 
 // columns of the constants table (B, M, M, NCOL): kernels/laws.py TABLE_COLUMNS
@@ -21,13 +32,13 @@ enum Col { K4_3 = 0, K_N, GAMMA_N, GAMMA_T, MU, BETA, ALPHA, A_VISC, K_T, NCOL }
 constexpr double kOnsetSpeed = 20.0;  // contact/table.py ONSET_SPEED
 
 template <typename T>
-inline T sqrt_pos(T x) { return x > T(0) ? std::sqrt(x) : T(0); }
+JAXDEM_HD inline T sqrt_pos(T x) { return x > T(0) ? std::sqrt(x) : T(0); }
 
 // The normal force along n and the step's share in contact wt (1 unless onset "touch").
 // ``k``: the pair's row of the table; ``k43``: its Hertz constant (a wall's virtual grain
 // takes the grain's own elasticity, so it may come from another row).
 template <typename T>
-inline T normal_force(const T* k, T k43, T sqrt_R_eff, T m, T xi, T vn, T dt, int64_t normal, int64_t damping,
+JAXDEM_HD inline T normal_force(const T* k, T k43, T sqrt_R_eff, T m, T xi, T vn, T dt, int64_t normal, int64_t damping,
                       int64_t touch, int64_t clamp, T& wt) {
   const T xp = std::max(xi, T(0));
   T K = T(0);
@@ -58,7 +69,7 @@ inline T normal_force(const T* k, T k43, T sqrt_R_eff, T m, T xi, T vn, T dt, in
 // Viscous friction capped by Coulomb (eq. 3.17): f_t = -min(cap / |v_t|, g_t) v_t; |v_t|
 // is needed only when the cap binds.
 template <typename T>
-inline void viscous(T tx, T ty, T tz, T cap, T g_t, T& fx, T& fy, T& fz) {
+JAXDEM_HD inline void viscous(T tx, T ty, T tz, T cap, T g_t, T& fx, T& fy, T& fz) {
   const T sq = tx * tx + ty * ty + tz * tz;
   const T coef = cap * cap >= g_t * g_t * sq ? g_t : cap / std::sqrt(sq);
   fx = -coef * tx; fy = -coef * ty; fz = -coef * tz;

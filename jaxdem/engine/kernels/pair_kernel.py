@@ -6,6 +6,9 @@ then exact.  Folding a vmapped batch into the kernel's first axis without offset
 the neighbour indices would read the wrong grains, so the batched step does not vmap
 this call; it flattens the copies itself (:func:`jaxdem.engine.pairs.batched_pair_pass`)
 and passes ``n_copies``.
+
+:func:`jaxdem.engine.pairs.fused_agreement` holds the kernel of the running backend (the
+CPU's, or CUDA's on a GPU) against the XLA pass on a state.
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ def pair_pass(spec, params, g, pos, vel, omega, ps, hist=None, half=None, B: int
     holds the grains' radius, mass, active, material and body
     (:class:`jaxdem.engine.pairs.Grains`).  With a history law, ``hist`` (C, 3) is the
     springs and ``half`` the half-step (vel, omega) their increment is taken at (onset
-    "touch"); without one the history returned is a (1, 3) placeholder."""
-    build.load()
+    "touch"); without one the history returned is a (1, 3) placeholder.  On a GPU the call
+    is the CUDA kernel's (pairs.cu), registered under the same target names."""
+    build.load_for(jax.default_backend())
     dtype = pos.dtype
     target = "jaxdem_pair_pass_f64" if dtype == jnp.float64 else "jaxdem_pair_pass_f32"
     N = pos.shape[1]
@@ -44,3 +48,4 @@ def pair_pass(spec, params, g, pos, vel, omega, ps, hist=None, half=None, B: int
     u32 = lambda a: a.astype(jnp.uint32)
     return call(pos, vel, omega, g.active.astype(jnp.bool_), g.material.astype(jnp.int32), body, u32(ps.i), u32(ps.j),
                 ps.Ri, ps.Rj, ps.sigma, ps.sqrt_R_eff, ps.m_eff, tab, dt, h, vh, wh, **attrs)
+
