@@ -121,9 +121,8 @@ def window(name, which, shoulders=False):
     d = designs(name)[which]
     f = d.pop("frequency_hz", None)
     base = design_config({k: v for k, v in cfg.items() if k != "design"}, d)
-    if shoulders:  # the shoulders' hardest impacts near 13 Hz overlap a grain by 5.05 %, past the default guard
+    if shoulders:
         base["channel"]["shoulders"] = True
-        base.setdefault("guard", {})["max_overlap"] = 0.08
     slow, _ = slow_fast(name)
     if f is None or ("bracket_hz" in (cfg.get("critical") or {}) and not shoulders):  # the scene's own bracket
         base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": slow}
@@ -271,9 +270,6 @@ def chain_config(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
     tag = _tag(which, mid, shoulders, at_hz)
     z["scene"].update(dt=float(r1["scene"]["dt"]), duration=float(tau), name=f"{name}_chain_{tag}_k{k}")
     z["run"].update(warmup=100.0, segregation_window=100.0, chunk_time=10.0, progress=False, pour_max_time=40.0)
-    # at 11 Hz and more the chain's hardest impacts overlap a grain by 5.03 %, past the default
-    # guard (the guard changes no physics until it stops a run)
-    z.setdefault("guard", {})["max_overlap"] = 0.08
     return z
 
 

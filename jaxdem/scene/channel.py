@@ -263,7 +263,7 @@ def resolve(cfg: dict, strict: bool = False) -> dict:
         for s in sp:  # the contact's mu where a species gives none
             s["mu"] = float(ct["mu"]) if s["mu"] is None else s["mu"]
             s["mu_wall"] = float(ct["mu"]) if s["mu_wall"] is None else s["mu_wall"]
-    gd = guard_section(top.table("guard", "guard", {}), True, warn)
+    gd = guard_section(top.table("guard", "guard", {}), True, warn, channel=True)
     ru = _run(top.table("run", "run", {}), sc["duration"], warn, sc["dt"])
     out = {"channel": ch, "scene": sc, "contact": ct, "guard": gd, "run": ru, "warnings": msgs}
     if sp is not None:

@@ -13,6 +13,7 @@ DEFAULTS = {
                  "max_time": 20000.0, "min_samples": 6, "mode": "auto", "workers": 0,
                  "species": None},
     "design": {"objective": "contrast", "seeds": 3, "budget": 3000.0, "min_throughput": 0.0, "level": 0.95},
+    "guard": {"max_overlap": 0.05},
     "contact": {"normal": "hertz", "damping": "dashpot", "tangential": "viscous", "clamp_normal": True, "onset": "touch",
                 "kernel": "auto", "wall_model": "flat", "wall_lever": "contact", "poisson": 0.3, "k_n": 1e5,
                 "gamma_n": 0.0, "e": 1.0, "A_visc": 0.0, "epsilon": 1.0,
@@ -27,6 +28,9 @@ CHANNEL_DEFAULTS = {
     "contact": {"gamma_n": 15.0, "e": 0.7, "gamma_t": 7.5, "mu": 0.5, "k_t": 2e4, "wall_model": "virtual_grain"},
     "channel": {"kind": "micro_sorter", "U": 30.0, "L": 8.0, "phi_deg": 30.0, "theta_deg": 1.0, "A": 2.0,
                 "wall_height": 6.0, "lid": True, "side_walls": "finite", "shoulders": False, "n_candidates": 16, "max_insert": 4},
+    # the drive's ordinary hardest impacts overlap the thesis's soft grains by 5.0 to 5.1 % of d
+    # (walls at 10 to 14 Hz, in chains, small and flat grains): 8 % stops only what is not ordinary
+    "guard": {"max_overlap": 0.08},
     "run": {"warmup": 100.0, "record_interval": 0.5, "chunk_time": 10.0, "pour_ke": 1e-4,
             "pour_max_time": 80.0, "progress": True, "trajectory": "none", "trajectory_interval": 1.0},
 }

@@ -286,15 +286,15 @@ def output_section(t: Table | None, n_steps, dt, warn):
     return t.out
 
 
-def guard_section(t: Table | None, has_domain, warn):
+def guard_section(t: Table | None, has_domain, warn, channel=False):
     t = t or Table({}, "guard", "guard")
-    mo = t.raw("max_overlap", 0.05)
+    mo = t.raw("max_overlap", default("guard", "max_overlap", channel))
     if mo is False:
         t.out["max_overlap"] = None
     elif mo is True:
         raise ConfigError("guard.max_overlap must be a fraction of the diameter (e.g. 0.05) or false, got true")
     else:
-        t.num("max_overlap", 0.05, gt=0)
+        t.num("max_overlap", default_num("guard", "max_overlap", channel), gt=0)
     t.bool("check_dt", True)
     t.num("impact_velocity", None, gt=0)
     t.int("min_steps_per_contact", 20, ge=1)
