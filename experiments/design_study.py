@@ -340,6 +340,48 @@ def shoulder_flows(name="mixture_design", k=4, seeds=3, tau=300.0):
     out.write_text(json.dumps(res, indent=1))
 
 
+#: feed blocks (lab frame, x in units of the chamber's length H) for --feed: grains re-inserted
+#: near the narrow end, or near the wide end, instead of over the middle (the default)
+FEEDS = {"narrow": (0.08, 0.24, 2.0), "wide": (0.76, 0.92, 4.0)}
+
+
+def feed_flows(name="mixture_design", seeds=3, tau=300.0):
+    """The shouldered baseline chamber at the chain's frequency with its re-insertion block
+    near the narrow end or near the wide end (FEEDS: x from a H to b H, |y| < the half width
+    given, clear of the walls by A): both species' R_net over ``seeds`` seeds, against
+    the default block over the middle (shoulder_flows.json) and the chain
+    (results/design/<name>/feed_flows.json).  In the chain a chamber is fed through its
+    ends, by its neighbours; the isolated chamber at its middle."""
+    from jaxdem.scene.build import build
+    from jaxdem.scene.channel import resolve
+    from jaxdem.studies.design.objective import design_config
+    from jaxdem.studies.sweep.command import run_sweep
+
+    out = OUT / name / "feed_flows.json"
+    if out.exists():
+        return
+    ref = json.loads((OUT / name / "shoulder_flows.json").read_text())
+    res = {"frequency_hz": ref["frequency_hz"], "seeds": seeds, "time": tau, "centre": ref["shoulders"],
+           "chain_R_net": ref["chain_R_net"], "chain_R_net_err": ref["chain_R_net_err"], "blocks": {}}
+    slow, fast = slow_fast(name)
+    import numpy as np
+
+    for where, (a, b, half) in FEEDS.items():
+        base = design_config({k_: v for k_, v in scene(name).items() if k_ != "design"}, designs(name)["baseline"])
+        base["channel"]["shoulders"] = True
+        H = float(build(resolve(base))[2].H)
+        base["channel"].update(insert_lo=[a * H, -half, 1.5], insert_hi=[b * H, half, 4.5])
+        base["scene"]["duration"] = tau
+        base["run"]["warmup"] = 100.0
+        base["sweep"] = {"seed": list(range(seeds))}
+        rows = run_sweep(base, OUT / name / f"feed_flows_{where}", progress=False, log=quiet(f"{name} feed {where}"))
+        res["blocks"][where] = {"insert_lo": base["channel"]["insert_lo"], "insert_hi": base["channel"]["insert_hi"],
+                                **{sp: {"R_net": float(np.mean([r[f"R_net_{sp}"] for r in rows])),
+                                        "se": float(np.std([r[f"R_net_{sp}"] for r in rows], ddof=1) / math.sqrt(len(rows)))}
+                                   for sp in (slow, fast)}}
+    out.write_text(json.dumps(res, indent=1))
+
+
 def occupancy(name="mixture_design", k=4, seeds=3, tau=300.0):
     """Does each chamber's own area fraction explain the chain?  The isolated chamber of the
     baseline design at the chain's frequency, with N set to each chamber's mean occupancy
@@ -410,7 +452,7 @@ def report(names, ks):
             se = math.hypot(wo["window_se_hz"], wb["window_se_hz"])
             row["window_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
         for key, f in (("sensitivity", "sensitivity_best.json"), ("occupancy", "occupancy.json"),
-                       ("shoulder_flows", "shoulder_flows.json"),
+                       ("shoulder_flows", "shoulder_flows.json"), ("feed_flows", "feed_flows.json"),
                        ("reanalysed", "reanalysed.json")):
             if (OUT / name / f).exists():
                 row[key] = json.loads((OUT / name / f).read_text())
@@ -474,6 +516,7 @@ def main(argv=None):
     ap.add_argument("--time", type=float, default=1000.0, help="the chain runs' simulated time")
     ap.add_argument("--mid", action="store_true", help="the chains at the middle of each design's window")
     ap.add_argument("--at-hz", type=float, nargs="*", default=None, help="the chains at these frequencies")
+    ap.add_argument("--feed", action="store_true", help="the shouldered chamber fed near its narrow or its wide end")
     ap.add_argument("--occupancy", action="store_true", help="the chain's chamber occupancies in the isolated chamber")
     ap.add_argument("--shoulders", action="store_true",
                     help="the window of each --which design with the next chamber's shoulders across the wide end; "
@@ -501,6 +544,8 @@ def main(argv=None):
         occupancy()
     if a.shoulders and not a.chain and "mixture_design" in a.only:
         shoulder_flows()
+    if a.feed:
+        feed_flows()
     if a.recompute_contrasts:
         recompute_contrasts()
         reanalyse_window_search()
