@@ -131,20 +131,25 @@ def _compile(compiler, sources, out: Path) -> None:
             os.unlink(tmp)
 
 
-@functools.cache
-def load() -> ctypes.CDLL:
-    """The kernels' library, compiled if not cached, with its FFI targets registered
-    (CPU).  Raises :class:`KernelUnavailable` where that cannot be done."""
-    path = library_path()
+def _load(path: Path, compile_to, targets: dict, platform: str) -> ctypes.CDLL:
+    """The library at ``path`` (made by ``compile_to(path)`` if absent), its handlers
+    registered as FFI targets for ``platform``."""
     if not path.exists():
-        compile_library(path)
+        compile_to(path)
     try:
         lib = ctypes.cdll.LoadLibrary(str(path))
     except OSError as e:
         raise KernelUnavailable(f"loading {path} failed: {e}") from e
-    for symbol, target in TARGETS.items():
-        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
+    for symbol, target in targets.items():
+        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform=platform)
     return lib
+
+
+@functools.cache
+def load() -> ctypes.CDLL:
+    """The kernels' library, compiled if not cached, with its FFI targets registered
+    (CPU).  Raises :class:`KernelUnavailable` where that cannot be done."""
+    return _load(library_path(), compile_library, TARGETS, "cpu")
 
 
 @functools.cache
@@ -152,16 +157,7 @@ def load_cuda() -> ctypes.CDLL:
     """The CUDA library (the pair pass), compiled if not cached, its FFI targets registered
     for CUDA under the CPU kernels' names, so that one ffi_call serves both.  Raises
     :class:`KernelUnavailable` where that cannot be done."""
-    path = cuda_library_path()
-    if not path.exists():
-        compile_cuda_library(path)
-    try:
-        lib = ctypes.cdll.LoadLibrary(str(path))
-    except OSError as e:
-        raise KernelUnavailable(f"loading {path} failed: {e}") from e
-    for symbol, target in CUDA_TARGETS.items():
-        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="CUDA")
-    return lib
+    return _load(cuda_library_path(), compile_cuda_library, CUDA_TARGETS, "CUDA")
 
 
 def load_for(backend: str):
