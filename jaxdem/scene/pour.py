@@ -22,10 +22,9 @@ def pour_key(cfg, N):
     c = {k: cfg["channel"][k] for k in ("kind", "U", "L", "phi_deg", "theta_deg", "H", "wall_height", "lid")}
     if cfg["channel"]["kind"] == "zigzag":
         c.update(k=cfg["channel"]["k"], variant=cfg["channel"]["variant"])
-    if not silent("channel", "side_walls", cfg["channel"].get("side_walls", "finite")):
-        c["side_walls"] = cfg["channel"]["side_walls"]
-    if not silent("channel", "shoulders", cfg["channel"].get("shoulders", False)):
-        c["shoulders"] = cfg["channel"]["shoulders"]
+    for key in ("side_walls", "shoulders"):  # keys added after pours were cached: kept out at their defaults
+        if key in cfg["channel"] and not silent("channel", key, cfg["channel"][key]):
+            c[key] = cfg["channel"][key]
     contact = {k: v for k, v in cfg["contact"].items() if not silent("contact", k, v)}
     body = {"channel": c, "N": N, "contact": contact, "dt": cfg["scene"]["dt"], "seed": pour_seed(cfg),
             "dtype": cfg["scene"]["dtype"], "pour_ke": cfg["run"]["pour_ke"],

@@ -48,4 +48,3 @@ def pair_pass(spec, params, g, pos, vel, omega, ps, hist=None, half=None, B: int
     u32 = lambda a: a.astype(jnp.uint32)
     return call(pos, vel, omega, g.active.astype(jnp.bool_), g.material.astype(jnp.int32), body, u32(ps.i), u32(ps.j),
                 ps.Ri, ps.Rj, ps.sigma, ps.sqrt_R_eff, ps.m_eff, tab, dt, h, vh, wh, **attrs)
-
