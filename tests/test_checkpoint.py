@@ -99,3 +99,34 @@ def test_a_batched_state_and_ragged_records_round_trip_and_mismatches_are_refuse
         checkpoint.load(path, stack_trees([st0, st0]))  # not prepared: no lists
     checkpoint.remove(path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_growing_record_list_writes_each_item_once(tmp_path):
+    """Each checkpoint of a run writes only the chunks recorded since the last one (a
+    run's checkpoints cost O(chunks), not O(chunks^2)); another list starts afresh and
+    the files of the old one go; what loads is always the list saved last."""
+    spec, params, st = _scene()
+    st = stp.prepare(spec, params, st)
+    path = tmp_path / "checkpoint.npz"
+    items = tmp_path / "checkpoint.records"
+    rows = [{"t": np.arange(3.0), "flow": np.ones((3, 3), np.int32)}]
+    checkpoint.save(path, st, rows, {"chunk": 1})
+    first = {f.name: f.stat().st_mtime_ns for f in items.iterdir()}
+    rows.append({"t": np.arange(3.0, 6.0), "flow": 2 * np.ones((3, 3), np.int32)})
+    checkpoint.save(path, st, rows, {"chunk": 2})
+    now = {f.name: f.stat().st_mtime_ns for f in items.iterdir()}
+    assert len(now) == 2 and all(now[k] == v for k, v in first.items())  # item 0 was not written again
+    _, got, meta = checkpoint.load(path, st)
+    assert meta["chunk"] == 2 and len(got) == 2
+    for a, b in zip(got, rows):
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) and a[k].dtype == b[k].dtype for k in a)
+    other = [{"t": np.zeros(2)}]  # a new list (a new sweep group): a new generation of files
+    checkpoint.save(path, st, other, {"chunk": 1})
+    assert len(list(items.iterdir())) == 1
+    _, got, _ = checkpoint.load(path, st)
+    assert len(got) == 1 and np.array_equal(got[0]["t"], np.zeros(2))
+    next(items.iterdir()).unlink()  # a damaged checkpoint is refused with the fix
+    with pytest.raises(checkpoint.CheckpointError, match="without resuming"):
+        checkpoint.load(path, st)
+    checkpoint.remove(path)
+    assert not path.exists() and not items.exists()

@@ -271,6 +271,26 @@ def _small_cfg():
     return tomllib.loads(SMALL)
 
 
+def test_a_sweep_run_one_by_one_starts_with_its_remembered_slack_and_keeps_its_numbers(tmp_path):
+    """The slack the last run of a sweep ended with (JAXDEM_CACHE_DIR) sizes every point's
+    lists from the start; it changes shapes, not numbers."""
+    from jaxdem.studies.sorter import known_slack, remember_slack
+
+    cfg = _small_cfg()
+    cfg["sweep"] = {"frequency_hz": [4.0, 9.0]}
+    cfg["scene"]["duration"] = 3.0
+    ref = sweep.run_sweep(cfg, tmp_path / "a", progress=False, one_by_one=True)
+    grown = known_slack(cfg)
+    remember_slack(cfg, grown + 6)
+    rows = sweep.run_sweep(cfg, tmp_path / "b", progress=False, one_by_one=True)
+    assert rows == ref
+    import json
+
+    groups = json.loads((tmp_path / "b" / "sweep.json").read_text())["groups"]
+    assert [g["extra_capacity"] for g in groups] == [grown + 6] * 2 and all(g["reallocations"] == 0 for g in groups)
+    assert known_slack(cfg) == grown + 6  # never lowered
+
+
 @pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, monkeypatch):
     """--workers 2: two processes, one core each, every point alone; the rows are bit for

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdem.engine.contact.table import NORMAL
+from jaxdem.engine.pytree import put
 
 
 def uses_cell_list(spec) -> bool:
@@ -158,8 +159,8 @@ def allocate(layout: Layout, pos, active, extra_capacity=0):
     N = p.shape[0]
     mult = float(layout.key[3])
     cap = None if cl_fn is None else int(int(fill(p)) * mult) + extra_capacity  # pyright: ignore[reportOptionalCall]  # fill exists with cl_fn
-    err = partition.PartitionError(jnp.zeros((), jnp.uint8))
-    template = partition.NeighborList(jnp.zeros((N, 1), jnp.int32), p, err, cap, N, partition.NeighborListFormat.Dense,
+    err = partition.PartitionError(put(np.zeros((), np.uint8)))  # (transfers, not XLA programs)
+    template = partition.NeighborList(put(np.zeros((N, 1), np.int32)), p, err, cap, N, partition.NeighborListFormat.Dense,
                                       layout.rc + layout.skin, cl_fn, _fns(layout.key).update)
     full = build(p, template)
     width = full.idx.shape[1]
@@ -181,8 +182,12 @@ def needs_rebuild(layout: Layout, pos, active, nbrs):
 
 
 def overflowed(nbrs) -> bool:
-    """Host-side check of jax-md's sticky overflow bits (a uint8 mask: test != 0)."""
-    return bool(np.asarray(nbrs.did_buffer_overflow) != 0)
+    """Host-side check of jax-md's sticky overflow bits: its ``did_buffer_overflow``
+    (the neighbour- and cell-list overflow bits of the error code), tested in numpy."""
+    from jaxdem.engine.jaxmd_light import modules
+
+    pec = modules()[0].PartitionErrorCode
+    return bool(np.any(np.asarray(nbrs.error.code) & int(pec.NEIGHBOR_LIST_OVERFLOW | pec.CELL_LIST_OVERFLOW)))
 
 
 class Pairs(NamedTuple):

@@ -23,11 +23,12 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import jax.numpy as jnp
+import numpy as np
 
 from jaxdem.engine.arraytypes import Array, Float, PairConstant, PairIn, PerMaterialIn, Sequence, UInt32, Vec3In
 from jaxdem.engine.backend import require_x64
 from jaxdem.engine.kernels.laws import unsupported
-from jaxdem.engine.pytree import PyTreeNode, pytree_dataclass
+from jaxdem.engine.pytree import PyTreeNode, on_host, put, pytree_dataclass
 
 NORMAL_LAWS = ("hertz", "linear", "wca")
 DAMPING_LAWS = ("none", "dashpot", "dashpot_e", "tsuji", "brilliantov")
@@ -346,15 +347,14 @@ def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.
     dtype = spec.float_dtype
     require_x64(dtype, "this scene (SceneSpec.dtype float64)")
     M = spec.n_materials
-    poisson = jnp.broadcast_to(jnp.asarray(poisson, dtype), (M,))
+    xp = np if on_host(poisson, Y, hertz_k) else jnp  # host values: numpy, no XLA program
+    poisson = xp.broadcast_to(xp.asarray(poisson, dtype), (M,))
     if Y is None:
-        if hertz_k is None:
-            hertz_k = 1e5
-        Y = 3.0 * jnp.asarray(hertz_k, dtype) * (1.0 - poisson**2)
-    Y = jnp.broadcast_to(jnp.asarray(Y, dtype), (M,))
+        Y = 3.0 * xp.asarray(1e5 if hertz_k is None else hertz_k, dtype) * (1.0 - poisson**2)
+    Y, poisson = put(xp.broadcast_to(xp.asarray(Y, dtype), (M,))), put(poisson)
 
     def pair(v, name):
-        a = jnp.asarray(v, dtype)
+        a = put(v, dtype)
         if a.ndim not in (0, 2) or (a.ndim == 2 and a.shape != (M, M)):
             raise ValueError(f"params.{name} must be a scalar or a ({M}, {M}) matrix, got shape {a.shape}")
         return a
@@ -366,14 +366,14 @@ def make_params(spec: SceneSpec, *, dt: float = 1e-4, gravity: Vec3In = (0.0, 0.
     drive = cast_tree(Motion(A=0.0, nu=0.0, phase=0.0, direction=(0.0, 1.0, 0.0)) if drive is None else drive, dtype)  # pyright: ignore[reportArgumentType]  # host values: cast_tree casts them
     pairs = dict(k_n=k_n, gamma_n=gamma_n, e=e, A_visc=A_visc, epsilon=epsilon, gamma_t=gamma_t, mu=mu, k_t=k_t)
     return Params(
-        dt=jnp.asarray(dt, dtype), gravity=_vec3_param(gravity, dtype, "gravity"), Y=Y, poisson=poisson, walls=walls,
+        dt=put(dt, dtype), gravity=_vec3_param(gravity, dtype, "gravity"), Y=Y, poisson=poisson, walls=walls,
         drive=drive,  # pyright: ignore[reportArgumentType]  # cast_tree(Motion) is a Motion
-        seed=jnp.asarray(seed, jnp.uint32), **{k: pair(v, k) for k, v in pairs.items()},
+        seed=put(seed, jnp.uint32), **{k: pair(v, k) for k, v in pairs.items()},
     )
 
 
 def _vec3_param(v: Vec3In, dtype: Any, name: str) -> Float[Array, " 3"]:
-    a = jnp.asarray(v, dtype)
+    a = put(v, dtype)
     if a.shape != (3,):
         raise ValueError(f"params.{name} must be a 3-vector, got shape {a.shape}")
     return a
@@ -385,7 +385,7 @@ def cast_tree(tree: Any, dtype: Any) -> Any:
     if isinstance(tree, (Motion, WallParams)):
         vals = {f.name: cast_tree(getattr(tree, f.name), dtype) for f in dataclasses.fields(tree)}
         return type(tree)(**vals)
-    return jnp.asarray(tree, dtype)
+    return put(tree, dtype)
 
 
 def gravity_incline(theta: float | Array, g: float = 1.0, axis: str = "x") -> Float[Array, " 3"]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +17,7 @@ from jaxtyping import Array, Bool, Float, Int, UInt32
 
 from jaxdem.engine.backend import require_x64
 from jaxdem.engine.neighbors import Pairs
-from jaxdem.engine.pytree import PyTreeNode, pytree_dataclass
+from jaxdem.engine.pytree import PyTreeNode, prng_key, put, pytree_dataclass
 from jaxdem.engine.spec import SceneSpec
 from jaxdem.engine.wall_lists import WallLists
 
@@ -211,8 +210,8 @@ def make_state(
     active = np.ones(N, bool) if active is None else np.broadcast_to(np.asarray(active, bool), (N,)).copy()
 
     W = len(spec.walls)
-    f = lambda a: jnp.asarray(a, dtype)
-    zeros3 = jnp.zeros((N, 3), dtype)
+    f = lambda a: put(a, dtype)  # host values: transferred, no XLA program
+    zeros3 = put(np.zeros((N, 3)), dtype)
     return State(
         pos=f(pos),
         vel=f(vec3(vel, "vel")),
@@ -221,21 +220,21 @@ def make_state(
         torque=zeros3,
         radius=f(radius),
         mass=f(mass),
-        material=jnp.asarray(material),
-        active=jnp.asarray(active),
-        t=jnp.asarray(t, dtype),
-        step=jnp.asarray(0, jnp.int32),
+        material=put(material),
+        active=put(active),
+        t=put(t, dtype),
+        step=put(0, jnp.int32),
         history=None,
-        wall_history=jnp.zeros((N, W, 3), dtype) if (spec.history and W) else None,
-        wall_force=jnp.zeros((W, 3), dtype) if W else None,
+        wall_history=put(np.zeros((N, W, 3)), dtype) if (spec.history and W) else None,
+        wall_force=put(np.zeros((W, 3)), dtype) if W else None,
         nbrs=None,
-        key=jax.random.PRNGKey(seed),
+        key=prng_key(seed),
         guard=Guard(
-            code=jnp.asarray(ERR_NONE, jnp.int32),
-            step=jnp.asarray(-1, jnp.int32),
-            particle=jnp.asarray(-1, jnp.int32),
-            value=jnp.asarray(0.0, dtype),
-            axis=jnp.asarray(-1, jnp.int32),
+            code=put(ERR_NONE, jnp.int32),
+            step=put(-1, jnp.int32),
+            particle=put(-1, jnp.int32),
+            value=put(0.0, dtype),
+            axis=put(-1, jnp.int32),
         ),
         flow=new_flow(spec) if spec.exits is not None else None,
     )
@@ -246,7 +245,7 @@ def new_flow(spec: SceneSpec, total: Int[npt.ArrayLike, 3] | tuple[int, int, int
     """Exit counters: ``total`` [up, down, inserted] and, when ``spec.n_species > 1``,
     ``species`` (S, 3) the same per species (zeros when not given)."""
     S = spec.n_species
-    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    i32 = lambda v: put(v, jnp.int32)  # noqa: E731
     t = np.asarray(total).reshape(-1)
     per = None
     if S > 1:

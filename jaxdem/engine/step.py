@@ -35,6 +35,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
@@ -341,9 +342,10 @@ def prepare(spec: SceneSpec, params: Params, st: State, extra_capacity: int = 0)
 
     Not jittable (allocation sizes buffers from the data)."""
     if uses_cell_list(spec):
-        r_max = float(jnp.max(jnp.where(st.active, st.radius, 0.0)))
+        r_act = np.where(np.asarray(st.active), np.asarray(st.radius), 0.0)  # (numpy: no XLA program on the host)
+        r_max = float(r_act.max(initial=0.0))
         if r_max > spec.max_radius * (1 + 1e-12):
-            i = int(jnp.argmax(jnp.where(st.active, st.radius, 0.0)))
+            i = int(np.argmax(r_act))
             raise ValueError(
                 f"particle {i} has radius {r_max:.4g} > spec.max_radius = {spec.max_radius:.4g}, which sets "
                 "the neighbour cutoff: contacts would be missed; raise spec.max_radius (scene.max_radius)"

@@ -8,6 +8,7 @@ few steps."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -47,9 +48,11 @@ def contact_time(spec: SceneSpec, params: Params, st: State, v_impact: float) ->
                 cases.append((ma, Ra, int(mta), w.material, w.material))
     v = max(float(v_impact), 1e-12)
     best = math.inf
+    # the material constants on the host: numpy, not one small XLA program per operation
+    host = SimpleNamespace(Y=np.asarray(params.Y, np.float64), poisson=np.asarray(params.poisson, np.float64))
     for m_eff, R_eff, mi, mj, ej in cases:
         if spec.normal == "hertz":
-            K = float(hertz_prefactor(params, mi, ej, R_eff))
+            K = float(hertz_prefactor(host, mi, ej, R_eff, sqrt_R_eff=math.sqrt(R_eff)))
             tc = 3.2181 * (m_eff**2 / (K**2 * v)) ** 0.2
         elif spec.normal == "linear":
             k = float(params.k_n if np.ndim(params.k_n) == 0 else params.k_n[mi, mj])

@@ -17,6 +17,7 @@ import numpy as np
 from jaxdem.engine import walls as wl
 from jaxdem.engine.contact.table import NORMAL
 from jaxdem.engine.neighbors import uses_cell_list
+from jaxdem.engine.pytree import put
 
 
 class WallLists(NamedTuple):
@@ -85,7 +86,7 @@ def allocate_wall_lists(spec, params, pos, radius, active, extra_capacity=0, cou
     if counts is None:
         counts = wall_counts(spec, params, pos, radius, active)
     caps = [None if c is None else wall_capacity(c, spec.capacity_multiplier, extra_capacity, N) for c in counts]
-    template = WallLists(tuple(None if k is None else jnp.full((k,), N, jnp.int32) for k in caps), jnp.asarray(False))
+    template = WallLists(tuple(None if k is None else put(np.full((k,), N, np.int32)) for k in caps), put(np.asarray(False)))
     return build_wall_lists(spec, params, pos, radius, active, template)
 
 

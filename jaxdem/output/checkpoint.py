@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any, cast
 
@@ -60,15 +61,66 @@ def save(path, state, records=None, meta=None) -> Path:
 
     path = Path(path)
     arrays: dict[str, Any] = _state_arrays(state)
-    tree = _encode(records, arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(records, list):  # one file per item, each written once (see _save_items)
+        gen, stale = _save_items(path, records)
+        arrays["records_items"] = np.asarray([gen, len(records)])
+        tree = None
+    else:
+        stale, tree = [], _encode(records, arrays)
     text = json.dumps(dict(meta or {}), default=jsonable)
     arrays["meta"] = np.asarray(text)
     arrays["records_tree"] = np.asarray(json.dumps(tree))
     arrays["format"] = np.asarray(FORMAT)
-    path.parent.mkdir(parents=True, exist_ok=True)
     _replace_atomically(path, lambda fh: np.savez(fh, **arrays), "wb")
     _replace_atomically(path.with_suffix(".json"), lambda fh: fh.write(text), "w")
+    for f in stale:  # an earlier list's items, no longer named by the checkpoint
+        f.unlink(missing_ok=True)
     return path
+
+
+#: per checkpoint path: (generation, ids of the list items already in their files)
+_WRITTEN: dict[str, tuple[int, list[int]]] = {}
+
+
+def _items_dir(path: Path) -> Path:
+    return path.with_name(path.stem + ".records")
+
+
+def _save_items(path: Path, records: list):
+    """Write the items of ``records`` that no earlier save of this list wrote, one file
+    each (``<checkpoint>.records/<generation>_<k>.npz``): a run's records grow by a chunk
+    at a time, so each chunk's records are written once, not again at every later
+    checkpoint (which made a long run's checkpoints cost O(chunks^2)).  Another list (a
+    new run, a new sweep group) starts a new generation, so a checkpoint never names a
+    file of another list; returns (generation, the files of earlier generations)."""
+    d = _items_dir(path)
+    d.mkdir(exist_ok=True)
+    gen, ids = _WRITTEN.get(str(path), (0, []))
+    same = len(ids) <= len(records) and all(id(r) == i for r, i in zip(records, ids))
+    if not same or not all((d / f"{gen}_{k}.npz").exists() for k in range(len(ids))):
+        gen, ids = gen + 1, []
+    for k in range(len(ids), len(records)):
+        arrays: dict[str, Any] = {}
+        arrays["tree"] = np.asarray(json.dumps(_encode(records[k], arrays)))
+        _replace_atomically(d / f"{gen}_{k}.npz", lambda fh, a=arrays: np.savez(fh, **a), "wb")
+        ids.append(id(records[k]))
+    _WRITTEN[str(path)] = (gen, ids)
+    return gen, [f for f in d.glob("*.npz") if not f.name.startswith(f"{gen}_")]
+
+
+def _load_items(path: Path, gen: int, n: int) -> list:
+    items = []
+    for k in range(n):
+        f = _items_dir(path) / f"{gen}_{k}.npz"
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                arrays = {key: z[key] for key in z.files}
+        except OSError:
+            raise CheckpointError(f"{path}: its records file {f} is missing or unreadable; start the run again "
+                                  "without resuming") from None
+        items.append(_decode(json.loads(str(arrays["tree"])), arrays))
+    return items
 
 
 def read_meta(path, fingerprint=None) -> dict:
@@ -85,7 +137,11 @@ def load(path, template, fingerprint=None) -> tuple[Any, Any, dict]:
         meta = _checked_meta(path, z, fingerprint)
         arrays = {k: z[k] for k in z.files}
     state = _restore_state(path, template, arrays)
-    records = _decode(json.loads(str(arrays["records_tree"])), arrays)
+    if "records_items" in arrays:
+        gen, n = (int(v) for v in arrays["records_items"])
+        records = _load_items(Path(path), gen, n)
+    else:
+        records = _decode(json.loads(str(arrays["records_tree"])), arrays)
     return state, records, meta
 
 
@@ -95,6 +151,12 @@ def remove(path):
     for p in (path, path.with_suffix(".json")):
         if p.exists():
             p.unlink()
+    d = _items_dir(path)
+    if d.is_dir():
+        for f in d.glob("*.npz"):
+            f.unlink()
+        shutil.rmtree(d, ignore_errors=True)
+    _WRITTEN.pop(str(path), None)
 
 
 # ----------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ def batch_overflowed(st_b) -> bool:
 
     if st_b.nbrs is None:
         return False
-    return (bool(np.any(np.asarray(st_b.nbrs.did_buffer_overflow) != 0)) or nb.overflowed_pairs(st_b.pairs)
+    return (nb.overflowed(st_b.nbrs) or nb.overflowed_pairs(st_b.pairs)
             or overflowed_walls(st_b.wall_lists))
 
 
@@ -74,7 +74,7 @@ def allocate_batch(spec, st_b, extra_capacity=0, params_b=None):
         n_pairs = int(np.max(np.asarray(_jitted("count")(nbrs_b.idx, body))))
         C = nb.pair_capacity(n_pairs, spec.capacity_multiplier, extra_capacity, spec.n)
         pairs_b = _jitted("pairs", C)(nbrs_b.idx, st_b.radius, st_b.mass, body)
-        if not bool(np.any(np.asarray(nbrs_b.did_buffer_overflow) != 0)):
+        if not nb.overflowed(nbrs_b):
             return nbrs_b, pairs_b, _wall_lists_batch(spec, st_b, extra_capacity, params_b)
         extra_capacity = grow_extra(extra_capacity)
 

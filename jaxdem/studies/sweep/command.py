@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxdem.scene.build import mixture
+from jaxdem.studies.sorter import known_slack, remember_slack
 from jaxdem.studies.sweep.batch import multi_process, prepare_batch, run_batch, shard, stack_trees
 from jaxdem.studies.sweep.distributed import initialize as _init_distributed
 from jaxdem.studies.sweep.outputs import point_result, rows_of, write_outputs, write_rows
@@ -79,7 +80,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
     not depend on which other points run.  ``write=False``: write only ``rows.json``
     (the rows, their grid indices and the group records), not the tables and figures.
     One by one, each point starts with the list slack (:func:`jaxdem.engine.run.grow_extra`)
-    that earlier points of this process grew to, so that they share one compiled chunk;
+    that earlier points of this process grew to, or that the last run of this sweep ended
+    with (:func:`jaxdem.studies.sorter.known_slack`), so that they share one compiled chunk;
     slack adds only padding slots, so it changes shapes, not numbers (tested).
     ``progress``: one bar on stderr over the steps of all groups (quiet off a terminal)."""
     import jax
@@ -129,7 +131,10 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
         except AssertionError:
             raise SweepError(f"--resume: the processes found different checkpoints in {out}; give every process "
                              "the same --out, on a file system they all read") from None
-    slack = max([0] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
+    # one by one, the points start with the slack an earlier run of this sweep ended with
+    # (JAXDEM_CACHE_DIR), so that they share one shape from the first point on
+    known = known_slack(cfg) if one_by_one else 0
+    slack = max([known] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
     t0 = time.time()
     results = [None] * len(points)
     group_info = []
@@ -183,6 +188,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
             done_groups[gi] = {"results": res_g, "info": ginfo}
             saved = None
     rows = rows_of(points, results)
+    if one_by_one and points_subset is None and slack > known:  # (run_workers keeps its workers' slack)
+        remember_slack(cfg, slack)
     if writer and not write:
         write_rows(out, {"fingerprint": fingerprint, "indices": sel, "rows": rows, "groups": group_info,
                          "wall_time_s": time.time() - t0})

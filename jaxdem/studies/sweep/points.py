@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import json
 
 from jaxdem.scene.reader import ConfigError, ConfigWarning, Table
 from jaxdem.scene.schema import SWEEP_AXES as AXES
@@ -57,7 +58,20 @@ def point_config(base: dict, point: dict) -> dict:
 
 def checked_points(cfg):
     """(base, axes, grid points, their resolved configs) of a sweep file, checked: every
-    point resolves, and passes the time-step check ``jaxdem run`` makes on it."""
+    point resolves, and passes the time-step check ``jaxdem run`` makes on it.  The last
+    file's answer is kept (a copy each call): ``jaxdem sweep`` checks a file before it
+    looks at the output folder, and its run checks it again."""
+    key = json.dumps(cfg, sort_keys=True, default=str)
+    if key not in _CHECKED:
+        _CHECKED.clear()
+        _CHECKED[key] = _check_points(cfg)
+    return copy.deepcopy(_CHECKED[key])
+
+
+_CHECKED: dict = {}
+
+
+def _check_points(cfg):
     import warnings
 
     from jaxdem.engine.timestep import TimeStepError
