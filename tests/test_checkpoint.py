@@ -125,6 +125,13 @@ def test_a_growing_record_list_writes_each_item_once(tmp_path):
     assert len(list(items.iterdir())) == 1
     _, got, _ = checkpoint.load(path, st)
     assert len(got) == 1 and np.array_equal(got[0]["t"], np.zeros(2))
+    checkpoint._WRITTEN.clear()  # a resumed run in a new process writes a new generation, over none of the old
+    before = {f.name for f in items.iterdir()}
+    checkpoint.save(path, st, other, {"chunk": 1})
+    after = {f.name for f in items.iterdir()}
+    assert len(after) == 1 and not (after & before)
+    _, got, _ = checkpoint.load(path, st)
+    assert len(got) == 1 and np.array_equal(got[0]["t"], np.zeros(2))
     next(items.iterdir()).unlink()  # a damaged checkpoint is refused with the fix
     with pytest.raises(checkpoint.CheckpointError, match="without resuming"):
         checkpoint.load(path, st)

@@ -4,6 +4,8 @@ pinned to its own core (2 ranks of independent runs).
 
     python experiments/bench/sweep_side_by_side.py [--points 16] [--time 20] [--repeats 2]
     python experiments/bench/sweep_side_by_side.py --quick      # 4 points x 2 time units
+    python experiments/bench/sweep_side_by_side.py --time 300 --modes workers --repeats 1 \
+        --json sweep_side_by_side_300.json                      # the production job's length
 
 The scene is side_by_side.py's production job (configs/baseline.toml, flat walls as
 LAMMPS's ``wall/gran``, open ends with counted exits and re-insertion, 250 grains), at
@@ -99,6 +101,8 @@ def main():
     ap.add_argument("--points", type=int, default=16)
     ap.add_argument("--time", type=float, default=20.0, help="time units per point")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--modes", default="workers,batch", help="comma-separated jaxdem modes: workers,batch")
+    ap.add_argument("--json", default="sweep_side_by_side.json", help="the JSON's name, here and in --out")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(HERE / "out"))
     a = ap.parse_args()
@@ -121,6 +125,11 @@ def main():
         sc_f = dict(sc, geo=dict(sc["geo"], nu=sc["geo"]["nu"] * float(f) / 10.0))
         decks.append(str(sbs.write_lammps_production(work / f"lammps_{k}", sc_f, 100)[0]))
     modes = {"workers 2": ["--workers", "2"], "batch": ["--batch"]}
+    picked = {"workers": "workers 2", "batch": "batch"}
+    try:
+        modes = {picked[m]: modes[picked[m]] for m in a.modes.split(",")}
+    except KeyError:
+        ap.error(f"--modes: pick from workers,batch, got {a.modes!r}")
     for name, m in modes.items():  # warm: compile cache, pours, list capacities
         for _ in range(2):
             w, _ = jaxdem_sweep(cfg, work / "warm", m, a.time)
@@ -146,8 +155,7 @@ def main():
                              "ratio_time_to_solution": best_l / min(x[name]["wall_s"] for x in res["rounds"])}
                       for name in modes}
     print(res["summary"])
-    harness.write_json(Path(a.out) / "sweep_side_by_side.json", res,
-                       copy_to=None if a.quick else HERE / "sweep_side_by_side.json")
+    harness.write_json(Path(a.out) / a.json, res, copy_to=None if a.quick else HERE / a.json)
     return 0
 
 

@@ -96,7 +96,11 @@ def _save_items(path: Path, records: list):
     file of another list; returns (generation, the files of earlier generations)."""
     d = _items_dir(path)
     d.mkdir(exist_ok=True)
-    gen, ids = _WRITTEN.get(str(path), (0, []))
+    if str(path) in _WRITTEN:
+        gen, ids = _WRITTEN[str(path)]
+    else:  # (a resumed run: past the generations an earlier process left, never over them)
+        gen = max([0] + [int(f.name.split("_")[0]) for f in d.glob("*_*.npz") if f.name.split("_")[0].isdigit()]) + 1
+        ids = []
     same = len(ids) <= len(records) and all(id(r) == i for r, i in zip(records, ids))
     if not same or not all((d / f"{gen}_{k}.npz").exists() for k in range(len(ids))):
         gen, ids = gen + 1, []
