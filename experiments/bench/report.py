@@ -183,8 +183,8 @@ def sweep_300(sw):
     if sw is None:
         return []
     L = [f"The same sweep with every point {sw['time_units']:g} time units long, the production job's length: "
-         f"`{sw['meta']['command']}` (experiments/bench/sweep_side_by_side_300.json), best of {len(sw['rounds'])} "
-         f"round{'s' if len(sw['rounds']) > 1 else ''}.", ""]
+         f"`{sw['meta']['command']}` (experiments/bench/sweep_side_by_side_300.json), "
+         + (f"best of {len(sw['rounds'])} rounds." if len(sw["rounds"]) > 1 else "one round."), ""]
     rows = [[f"`jaxdem sweep {'--workers 2' if k == 'workers 2' else '--batch'}`", f"{v['jaxdem_wall_s']:.1f} s",
              f"{v['lammps_wall_s']:.1f} s", f"{v['ratio_time_to_solution']:.2f}"] for k, v in sw["summary"].items()]
     L += _table([f"jaxdem mode, {sw['time_units']:g} time units a point", "jaxdem", "LAMMPS (2 ranks of runs)",
