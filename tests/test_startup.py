@@ -28,6 +28,8 @@ def test_list_slack_is_remembered_by_physics_not_by_schedule():
     assert job.known_slack(cfg) == 0  # a fresh cache (conftest: one per session; nothing stored this scene)
     job.remember_slack(cfg, 8)
     assert job.known_slack(cfg) == 8
+    job.remember_slack(cfg, 3)  # a run that needed less does not shrink it
+    assert job.known_slack(cfg) == 8
     assert job.known_slack(_cfg(scene__duration=1.0, run__warmup=0.0, scene__name="x")) == 8  # same physics
     assert job.known_slack(_cfg(channel__frequency_hz=9.0)) == 0  # another scene
     c = copy.deepcopy(cfg)

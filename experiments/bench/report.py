@@ -162,6 +162,12 @@ def production_300(p3):
     return L + _table(["production job, 300 time units", "jaxdem", "LAMMPS", "ratio"], rows) + [""]
 
 
+def _sweep_rows(sw, digits):
+    """A sweep table's rows: each jaxdem mode's wall time, LAMMPS's and their ratio."""
+    return [[f"`jaxdem sweep {'--workers 2' if k == 'workers 2' else '--batch'}`", f"{v['jaxdem_wall_s']:.{digits}f} s",
+             f"{v['lammps_wall_s']:.{digits}f} s", f"{v['ratio_time_to_solution']:.2f}"] for k, v in sw["summary"].items()]
+
+
 def sweep(sw):
     if sw is None:
         return []
@@ -172,9 +178,7 @@ def sweep(sw):
          "`jaxdem sweep` command (its caches warmed by two untimed runs of each mode), LAMMPS's runs as a queue of "
          "independent processes, one per core at a time.  Ratio = LAMMPS's wall time ÷ jaxdem's, best of "
          f"{len(sw['rounds'])} rounds.", ""]
-    rows = [[f"`jaxdem sweep {'--workers 2' if k == 'workers 2' else '--batch'}`", f"{v['jaxdem_wall_s']:.2f} s",
-             f"{v['lammps_wall_s']:.2f} s", f"{v['ratio_time_to_solution']:.2f}"] for k, v in sw["summary"].items()]
-    L += _table(["jaxdem mode", "jaxdem", "LAMMPS (2 ranks of runs)", "time to solution"], rows)
+    L += _table(["jaxdem mode", "jaxdem", "LAMMPS (2 ranks of runs)", "time to solution"], _sweep_rows(sw, 2))
     return L + [""]
 
 
@@ -185,10 +189,8 @@ def sweep_300(sw):
     L = [f"The same sweep with every point {sw['time_units']:g} time units long, the production job's length: "
          f"`{sw['meta']['command']}` (experiments/bench/sweep_side_by_side_300.json), "
          + (f"best of {len(sw['rounds'])} rounds." if len(sw["rounds"]) > 1 else "one round."), ""]
-    rows = [[f"`jaxdem sweep {'--workers 2' if k == 'workers 2' else '--batch'}`", f"{v['jaxdem_wall_s']:.1f} s",
-             f"{v['lammps_wall_s']:.1f} s", f"{v['ratio_time_to_solution']:.2f}"] for k, v in sw["summary"].items()]
     L += _table([f"jaxdem mode, {sw['time_units']:g} time units a point", "jaxdem", "LAMMPS (2 ranks of runs)",
-                 "time to solution"], rows)
+                 "time to solution"], _sweep_rows(sw, 1))
     return L + [""]
 
 

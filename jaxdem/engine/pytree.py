@@ -80,7 +80,7 @@ def on_host(*xs: Any) -> bool:
 def prng_key(seed: Any) -> jax.Array:
     """``jax.random.PRNGKey(seed)`` without an XLA program for a host seed in [0, 2**31):
     the default threefry key of such a seed is the pair (0, seed) of uint32 in both
-    precisions (checked against jax in tests/test_implementation.py).  Any other seed or
+    precisions (checked against jax in tests/test_startup.py).  Any other seed or
     key implementation goes through jax."""
     impl = str(getattr(jax.config, "jax_default_prng_impl", "threefry2x32"))
     if (on_host(seed) and isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)

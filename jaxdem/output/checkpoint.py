@@ -155,11 +155,7 @@ def remove(path):
     for p in (path, path.with_suffix(".json")):
         if p.exists():
             p.unlink()
-    d = _items_dir(path)
-    if d.is_dir():
-        for f in d.glob("*.npz"):
-            f.unlink()
-        shutil.rmtree(d, ignore_errors=True)
+    shutil.rmtree(_items_dir(path), ignore_errors=True)
     _WRITTEN.pop(str(path), None)
 
 

@@ -80,7 +80,11 @@ def known_slack(cfg) -> int:
 
 
 def remember_slack(cfg, extra: int):
-    """Keep ``extra`` for the next run of this scene (atomically; never fails the run)."""
+    """Keep ``extra`` for the next run of this scene, unless a larger slack is already
+    kept (the slack only grows: a scene that needed it once may again); atomically, and
+    never fails the run."""
+    if int(extra) <= known_slack(cfg):
+        return
     path = _slack_path(cfg)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -133,8 +133,8 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
                              "the same --out, on a file system they all read") from None
     # one by one, the points start with the slack an earlier run of this sweep ended with
     # (JAXDEM_CACHE_DIR), so that they share one shape from the first point on
-    known = known_slack(cfg) if one_by_one else 0
-    slack = max([known] + [int(g["info"].get("extra_capacity", 0)) for g in done_groups.values()])
+    slack = max([known_slack(cfg) if one_by_one else 0] + [int(g["info"].get("extra_capacity", 0))
+                                                           for g in done_groups.values()])
     t0 = time.time()
     results = [None] * len(points)
     group_info = []
@@ -188,7 +188,7 @@ def run_sweep(cfg: dict, out_dir, resume=False, progress=True, log=print, points
             done_groups[gi] = {"results": res_g, "info": ginfo}
             saved = None
     rows = rows_of(points, results)
-    if one_by_one and points_subset is None and slack > known:  # (run_workers keeps its workers' slack)
+    if one_by_one and points_subset is None:  # (run_workers keeps its workers' slack)
         remember_slack(cfg, slack)
     if writer and not write:
         write_rows(out, {"fingerprint": fingerprint, "indices": sel, "rows": rows, "groups": group_info,

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxdem.studies.sorter import known_slack, remember_slack
+from jaxdem.studies.sorter import remember_slack
 from jaxdem.studies.sweep.outputs import read_rows, write_outputs
 from jaxdem.studies.sweep.points import SweepError, checked_points
 
@@ -166,9 +166,8 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
             rows[i] = r
         group_info += [dict(g, worker=k) for g in done["groups"]]
     wall = time.time() - t0
-    slack = max([0] + [int(g.get("extra_capacity", 0)) for g in group_info])
-    if slack > known_slack(cfg):  # the next run of this sweep starts every point with it
-        remember_slack(cfg, slack)
+    # the next run of this sweep starts every point with the largest slack its workers grew to
+    remember_slack(cfg, max([0] + [int(g.get("extra_capacity", 0)) for g in group_info]))
     p_steps = sum(g["n"] * g["points"] * g["steps"] for g in group_info)
     # the whole command's rate; a resumed run did part of the work before, so it has none
     rate = p_steps / wall if wall > 0 and not resume else None
