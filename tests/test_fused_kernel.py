@@ -226,6 +226,8 @@ def test_scenes_step_alike_on_both_paths(cfg):
     if spec.history:
         assert float(jnp.max(jnp.abs(x.history))) > 1e-4
         assert float(jnp.max(jnp.abs(x.history - y.history))) < 1e-9
+        assert float(jnp.max(jnp.abs(x.wall_history))) > 1e-4  # the walls' springs, by the wall kernel on the fused path
+        assert float(jnp.max(jnp.abs(x.wall_history - y.wall_history))) < 1e-9
 
 
 def _stack(trees):

@@ -1,15 +1,18 @@
 """The fused wall kernel (kernels/walls.cc: planes and rectangles) against the XLA pass it
 replaces (wall_pass._flat_walls_pass, through wall_pass._fused_walls), which stays the reference.
 
-* Every law the kernel covers (normal x damping, with and without friction, onset "touch"
-  and "step", with and without the clamp), both wall models and both friction levers, on
+* Every law the kernel covers (normal x damping, with and without friction, the viscous
+  and the history tangential law, onset "touch" and "step", with and without the clamp),
+  both wall models and both friction levers, on
   grains pressed against a box of planes and rectangles, one plane moving, with two
-  materials and unlike radii: forces, torques, each wall's force and the worst overlap
-  equal the XLA pass's to 1e-12 relative in float64.
+  materials and unlike radii: forces, torques, each wall's force, the worst overlap and
+  the history springs equal the XLA pass's to 1e-12 relative in float64.  The springs
+  start from random ones (out of the tangent plane, some beyond the Coulomb cone), so the
+  rotation, the growth and the slip all act.
 * Near-wall lists (padding slots included), the micro-sorter over 1 000 whole steps.
 * ``vmap`` over a batch equals each copy alone; derivatives are the XLA pass's
   (jax.custom_jvp) and match central differences; no retrace when a parameter changes;
-  a history law keeps the XLA pass; float32 smoke test.
+  a history-friction bed on walls steps alike on both paths; float32 smoke test.
 """
 
 from __future__ import annotations
@@ -62,9 +65,11 @@ def _box(normal="hertz", damping="dashpot", tangential="viscous", onset="touch",
                             k_n=m3(1e5, 8e4, 9e4, 6e4, 7e4, 5e4), gamma_n=m3(15.0, 10.0, 12.0, 5.0, 8.0, 6.0),
                             e=m3(0.7, 0.6, 0.65, 0.8, 0.75, 0.7), A_visc=m3(1e-3, 2e-3, 1.5e-3, 3e-3, 2.5e-3, 2e-3),
                             gamma_t=m3(7.5, 5.0, 6.0, 2.5, 4.0, 3.0), mu=m3(0.5, 0.3, 0.45, 0.4, 0.35, 0.6),
-                            walls=tuple(w[1] for w in walls))
+                            k_t=m3(4e4, 3e4, 3.5e4, 2e4, 2.5e4, 3e4), walls=tuple(w[1] for w in walls))
     st = jd.make_state(spec, pos=pos, vel=rng.normal(0, 1.0, (N, 3)), omega=rng.normal(0, 2.0, (N, 3)), radius=R,
                        material=np.arange(N) % 2, seed=seed, t=0.11)
+    if spec.history:  # springs of up to 1e-4 (k_t z up to a few times the cap of a light contact)
+        st = st.replace(wall_history=jnp.asarray(rng.normal(0, 3e-5, st.wall_history.shape), st.pos.dtype))
     return spec, params, st
 
 
@@ -72,7 +77,7 @@ def _passes(spec, params, st, lists=None):
     """(fused, XLA) wall passes at st: (force, torque, wall forces, worst overlap)."""
     flat = list(range(len(spec.walls)))
     sf = spec.replace(kernel="fused")
-    args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists)
+    args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists, st.wall_history)
     a = jax.jit(lambda x: wp._fused_walls((sf, tuple(flat)), x))(args)
     b = jax.jit(lambda x: wp._fused_walls_reference((sf, tuple(flat)), x))(args)
     return a, b
@@ -89,13 +94,21 @@ def _check(a, b):
     _close(a[3][0], b[3][0])
     assert int(a[3][1]) == int(b[3][1])
     assert float(jnp.max(jnp.abs(b[0]))) > 0
+    if b[4] is None:
+        assert a[4] is None
+    else:
+        _close(a[4], b[4])
+        assert float(jnp.max(jnp.abs(b[4]))) > 0
 
 
 LAWS = [(n, d, "viscous", "touch", True) for n in ("hertz", "linear") for d in ("none", "dashpot", "tsuji", "brilliantov")]
 LAWS += [("linear", "dashpot_e", "viscous", "touch", True), ("hertz", "dashpot", "none", "step", False),
          ("hertz", "dashpot", "viscous", "step", True), ("linear", "dashpot", "viscous", "touch", False)]
+LAWS += [("hertz", "dashpot", "history", "touch", True), ("hertz", "dashpot", "history", "step", True),
+         ("linear", "dashpot_e", "history", "touch", False), ("hertz", "tsuji", "history", "step", False)]
 FAST = {("hertz", "dashpot", "viscous", "touch", True), ("linear", "dashpot_e", "viscous", "touch", True),
-        ("hertz", "dashpot", "none", "step", False)}
+        ("hertz", "dashpot", "none", "step", False), ("hertz", "dashpot", "history", "touch", True),
+        ("hertz", "dashpot", "history", "step", True)}
 
 
 @pytest.mark.parametrize("wall_model,lever", [("flat", "contact"), ("virtual_grain", "contact"), ("virtual_grain", "radius")])
@@ -140,14 +153,15 @@ def test_sorter_steps_alike_on_both_paths():
     _close(y.wall_force, x.wall_force, rtol=1e-9)
 
 
-def test_vmap_equals_each_copy_alone():
-    spec, params, st = _box(wall_model="virtual_grain")
+@pytest.mark.parametrize("tangential", ["viscous", "history"])
+def test_vmap_equals_each_copy_alone(tangential):
+    spec, params, st = _box(wall_model="virtual_grain", tangential=tangential)
     sf = spec.replace(kernel="fused")
     scales = jnp.array([0.5, 1.0, 3.0])
 
     def f(s):
         p = params.replace(gamma_n=params.gamma_n * s, dt=params.dt * s)
-        return wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t * s, None)
+        return wp.wall_pass(sf, p, st, st.pos.T, st.vel.T, st.omega.T, st.t * s, st.wall_history)
 
     out = jax.jit(jax.vmap(f))(scales)
     for k in range(3):
@@ -157,8 +171,9 @@ def test_vmap_equals_each_copy_alone():
     assert float(jnp.max(jnp.abs(out[0][0] - out[0][2]))) > 1e-3
 
 
-def test_derivatives_are_the_xla_passs_and_match_finite_differences():
-    spec, params, st = _box(N=30, seed=2)
+@pytest.mark.parametrize("tangential", ["viscous", "history"])
+def test_derivatives_are_the_xla_passs_and_match_finite_differences(tangential):
+    spec, params, st = _box(N=30, seed=2, tangential=tangential)
     rng = np.random.default_rng(5)
     dx = jnp.asarray(rng.normal(size=st.pos.shape)) * 1e-2
     dA = 1.0
@@ -168,8 +183,8 @@ def test_derivatives_are_the_xla_passs_and_match_finite_differences():
             p = params.replace(walls=(params.walls[0].replace(motion=params.walls[0].motion.replace(A=A)),)
                                + tuple(params.walls[1:]))
             s = st.replace(pos=x)
-            out = wp.wall_pass(sp, p, s, x.T, s.vel.T, s.omega.T, s.t, None)
-            return out[0], out[1], out[3]
+            out = wp.wall_pass(sp, p, s, x.T, s.vel.T, s.omega.T, s.t, s.wall_history)
+            return (out[0], out[1], out[3]) + ((out[2],) if sp.history else ())
         return f
 
     f, f0 = f_of(spec.replace(kernel="fused")), f_of(spec.replace(kernel="xla"))
@@ -198,11 +213,26 @@ def test_a_new_parameter_value_does_not_retrace():
     assert len(traces) == 1 and float(jnp.max(jnp.abs(a - b))) > 0
 
 
-def test_a_history_law_keeps_the_xla_pass():
-    spec, _, _ = _box(tangential="history")
-    assert not wall_kernel.supports(spec.replace(kernel="fused"))
-    assert wall_kernel.supports(_box()[0].replace(kernel="fused"))
-    assert not wall_kernel.supports(_box()[0].replace(kernel="xla"))
+def test_the_kernel_takes_every_tangential_law_on_the_fused_path_only():
+    for tangential in ("none", "viscous", "history"):
+        spec = _box(tangential=tangential, N=8)[0]
+        assert wall_kernel.supports(spec.replace(kernel="fused"))
+        assert not wall_kernel.supports(spec.replace(kernel="xla"))
+
+
+@pytest.mark.parametrize("onset", ["touch", "step"])
+def test_a_history_friction_bed_on_walls_steps_alike_on_both_paths(onset):
+    """Grains in a box of planes and a rectangle lid, one wall shaking, with the history
+    spring at the walls and between the grains, 2 000 whole steps: positions apart by
+    round-off growth only, the wall springs alike, and several of them loaded."""
+    spec, params, st = _box(tangential="history", onset=onset, N=40, seed=3)
+    params = params.replace(gravity=jnp.asarray([0.0, 0.0, -20.0]))  # a bed on the floor within the run
+    st = stp.prepare(spec, params, st.replace(vel=0.1 * st.vel, omega=0.1 * st.omega))
+    roll = lambda sp: jax.jit(lambda s: jax.lax.scan(lambda q, _: (stp.step(sp, params, q), None), s, None, length=2000)[0])
+    x, y = roll(spec.replace(kernel="xla"))(st), roll(spec.replace(kernel="fused"))(st)
+    assert float(jnp.max(jnp.abs(x.pos - y.pos))) < 1e-9
+    _close(y.wall_history, x.wall_history, rtol=1e-7)
+    assert int(jnp.sum(jnp.any(x.wall_history != 0, axis=-1))) >= 5
 
 
 def test_float32_smoke():

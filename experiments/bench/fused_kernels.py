@@ -5,7 +5,8 @@ process: whole steps (``step.step``, or
 the same prepared state, timed round-robin (harness.interleave), on one core.
 
 Scenes: the micro-sorter (N = 250, the production job's laws, walls and exits, dt 8e-4,
-10 Hz), beds of 2 000 and 20 000 grains (scenes.bed), the bed of 2 000 with history
+10 Hz), the same with history friction (springs between the grains and at the walls),
+beds of 2 000 and 20 000 grains (scenes.bed), the bed of 2 000 with history
 friction, and an 8-copy batch of the sorter (the sweep's flattened pair pass).  Also the largest position difference after the
 scans (round-off growth), and each scene's share of the step the pair pass was.
 Writes experiments/bench/fused_kernels.json.
@@ -71,6 +72,8 @@ def main():
     res = {}
     spec, p, st = scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=lambda *x: None)
     res["sorter_250"] = measure("sorter N=250", spec, p, st, n, a.repeats)
+    spec, p, st = scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=lambda *x: None, tangential="history")
+    res["sorter_250_history"] = measure("sorter N=250, history friction", spec, p, st, n, a.repeats)
     for N in (2000,) if a.quick else (2000, 20000):
         spec, p, st = scenes.bed(N)
         res[f"bed_{N}"] = measure(f"bed N={N}", spec, p, st, max(n // (5 if N > 2000 else 1), 50), a.repeats)

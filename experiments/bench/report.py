@@ -79,10 +79,11 @@ def fused(fk):
     L = ["## The fused kernels against the XLA path", "",
          f"`{cmd}` (experiments/bench/fused_kernels.py; experiments/bench/fused_kernels.json): whole steps with "
          "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass, the planes' and rectangles' pass and the "
-         "neighbour-list rebuild as C++ kernels, everything else the same XLA program; a history law's walls stay on "
-         f"the XLA pass), jitted scans timed round-robin in one process on one core (`taskset -c 1`), best of "
-         f"{fk['repeats']}.", ""]
+         "neighbour-list rebuild as C++ kernels, with every law of the pair kernel, the history spring included, at "
+         "the grains and at the walls; everything else the same XLA program), jitted scans timed round-robin in one "
+         f"process on one core (`taskset -c 1`), best of {fk['repeats']}.", ""]
     names = {"sorter_250": "micro-sorter, N = 250, 10 Hz, dt 8e-4", "bed_2000": "bed of 2 000 grains",
+             "sorter_250_history": "micro-sorter, history friction",
              "bed_20000": "bed of 20 000 grains",
              "bed_2000_history": "bed of 2 000, history friction", "sorter_250_x8": "micro-sorter, 8 copies (a sweep's batch)"}
     rows = [[names.get(k, k), f"{v['xla']['us_per_step_best']:.1f}", f"{v['fused']['us_per_step_best']:.1f}",

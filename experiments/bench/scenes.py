@@ -24,12 +24,13 @@ EXTRA = 2
 DT = 5e-4
 
 
-def sorter_cfg(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", onset=None, **scene):
+def sorter_cfg(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", onset=None, tangential=None, **scene):
     sc = {"dt": dt, "dtype": dtype, "neighbor": neighbor}
     sc.update(scene)
     cfg = {"channel": {"N": N, "frequency_hz": frequency_hz}, "scene": sc, "run": {"progress": False}}
-    if onset is not None:
-        cfg["contact"] = {"onset": onset}
+    contact = {k: v for k, v in (("onset", onset), ("tangential", tangential)) if v is not None}
+    if contact:
+        cfg["contact"] = contact
     return cfg
 
 
@@ -47,15 +48,16 @@ def poured(N=250, frequency_hz=5.0, log=print):
 
 
 def sorter(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", poured_state=None, log=print,
-           onset=None, extra=EXTRA, **scene):
-    """(spec, params, state) of the micro-sorter, prepared."""
+           onset=None, extra=EXTRA, tangential=None, **scene):
+    """(spec, params, state) of the micro-sorter, prepared; ``onset``, ``tangential``: the
+    ``[contact]`` laws if not the channel's defaults."""
     harness.setup()
     import jaxdem as jd
     from jaxdem.engine import step as stp
     from jaxdem.scene.build import build
     from jaxdem.scene.channel import resolve
 
-    cfg = resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, onset=onset, **scene))
+    cfg = resolve(sorter_cfg(N, frequency_hz, dt, dtype, neighbor, onset=onset, tangential=tangential, **scene))
     spec, params, _, N, _ = build(cfg)
     pos, vel, om = poured(N, frequency_hz, log) if poured_state is None else poured_state
     st = jd.make_state(spec, pos=pos, vel=vel, omega=om, seed=0)

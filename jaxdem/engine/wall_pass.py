@@ -157,8 +157,7 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
     if flat:
         with jax.named_scope("flat_walls"):
             if wall_kernel.supports(spec):  # the fused kernel (kernels/walls.cc), differentiated as the XLA pass
-                F, T, fw, worst_listed = _fused_walls((spec, tuple(flat)), (params, st, pos, vel, omega, t, lists))
-                hw = None
+                F, T, fw, worst_listed, hw = _fused_walls((spec, tuple(flat)), (params, st, pos, vel, omega, t, lists, whist))
             else:
                 F, T, fw, hw, worst_listed = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, flat, lists)
         for a, kw in enumerate(flat):
@@ -324,21 +323,22 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _fused_walls(key, args):
-    """(force, torque or None, force on each wall (W,3), worst overlap) of the planes and
-    rectangles by the fused kernel (:func:`jaxdem.engine.kernels.wall_kernel.flat_walls`);
-    key = (spec, the walls in order), args = (params, st, pos, vel, omega, t, lists)."""
+    """(force, torque or None, force on each wall (W,3), worst overlap, the walls' history
+    springs (W, N, 3) or None) of the planes and rectangles by the fused kernel
+    (:func:`jaxdem.engine.kernels.wall_kernel.flat_walls`); key = (spec, the walls in
+    order), args = (params, st, pos, vel, omega, t, lists, the springs (N, W_all, 3) or None)."""
     spec, order = key
-    params, st, pos, vel, omega, t, lists = args
-    return wall_kernel.flat_walls(spec, params, st, pos, vel, omega, t, order, lists)
+    params, st, pos, vel, omega, t, lists, whist = args
+    return wall_kernel.flat_walls(spec, params, st, pos, vel, omega, t, order, lists, whist)
 
 
 def _fused_walls_reference(key, args):
     """:func:`_fused_walls` by the XLA pass (:func:`_flat_walls_pass`): its jvp is the
     fused pass's, linear in the tangents, so reverse mode works too."""
     spec, order = key
-    params, st, pos, vel, omega, t, lists = args
-    F, T, fw, _, top = _flat_walls_pass(spec, params, st, pos, vel, omega, t, None, list(order), lists)
-    return F, T, jnp.stack(fw), top
+    params, st, pos, vel, omega, t, lists, whist = args
+    F, T, fw, hw, top = _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, list(order), lists)
+    return F, T, jnp.stack(fw), top, (None if hw is None else jnp.stack(hw))
 
 
 @_fused_walls.defjvp

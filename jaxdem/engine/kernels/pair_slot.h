@@ -100,15 +100,6 @@ JAXDEM_HD JAXDEM_INLINE SlotOut<T> pair_slot(const PairInputs<T>& in, const T* t
     if (in.tangential == 1) {  // viscous, capped by Coulomb (eq. 3.17)
       viscous(tx, ty, tz, cap, touch ? wt * k[GAMMA_T] : k[GAMMA_T], ftx, fty, ftz);
     } else {  // Cundall-Strack spring capped by Coulomb (eqs. 3.18-3.19; tangential.history)
-      T* zo = in.Z + 3 * c;
-      const T* H = in.H;
-      const T zx0 = H[3 * c], zy0 = H[3 * c + 1], zz0 = H[3 * c + 2];
-      // the old spring turned into the tangent plane, its length kept
-      const T zn = zx0 * nx + zy0 * ny + zz0 * nz;
-      const T px_ = zx0 - zn * nx, py_ = zy0 - zn * ny, pz_ = zz0 - zn * nz;
-      const T l_old2 = zx0 * zx0 + zy0 * zy0 + zz0 * zz0;
-      const T l_proj2 = px_ * px_ + py_ * py_ + pz_ * pz_;
-      const T scale = l_proj2 > T(0) ? std::sqrt(l_old2) / std::sqrt(l_proj2) : T(1);
       // the increment's velocity: v_t at the half step with onset "touch", else v_t
       T gx = tx, gy = ty, gz = tz;
       if (touch) {
@@ -121,36 +112,10 @@ JAXDEM_HD JAXDEM_INLINE SlotOut<T> pair_slot(const PairInputs<T>& in, const T* t
         gy = hy - hn * ny - (bz * dx - bx * dz);
         gz = hz - hn * nz - (bx * dy - by * dx);
       }
-      const T kt = k[K_T], gt = k[GAMMA_T];
-      T zx, zy, zz, trx, tr_y, trz;
-      bool fresh = false;
-      if (!touch) {
-        zx = px_ * scale + gx * dt; zy = py_ * scale + gy * dt; zz = pz_ * scale + gz * dt;
-        trx = -kt * zx - gt * tx; tr_y = -kt * zy - gt * ty; trz = -kt * zz - gt * tz;
-      } else {  // the step in which the contact closes (contact.table.onset_weights)
-        const T ap = std::max(-vn, T(0)) * dt;
-        const T f_s = ap > T(0) ? std::min(std::max(xi / ap, T(0)), T(1)) : T(1);
-        fresh = vn < T(0) && wt < T(1);
-        const T inc = dt * f_s;
-        zx = px_ * scale + gx * inc; zy = py_ * scale + gy * inc; zz = pz_ * scale + gz * inc;
-        T fx_ = zx, fy_ = zy, fz_ = zz;
-        if (fresh) { const T h = T(0.5) * dt * wt; fx_ = gx * h; fy_ = gy * h; fz_ = gz * h; }
-        trx = -wt * (kt * fx_ + gt * tx); tr_y = -wt * (kt * fy_ + gt * ty); trz = -wt * (kt * fz_ + gt * tz);
-      }
-      const T f2 = trx * trx + tr_y * tr_y + trz * trz;
-      const bool slip = f2 > T(0) && std::sqrt(f2) > cap;
-      const T ratio = slip ? cap / std::sqrt(f2) : T(1);
-      ftx = trx * ratio; fty = tr_y * ratio; ftz = trz * ratio;
-      if (slip && !fresh) {  // the spring back onto the cone
-        const T w_safe = (touch && wt > T(0)) ? wt : T(1);
-        if (kt > T(0)) {
-          zx = -(ftx / w_safe + gt * tx) / kt; zy = -(fty / w_safe + gt * ty) / kt;
-          zz = -(ftz / w_safe + gt * tz) / kt;
-        } else {
-          zx = zy = zz = T(0);
-        }
-      }
-      zo[0] = zx; zo[1] = zy; zo[2] = zz;
+      T ft[3];
+      history_spring(in.H + 3 * c, nx, ny, nz, tx, ty, tz, gx, gy, gz, cap, k[K_T], k[GAMMA_T], xi, vn, dt, wt, touch,
+                     in.Z + 3 * c, ft);
+      ftx = ft[0]; fty = ft[1]; ftz = ft[2];
     }
     fx += ftx; fy += fty; fz += ftz;
     // the torques are -R (r_ij x F_t) / sigma on both grains

@@ -6,9 +6,10 @@ the kernel in a ``jax.custom_jvp`` that takes the reference's ``jvp`` as its rul
 forward and reverse derivatives are the reference's (its tangents are linear).  Under ``vmap`` every
 argument carries the batch axis (``vmap_method="broadcast_all"``) and the kernel runs all
 copies in one call.  The walls' geometry at time t (each wall's shifted origin, a
-rectangle's shifted vertex and unit edges, its velocity) is computed here, in XLA, as a
-(W, 21) table: a few dozen numbers a step.  A history spring at the walls stays on the XLA
-pass (:func:`supports`).
+rectangle's shifted vertex and unit edges, its velocity and, for a history spring's
+increment at the half step, its velocity then) is computed here, in XLA, as a (W, 24)
+table: a few dozen numbers a step.  The history springs enter as the scene's (N, W_all, 3)
+and the walls' new ones come back as (W, N, 3).
 """
 
 from __future__ import annotations
@@ -22,22 +23,25 @@ from jaxdem.engine.kernels import build, laws
 
 # a wall's row of the geometry table (walls.cc enum Geo)
 GEO_COLUMNS = ("kind", "nx", "ny", "nz", "ox", "oy", "oz", "vx", "vy", "vz", "ux", "uy", "uz", "wx", "wy", "wz", "lu", "lv",
-               "vwx", "vwy", "vwz")
+               "vwx", "vwy", "vwz", "hwx", "hwy", "hwz")
 
 
 def supports(spec) -> bool:
-    """Whether the kernel computes this spec's planes and rectangles: every law of the pair
-    kernel but the history spring (whose walls run the XLA pass)."""
-    return spec.kernel == "fused" and not spec.history and spec.tangential in ("none", "viscous")
+    """Whether the kernel computes this spec's planes and rectangles: with the fused pass,
+    every law of the pair kernel (:mod:`jaxdem.engine.kernels.laws`)."""
+    return spec.kernel == "fused" and laws.unsupported(spec) is None
 
 
 def geometry(spec, params, t, order):
-    """The walls ``order``'s rows of the geometry table at time t (len(order), 21)."""
+    """The walls ``order``'s rows of the geometry table at time t (len(order), 24); the
+    half-step velocity only where a history spring's increment reads it (else zero)."""
     rows = []
+    half = spec.history and spec.touch_onset
     for kw in order:
         ws, wp = spec.walls[kw], params.walls[kw]
         dtype = wp.origin.dtype
         shift, vw = wl.offset(ws, wp, t)
+        vh = wl.offset(ws, wp, t - 0.5 * params.dt)[1] if half else jnp.zeros(3, dtype)
         z3, z1 = jnp.zeros(3, dtype), jnp.zeros(1, dtype)
         if ws.kind == "plane":
             kind, v0, u, w, lu, lv = z1, z3, z3, z3, z1, z1
@@ -47,7 +51,7 @@ def geometry(spec, params, t, order):
             lu, lv = jnp.sqrt(jnp.sum(eu * eu)), jnp.sqrt(jnp.sum(ev * ev))
             kind, v0, u, w = jnp.ones(1, dtype), v[0], eu / lu, ev / lv
             lu, lv = lu[None], lv[None]
-        rows.append(jnp.concatenate([kind, wp.normal, wp.origin + shift, v0, u, w, lu, lv, vw]))
+        rows.append(jnp.concatenate([kind, wp.normal, wp.origin + shift, v0, u, w, lu, lv, vw, jnp.asarray(vh, dtype)]))
     geo = jnp.stack(rows)
     assert geo.shape[1] == len(GEO_COLUMNS)  # the kernel reads the rows by these columns
     return geo
@@ -62,11 +66,13 @@ def _slots(order, lists, N):
     return jnp.concatenate(parts), jnp.asarray(start)
 
 
-def flat_walls(spec, params, st, pos, vel, omega, t, order, lists):
+def flat_walls(spec, params, st, pos, vel, omega, t, order, lists, whist=None):
     """(force (3,N), torque (3,N) or None, force on each wall (len(order),3), worst overlap
-    (value, grain)) of the planes and rectangles ``order`` on the grains at component-first
-    pos, vel, omega (3, N) at time t by the kernel; ``lists``: the near-wall lists (or
-    None).  No derivative rule: :func:`jaxdem.engine.wall_pass.wall_pass` gives it one."""
+    (value, grain), the walls' new history springs (len(order), N, 3) or None) of the
+    planes and rectangles ``order`` on the grains at component-first pos, vel, omega
+    (3, N) at time t by the kernel; ``lists``: the near-wall lists (or None); ``whist``:
+    the scene's springs (N, W, 3) with a history law.  No derivative rule:
+    :func:`jaxdem.engine.wall_pass.wall_pass` gives it one."""
     build.load()
     dtype = pos.dtype
     N = pos.shape[1]
@@ -75,14 +81,23 @@ def flat_walls(spec, params, st, pos, vel, omega, t, order, lists):
     wmat = jnp.asarray([spec.walls[kw].material for kw in order], jnp.int32)
     tab = laws.table(spec, params, 1, False).astype(dtype)
     dt = jnp.reshape(jnp.asarray(params.dt, dtype), (1,))
+    W = len(order)
+    if spec.history:
+        assert whist is not None  # a history law carries the springs
+        hist, hist_wall = whist.astype(dtype), jnp.asarray(np.asarray(order, np.int32))
+        out_hist = jax.ShapeDtypeStruct((W, N, 3), dtype)
+    else:
+        hist, hist_wall, out_hist = jnp.zeros((1, 3), dtype), jnp.zeros((1,), jnp.int32), jax.ShapeDtypeStruct((1, 3), dtype)
+    half = spec.history and spec.touch_onset
+    vh, wh = (st.vel.T.astype(dtype), st.omega.T.astype(dtype)) if half else (jnp.zeros((3, 1), dtype),) * 2
     attrs = {k: np.int64(v) for k, v in laws.codes(spec).items()}
     attrs.update(virtual_grain=np.int64(spec.virtual_grain), lever_radius=np.int64(spec.wall_lever == "radius"),
                  n_materials=np.int64(spec.n_materials))
     target = "jaxdem_wall_pass_f64" if dtype == jnp.float64 else "jaxdem_wall_pass_f32"
     out = (jax.ShapeDtypeStruct((3, N), dtype), jax.ShapeDtypeStruct((3, N), dtype),
-           jax.ShapeDtypeStruct((len(order), 3), dtype), jax.ShapeDtypeStruct((1,), dtype),
-           jax.ShapeDtypeStruct((1,), jnp.int32))
-    F, T, fw, top, pick = jax.ffi.ffi_call(target, out, vmap_method="broadcast_all")(
+           jax.ShapeDtypeStruct((W, 3), dtype), jax.ShapeDtypeStruct((1,), dtype),
+           jax.ShapeDtypeStruct((1,), jnp.int32), out_hist)
+    F, T, fw, top, pick, h = jax.ffi.ffi_call(target, out, vmap_method="broadcast_all")(
         pos, vel, omega, st.radius.astype(dtype), st.mass.astype(dtype), st.active.astype(jnp.bool_),
-        st.material.astype(jnp.int32), grain, start, geo, wmat, tab, dt, **attrs)
-    return F, (T if spec.friction else None), fw, (top[0], pick[0])
+        st.material.astype(jnp.int32), grain, start, geo, wmat, tab, dt, hist, hist_wall, vh, wh, **attrs)
+    return F, (T if spec.friction else None), fw, (top[0], pick[0]), (h if spec.history else None)
