@@ -335,14 +335,17 @@ def test_bad_choices_name_the_field(monkeypatch):
         kb.library_path()
 
 
-def test_a_fused_program_is_flagged_as_cpu_only():
-    """The GPU lowering check sees the fused kernel: a program for the GPU must take the XLA pass."""
-    from jaxdem.engine.backend import cpu_only_calls
+def test_the_gpu_lowering_check_knows_the_pair_kernel_runs_on_both_platforms():
+    """The fused pair pass is a jaxdem custom call that the CUDA library registers too
+    (pairs.cu): the GPU lowering check does not flag it (tests/test_gpu_lowering.py shows
+    it flagging the CPU-only rebuild kernel)."""
+    from jaxdem.engine.backend import cpu_only_calls, custom_calls
 
     spec, params, st = _gas(N=8)
     f = lambda sp: jax.jit(lambda p, s: pp.pair_pass(sp, p, s, s.pos.T, s.vel.T, s.omega.T, pp.pair_list(sp, s), None)[0])
-    assert cpu_only_calls(f(spec.replace(kernel="fused")).trace(params, st).lower()) == ["jaxdem_pair_pass_f64"]
-    assert cpu_only_calls(f(spec).trace(params, st).lower()) == []
+    low = f(spec.replace(kernel="fused")).trace(params, st).lower()
+    assert "jaxdem_pair_pass_f64" in custom_calls(low) and cpu_only_calls(low) == []
+    assert not any(c.startswith("jaxdem_") for c in custom_calls(f(spec).trace(params, st).lower()))
 
 
 def test_the_kernel_choice_is_not_part_of_any_cache_key_or_fingerprint():

@@ -95,3 +95,56 @@ def test_checks_at_a_cadence_and_the_reorder_lower_for_cuda(scene):
     params_b, st_b = stack_trees([params, params]), stack_trees([sk, sk])
     _check(lower_for_cuda(_batch_chunk_fn(), k, params_b, st_b, 2, 10))
     _check(lower_for_cuda(lambda p, s: ro.to_cell_order(k, p, s), params, sk))
+
+
+@pytest.fixture
+def on_a_gpu(monkeypatch):
+    """The default backend reads "gpu" while a step is traced, and the CUDA library is not
+    loaded (lowering needs no handler): what tracing sees on a GPU machine."""
+    from jaxdem.engine.kernels import build as kb
+
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(kb, "load_for", lambda backend: None)
+    jax.clear_caches()  # no trace made under the CPU's answer is reused
+    yield
+    jax.clear_caches()
+
+
+def test_the_fused_step_on_a_gpu_calls_the_cuda_kernels_and_the_xla_rebuild(scene, on_a_gpu):
+    """With kernel = "fused" on a GPU the pair and wall passes are the CUDA kernels' calls
+    (registered under the CPU kernels' target names) and the list rebuild is the XLA
+    pass: the step and the run chunk lower for CUDA with no CPU-only call."""
+    from jaxdem.engine.backend import custom_calls
+    from jaxdem.engine.kernels import build as kb
+
+    spec, params, st = scene
+    sf = spec.replace(kernel="fused")
+    assert kb.as_kernel(sf, "pairs") and kb.as_kernel(sf, "walls")
+    assert not kb.as_kernel(sf, "rebuild") and not kb.as_kernel(sf, "bodies")
+    for low in (lower_for_cuda(stp.step, sf, params, st, static_argnums=0),
+                lower_for_cuda(rn.run_chunk, sf, params, st, 2, 5, OBSERVABLES)):
+        _check(low)
+        calls = set(custom_calls(low))
+        assert {"jaxdem_pair_pass_f64", "jaxdem_wall_pass_f64"} <= calls
+        assert not any(c.startswith("jaxdem_rebuild") for c in calls)
+
+
+def test_a_cpu_traced_fused_step_is_not_gpu_ready(scene):
+    """The check can fail: traced on the CPU, the fused step calls the CPU-only rebuild
+    kernel, which the checker names."""
+    spec, params, st = scene
+    calls = cpu_only_calls(lower_for_cuda(stp.step, spec.replace(kernel="fused"), params, st, static_argnums=0))
+    assert calls and all(c.startswith("jaxdem_rebuild") for c in calls)
+
+
+def test_auto_takes_the_xla_path_on_a_gpu_and_fused_is_taken_when_asked(scene, monkeypatch):
+    from jaxdem.engine.kernels import build as kb
+
+    spec = scene[0]
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(kb, "cuda_available", lambda: None)
+    assert kb.resolve("auto", spec) == "xla"
+    assert kb.resolve("fused", spec) == "fused"
+    monkeypatch.setattr(kb, "cuda_available", lambda: "no CUDA compiler: 'nvcc' is not on PATH")
+    with pytest.raises(ValueError, match="nvcc"):
+        kb.resolve("fused", spec)

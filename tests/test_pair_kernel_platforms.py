@@ -1,15 +1,15 @@
-"""The pair kernel on each platform: the CPU kernel (pairs.cc) and the CUDA one (pairs.cu)
-share one slot (pair_slot.h), so the CPU tests of the physics (tests/test_fused_kernel.py)
-cover the CUDA kernel's contact law too; what is CUDA's own (the launch, the atomics, the
-worst-overlap reduction) runs only on a GPU, through
-``jaxdem.engine.pairs.fused_agreement``, which experiments/bench/gpu_bench.py calls first.
-Here:
+"""The pair and wall kernels on each platform: the CPU kernels (pairs.cc, walls.cc) and the
+CUDA ones (pairs.cu, walls.cu) share their slots (pair_slot.h, wall_slot.h), so the CPU
+tests of the physics (tests/test_fused_kernel.py, tests/test_wall_kernel.py) cover the
+CUDA kernels' contact laws too; what is CUDA's own (the launch, the atomics, the
+worst-overlap reduction) runs only on a GPU, through ``jaxdem.engine.pairs.fused_agreement``
+and ``jaxdem.engine.wall_pass.fused_agreement``, which experiments/bench/gpu_bench.py calls
+first.  Here:
 
-* the CUDA source compiles with nvcc against jaxlib's FFI headers and exports both
-  handlers (where nvcc is installed; no GPU is needed to build);
+* the CUDA sources compile with nvcc against jaxlib's FFI headers and export every
+  handler (where nvcc is installed; no GPU is needed to build);
 * ``fused_agreement`` on the CPU: the kernel of the running backend equals the XLA pass on
-  the micro-sorter to round-off (float64), and in float32 to what its resting overlaps keep.
-"""
+  the micro-sorter to round-off (float64), and in float32 to what its resting overlaps keep."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ RTOL = {"float64": 1e-12, "float32": 2e-3}
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("nvcc") is None, reason="no nvcc on PATH")
-def test_the_cuda_pair_kernel_compiles_and_exports_its_handlers(tmp_path):
+def test_the_cuda_kernels_compile_and_export_their_handlers(tmp_path):
     out = tmp_path / "jaxdem_kernels_cuda.so"
     kb.compile_cuda_library(out)
     lib = ctypes.cdll.LoadLibrary(str(out))  # building and loading need no GPU; a call would

@@ -242,3 +242,19 @@ def test_float32_smoke():
     eps = float(np.finfo(np.float32).eps)
     for u, v in ((a[0], b[0]), (a[1], b[1]), (a[2], b[2])):
         _close(u, v, rtol=1e3 * eps)
+
+
+def test_the_agreement_check_of_a_new_platform_passes_on_the_sorter():
+    """wall_pass.fused_agreement, the check gpu_bench.py runs first on a GPU, on this
+    backend's kernel: the sorter's walls (lists, virtual grains) agree to round-off."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
+    import scenes
+
+    spec, params, st = scenes.sorter(120, dt=8e-4, log=lambda *a: None)
+    r = wp.fused_agreement(spec, params, st, repeats=1)
+    assert r["backend"] == "cpu" and r["walls"] == 4
+    for k in ("force_rel_diff", "torque_rel_diff", "wall_force_rel_diff", "worst_overlap_rel_diff"):
+        assert r[k] <= RTOL, (k, r[k])

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One-command accelerator benchmark (<= 8 minutes): particle-steps/s of the N = 250
 # micro-sorter step and of a bed at N = 2000 and 20 000, batch 1 / 8 / 64, float32 and
-# float64 -> experiments/bench/out/gpu_bench.json (see gpu_bench.py).
+# float64, each on the fused and the XLA path, then as the budget allows 1 024 copies of
+# the sorter and a bed of 10^6 grains -> experiments/bench/out/gpu_bench.json (see
+# gpu_bench.py).
 #
 #   bash experiments/bench/gpu_bench.sh            # from the repository root
 #   CPU_SIZES=1 BUDGET=120 bash experiments/bench/gpu_bench.sh   # tiny sizes (CPU fallback test)
@@ -22,8 +24,8 @@
 # markdown-it-py/mdurl/pygments.  scipy and numpy come with jax.  Wheels the image
 # already has are harmless: --target puts ours first on PYTHONPATH.)
 #
-# The CUDA pair kernel (jaxdem/engine/kernels/pairs.cu) is built with nvcc on first use.  If
-# the GPU machine has no nvcc, build it here and carry it in .whl/ (it then sets
+# The CUDA kernels (jaxdem/engine/kernels/pairs.cu, walls.cu) are built with nvcc on first use.  If
+# the GPU machine has no nvcc, build them here and carry the library in .whl/ (it then sets
 # JAXDEM_CUDA_KERNELS):
 #
 #   python -c "from pathlib import Path; from jaxdem.engine.kernels import build; \

@@ -140,7 +140,8 @@ def auto_cores(n_grains: int) -> bool:
 
 CPU_ONLY_CALLS = ("lapack_", "ducc_", "xla_python_cpu_callback", "xla_ffi_python_cpu_callback", "cpu_", "jaxdem_")
 """Prefixes of custom-call targets that exist only on XLA:CPU (LAPACK, DUCC FFTs, host
-callbacks, jaxdem's fused kernels): a program for the GPU must contain none of them."""
+callbacks, jaxdem's fused kernels but those with a CUDA source): a program for the GPU
+must contain none of them."""
 
 
 def lower_for_cuda(fn, *args, static_argnums=(), platforms=("cuda",)):
@@ -165,8 +166,16 @@ def lower_for_cuda(fn, *args, static_argnums=(), platforms=("cuda",)):
 
 
 def cpu_only_calls(lowered) -> list:
-    """The custom-call targets in a lowered program that exist only on XLA:CPU."""
+    """The custom-call targets in a lowered program that exist only on XLA:CPU (a jaxdem
+    kernel with a CUDA source, kernels.build.CUDA_TARGETS, is on both)."""
+    from jaxdem.engine.kernels.build import CUDA_TARGETS
+
+    on_cuda = set(CUDA_TARGETS.values())
+    return sorted({t for t in custom_calls(lowered) if t.startswith(CPU_ONLY_CALLS) and t not in on_cuda})
+
+
+def custom_calls(lowered) -> list:
+    """The custom-call targets of a lowered program, in the order of the text."""
     import re
 
-    targets = re.findall(r'(?:custom_call\s*@|call_target_name\s*=\s*")([A-Za-z0-9_.]+)', lowered.as_text())
-    return sorted({t for t in targets if t.startswith(CPU_ONLY_CALLS)})
+    return re.findall(r'(?:custom_call\s*@|call_target_name\s*=\s*")([A-Za-z0-9_.]+)', lowered.as_text())

@@ -19,8 +19,8 @@ Each sphere carries its body's mass (``State.mass``), so a contact's effective m
 two bodies' m_a m_b / (m_a + m_b), as for a multi-sphere particle in LIGGGHTS or EDEM; the
 forces do not depend on how many spheres the clump has, only on the spheres that touch.
 
-With ``spec.kernel == "fused"`` the bodies' work (the torque kick and the rotation, the
-spheres from the bodies, the sums onto them with the second kick) runs as the kernels of
+With ``spec.kernel == "fused"`` on the CPU the bodies' work (the torque kick and the rotation,
+the spheres from the bodies, the sums onto them with the second kick) runs as the kernels of
 :mod:`jaxdem.engine.kernels.body_kernel`, the same arithmetic in one loop each.
 """
 
@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike
 from jaxdem.engine import guard, rigid
 from jaxdem.engine.frame import body_acceleration
 from jaxdem.engine.kernels import body_kernel
+from jaxdem.engine.kernels import build as kernel_build
 from jaxdem.engine.state import Bodies, State, make_state, replace
 
 
@@ -98,7 +99,7 @@ def predict(spec, params, st: State) -> State:
     b, dt = st.bodies, params.dt
     assert b is not None
     v_half = b.vel + 0.5 * dt * b.force / b.mass[:, None]
-    if spec.kernel == "fused":
+    if kernel_build.as_kernel(spec, "bodies"):
         q, L = body_kernel.rotation(b.q, b.L, b.torque, b.moments, dt)
         b = dataclasses.replace(b, pos=b.pos + dt * v_half, vel=v_half, q=q, L=L)
         pos, vs, ws = body_kernel.spheres(b, v_half, L, st.pos, 0.0, place=True)
@@ -116,7 +117,7 @@ def predicted_velocities(spec, params, st: State):
     L' + dt/2 T (see :func:`jaxdem.engine.step.predicted_velocities`)."""
     b, dt = st.bodies, params.dt
     assert b is not None
-    if spec.kernel == "fused":
+    if kernel_build.as_kernel(spec, "bodies"):
         _, vs, ws = body_kernel.spheres(b, b.vel, b.L, st.pos, 0.5 * dt, place=False)
         return vs, ws
     v = b.vel + 0.5 * dt * b.force / b.mass[:, None]
@@ -147,7 +148,7 @@ def correct(spec, params, st: State, forces, pair_out=None) -> State:
     assert b is not None
     vs, ws = predicted_velocities(spec, params, st)
     F, T, hist, whist, wforce, rel = forces(spec, params, st, st.pos, vs, ws, st.t, pair_out)
-    if spec.kernel == "fused":
+    if kernel_build.as_kernel(spec, "bodies"):
         Fb, Tb, vel, L = body_kernel.wrench(st, F, T, body_acceleration(spec, params, st.t), dt)
         b = dataclasses.replace(b, vel=vel, L=L, force=Fb, torque=Tb)
         _, vs, ws = body_kernel.spheres(b, vel, L, st.pos, 0.0, place=False)

@@ -284,7 +284,8 @@ def fused_agreement(spec, params, st, repeats: int = 5) -> dict:
     per call (seconds, the best of ``repeats`` after a compiling call).  The check a new
     platform's kernel must pass before it is trusted (experiments/bench/gpu_bench.py runs
     it first)."""
-    import time
+    from jaxdem.engine.kernels.agreement import rel_diff as rel
+    from jaxdem.engine.kernels.agreement import run_both
 
     g = Grains.of(st)
     pairs = pair_list(spec, st)
@@ -292,19 +293,9 @@ def fused_agreement(spec, params, st, repeats: int = 5) -> dict:
     hist = st.history if spec.history else None
     half = (st.vel.T, st.omega.T) if spec.history and spec.touch_onset else None
     args = (params, g, st.pos.T, st.vel.T, st.omega.T, ps, hist, half)
-    fused = jax.jit(lambda a: _fused((spec, 1, False), a))
-    xla = jax.jit(lambda a: _fused_reference((spec, 1, False), a))
-    out, times = {}, {}
-    for name, f in (("fused", fused), ("xla", xla)):
-        out[name] = jax.block_until_ready(f(args))
-        best = float("inf")
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            jax.block_until_ready(f(args))
-            best = min(best, time.perf_counter() - t0)
-        times[name] = best
+    out, times = run_both(lambda a: _fused((spec, 1, False), a), lambda a: _fused_reference((spec, 1, False), a), args,
+                          repeats)
     (F, T, top, _, _), (Fx, Tx, topx, _, _) = out["fused"], out["xla"]
-    rel = lambda a, b: float(jnp.max(jnp.abs(a - b)) / jnp.maximum(jnp.max(jnp.abs(b)), jnp.finfo(b.dtype).tiny))
     return {"backend": jax.default_backend(), "dtype": str(st.pos.dtype), "slots": int(ps.i.shape[0]),
             "force_rel_diff": rel(F, Fx), "torque_rel_diff": rel(T, Tx) if spec.rotation else 0.0,
             "worst_overlap_rel_diff": rel(top, topx), "fused_s": times["fused"], "xla_s": times["xla"]}

@@ -45,6 +45,7 @@ from jaxdem.engine import neighbors as nb
 from jaxdem.engine.cadence import add_path, block_end, block_start, bound_need, with_cadence
 from jaxdem.engine.frame import body_acceleration
 from jaxdem.engine.guard import merge_worst
+from jaxdem.engine.kernels import build as kernel_build
 from jaxdem.engine.kernels import neighbor_kernel
 from jaxdem.engine.neighbors import layout, uses_cell_list
 from jaxdem.engine.pairs import batched_pair_pass, pair_list, pair_pass, with_static
@@ -152,7 +153,7 @@ def rebuild_lists(spec, params, ops):
     pos = lax.stop_gradient(pos)
     with jax.named_scope("neighbors"):
         C = old_pairs.i.shape[0]
-        if spec.kernel == "fused":  # the same lists by one kernel (kernels/neighbors.cc)
+        if kernel_build.as_kernel(spec, "rebuild"):  # the same lists by one kernel (kernels/neighbors.cc)
             new, half = neighbor_kernel.rebuild(layout(spec), pos, active, nbrs, C, old_pairs.overflow, body)
         else:
             new = nb.rebuild(layout(spec), pos, active, nbrs)

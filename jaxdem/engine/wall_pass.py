@@ -345,3 +345,24 @@ def _fused_walls_reference(key, args):
 def _fused_walls_jvp(key, primals, tangents):
     _, t_out = jax.jvp(functools.partial(_fused_walls_reference, key), primals, tangents)
     return _fused_walls(key, *primals), t_out
+
+
+def fused_agreement(spec: SceneSpec, params: Params, st: State, repeats: int = 5) -> dict:
+    """The fused planes' and rectangles' pass of the default backend (on a GPU walls.cu)
+    against the XLA pass at the state ``st``: the largest differences of force, torque and
+    the walls' forces relative to the XLA pass's largest, of the worst overlap, and each
+    pass's time per call (seconds, the best of ``repeats`` after a compiling call), as
+    :func:`jaxdem.engine.pairs.fused_agreement` for the pair pass."""
+    from jaxdem.engine.kernels.agreement import rel_diff as rel
+    from jaxdem.engine.kernels.agreement import run_both
+
+    flat = tuple(kw for kw in range(len(spec.walls)) if _flat_wall(spec.walls[kw]))
+    key = (spec.replace(kernel="fused"), flat)
+    lists = None if st.wall_lists is None else st.wall_lists.idx
+    args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists, st.wall_history)
+    out, times = run_both(lambda a: _fused_walls(key, a), lambda a: _fused_walls_reference(key, a), args, repeats)
+    a, b = out["fused"], out["xla"]
+    return {"backend": jax.default_backend(), "dtype": str(st.pos.dtype), "walls": len(flat),
+            "force_rel_diff": rel(a[0], b[0]), "torque_rel_diff": rel(a[1], b[1]) if spec.friction else 0.0,
+            "wall_force_rel_diff": rel(a[2], b[2]), "worst_overlap_rel_diff": rel(a[3][0], b[3][0]),
+            "fused_s": times["fused"], "xla_s": times["xla"]}

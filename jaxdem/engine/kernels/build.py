@@ -8,10 +8,11 @@ load the cached library (milliseconds).  Nothing is built at install time, so a
 ``pip install`` needs no compiler: without one the kernels are unavailable and
 ``kernel = "auto"`` takes the XLA pass.
 
-The pair pass also has a CUDA source (pairs.cu), built with nvcc (``$NVCC``) the same way
-by :func:`load_cuda`.  A step on a GPU still runs the XLA passes: the walls, the list
-rebuild and the bodies have no CUDA kernel, so ``available`` refuses that backend, and
-the CUDA pair pass is reached only through :func:`jaxdem.engine.pairs.fused_agreement`.
+The pair pass and the planes' and rectangles' pass also have CUDA sources (pairs.cu,
+walls.cu), built with nvcc (``$NVCC``) the same way by :func:`load_cuda`.  On a GPU,
+``kernel = "fused"`` runs those two as kernels and the list rebuild and the bodies as
+their XLA passes (:func:`as_kernel`); ``"auto"`` takes the XLA path there, the fused
+one not having been measured on a GPU.
 """
 
 from __future__ import annotations
@@ -32,17 +33,20 @@ import jax
 from jaxdem.engine.cache import cache_dir
 
 SOURCES = ("pairs.cc", "bodies.cc", "walls.cc", "neighbors.cc")
-HEADERS = ("contact_laws.h", "pair_slot.h", "pair_ffi.h")  # included by the sources: part of the library's hash
+# included by the sources: part of the library's hash
+HEADERS = ("contact_laws.h", "pair_slot.h", "pair_ffi.h", "wall_slot.h", "wall_ffi.h")
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
            "JaxdemWallPassF64": "jaxdem_wall_pass_f64", "JaxdemWallPassF32": "jaxdem_wall_pass_f32",
            "JaxdemRebuildF64": "jaxdem_rebuild_f64", "JaxdemRebuildF32": "jaxdem_rebuild_f32",
            **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
-# The CUDA sources (nvcc): the pair pass, sharing its slot with pairs.cc (pair_slot.h), for
-# the GPUs of compute capability 8.0 and 9.0 (A100, H100/H200) and as PTX for later ones.
-CUDA_SOURCES = ("pairs.cu",)
-CUDA_TARGETS = {"JaxdemPairPassCudaF64": "jaxdem_pair_pass_f64", "JaxdemPairPassCudaF32": "jaxdem_pair_pass_f32"}
+# The CUDA sources (nvcc): the pair pass and the planes' and rectangles' pass, sharing
+# their slots with pairs.cc and walls.cc (pair_slot.h, wall_slot.h), for the GPUs of
+# compute capability 8.0 and 9.0 (A100, H100/H200) and as PTX for later ones.
+CUDA_SOURCES = ("pairs.cu", "walls.cu")
+CUDA_TARGETS = {"JaxdemPairPassCudaF64": "jaxdem_pair_pass_f64", "JaxdemPairPassCudaF32": "jaxdem_pair_pass_f32",
+                "JaxdemWallPassCudaF64": "jaxdem_wall_pass_f64", "JaxdemWallPassCudaF32": "jaxdem_wall_pass_f32"}
 CUDA_FLAGS = ("-O3", "-std=c++17", "-shared", "-Xcompiler", "-fPIC", "--expt-relaxed-constexpr",
               "-gencode", "arch=compute_80,code=sm_80", "-gencode", "arch=compute_90,code=sm_90",
               "-gencode", "arch=compute_90,code=compute_90")
@@ -161,8 +165,20 @@ def load_cuda() -> ctypes.CDLL:
 
 
 def load_for(backend: str):
-    """The library of the kernels for ``backend`` ("cpu", or "gpu" for CUDA's pair pass)."""
+    """The library of the kernels for ``backend`` ("cpu", or "gpu" for CUDA's)."""
     return load_cuda() if backend in ("gpu", "cuda") else load()
+
+
+# the parts of the step with a CUDA source: on a GPU the fused path runs these as kernels
+# and the others (the list rebuild, the bodies) as their XLA passes
+CUDA_PARTS = ("pairs", "walls")
+
+
+def as_kernel(spec, part: str) -> bool:
+    """Whether the step runs ``part`` ("pairs", "walls", "rebuild" or "bodies") by its
+    kernel: with ``kernel = "fused"``, every part on the CPU, the parts of
+    :data:`CUDA_PARTS` on a GPU (the default backend when the step is traced)."""
+    return spec.kernel == "fused" and (jax.default_backend() == "cpu" or part in CUDA_PARTS)
 
 
 def available() -> str | None:
@@ -177,20 +193,32 @@ def available() -> str | None:
     return None
 
 
+def cuda_available() -> str | None:
+    """None if the CUDA kernels (the pair and wall passes) build, or load, here, else why
+    not.  Building needs nvcc, not a GPU."""
+    try:
+        load_cuda()
+    except KernelUnavailable as e:
+        return str(e)
+    return None
+
+
 KERNEL_CHOICES = ("auto", "xla", "fused")
 
 
 def resolve(choice: str, spec) -> str:
     """The pass a scene runs for ``[contact] kernel = choice``: "xla" as asked; "fused"
-    where the kernel covers the spec's laws and runs here (else ValueError, saying why);
-    "auto": "fused" where it can, else "xla"."""
+    where the kernel covers the spec's laws and runs here, on the CPU or a GPU (else
+    ValueError, saying why); "auto": on the CPU "fused" where it can, else "xla"; on a
+    GPU "xla" (the fused path runs there when asked for, but has not been measured)."""
     from jaxdem.engine.kernels.laws import unsupported
 
     if choice not in KERNEL_CHOICES:
         raise ValueError(f"contact.kernel = {choice!r} is not one of {KERNEL_CHOICES}")
-    if choice == "xla":
+    gpu = jax.default_backend() in ("gpu", "cuda")
+    if choice == "xla" or (gpu and choice == "auto"):
         return "xla"
-    why = unsupported(spec) or available()
+    why = unsupported(spec) or (cuda_available() if gpu else available())
     if why and choice == "fused":
         raise ValueError(f"contact.kernel = \"fused\" cannot run: {why}")
     return "xla" if why else "fused"

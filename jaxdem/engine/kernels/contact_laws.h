@@ -122,4 +122,11 @@ JAXDEM_HD JAXDEM_INLINE void history_spring(const T* z0, T nx, T ny, T nz, T tx,
   z[0] = zx; z[1] = zy; z[2] = zz;
 }
 
+// The worst overlap of a copy, as guard.worst: the largest rel, the lowest grain index on
+// ties; ``gi`` the slot's grain within its copy (pair and wall kernels).
+template <typename T>
+JAXDEM_HD inline bool worse(T rel, int32_t gi, T best, int32_t who) {
+  return rel > best || (rel == best && gi < who);
+}
+
 }  // namespace jaxdem

@@ -139,11 +139,4 @@ inline bool pair_shapes_ok(int64_t N, int64_t C, int64_t B, int64_t M, int64_t n
          !(tangential == 2 && touch && (n_vel_half != 3 * N || n_omega_half != 3 * N));
 }
 
-// The worst overlap of a copy, as guard.worst: the largest rel, the lowest grain index on
-// ties; ``gi`` the slot's grain i within its copy.
-template <typename T>
-JAXDEM_HD inline bool worse(T rel, int32_t gi, T best, int32_t who) {
-  return rel > best || (rel == best && gi < who);
-}
-
 }  // namespace jaxdem

@@ -73,7 +73,7 @@ def flat_walls(spec, params, st, pos, vel, omega, t, order, lists, whist=None):
     (3, N) at time t by the kernel; ``lists``: the near-wall lists (or None); ``whist``:
     the scene's springs (N, W, 3) with a history law.  No derivative rule:
     :func:`jaxdem.engine.wall_pass.wall_pass` gives it one."""
-    build.load()
+    build.load_for(jax.default_backend())  # the CPU kernel, or on a GPU the CUDA one (walls.cu)
     dtype = pos.dtype
     N = pos.shape[1]
     grain, start = _slots(order, lists, N)
