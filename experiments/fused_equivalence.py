@@ -1,11 +1,17 @@
 """The fused kernels against the XLA path over long runs: the same physics, apart by
 round-off growth only, and the same flows over seeds.
 
-1. **Divergence.** The micro-sorter (N = 250, 10 Hz, dt 8e-4, the production job's laws,
-   walls and exits) stepped 10 000 times from one state on both paths, and the XLA path
-   against itself from positions changed by one part in 1e15: the largest position
-   difference every 250 steps.  Two paths that differ only in round-off part as a 1e-15
-   perturbation does, at the scene's Lyapunov rate.
+1. **Divergence.** Each scene stepped 10 000 times from one state on both paths, and the
+   XLA path against itself from positions changed by one part in 1e15: the largest
+   position difference every 250 steps.  Two paths that differ only in round-off part as
+   a 1e-15 perturbation does, at the scene's Lyapunov rate.  The scenes (``--scenes``):
+   the micro-sorter (N = 250, 10 Hz, dt 8e-4, the production job's laws, walls and
+   exits); the same with history friction (springs between the grains and at the
+   walls); a bed of 2 000 grains with history friction in a box of planes; the sorter
+   with the wheat/chaff mixture; and a zigzag chain of two chambers fed with the mixture.
+   The chain starts from its pour lattice squeezed toward its centre, moving at random
+   (contacts from the first step), the mixture from its pour lattice, the grains moving
+   slowly at random.  No list may overflow in the 10 000 unchecked steps (checked).
 2. **Flows over seeds.** ``jaxdem run configs/baseline.toml`` at 10 Hz for ``--time`` time
    units (warm-up ``--warmup``) for ``--seeds`` seeds on each path: R_net per seed, the
    mean and its standard error over seeds per path, and their difference in units of the
@@ -14,6 +20,7 @@ round-off growth only, and the same flows over seeds.
 Writes experiments/results/fused_equivalence/fused_equivalence.json and .png.
 
     python experiments/fused_equivalence.py [--seeds 4] [--time 100] [--warmup 30]
+    python experiments/fused_equivalence.py --divergence-only   # keeps the JSON's flows
 """
 
 from __future__ import annotations
@@ -31,29 +38,78 @@ OUT = HERE / "results" / "fused_equivalence"
 sys.path.insert(0, str(HERE / "bench"))
 
 
-def divergence(steps=10000, every=250):
+MIX = [{"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0},
+       {"name": "chaff", "fraction": 0.5, "diameter": 0.8, "density": 0.5}]
+SCENES = {"sorter": "micro-sorter, N = 250, 10 Hz, dt 8e-4", "sorter_history": "micro-sorter, history friction",
+          "bed_history": "bed of 2 000, history friction", "mixture": "micro-sorter, wheat/chaff mixture",
+          "zigzag": "zigzag chain, k = 2, mixture, dt 4e-4"}
+
+
+def _squeezed(cfg, seed=0, squeeze=0.8, speed=1.0, extra=8):
+    """A scene file's scene on its pour lattice squeezed toward its centre (by ``squeeze``),
+    moving at random (``speed``), prepared with list slack ``extra``: (spec, params, state)."""
+    from jaxdem.engine import step as stp
+    from jaxdem.scene import geometry as geo
+    from jaxdem.scene.build import build, channel_state
+    from jaxdem.scene.channel import resolve
+
+    rcfg = resolve(cfg)
+    spec, params, ch, N, _ = build(rcfg)
+    rng = np.random.default_rng(seed)
+    pos = geo.pour_lattice(ch, N, z0=1.0, seed=seed)
+    pos = pos.mean(0) + squeeze * (pos - pos.mean(0))
+    st = channel_state(rcfg, spec, pos, vel=rng.normal(0, speed, (N, 3)), omega=rng.normal(0, speed, (N, 3)), seed=seed)
+    return spec, params, stp.prepare(spec, params, st, extra_capacity=extra)
+
+
+def scene(name):
+    import scenes
+
+    quiet = lambda *a: None  # noqa: E731
+    if name == "sorter":
+        return scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=quiet)
+    if name == "sorter_history":
+        return scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=quiet, tangential="history")
+    if name == "bed_history":  # the slack its lists need over 10 000 unchecked steps
+        return scenes.bed(2000, tangential="history", extra=8)
+    if name == "mixture":
+        return _squeezed({"channel": {"N": 250, "frequency_hz": 10.0}, "species": MIX, "scene": {"dt": 8e-4}},
+                         squeeze=1.0, speed=0.1)
+    return _squeezed({"channel": {"kind": "zigzag", "k": 2, "N": 160, "frequency_hz": 7.5, "feed_rate": 50.0},
+                      "species": MIX, "scene": {"dt": 4e-4}})
+
+
+def divergence(name="sorter", steps=10000, every=250):
     import jax
     import jax.numpy as jnp
-    import scenes
     from jax import lax
 
+    from jaxdem.engine import neighbors as nb
     from jaxdem.engine import step as stp
 
-    spec, params, st = scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=lambda *a: None)
+    spec, params, st = scene(name)
 
     def roll(sp):
         def block(s, _):
             s = lax.scan(lambda q, _: (stp.step(sp, params, q), None), s, None, length=every)[0]
             return s, (s.pos, s.active)
-        return jax.jit(lambda s: lax.scan(block, s, None, length=steps // every)[1])
+        return jax.jit(lambda s: lax.scan(block, s, None, length=steps // every))
+
+    def run(f, s):  # the records, after checking that no list overflowed (the scans do not reallocate)
+        end, rec = f(s)
+        over = nb.overflowed(end.nbrs) or nb.overflowed_pairs(end.pairs) if end.nbrs is not None else False
+        if over:
+            raise RuntimeError(f"{name}: a neighbour list overflowed within {steps} steps; give the scene more slack")
+        return rec
 
     xla, fused = roll(spec.replace(kernel="xla")), roll(spec.replace(kernel="fused"))
-    a, b = xla(st), fused(st)
-    c = xla(st.replace(pos=st.pos * (1.0 + 1e-15)))
+    a, b = run(xla, st), run(fused, st)
+    c = run(xla, st.replace(pos=st.pos * (1.0 + 1e-15)))
     both = lambda u, v: jnp.max(jnp.where((u[1] & v[1])[..., None], jnp.abs(u[0] - v[0]), 0.0), axis=(1, 2))  # noqa: E731
     t = (np.arange(steps // every) + 1) * every * float(params.dt)
     return {"t": t.tolist(), "fused_vs_xla": np.asarray(both(a, b)).tolist(),
-            "xla_vs_perturbed_xla": np.asarray(both(a, c)).tolist(), "dt": float(params.dt), "steps": steps}
+            "xla_vs_perturbed_xla": np.asarray(both(a, c)).tolist(), "dt": float(params.dt), "steps": steps,
+            "N": spec.n, "history": spec.history, "title": SCENES[name]}
 
 
 def flows(seeds, T, warmup):
@@ -81,20 +137,21 @@ def flows(seeds, T, warmup):
     return res
 
 
-def plot(div, path):
+def plot(divs, path):
     from jaxdem.output.io import agg_unless_notebook
 
     agg_unless_notebook()
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.semilogy(div["t"], np.maximum(div["fused_vs_xla"], 1e-17), label="fused kernels vs XLA path")
-    ax.semilogy(div["t"], np.maximum(div["xla_vs_perturbed_xla"], 1e-17), ls="--",
-                label="XLA vs XLA from positions x (1 + 1e-15)")
-    ax.set_xlabel("t (time units)")
-    ax.set_ylabel("largest position difference")
-    ax.set_title("micro-sorter, N = 250, 10 Hz, dt 8e-4", fontsize=9)
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, len(divs), figsize=(4.2 * len(divs), 3.6), squeeze=False)
+    for ax, div in zip(axes[0], divs.values()):
+        ax.semilogy(div["t"], np.maximum(div["fused_vs_xla"], 1e-17), label="fused kernels vs XLA path")
+        ax.semilogy(div["t"], np.maximum(div["xla_vs_perturbed_xla"], 1e-17), ls="--",
+                    label="XLA vs XLA from positions x (1 + 1e-15)")
+        ax.set_xlabel("t (time units)")
+        ax.set_ylabel("largest position difference")
+        ax.set_title(div["title"], fontsize=9)
+    axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -105,16 +162,23 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--time", type=float, default=100.0)
     ap.add_argument("--warmup", type=float, default=30.0)
+    ap.add_argument("--scenes", nargs="*", default=list(SCENES), choices=list(SCENES))
+    ap.add_argument("--divergence-only", action="store_true", help="keep the flows of the JSON already written")
     a = ap.parse_args(argv)
     __import__("jaxdem").setup_jax()
     OUT.mkdir(parents=True, exist_ok=True)
-    div = divergence()
-    for k in (0, 3, 7, 15, 39):
-        print(f"t = {div['t'][k]:.1f}: fused vs XLA {div['fused_vs_xla'][k]:.2e}, XLA vs perturbed XLA "
-              f"{div['xla_vs_perturbed_xla'][k]:.2e}", flush=True)
-    plot(div, OUT / "fused_equivalence.png")
-    res = {"divergence": div, "flows": flows(a.seeds, a.time, a.warmup),
+    divs = {}
+    for name in a.scenes:
+        divs[name] = div = divergence(name)
+        for k in (0, 3, 7, 15, 39):
+            print(f"{name} t = {div['t'][k]:.2f}: fused vs XLA {div['fused_vs_xla'][k]:.2e}, XLA vs perturbed XLA "
+                  f"{div['xla_vs_perturbed_xla'][k]:.2e}", flush=True)
+    plot(divs, OUT / "fused_equivalence.png")
+    old = json.loads((OUT / "fused_equivalence.json").read_text()) if a.divergence_only else {}
+    res = {"divergence": divs, "flows": old["flows"] if a.divergence_only else flows(a.seeds, a.time, a.warmup),
            "command": "python experiments/fused_equivalence.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+    if a.divergence_only:
+        res["flows_command"] = old.get("flows_command", old["command"])
     (OUT / "fused_equivalence.json").write_text(json.dumps(res, indent=1) + "\n")
     print(json.dumps(res["flows"]["difference"]))
     return 0

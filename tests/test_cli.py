@@ -51,6 +51,9 @@ def test_run_drop_elastic(tmp_path, capsys):
     assert s["simulated_time"] == pytest.approx(6.0)
     assert s["wall_time_s"] > 0 and s["particle_steps_per_s"] > 0
     assert set(s["versions"]) >= {"jaxdem", "jax", "jax-md", "numpy"} and s["versions"]["jax-md"]
+    from jaxdem.engine.kernels import build as kb  # which path ran, part by part (all of them fused on the CPU)
+
+    assert s["kernel_parts"] == (list(kb.PARTS) if s["kernel"] == "fused" else [])
     assert s["config"]["scene"]["name"] == "drop_elastic" and s["config"]["output"]["every"] == 50
     E = s["final_energy"]
     assert E["total"] == pytest.approx(3.0 - 0.0, rel=1e-3)  # m g z at release, z = 3

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from jaxdem.cli.common import apply_cores, err, guarded, load_general, output_dir, read_file, resolve_channel
+from jaxdem.engine.kernels.build import kernel_parts
 from jaxdem.output.io import versions
 from jaxdem.output.progress import Progress
 
@@ -195,6 +196,7 @@ def cmd_run(args) -> int:
         "final_energy": _energy(scene, final),
         "device": str(jax.devices()[0]),
         "kernel": scene.spec.kernel,
+        "kernel_parts": kernel_parts(scene.spec),
         "versions": versions(),
         "warnings": scene.warnings,
         "outputs": outputs,

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxdem.engine.kernels.build import kernel_parts
 from jaxdem.output.io import versions
 from jaxdem.output.runlog import RunLog
 from jaxdem.scene.build import build, channel_state, check_time_step, grain_arrays, mixture
@@ -279,7 +280,8 @@ def _run_sorter(cfg, out_dir, log, resume, from_dir, from_any_scene, t_call, clo
     frames = (("pos", "active", "vel", "omega", "q") if clumps else ("vel", "omega")) if traj else ()
     summary = {"config": rcfg, "N": N, "nu": nu, "frequency_hz": rcfg["channel"]["frequency_hz_resolved"],
                "H": channel.H, "U": channel.U, "L": channel.L, "eta": rcfg["channel"]["eta_resolved"],
-               "modelling": modelling_choices(rcfg, channel), "kernel": spec.kernel, "from": from_src,
+               "modelling": modelling_choices(rcfg, channel), "kernel": spec.kernel,
+               "kernel_parts": kernel_parts(spec), "from": from_src,
                "versions": versions(), "warnings": rcfg["warnings"], "status": "running"}
     status, err, lists = "completed", None, {}
     steps_at_start = done

@@ -174,6 +174,16 @@ def load_for(backend: str):
 CUDA_PARTS = ("pairs", "walls")
 
 
+PARTS = ("pairs", "walls", "rebuild", "bodies")
+
+
+def kernel_parts(spec) -> list[str]:
+    """The parts of the step (:data:`PARTS`) this spec runs as kernels on the default
+    backend (a summary's ``kernel_parts``): all with ``kernel = "fused"`` on the CPU, the
+    CUDA ones on a GPU, none with ``"xla"``."""
+    return [p for p in PARTS if as_kernel(spec, p)]
+
+
 def as_kernel(spec, part: str) -> bool:
     """Whether the step runs ``part`` ("pairs", "walls", "rebuild" or "bodies") by its
     kernel: with ``kernel = "fused"``, every part on the CPU, the parts of
