@@ -25,6 +25,7 @@ from jaxdem.engine import neighbors as nb
 from jaxdem.engine.contact.geometry import BatchConstants, Constants, Contact, cross, dot, take
 from jaxdem.engine.contact.table import NORMAL, TANGENTIAL, normal_forces, touch_mask
 from jaxdem.engine.guard import worst
+from jaxdem.engine.kernels import build as kernel_build
 from jaxdem.engine.kernels import pair_kernel
 from jaxdem.engine.spec import Params, SceneSpec
 from jaxdem.engine.state import State
@@ -140,7 +141,7 @@ def pair_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
     (force (3,N), torque (3,N) or None, history, worst overlap), the worst overlap being
     (largest xi / (2 min(R_i, R_j)), its grain)."""
     half = (st.vel.T, st.omega.T) if _spring_at_half_step(spec) else None
-    if spec.kernel == "fused":
+    if kernel_build.as_kernel(spec, "pairs"):
         g = Grains.of(st)
         ps = pairs.static if pairs.static is not None else PairStatic.of(pairs, g.radius, g.mass, spec.n)
         F, T, top, pick, h = _fused((spec, 1, False), (params, g, pos, vel, omega, ps, hist, half))
@@ -180,7 +181,7 @@ def batched_pair_pass(spec: SceneSpec, params_b: Params, st_b: State, pos_b: Flo
     back = lambda x: x.T.reshape(B, N, 3)
     hist = None if st_b.history is None else st_b.history.reshape(B * C, 3)
     half = (to_t(st_b.vel), to_t(st_b.omega)) if _spring_at_half_step(spec) else None
-    if spec.kernel == "fused":
+    if kernel_build.as_kernel(spec, "pairs"):
         ps = flat.static if flat.static is not None else PairStatic.of(flat, g.radius, g.mass, B * N)
         F, T, top, pick, h = _fused((spec, B, True), (params_b, g, to_t(pos_b), to_t(vel_b), to_t(omega_b), ps, hist, half))
         return (back(F), (back(T) if spec.friction else None), (h.reshape(B, C, 3) if spec.history else st_b.history),

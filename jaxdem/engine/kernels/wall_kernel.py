@@ -29,7 +29,7 @@ GEO_COLUMNS = ("kind", "nx", "ny", "nz", "ox", "oy", "oz", "vx", "vy", "vz", "ux
 def supports(spec) -> bool:
     """Whether the kernel computes this spec's planes and rectangles: with the fused pass,
     every law of the pair kernel (:mod:`jaxdem.engine.kernels.laws`)."""
-    return spec.kernel == "fused" and laws.unsupported(spec) is None
+    return build.as_kernel(spec, "walls") and laws.unsupported(spec) is None
 
 
 def geometry(spec, params, t, order):
