@@ -34,7 +34,7 @@ from jaxdem.engine.cache import cache_dir
 
 SOURCES = ("pairs.cc", "bodies.cc", "walls.cc", "neighbors.cc")
 # included by the sources: part of the library's hash
-HEADERS = ("contact_laws.h", "pair_slot.h", "pair_ffi.h", "wall_slot.h", "wall_ffi.h")
+HEADERS = ("contact_laws.h", "pair_slot.h", "pair_ffi.h", "wall_slot.h", "wall_ffi.h", "worst_block.cuh")
 # handler symbol in the library -> FFI target name
 TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "jaxdem_pair_pass_f32",
            "JaxdemWallPassF64": "jaxdem_wall_pass_f64", "JaxdemWallPassF32": "jaxdem_wall_pass_f32",

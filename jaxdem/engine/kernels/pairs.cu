@@ -15,6 +15,7 @@
 
 #include "contact_laws.h"
 #include "pair_slot.h"
+#include "worst_block.cuh"
 #include "xla/ffi/api/ffi.h"
 #include "pair_ffi.h"
 
@@ -23,8 +24,6 @@ namespace ffi = xla::ffi;
 namespace {
 
 using namespace jaxdem;
-
-constexpr int kThreads = 256;
 
 template <typename T>
 __global__ void Slots(PairInputs<T> in, const T* tab, const T* dts, int64_t N, int64_t C, int64_t Cb, T* F, T* Tq,
@@ -56,8 +55,6 @@ __global__ void Slots(PairInputs<T> in, const T* tab, const T* dts, int64_t N, i
 // lowest grain index (the CPU kernel's sequential scan gives the same pair).
 template <typename T>
 __global__ void Worst(const T* rel, const uint32_t* I, int64_t N, int64_t B, int64_t Cb, T* top, int32_t* pick) {
-  __shared__ T best_s[kThreads];
-  __shared__ int32_t who_s[kThreads];
   const int64_t b = blockIdx.x;
   T best = -std::numeric_limits<T>::infinity();
   int32_t who = std::numeric_limits<int32_t>::max();
@@ -65,17 +62,7 @@ __global__ void Worst(const T* rel, const uint32_t* I, int64_t N, int64_t B, int
     const int32_t gi = int32_t(I[c]) - int32_t(b * (N / B));
     if (worse(rel[c], gi, best, who)) { best = rel[c]; who = gi; }
   }
-  best_s[threadIdx.x] = best;
-  who_s[threadIdx.x] = who;
-  __syncthreads();
-  for (int s = blockDim.x / 2; s > 0; s >>= 1) {
-    if (threadIdx.x < s && worse(best_s[threadIdx.x + s], who_s[threadIdx.x + s], best_s[threadIdx.x], who_s[threadIdx.x])) {
-      best_s[threadIdx.x] = best_s[threadIdx.x + s];
-      who_s[threadIdx.x] = who_s[threadIdx.x + s];
-    }
-    __syncthreads();
-  }
-  if (threadIdx.x == 0) { top[b] = best_s[0]; pick[b] = who_s[0]; }
+  block_worst(best, who, top + b, pick + b);
 }
 
 template <typename T, ffi::DataType DT>

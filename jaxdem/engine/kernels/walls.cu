@@ -16,6 +16,7 @@
 
 #include "contact_laws.h"
 #include "wall_slot.h"
+#include "worst_block.cuh"
 #include "xla/ffi/api/ffi.h"
 #include "wall_ffi.h"
 
@@ -24,8 +25,6 @@ namespace ffi = xla::ffi;
 namespace {
 
 using namespace jaxdem;
-
-constexpr int kThreads = 256;
 
 template <typename T>
 __global__ void WallSlots(WallCopy<T> c0, WallLaws L, int64_t B, T* F, T* Tq, T* fw, T* rel, int32_t* who) {
@@ -53,24 +52,12 @@ __global__ void WallSlots(WallCopy<T> c0, WallLaws L, int64_t B, T* F, T* Tq, T*
 // lowest grain index (the CPU kernel's sequential scan gives the same pair).
 template <typename T>
 __global__ void WallWorst(const T* rel, const int32_t* grain, int64_t S, T* top, int32_t* pick) {
-  __shared__ T best_s[kThreads];
-  __shared__ int32_t who_s[kThreads];
   const int64_t b = blockIdx.x;
   T best = -std::numeric_limits<T>::infinity();
   int32_t who = std::numeric_limits<int32_t>::max();
   for (int64_t c = b * S + threadIdx.x; c < (b + 1) * S; c += blockDim.x)
     if (worse(rel[c], grain[c], best, who)) { best = rel[c]; who = grain[c]; }
-  best_s[threadIdx.x] = best;
-  who_s[threadIdx.x] = who;
-  __syncthreads();
-  for (int s = blockDim.x / 2; s > 0; s >>= 1) {
-    if (threadIdx.x < s && worse(best_s[threadIdx.x + s], who_s[threadIdx.x + s], best_s[threadIdx.x], who_s[threadIdx.x])) {
-      best_s[threadIdx.x] = best_s[threadIdx.x + s];
-      who_s[threadIdx.x] = who_s[threadIdx.x + s];
-    }
-    __syncthreads();
-  }
-  if (threadIdx.x == 0) { top[b] = best_s[0]; pick[b] = who_s[0]; }
+  block_worst(best, who, top + b, pick + b);
 }
 
 template <typename T, ffi::DataType DT>
