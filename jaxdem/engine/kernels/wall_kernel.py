@@ -1,5 +1,5 @@
-"""The planes' and rectangles' contact pass by the fused kernel (walls.cc), for
-:func:`jaxdem.engine.wall_pass.wall_pass` when ``spec.kernel == "fused"``.
+"""The planes' and rectangles' contact pass by the fused kernel (walls.cc; on a GPU
+walls.cu), for :func:`jaxdem.engine.wall_pass.wall_pass` when ``spec.kernel == "fused"``.
 
 Its XLA reference is the planes' and rectangles' pass the XLA path runs; wall_pass wraps
 the kernel in a ``jax.custom_jvp`` that takes the reference's ``jvp`` as its rule, so
@@ -21,7 +21,7 @@ import numpy as np
 from jaxdem.engine import walls as wl
 from jaxdem.engine.kernels import build, laws
 
-# a wall's row of the geometry table (walls.cc enum Geo)
+# a wall's row of the geometry table (wall_slot.h enum Geo)
 GEO_COLUMNS = ("kind", "nx", "ny", "nz", "ox", "oy", "oz", "vx", "vy", "vz", "ux", "uy", "uz", "wx", "wy", "wz", "lu", "lv",
                "vwx", "vwy", "vwz", "hwx", "hwy", "hwz")
 
