@@ -45,23 +45,6 @@ SCENES = {"sorter": "micro-sorter, N = 250, 10 Hz, dt 8e-4", "sorter_history": "
           "zigzag": "zigzag chain, k = 2, mixture, dt 4e-4"}
 
 
-def _squeezed(cfg, seed=0, squeeze=0.8, speed=1.0, extra=8):
-    """A scene file's scene on its pour lattice squeezed toward its centre (by ``squeeze``),
-    moving at random (``speed``), prepared with list slack ``extra``: (spec, params, state)."""
-    from jaxdem.engine import step as stp
-    from jaxdem.scene import geometry as geo
-    from jaxdem.scene.build import build, channel_state
-    from jaxdem.scene.channel import resolve
-
-    rcfg = resolve(cfg)
-    spec, params, ch, N, _ = build(rcfg)
-    rng = np.random.default_rng(seed)
-    pos = geo.pour_lattice(ch, N, z0=1.0, seed=seed)
-    pos = pos.mean(0) + squeeze * (pos - pos.mean(0))
-    st = channel_state(rcfg, spec, pos, vel=rng.normal(0, speed, (N, 3)), omega=rng.normal(0, speed, (N, 3)), seed=seed)
-    return spec, params, stp.prepare(spec, params, st, extra_capacity=extra)
-
-
 def scene(name):
     import scenes
 
@@ -73,10 +56,10 @@ def scene(name):
     if name == "bed_history":  # the slack its lists need over 10 000 unchecked steps
         return scenes.bed(2000, tangential="history", extra=8)
     if name == "mixture":
-        return _squeezed({"channel": {"N": 250, "frequency_hz": 10.0}, "species": MIX, "scene": {"dt": 8e-4}},
-                         squeeze=1.0, speed=0.1)
-    return _squeezed({"channel": {"kind": "zigzag", "k": 2, "N": 160, "frequency_hz": 7.5, "feed_rate": 50.0},
-                      "species": MIX, "scene": {"dt": 4e-4}})
+        return scenes.squeezed({"channel": {"N": 250, "frequency_hz": 10.0}, "species": MIX, "scene": {"dt": 8e-4}},
+                               squeeze=1.0, speed=0.1, extra=8)
+    return scenes.squeezed({"channel": {"kind": "zigzag", "k": 2, "N": 160, "frequency_hz": 7.5, "feed_rate": 50.0},
+                            "species": MIX, "scene": {"dt": 4e-4}}, extra=8)
 
 
 def divergence(name="sorter", steps=10000, every=250):

@@ -187,19 +187,16 @@ def test_mixture_pass_equals_the_xla_path():
 def _squeezed(cfg, seed=0):
     """(spec (XLA pass), params, prepared state) of a scene file's scene, its grains on
     the pour lattice squeezed toward their centre (contacts from the first step) and
-    moving at random."""
-    from jaxdem.scene import geometry as geo
-    from jaxdem.scene.build import channel_state
+    moving at random (experiments/bench/scenes.squeezed)."""
+    import sys
+    from pathlib import Path
 
-    rcfg = resolve(cfg)
-    spec, params, ch, N, _ = build(rcfg)
+    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
+    import scenes
+
+    spec, params, st = scenes.squeezed(cfg, seed)
     assert spec.kernel == "fused"
-    spec = spec.replace(kernel="xla")
-    rng = np.random.default_rng(seed)
-    pos = geo.pour_lattice(ch, N, z0=1.0, seed=seed)
-    pos = pos.mean(0) + 0.8 * (pos - pos.mean(0))
-    st = channel_state(rcfg, spec, pos, vel=rng.normal(0, 1, (N, 3)), omega=rng.normal(0, 1, (N, 3)), seed=seed)
-    return spec, params, stp.prepare(spec, params, st, extra_capacity=2)
+    return spec.replace(kernel="xla"), params, st
 
 
 MIX = [{"name": "wheat", "fraction": 0.5, "diameter": 1.0, "density": 1.0},

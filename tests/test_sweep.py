@@ -114,34 +114,6 @@ def _batch(hz_list, N=60, seed=0):
     return spec, [b[1] for b in built], states
 
 
-def test_a_fresh_start_takes_the_lists_allocated_for_the_same_grains_and_walls(monkeypatch):
-    """One by one, the points of a sweep start from one poured state: the second point's
-    lists are the first's, without allocating again, and equal a fresh allocation; moved
-    grains or other walls allocate anew."""
-    from jaxdem.studies.sweep import batch as bt
-
-    spec, plist, states = _batch([6.0, 9.0])
-    calls = []
-    real = bt.allocate_batch
-    monkeypatch.setattr(bt, "allocate_batch", lambda *a, **k: calls.append(1) or real(*a, **k))
-    bt._LISTS.clear()
-    one = [bt.prepare_batch(spec, stack_trees([p]), stack_trees([s]), 2) for p, s in zip(plist, states)]
-    assert len(calls) == 1  # the second point (another frequency) reused the first's lists
-    fresh = real(spec, stack_trees([states[1]]), 2, stack_trees([plist[1]]))
-    for u, v in zip(jax.tree_util.tree_leaves((one[1].nbrs, one[1].pairs, one[1].wall_lists)), jax.tree_util.tree_leaves(fresh),
-                    strict=True):
-        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
-    moved = states[0].replace(pos=states[0].pos.at[0, 0].add(0.3))
-    bt.prepare_batch(spec, stack_trees([plist[0]]), stack_trees([moved]), 2)
-    assert len(calls) == 2
-    bt.prepare_batch(spec, stack_trees([plist[0]]), stack_trees([states[0]]), 3)  # other slack
-    assert len(calls) == 3
-    w0 = plist[0].walls[0]
-    shifted = plist[0].replace(walls=(w0.replace(origin=w0.origin + 0.01),) + tuple(plist[0].walls[1:]))
-    bt.prepare_batch(spec, stack_trees([shifted]), stack_trees([states[0]]), 2)
-    assert len(calls) == 4
-
-
 @pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
 def test_batch_of_one_equals_the_single_run():
     spec, plist, states = _batch([8.0])

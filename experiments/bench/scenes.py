@@ -64,6 +64,25 @@ def sorter(N=250, frequency_hz=5.0, dt=DT, dtype="float64", neighbor="auto", pou
     return spec, params, stp.prepare(spec, params, st, extra_capacity=extra)
 
 
+def squeezed(cfg, seed=0, squeeze=0.8, speed=1.0, extra=2):
+    """(spec, params, state prepared with list slack ``extra``) of a scene file's scene,
+    its grains on the pour lattice squeezed toward their centre by ``squeeze`` (contacts
+    from the first step) and moving at random (``speed``): a start without a pour."""
+    harness.setup()
+    from jaxdem.engine import step as stp
+    from jaxdem.scene import geometry as geo
+    from jaxdem.scene.build import build, channel_state
+    from jaxdem.scene.channel import resolve
+
+    rcfg = resolve(cfg)
+    spec, params, ch, N, _ = build(rcfg)
+    rng = np.random.default_rng(seed)
+    pos = geo.pour_lattice(ch, N, z0=1.0, seed=seed)
+    pos = pos.mean(0) + squeeze * (pos - pos.mean(0))
+    st = channel_state(rcfg, spec, pos, vel=rng.normal(0, speed, (N, 3)), omega=rng.normal(0, speed, (N, 3)), seed=seed)
+    return spec, params, stp.prepare(spec, params, st, extra_capacity=extra)
+
+
 def chamber(N=250, extra=0, log=lambda *a: None):
     """(spec, params, state, pos, geo) of the closed chamber (cell list, dt 5e-4, 5 Hz, at
     rest); the lists get ``extra`` capacity (0: run.simulate's default).  ``geo`` holds the

@@ -102,50 +102,17 @@ def _wall_lists_batch(spec, st_b, extra_capacity, params_b):
 
 
 def _with_lists(spec, st_b, extra_capacity, params_b=None):
-    """st_b with new shared lists; the springs follow their pairs to the new slots.
-
-    A batch without lists yet (a point's fresh start) takes the lists allocated for the
-    same spec, slack, grains and walls earlier in this process (:func:`_lists_key`): the
-    points of a sweep run one by one start from one poured state, so each would allocate
-    the same lists again (about a tenth of a second a point)."""
+    """st_b with new shared lists; the springs follow their pairs to the new slots."""
     import jax
 
     from jaxdem.engine import neighbors as nb
     from jaxdem.engine.state import replace
 
-    key = _lists_key(spec, st_b, extra_capacity, params_b) if st_b.pairs is None else None
-    if key is not None and key in _LISTS:
-        nbrs_b, pairs_b, wl_b = _LISTS[key]
-        return replace(st_b, nbrs=nbrs_b, pairs=pairs_b, wall_lists=wl_b)
     nbrs_b, pairs_b, wl_b = allocate_batch(spec, st_b, extra_capacity, params_b)
-    if key is not None:
-        while len(_LISTS) >= 4:
-            _LISTS.pop(next(iter(_LISTS)))
-        _LISTS[key] = (nbrs_b, pairs_b, wl_b)
     hist = st_b.history
     if spec.history and hist is not None and st_b.pairs is not None:
         hist = jax.vmap(lambda o, p, h: nb.remap_history(o, p, h, spec.n))(st_b.pairs, pairs_b, hist)
     return replace(st_b, nbrs=nbrs_b, pairs=pairs_b, history=hist, wall_lists=wl_b)
-
-
-_LISTS: dict = {}  # (spec, slack, digest of the inputs) -> (nbrs, pairs, wall lists), the last few
-
-
-def _lists_key(spec, st_b, extra_capacity, params_b):
-    """What :func:`allocate_batch` reads, as a key: the spec, the slack, and a digest of the
-    grains' positions, activity, radii, masses and bodies and of the walls' parameters."""
-    import hashlib
-
-    import jax
-
-    h = hashlib.blake2b(digest_size=16)
-    body = None if st_b.bodies is None else st_b.bodies.of
-    walls = None if params_b is None else params_b.walls
-    for x in jax.tree_util.tree_leaves((st_b.pos, st_b.active, st_b.radius, st_b.mass, body, walls)):
-        a = np.asarray(x)
-        h.update(f"{a.dtype}{a.shape}".encode())
-        h.update(a.tobytes())
-    return spec, int(extra_capacity), h.hexdigest()
 
 
 def reallocate_batch(spec, st_b, extra_capacity, params_b=None):
