@@ -1,5 +1,6 @@
-"""The fused wall kernel (kernels/walls.cc: planes and rectangles) against the XLA pass it
-replaces (wall_pass._flat_walls_pass, through wall_pass._fused_walls), which stays the reference.
+"""The fused wall kernel (kernels/walls.cc: planes, rectangles and convex polygons) against
+the XLA pass it replaces (wall_pass._flat_walls_pass, through wall_pass._fused_walls), which
+stays the reference, and against the XLA path's wall pass (each general polygon on its own).
 
 * Every law the kernel covers (normal x damping, with and without friction, the viscous
   and the history tangential law, onset "touch" and "step", with and without the clamp),
@@ -9,6 +10,8 @@ replaces (wall_pass._flat_walls_pass, through wall_pass._fused_walls), which sta
   the history springs equal the XLA pass's to 1e-12 relative in float64.  The springs
   start from random ones (out of the tangent plane, some beyond the Coulomb cone), so the
   rotation, the growth and the slip all act.
+* Convex polygons that are not rectangles (a moving pentagon, a triangle), grains beyond
+  their edges and vertices included, for the laws and wall models above.
 * Near-wall lists (padding slots included), the micro-sorter over 1 000 whole steps.
 * ``vmap`` over a batch equals each copy alone; derivatives are the XLA pass's
   (jax.custom_jvp) and match central differences; no retrace when a parameter changes;
@@ -40,15 +43,22 @@ def _close(a, b, rtol=RTOL):
 
 
 def _box(normal="hertz", damping="dashpot", tangential="viscous", onset="touch", clamp=True, wall_model="flat",
-         lever="contact", N=60, dtype="float64", seed=0):
+         lever="contact", N=60, dtype="float64", seed=0, polygons=False):
     """N grains of two materials and unlike radii, each within reach of a wall of a box of
     five planes (x- moving along x) and a rectangle lid with one grain past its edge, with
-    random velocities and spins: (spec, params, state)."""
+    random velocities and spins: (spec, params, state).  ``polygons``: also a regular
+    pentagon in the lid's plane (moving along x and z) with one grain beyond an edge and
+    one beyond a vertex, and a triangle in the x+ plane."""
     L = 4.0
     walls = list(wl.box_walls((0, 0, 0), (L, L, L)))[:5]
     walls[0] = wl.plane((0, 0, 0), (1, 0, 0), move=wl.motion(A=0.05, nu=3.0, direction=(1, 0, 0), phase=0.3),
                         material=2, name="x-")
     walls.append(wl.rectangle((2.0, 2.0, L), (1, 0, 0), (0, 1, 0), 1.5, 1.5, material=2, name="lid"))
+    ang = np.pi / 2 + 2 * np.pi * np.arange(5) / 5  # a pentagon of circumradius 1.8 about (2, 2, L), a vertex at +y
+    penta = np.stack([2.0 + 1.8 * np.cos(ang), 2.0 + 1.8 * np.sin(ang), np.full(5, L)], axis=1)
+    if polygons:
+        walls.append(wl.polygon(penta, move=wl.motion(A=0.04, nu=2.0, direction=(0.6, 0, 0.8), phase=1.1), name="pentagon"))
+        walls.append(wl.polygon([(L, 0.5, 0.5), (L, 3.5, 0.5), (L, 2.0, 3.5)], material=1, name="triangle"))
     spec = jd.SceneSpec(n=N, normal=normal, damping=damping, tangential=tangential, onset=onset, clamp_normal=clamp,
                         neighbor="all_pairs", n_materials=3, dtype=dtype, max_radius=0.55, wall_model=wall_model,
                         wall_lever=lever, walls=tuple(w[0] for w in walls))
@@ -60,6 +70,11 @@ def _box(normal="hertz", damping="dashpot", tangential="viscous", onset="touch",
         gap = R[k] * rng.uniform(-0.04, 0.01)
         pos[k, ax] = R[k] + gap if side == 0 else L - R[k] - gap
     pos[-1] = (3.6, 3.6, L - 0.45)  # beyond the lid's edge (x, y > 3.5): its edge or corner is nearest
+    if polygons:  # 0.15 beyond the pentagon's vertex at +y, and beyond the middle of the edge after it
+        mid = np.pi / 2 + np.pi / 5
+        pos[-2] = (2.0, 3.95, L - 0.3)
+        pos[-3] = (2.0 + (1.8 * np.cos(np.pi / 5) + 0.15) * np.cos(mid), 2.0 + (1.8 * np.cos(np.pi / 5) + 0.15) * np.sin(mid),
+                   L - 0.3)
     m3 = lambda a, b, c, d, e, f: np.array([[a, b, c], [b, d, e], [c, e, f]])
     params = jd.make_params(spec, dt=2e-4, Y=np.array([2.7e5, 1.5e5, 4e5]), poisson=np.array([0.3, 0.25, 0.2]),
                             k_n=m3(1e5, 8e4, 9e4, 6e4, 7e4, 5e4), gamma_n=m3(15.0, 10.0, 12.0, 5.0, 8.0, 6.0),
@@ -121,10 +136,39 @@ def test_every_law_equals_the_xla_pass(normal, damping, tangential, onset, clamp
     assert int(jnp.sum(jnp.any(b[0] != 0, axis=0))) > 20  # most grains touch a wall
 
 
-def test_near_wall_lists_with_padding():
+@pytest.mark.parametrize("wall_model,lever", [("flat", "contact"), ("virtual_grain", "contact"), ("virtual_grain", "radius")])
+@pytest.mark.parametrize("normal,damping,tangential,onset,clamp",
+                         [("hertz", "dashpot", "viscous", "touch", True), ("hertz", "dashpot", "history", "touch", True),
+                          ("linear", "dashpot_e", "history", "step", False), ("hertz", "dashpot", "none", "step", False)])
+def test_convex_polygons_equal_the_xla_pass_and_the_xla_path(normal, damping, tangential, onset, clamp, wall_model, lever):
+    """The pentagon and the triangle in the kernel's one pass: the same as the XLA pass
+    over them as its reference, and as the XLA path's wall pass, which runs each on its own
+    (wall_pass.wall_pass with kernel "xla"); the grains beyond the pentagon's edge and
+    vertex touch it."""
+    spec, params, st = _box(normal, damping, tangential, onset, clamp, wall_model, lever, polygons=True)
+    assert wp._one_pass_walls(spec.replace(kernel="fused")) == tuple(range(len(spec.walls)))
+    assert wp._one_pass_walls(spec.replace(kernel="xla")) == tuple(range(len(spec.walls) - 2))
+    a, b = _passes(spec, params, st)
+    _check(a, b)
+    run = lambda sp: jax.jit(lambda s: wp.wall_pass(sp, params, s, s.pos.T, s.vel.T, s.omega.T, s.t, s.wall_history))(st)
+    f, x = run(spec.replace(kernel="fused")), run(spec.replace(kernel="xla"))
+    for u, v in zip(jax.tree.leaves(f), jax.tree.leaves(x), strict=True):
+        _close(u, v)
+    pent, tri = len(spec.walls) - 2, len(spec.walls) - 1
+    assert float(jnp.linalg.norm(x[3][pent])) > 0 and float(jnp.linalg.norm(x[3][tri])) > 0
+    # the grains beyond the pentagon's vertex and edge: their foot points on its boundary
+    for k in (spec.n - 2, spec.n - 3):
+        foot, _, d = wl.foot_point(spec.walls[pent], params.walls[pent], st.pos[k][None],
+                                   wl.offset(spec.walls[pent], params.walls[pent], st.t)[0])
+        assert 0.15 < float(d[0]) < float(st.radius[k])
+        assert float(jnp.max(jnp.abs(a[0][:, k] - b[0][:, k]))) <= RTOL * float(jnp.max(jnp.abs(b[0])))
+
+
+@pytest.mark.parametrize("polygons", [False, True])
+def test_near_wall_lists_with_padding(polygons):
     """Lists for some walls (the others every grain), padded with N: the same as the XLA
     pass over the same lists."""
-    spec, params, st = _box(wall_model="virtual_grain")
+    spec, params, st = _box(wall_model="virtual_grain", polygons=polygons)
     N = spec.n
     near = [np.flatnonzero(np.asarray(jax.jit(lambda s, k=k: wl.foot_point(spec.walls[k], params.walls[k], s.pos,
                                                                             jnp.zeros(3))[2])(st)) < 0.8)
@@ -153,9 +197,9 @@ def test_sorter_steps_alike_on_both_paths():
     _close(y.wall_force, x.wall_force, rtol=1e-9)
 
 
-@pytest.mark.parametrize("tangential", ["viscous", "history"])
-def test_vmap_equals_each_copy_alone(tangential):
-    spec, params, st = _box(wall_model="virtual_grain", tangential=tangential)
+@pytest.mark.parametrize("tangential,polygons", [("viscous", False), ("history", False), ("viscous", True)])
+def test_vmap_equals_each_copy_alone(tangential, polygons):
+    spec, params, st = _box(wall_model="virtual_grain", tangential=tangential, polygons=polygons)
     sf = spec.replace(kernel="fused")
     scales = jnp.array([0.5, 1.0, 3.0])
 
@@ -171,9 +215,9 @@ def test_vmap_equals_each_copy_alone(tangential):
     assert float(jnp.max(jnp.abs(out[0][0] - out[0][2]))) > 1e-3
 
 
-@pytest.mark.parametrize("tangential", ["viscous", "history"])
-def test_derivatives_are_the_xla_passs_and_match_finite_differences(tangential):
-    spec, params, st = _box(N=30, seed=2, tangential=tangential)
+@pytest.mark.parametrize("tangential,polygons", [("viscous", False), ("history", False), ("history", True)])
+def test_derivatives_are_the_xla_passs_and_match_finite_differences(tangential, polygons):
+    spec, params, st = _box(N=30, seed=2, tangential=tangential, polygons=polygons)
     rng = np.random.default_rng(5)
     dx = jnp.asarray(rng.normal(size=st.pos.shape)) * 1e-2
     dA = 1.0
@@ -220,12 +264,13 @@ def test_the_kernel_takes_every_tangential_law_on_the_fused_path_only():
         assert not wall_kernel.supports(spec.replace(kernel="xla"))
 
 
-@pytest.mark.parametrize("onset", ["touch", "step"])
-def test_a_history_friction_bed_on_walls_steps_alike_on_both_paths(onset):
-    """Grains in a box of planes and a rectangle lid, one wall shaking, with the history
-    spring at the walls and between the grains, 2 000 whole steps: positions apart by
-    round-off growth only, the wall springs alike, and several of them loaded."""
-    spec, params, st = _box(tangential="history", onset=onset, N=40, seed=3)
+@pytest.mark.parametrize("onset,polygons", [("touch", False), ("step", False), ("touch", True)])
+def test_a_history_friction_bed_on_walls_steps_alike_on_both_paths(onset, polygons):
+    """Grains in a box of planes and a rectangle lid (with ``polygons`` also a pentagon
+    and a triangle, moving), one wall shaking, with the history spring at the walls and
+    between the grains, 2 000 whole steps: positions apart by round-off growth only, the
+    wall springs alike, and several of them loaded."""
+    spec, params, st = _box(tangential="history", onset=onset, N=40, seed=3, polygons=polygons)
     params = params.replace(gravity=jnp.asarray([0.0, 0.0, -20.0]))  # a bed on the floor within the run
     st = stp.prepare(spec, params, st.replace(vel=0.1 * st.vel, omega=0.1 * st.omega))
     roll = lambda sp: jax.jit(lambda s: jax.lax.scan(lambda q, _: (stp.step(sp, params, q), None), s, None, length=2000)[0])

@@ -1,5 +1,5 @@
-"""The fused kernels (``contact.kernel = "fused"``: the grain-grain pass, the planes' and
-rectangles' pass, the neighbour-list rebuild) against the XLA path, side by side in one
+"""The fused kernels (``contact.kernel = "fused"``: the grain-grain pass, the walls'
+pass, the neighbour-list rebuild) against the XLA path, side by side in one
 process: whole steps (``step.step``, or
 ``step.batched_step`` for a batch) as jitted ``lax.scan``s of ``--steps`` steps from
 the same prepared state, timed round-robin (harness.interleave), on one core.

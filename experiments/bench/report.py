@@ -78,7 +78,7 @@ def fused(fk):
     cmd = fk["meta"]["command"]
     L = ["## The fused kernels against the XLA path", "",
          f"`{cmd}` (experiments/bench/fused_kernels.py; experiments/bench/fused_kernels.json): whole steps with "
-         "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass, the planes' and rectangles' pass and the "
+         "`contact.kernel = \"xla\"` and `\"fused\"` (the grain-grain pass, the walls' pass and the "
          "neighbour-list rebuild as C++ kernels, with every law of the pair kernel, the history spring included, at "
          "the grains and at the walls; everything else the same XLA program), jitted scans timed round-robin in one "
          f"process on one core (`taskset -c 1`), best of {fk['repeats']}.", ""]

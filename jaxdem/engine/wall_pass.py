@@ -24,7 +24,8 @@ perpendicular dropped from the grain's centre onto the wall, distance d:
 Component-first like the pair pass (:mod:`jaxdem.engine.pairs`): pos, vel, omega enter (3, N).
 A static wall with a near-wall list (:mod:`jaxdem.engine.wall_lists`) is evaluated for its
 listed grains only.  The planes and rectangles of a scene run as one pass over all
-their slots (:func:`_flat_walls_pass`), each other wall on its own."""
+their slots (:func:`_flat_walls_pass`), each other wall on its own; the fused kernel
+takes every wall, convex polygons included, in one pass."""
 
 from __future__ import annotations
 
@@ -51,8 +52,9 @@ def wall_contact(spec: SceneSpec, params: Params, st: State, k_wall: int, pos: F
     ``g`` (K,), the grains g only: pos and vel are then theirs, (3, K).  Returns
     (contact, constants, distance to the foot point, velocity relative to the wall).
 
-    The general polygons run through this one wall at a time; the planes and rectangles
-    run together through :func:`_flat_walls_pass`.  (Computing the geometry of all walls
+    On the XLA path the general polygons run through this one wall at a time; the planes
+    and rectangles run together through :func:`_flat_walls_pass` (on the fused path every
+    wall does).  (Computing the geometry of all walls
     as one (W, N) batch was measured 1.6x slower: XLA:CPU recomputed the batched geometry
     in each consumer fusion.)"""
     wspec = spec.walls[k_wall]
@@ -126,8 +128,15 @@ def _radius(c: Contact) -> Float[Array, " *S"]:
 
 
 def _flat_wall(wspec):
-    """A wall the one-pass path handles: a plane or a rectangle (one foot-point formula)."""
+    """A wall the XLA path's one pass handles: a plane or a rectangle (one foot-point formula)."""
     return wspec.kind == "plane" or (wspec.kind == "polygon" and wspec.rectangle)
+
+
+def _one_pass_walls(spec: SceneSpec) -> tuple[int, ...]:
+    """The walls of the one pass: every wall for the fused kernel (its slot finds a convex
+    polygon's foot point too), the planes and rectangles for the XLA pass."""
+    fused = wall_kernel.supports(spec)
+    return tuple(kw for kw, ws in enumerate(spec.walls) if fused or _flat_wall(ws))
 
 
 def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N"], vel: Float[Array, "3 N"],
@@ -142,12 +151,14 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
 
     The planes and rectangles run as ONE pass over their slots together (every grain for
     a wall without a near-wall list, the listed grains for one with):
-    :func:`_flat_walls_pass`.  Each other wall (a general polygon) runs on its own.
+    :func:`_flat_walls_pass`, or with ``spec.kernel = "fused"`` the fused kernel, which
+    takes the convex polygons too.  On the XLA path each other wall (a general polygon)
+    runs on its own.
     ``one_pass=False`` runs every wall on its own (the reference the tests compare with)."""
     N = pos.shape[1]
     W = len(spec.walls)
     lists = None if st.wall_lists is None else st.wall_lists.idx
-    flat = [kw for kw in range(W) if one_pass and _flat_wall(spec.walls[kw])]
+    flat = list(_one_pass_walls(spec)) if one_pass else []
     F = jnp.zeros_like(pos)
     T = jnp.zeros_like(pos) if spec.friction else None
     on_wall: list[Array] = [jnp.zeros(3, pos.dtype)] * W  # each filled below
@@ -209,13 +220,15 @@ def wall_pass(spec: SceneSpec, params: Params, st: State, pos: Float[Array, "3 N
 
 
 def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
-    """The planes and rectangles ``ks`` as one contact pass over their slots.
+    """The planes and rectangles ``ks`` as one contact pass over their slots (convex
+    polygons too, as the fused kernel's reference).
 
     The slots are the walls' in turn: every grain for a wall without a near-wall list
     (no gather), the listed grains for a wall with one (one gather per run of such
     walls).  Each wall's foot point is computed on its own slots with its own formula
     (plane: foot of the perpendicular, signed distance; rectangle: the grain's
-    coordinates along the two edges clamped: :func:`jaxdem.engine.walls.foot_point_t`)
+    coordinates along the two edges clamped; polygon: the edge search,
+    :func:`jaxdem.engine.walls.foot_point_t`)
     and the results are concatenated; the laws, the scatter onto the grains and the
     worst overlap then run once for all the slots.  The walls' forces reach a grain in
     the same order as one wall at a time, so the forces agree with that path to
@@ -324,7 +337,7 @@ def _flat_walls_pass(spec, params, st, pos, vel, omega, t, whist, ks, lists):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _fused_walls(key, args):
     """(force, torque or None, force on each wall (W,3), worst overlap, the walls' history
-    springs (W, N, 3) or None) of the planes and rectangles by the fused kernel
+    springs (W, N, 3) or None) of the walls ``order`` by the fused kernel
     (:func:`jaxdem.engine.kernels.wall_kernel.flat_walls`); key = (spec, the walls in
     order), args = (params, st, pos, vel, omega, t, lists, the springs (N, W_all, 3) or None)."""
     spec, order = key
@@ -348,7 +361,7 @@ def _fused_walls_jvp(key, primals, tangents):
 
 
 def fused_agreement(spec: SceneSpec, params: Params, st: State, repeats: int = 5) -> dict:
-    """The fused planes' and rectangles' pass of the default backend (on a GPU walls.cu)
+    """The fused walls' pass of the default backend (on a GPU walls.cu)
     against the XLA pass at the state ``st``: the largest differences of force, torque and
     the walls' forces relative to the XLA pass's largest, of the worst overlap, and each
     pass's time per call (seconds, the best of ``repeats`` after a compiling call), as
@@ -356,8 +369,9 @@ def fused_agreement(spec: SceneSpec, params: Params, st: State, repeats: int = 5
     from jaxdem.engine.kernels.agreement import rel_diff as rel
     from jaxdem.engine.kernels.agreement import run_both
 
-    flat = tuple(kw for kw in range(len(spec.walls)) if _flat_wall(spec.walls[kw]))
-    key = (spec.replace(kernel="fused"), flat)
+    sf = spec.replace(kernel="fused")
+    flat = _one_pass_walls(sf)
+    key = (sf, flat)
     lists = None if st.wall_lists is None else st.wall_lists.idx
     args = (params, st, st.pos.T, st.vel.T, st.omega.T, st.t, lists, st.wall_history)
     out, times = run_both(lambda a: _fused_walls(key, a), lambda a: _fused_walls_reference(key, a), args, repeats)

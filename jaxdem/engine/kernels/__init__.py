@@ -8,7 +8,7 @@ tens of kernels per pass (``[contact] kernel``).
   table the kernels read.
 * :mod:`.pair_kernel` calls the pair kernel; :func:`jaxdem.engine.pairs.pair_pass`
   routes through it with derivatives from the XLA pass (``jax.custom_jvp``).
-* :mod:`.wall_kernel` calls the planes' and rectangles' kernel (walls.cc) for
+* :mod:`.wall_kernel` calls the walls' kernel (walls.cc: planes, rectangles, polygons) for
   :func:`jaxdem.engine.wall_pass.wall_pass`, with derivatives from the XLA pass.
 * :mod:`.neighbor_kernel` rebuilds the neighbour lists (neighbors.cc) for
   :func:`jaxdem.engine.step.rebuild_lists`: the lists jax-md's cell list gives, sorted.

@@ -8,7 +8,7 @@ load the cached library (milliseconds).  Nothing is built at install time, so a
 ``pip install`` needs no compiler: without one the kernels are unavailable and
 ``kernel = "auto"`` takes the XLA pass.
 
-The pair pass and the planes' and rectangles' pass also have CUDA sources (pairs.cu,
+The pair pass and the walls' pass also have CUDA sources (pairs.cu,
 walls.cu), built with nvcc (``$NVCC``) the same way by :func:`load_cuda`.  On a GPU,
 ``kernel = "fused"`` runs those two as kernels and the list rebuild and the bodies as
 their XLA passes (:func:`as_kernel`); ``"auto"`` takes the XLA path there, the fused
@@ -41,7 +41,7 @@ TARGETS = {"JaxdemPairPassF64": "jaxdem_pair_pass_f64", "JaxdemPairPassF32": "ja
            "JaxdemRebuildF64": "jaxdem_rebuild_f64", "JaxdemRebuildF32": "jaxdem_rebuild_f32",
            **{f"JaxdemBody{k.title()}F{b}": f"jaxdem_body_{k}_f{b}" for k in ("rotation", "spheres", "wrench") for b in (64, 32)}}
 FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-march=native", "-fno-math-errno")
-# The CUDA sources (nvcc): the pair pass and the planes' and rectangles' pass, sharing
+# The CUDA sources (nvcc): the pair pass and the walls' pass, sharing
 # their slots with pairs.cc and walls.cc (pair_slot.h, wall_slot.h), for the GPUs of
 # compute capability 8.0 and 9.0 (A100, H100/H200) and as PTX for later ones.
 CUDA_SOURCES = ("pairs.cu", "walls.cu")

@@ -44,8 +44,9 @@ WallCopy<T> wall_inputs(ffi::Buffer<DT>& pos, ffi::Buffer<DT>& vel, ffi::Buffer<
   const int64_t W = wall_material.element_count() / nb;
   const bool spring = L.tangential == 2;
   const int64_t WH = spring ? hist.element_count() / (nb * N * 3) : 0;  // the scene's walls
-  if (L.tangential > 2 || radius.element_count() != nb * N || start.element_count() != nb * (W + 1) ||
-      geo.element_count() != nb * W * GEO || table.element_count() != nb * M * M * NCOL || dt_.element_count() != nb ||
+  const int64_t G = W > 0 ? geo.element_count() / (nb * W) : GEO;  // a row: GEO columns, then polygon vertices
+  if (L.tangential > 2 || G < GEO || (G - GEO) % 3 != 0 || radius.element_count() != nb * N ||
+      start.element_count() != nb * (W + 1) || geo.element_count() != nb * W * G || table.element_count() != nb * M * M * NCOL || dt_.element_count() != nb ||
       on_wall->element_count() != nb * W * 3 ||
       (spring && (hist.element_count() != nb * N * WH * 3 || hist_wall.element_count() != nb * W ||
                   hist_out->element_count() != nb * W * N * 3 || S != W * N)) ||
@@ -55,7 +56,7 @@ WallCopy<T> wall_inputs(ffi::Buffer<DT>& pos, ffi::Buffer<DT>& vel, ffi::Buffer<
                   active.typed_data(), material.typed_data(), slot_grain.typed_data(), start.typed_data(),
                   geo.typed_data(), wall_material.typed_data(), table.typed_data(), dt_.typed_data(),
                   hist.typed_data(), hist_wall.typed_data(), vel_half.typed_data(), omega_half.typed_data(),
-                  hist_out->typed_data(), N, M, W, S, WH, T(0)};
+                  hist_out->typed_data(), N, M, W, S, WH, G, T(0)};
   B = nb;
   return c;
 }

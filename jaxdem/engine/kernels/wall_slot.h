@@ -1,4 +1,4 @@
-// One slot of the planes' and rectangles' pass: the contact of wall a with the slot's
+// One slot of the walls' pass (planes, rectangles, convex polygons): the contact of wall a with the slot's
 // grain, shared by the CPU wall kernel (walls.cc, one loop over the slots) and the CUDA
 // one (walls.cu, one thread a slot).  It returns the force and torque on the grain (the
 // wall gets minus the force), whether the slot is in contact and its overlap ratio; the
@@ -13,8 +13,12 @@
 
 namespace jaxdem {
 
-// columns of a wall's row of geo (kernels/wall_kernel.py GEO_COLUMNS)
-enum Geo { KIND = 0, NX, NY, NZ, OX, OY, OZ, VX, VY, VZ, UX, UY, UZ, WX, WY, WZ, LU, LV, VWX, VWY, VWZ, HWX, HWY, HWZ, GEO };
+// columns of a wall's row of geo (kernels/wall_kernel.py GEO_COLUMNS); a row is G >= GEO
+// wide: a convex polygon's NV shifted vertices follow the GEO columns, x, y, z each
+enum Geo { KIND = 0, NX, NY, NZ, OX, OY, OZ, VX, VY, VZ, UX, UY, UZ, WX, WY, WZ, LU, LV, VWX, VWY, VWZ, HWX, HWY, HWZ,
+           NV, GEO };
+// a row's KIND
+enum WallKind { PLANE = 0, RECTANGLE = 1, POLYGON = 2 };
 
 // The laws and wall model (kernels/laws.py codes, wall_kernel.py attributes).
 struct WallLaws {
@@ -32,7 +36,7 @@ struct WallCopy {
   const int32_t* mat;
   const uint32_t* sg;  // each slot's grain (>= N: a padding slot)
   const int32_t* st;   // wall a's slots: st[a] .. st[a + 1]
-  const T* geo;        // (W, GEO)
+  const T* geo;        // (W, G)
   const int32_t* mw;   // each wall's material
   const T* tab;        // (M, M, NCOL)
   const T* dts;
@@ -40,7 +44,7 @@ struct WallCopy {
   const int32_t* hw;
   const T *hv, *hwo;
   T* Z;
-  int64_t N, M, W, S, WH;
+  int64_t N, M, W, S, WH, G;
   T dt;
 };
 
@@ -49,7 +53,7 @@ JAXDEM_HD inline WallCopy<T> copy_at(const WallCopy<T>& c0, int64_t b, bool spri
   WallCopy<T> c = c0;
   const int64_t N = c0.N;
   c.p += b * 3 * N; c.v += b * 3 * N; c.w += b * 3 * N; c.R += b * N; c.m += b * N; c.act += b * N; c.mat += b * N;
-  c.sg += b * c0.S; c.st += b * (c0.W + 1); c.geo += b * c0.W * GEO; c.mw += b * c0.W; c.tab += b * c0.M * c0.M * NCOL;
+  c.sg += b * c0.S; c.st += b * (c0.W + 1); c.geo += b * c0.W * c0.G; c.mw += b * c0.W; c.tab += b * c0.M * c0.M * NCOL;
   c.dt = c0.dts[b];
   if (spring) { c.H += b * N * c0.WH * 3; c.hw += b * c0.W; c.Z += b * c0.W * N * 3; }
   if (half) { c.hv += b * 3 * N; c.hwo += b * 3 * N; }
@@ -65,11 +69,37 @@ struct WallOut {
   bool hit;
 };
 
+// The grain at (x, y, z), height h above the plane of a convex polygon with unit normal n
+// and nv shifted vertices vtx (x, y, z each, in order), minus its closest point of the
+// polygon (walls.py foot_point_t): h n where its projection falls inside every edge, else
+// the offset from the closest point of the nearest edge (the first on ties, as argmin).
+template <typename T>
+JAXDEM_HD JAXDEM_INLINE void polygon_offset(const T* vtx, int64_t nv, T nx, T ny, T nz, T x, T y, T z, T h, T& ex,
+                                            T& ey, T& ez) {
+  const T qx = x - h * nx, qy = y - h * ny, qz = z - h * nz;  // the projection
+  bool inside = true;
+  T best = T(0);
+  for (int64_t j = 0; j < nv; ++j) {
+    const T* a = vtx + 3 * j;
+    const T* b = vtx + 3 * (j + 1 < nv ? j + 1 : 0);
+    const T sx = b[0] - a[0], sy = b[1] - a[1], sz = b[2] - a[2];  // the edge
+    // its in-plane normal pointing inside, -(e x n)
+    const T ix = -(sy * nz - sz * ny), iy = -(sz * nx - sx * nz), iz = -(sx * ny - sy * nx);
+    if (ix * (qx - a[0]) + iy * (qy - a[1]) + iz * (qz - a[2]) < T(0)) inside = false;
+    const T rx = x - a[0], ry = y - a[1], rz = z - a[2];
+    const T s = std::min(std::max((rx * sx + ry * sy + rz * sz) / (sx * sx + sy * sy + sz * sz), T(0)), T(1));
+    const T ox = rx - s * sx, oy = ry - s * sy, oz = rz - s * sz;
+    const T d2 = ox * ox + oy * oy + oz * oz;
+    if (j == 0 || d2 < best) { best = d2; ex = ox; ey = oy; ez = oz; }
+  }
+  if (inside) { ex = h * nx; ey = h * ny; ez = h * nz; }
+}
+
 // The contact of slot c of wall a (c in st[a] .. st[a + 1]).
 template <typename T>
 JAXDEM_HD JAXDEM_INLINE WallOut<T> wall_slot(const WallCopy<T>& in, const WallLaws& L, int64_t a, int64_t c) {
   const int64_t N = in.N;
-  const T* g = in.geo + a * GEO;
+  const T* g = in.geo + a * in.G;
   const T* px = in.p; const T* py = px + N; const T* pz = py + N;
   const uint32_t i = in.sg[c];
   const bool ok = i < uint32_t(N);
@@ -79,13 +109,18 @@ JAXDEM_HD JAXDEM_INLINE WallOut<T> wall_slot(const WallCopy<T>& in, const WallLa
   const T x = px[ii], y = py[ii], z = pz[ii];
   const T h = (x - g[OX]) * nx + (y - g[OY]) * ny + (z - g[OZ]) * nz;
   T d, mx, my, mz;  // distance to the foot, and the normal from the foot to the grain
-  if (g[KIND] == T(0)) {
+  if (g[KIND] == T(PLANE)) {
     d = h; mx = nx; my = ny; mz = nz;
   } else {
-    const T rx = x - g[VX], ry = y - g[VY], rz = z - g[VZ];
-    const T s = std::min(std::max(rx * g[UX] + ry * g[UY] + rz * g[UZ], T(0)), g[LU]);
-    const T t = std::min(std::max(rx * g[WX] + ry * g[WY] + rz * g[WZ], T(0)), g[LV]);
-    const T ex = rx - s * g[UX] - t * g[WX], ey = ry - s * g[UY] - t * g[WY], ez = rz - s * g[UZ] - t * g[WZ];
+    T ex, ey, ez;  // the grain minus its foot point (walls.py _foot_from_offset)
+    if (g[KIND] == T(RECTANGLE)) {
+      const T rx = x - g[VX], ry = y - g[VY], rz = z - g[VZ];
+      const T s = std::min(std::max(rx * g[UX] + ry * g[UY] + rz * g[UZ], T(0)), g[LU]);
+      const T t = std::min(std::max(rx * g[WX] + ry * g[WY] + rz * g[WZ], T(0)), g[LV]);
+      ex = rx - s * g[UX] - t * g[WX]; ey = ry - s * g[UY] - t * g[WY]; ez = rz - s * g[UZ] - t * g[WZ];
+    } else {
+      polygon_offset(g + GEO, int64_t(g[NV]), nx, ny, nz, x, y, z, h, ex, ey, ez);
+    }
     const T d2 = ex * ex + ey * ey + ez * ez;
     if (d2 > T(0)) {
       d = std::sqrt(d2);

@@ -1,15 +1,18 @@
-// The planes' and rectangles' contact pass as one XLA FFI kernel (CPU): the same physics
-// as jaxdem/engine/wall_pass.py (_flat_walls_pass) for the laws of contact_laws.h, in one
-// loop over the walls' slots that finds each grain's foot point, evaluates the contact
-// and adds it onto the grain, where XLA:CPU runs the pass as some forty kernels.
+// The walls' contact pass (planes, rectangles and convex polygons) as one XLA FFI kernel
+// (CPU): the same physics as jaxdem/engine/wall_pass.py (_flat_walls_pass) for the laws
+// of contact_laws.h, in one loop over the walls' slots that finds each grain's foot point,
+// evaluates the contact and adds it onto the grain, where XLA:CPU runs the pass as some
+// forty kernels.
 //
 // Layout as the XLA pass: vectors component-first (3, N).  The slots are the walls' in
 // turn (wall a owns slots start[a] .. start[a+1]), each naming its grain (a grain index
-// >= N is a padding slot of a near-wall list).  Per wall (a row of ``geo``, GEO columns):
-// its kind (0 plane, 1 rectangle), the unit normal n, the shifted origin o, and for a
-// rectangle the shifted vertex 0 with the unit edge directions u, w and lengths lu, lv,
-// then the wall's velocity, and its velocity half a step earlier (the history spring's
-// increment with onset "touch"; walls.py foot_point_t, _rectangle_foot, offset).  Wall models
+// >= N is a padding slot of a near-wall list).  Per wall (a row of ``geo``, G >= GEO
+// columns): its kind (0 plane, 1 rectangle, 2 convex polygon), the unit normal n, the
+// shifted origin o, for a rectangle the shifted vertex 0 with the unit edge directions
+// u, w and lengths lu, lv, then the wall's velocity, its velocity half a step earlier (the
+// history spring's increment with onset "touch"), and for a polygon its number of
+// vertices and, after the GEO columns, the shifted vertices in order (walls.py
+// foot_point_t, _rectangle_foot, offset).  Wall models
 // (wall_pass.py): flat, r = d, sigma = R, R_eff = R, m_eff = m; virtual grain, r = d + R,
 // sigma = 2R, R_eff = R/2, m_eff = m/2, its elasticity the grain's own (row (m_i, m_i) of
 // the table for K4_3, the grain-wall row (m_i, m_w) for the rest).

@@ -1,5 +1,5 @@
-// The planes' and rectangles' contact pass as XLA FFI kernels for CUDA: the same slot as
-// the CPU kernel's (wall_slot.h), one thread a slot of every copy, its force and torque
+// The walls' contact pass (planes, rectangles, convex polygons) as XLA FFI kernels for
+// CUDA: the same slot as the CPU kernel's (wall_slot.h), one thread a slot of every copy, its force and torque
 // added onto the grain and its force onto the wall atomically; then one block a copy finds
 // the copy's worst overlap (the largest, the lowest grain index on ties, as the CPU
 // kernel's scan).  The arguments, results and attributes are the CPU kernel's (walls.cc,
