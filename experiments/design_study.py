@@ -12,11 +12,15 @@ Jobs (each skipped when its output exists, so the study resumes):
 * ``--window``: W = nu_c(heavy) - nu_c(light) at the baseline design (the scene file's
   chamber and drive) and at the best one, each by one critical search of the heavy
   species with the paired contrast (results/design/<name>/window_<which>/critical.json);
+  with ``--fast-root`` also a search of the fast species there (window_<which>_fast/),
+  for W as the difference of the two roots;
 * ``--sensitivity``: d nu_c / dp per species and dW/dp at the best design for the drive
   amplitude and the incline (jaxdem.studies.design.sensitivity);
 * ``--chain``: the tree chain of k = 4 and 10 of each design's chamber, fed at the centre,
   ``--time`` time units at each design's frequency: outlet purity and recovery
-  (results/design/<name>/chain_<which>_k<k>/);
+  (results/design/<name>/chain_<which>_k<k>/); ``--lid`` gives a lidless scene's chain a
+  lid, ``--more`` runs ``--time`` more from each chain's final state (chain_<which>_more_k<k>/),
+  ``--max-overlap`` sets the guard's limit;
 * ``--report``: study.json and the tables of docs/results/design.md.
 
     python experiments/design_study.py --search --window --sensitivity --chain --report [--only NAME]
@@ -31,6 +35,7 @@ import math
 import sys
 import tomllib
 from pathlib import Path
+from statistics import NormalDist
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -39,10 +44,13 @@ MIXTURES = {"mixture_design": ROOT / "configs" / "species" / "mixture_design.tom
             "mixture_window": ROOT / "configs" / "species" / "mixture_window.toml",
             "density4_design": ROOT / "configs" / "species" / "density4_design.toml",
             "density4_window": ROOT / "configs" / "species" / "density4_window.toml",
-            "mixture_chain_window": ROOT / "configs" / "species" / "mixture_chain_window.toml"}
+            "mixture_chain_window": ROOT / "configs" / "species" / "mixture_chain_window.toml",
+            "mixture_window_steep": ROOT / "configs" / "species" / "mixture_window_steep.toml",
+            "density4_window_steep": ROOT / "configs" / "species" / "density4_window_steep.toml"}
 #: searches of one scene share its baseline's window and chains
 BASELINE_OF = {"mixture_window": "mixture_design", "density4_window": "density4_design",
-               "mixture_chain_window": "mixture_design"}
+               "mixture_chain_window": "mixture_design", "mixture_window_steep": "mixture_design",
+               "density4_window_steep": "density4_design"}
 ZIGZAG = ROOT / "configs" / "zigzag" / "tree_k10.toml"
 #: the window searches: tolerance, budget, and the half width of the bracket about the design's frequency
 WINDOW = {"tol_hz": 0.15, "max_time": 6000.0, "mode": "batch"}
@@ -104,17 +112,20 @@ def search(name):
     run_design(scene(name), out, resume=(out / "design_state.json").exists(), progress=False, log=quiet(name))
 
 
-def window(name, which, shoulders=False):
+def window(name, which, shoulders=False, fast=False):
     """One critical search of the slow species (design.species[1]) at a design, frequency
     solved for; its species_contrast is the window.  ``shoulders``: the chamber with the
     next chamber's shoulders across its wide end (channel.shoulders), bracketed about the
-    design's frequency (results/design/<name>/window_<which>_shoulders)."""
+    design's frequency (results/design/<name>/window_<which>_shoulders).  ``fast``: the
+    search of the fast species instead (window_<which>_fast), whose root against the slow
+    species' gives the window by the two crossings, without the paired estimator's
+    extrapolation from one root."""
     from jaxdem.studies.critical.search import find
     from jaxdem.studies.design.objective import design_config
 
     if which == "baseline" and name in BASELINE_OF:
         return None
-    out = OUT / name / f"window_{which}{'_shoulders' if shoulders else ''}"
+    out = OUT / name / f"window_{which}{'_shoulders' if shoulders else ''}{'_fast' if fast else ''}"
     if (out / "critical.json").exists() or (out / "failed.json").exists():
         return json.loads((out / "critical.json").read_text())
     cfg = scene(name)
@@ -123,7 +134,9 @@ def window(name, which, shoulders=False):
     base = design_config({k: v for k, v in cfg.items() if k != "design"}, d)
     if shoulders:
         base["channel"]["shoulders"] = True
-    slow, _ = slow_fast(name)
+    slow, other = slow_fast(name)
+    if fast:
+        slow = other
     if f is None or ("bracket_hz" in (cfg.get("critical") or {}) and not shoulders):  # the scene's own bracket
         base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": slow}
     else:  # about the design's frequency, where the contrast was largest
@@ -208,9 +221,17 @@ def window_row(name, which):
     r = json.loads(p.read_text())
     _, fast = slow_fast(name)
     pair = contrast_of(r).get(fast) if r.get("species_contrast") else None  # with this version's estimator
-    return {"nu_c_slow_hz": r.get("nu_c_hz"), "nu_c_slow_interval_hz": r.get("interval_hz"),
-            "window_hz": pair and pair["delta_nu_hz"], "window_se_hz": pair and pair["delta_nu_se_hz"],
-            "simulated_time": r["simulated_time"], "converged": r.get("converged"), "crossing": r.get("crossing")}
+    row = {"nu_c_slow_hz": r.get("nu_c_hz"), "nu_c_slow_interval_hz": r.get("interval_hz"),
+           "window_hz": pair and pair["delta_nu_hz"], "window_se_hz": pair and pair["delta_nu_se_hz"],
+           "simulated_time": r["simulated_time"], "converged": r.get("converged"), "crossing": r.get("crossing")}
+    q = p.parent.with_name(p.parent.name + "_fast") / "critical.json"
+    if q.exists():  # the fast species' own search: W by the two roots, each interval read as +-z se
+        rf = json.loads(q.read_text())
+        se = lambda c: (c["interval_hz"][1] - c["interval_hz"][0]) / (2 * NormalDist().inv_cdf(0.5 + c["level"] / 2))  # noqa: E731
+        row.update(nu_c_fast_hz=rf["nu_c_hz"], nu_c_fast_interval_hz=rf["interval_hz"],
+                   window_roots_hz=r["nu_c_hz"] - rf["nu_c_hz"], window_roots_se_hz=math.hypot(se(r), se(rf)),
+                   simulated_time_fast=rf["simulated_time"])
+    return row
 
 
 def sensitivity(name):
@@ -230,17 +251,20 @@ def sensitivity(name):
     out.write_text(json.dumps(r, indent=1, default=float))
 
 
-def _tag(which, mid, shoulders, at_hz=None):
+def _tag(which, mid, shoulders, at_hz=None, lid=False, more=False):
+    end = f"{'_lid' if lid else ''}{'_more' if more else ''}"
     if at_hz is not None:
-        return f"{which}_at{at_hz:g}"
-    return f"{which}{'_mid' if mid else ''}{'_shoulders' if shoulders else ''}"
+        return f"{which}_at{at_hz:g}{end}"
+    return f"{which}{'_mid' if mid else ''}{'_shoulders' if shoulders else ''}{end}"
 
 
-def chain_config(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
+def chain_config(name, which, k, tau, mid=False, shoulders=False, at_hz=None, lid=False):
     """The tree chain of k chambers of a design, fed at the centre, N = k times the design
     chamber's N, the mixture's species, dt and the design's frequency (``mid``: the
     middle of the design's window instead; with ``shoulders``, of the window of the
-    design's chamber with shoulders, window_<which>_shoulders; ``at_hz``: that frequency)."""
+    design's chamber with shoulders, window_<which>_shoulders; ``at_hz``: that frequency).
+    ``lid``: a lid at the walls' top even where the chamber has none (a lidless chain
+    loses the grains its drive throws over a side wall)."""
     from jaxdem.scene.channel import resolve
     from jaxdem.studies.design.objective import design_config
 
@@ -263,25 +287,35 @@ def chain_config(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
     from jaxdem.scene.build import build
 
     n_one = build(r1)[3]  # the design chamber's N (it follows the chamber's area at the scene's eta)
-    ch.update(k=int(k), N=int(k) * int(n_one), lid=bool(r1["channel"]["lid"]))
+    ch.update(k=int(k), N=int(k) * int(n_one), lid=bool(r1["channel"]["lid"]) or lid)
     z["species"] = copy.deepcopy(one["species"])
     if one.get("contact"):
         z["contact"] = copy.deepcopy(one["contact"])
-    tag = _tag(which, mid, shoulders, at_hz)
+    tag = _tag(which, mid, shoulders, at_hz, lid)
     z["scene"].update(dt=float(r1["scene"]["dt"]), duration=float(tau), name=f"{name}_chain_{tag}_k{k}")
     z["run"].update(warmup=100.0, segregation_window=100.0, chunk_time=10.0, progress=False, pour_max_time=40.0)
     return z
 
 
-def chain(name, which, k, tau, mid=False, shoulders=False, at_hz=None):
+def chain(name, which, k, tau, mid=False, shoulders=False, at_hz=None, lid=False, more=False, max_overlap=None):
+    """One chain run (chain_config); ``more``: ``tau`` more time units from the final state
+    of the same chain's run (its tag with _more), the counts from there, at the first
+    run's dt without the dt check; ``max_overlap``:
+    the guard's limit, where the hardest impacts of a chain pass the default's."""
     from jaxdem.studies.sorter import run_sorter
 
     if which == "baseline" and name in BASELINE_OF:
         return
-    out = OUT / name / f"chain_{_tag(which, mid, shoulders, at_hz)}_k{k}"
+    out = OUT / name / f"chain_{_tag(which, mid, shoulders, at_hz, lid, more)}_k{k}"
     if (out / "segregation.json").exists():
         return
-    run_sorter(chain_config(name, which, k, tau, mid, shoulders, at_hz), out, log=quiet(f"{name} chain {which} k{k}"))
+    cfg = chain_config(name, which, k, tau, mid, shoulders, at_hz, lid)
+    if max_overlap is not None:
+        cfg.setdefault("guard", {})["max_overlap"] = float(max_overlap)
+    start = OUT / name / f"chain_{_tag(which, mid, shoulders, at_hz, lid)}_k{k}" if more else None
+    if more:  # the dt check reads the fastest grain of the state it starts from, a running chain's; the dt is the first run's
+        cfg.setdefault("guard", {})["check_dt"] = False
+    run_sorter(cfg, out, log=quiet(f"{name} chain {which} k{k}"), from_dir=start)
 
 
 def chain_row(name, which, k):
@@ -451,6 +485,12 @@ def report(names, ks):
             diff = wo["window_hz"] - wb["window_hz"]
             se = math.hypot(wo["window_se_hz"], wb["window_se_hz"])
             row["window_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
+        if wb and wo and "window_roots_hz" in wb and "window_roots_hz" in wo:  # W by the two roots, each design
+            z = 1.959963984540054
+            row["window_roots_ratio"] = wo["window_roots_hz"] / wb["window_roots_hz"]
+            diff = wo["window_roots_hz"] - wb["window_roots_hz"]
+            se = math.hypot(wo["window_roots_se_hz"], wb["window_roots_se_hz"])
+            row["window_roots_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
         for key, f in (("sensitivity", "sensitivity_best.json"), ("occupancy", "occupancy.json"),
                        ("shoulder_flows", "shoulder_flows.json"), ("feed_flows", "feed_flows.json"),
                        ("reanalysed", "reanalysed.json")):
@@ -473,13 +513,17 @@ def tables(out):
         d = ", ".join(f"{k} {v:.3g}" for k, v in r["best"]["design"].items())
         lines.append(f"| {name} | {r['designs']} ({r['failed']}) | {r['simulated_time']:.0f} | {d} | "
                      f"{r['best']['value']:.3g} ± {r['best']['sd']:.2g} |")
-    lines += ["", "| search | W baseline (Hz) | W best (Hz) | ratio | W best − W baseline, 95 % |", "|---|---|---|---|---|"]
+    lines += ["", "| search | W baseline (Hz) | W best (Hz) | ratio | W best − W baseline, 95 % | "
+              "W by two roots: baseline, best (Hz) |", "|---|---|---|---|---|---|"]
     for name, r in out.items():
         wb, wo = r["window"][r["baseline_window"]], r["window"]["best"]
         g = r.get("window_gain_hz")
+        roots = " , ".join(f"{_f(w['window_roots_hz'])} ± {_f(w['window_roots_se_hz'], '.2g')}" if w and "window_roots_hz" in w
+                           else "n/a" for w in (wb, wo))
         lines.append(f"| {name} | {_f(wb and wb['window_hz'])} ± {_f(wb and wb['window_se_hz'], '.2g')} | "
                      f"{_f(wo and wo['window_hz'])} ± {_f(wo and wo['window_se_hz'], '.2g')} | {_f(r.get('window_ratio'))} | "
-                     + (f"{g['value']:+.2f} [{g['interval_95'][0]:+.2f}, {g['interval_95'][1]:+.2f}]" if g else "n/a") + " |")
+                     + (f"{g['value']:+.2f} [{g['interval_95'][0]:+.2f}, {g['interval_95'][1]:+.2f}]" if g else "n/a")
+                     + f" | {roots} |")
     lines += ["", "| search | design | k | ν (Hz) | N | exits up / down | purity up (fast) | purity down (slow) | "
               "recovery up (fast) | recovery down (slow) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in out.items():
@@ -523,6 +567,11 @@ def main(argv=None):
                          "with --chain, the chains at the middle of that window")
     ap.add_argument("--recompute-contrasts", action="store_true",
                     help="every stored mixture search's paired window, with each species' own slope")
+    ap.add_argument("--fast-root", action="store_true",
+                    help="with --window, also the fast species' own search at each design (the window by two roots)")
+    ap.add_argument("--lid", action="store_true", help="with --chain, the chains with a lid at the walls' top")
+    ap.add_argument("--more", action="store_true", help="with --chain, --time more from each chain's final state")
+    ap.add_argument("--max-overlap", type=float, default=None, help="with --chain, the guard's overlap limit")
     ap.add_argument("--report", action="store_true")
     a = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
@@ -533,13 +582,15 @@ def main(argv=None):
         if a.window or (a.shoulders and not a.chain):
             for w in a.which:
                 window(name, w, shoulders=a.shoulders)
+                if a.fast_root:
+                    window(name, w, shoulders=a.shoulders, fast=True)
         if a.sensitivity:
             sensitivity(name)
         if a.chain:
             for k in a.ks:
                 for w in a.which:
                     for f in a.at_hz or [None]:
-                        chain(name, w, k, a.time, a.mid or a.shoulders, a.shoulders, f)
+                        chain(name, w, k, a.time, a.mid or a.shoulders, a.shoulders, f, a.lid, a.more, a.max_overlap)
     if a.occupancy:
         occupancy()
     if a.shoulders and not a.chain and "mixture_design" in a.only:

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import re
+import time
 
 import numpy as np
 import pytest
@@ -93,10 +94,17 @@ def _fake(design, k):
 
 
 def test_a_search_writes_its_outputs_and_carries_on_with_a_larger_budget(tmp_path):
-    a = run_design(_cfg(budget=8.0), tmp_path, progress=False, log=lambda *x: None, evaluate=_fake)
+    def slow(design, k):  # each design takes 0.05 s of wall time at least
+        time.sleep(0.05)
+        return _fake(design, k)
+
+    a = run_design(_cfg(budget=8.0), tmp_path, progress=False, log=lambda *x: None, evaluate=slow)
     assert len(a["evaluations"]) == 8 and (tmp_path / "design.png").stat().st_size > 0
     saved = json.loads((tmp_path / "design.json").read_text())
     assert saved["modelling"]["wall_model"] == "virtual_grain" and saved["settings"]["seeds"] == 2
+    # a resume with nothing left to spend: the wall time is the search's, not the last process's
+    same = run_design(_cfg(budget=8.0), tmp_path, resume=True, progress=False, log=lambda *x: None, evaluate=_fake)
+    assert same["best"]["design"] == a["best"]["design"] and same["wall_time_s"] >= a["wall_time_s"] >= 8 * 0.05
     b = run_design(_cfg(budget=20.0), tmp_path, resume=True, progress=False, log=lambda *x: None, evaluate=_fake)
     assert len(b["evaluations"]) == 20
     assert [e["design"] for e in b["evaluations"][:8]] == [e["design"] for e in a["evaluations"]]

@@ -70,6 +70,7 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
     state_path = out / "design_state.json"
     fp = _fingerprint(cfg)
     history = []
+    wall0 = 0.0  # the wall time of the search's earlier processes (a resumed search adds to it)
     if resume:
         if not state_path.exists():
             raise DesignError(f"--resume: no design_state.json in {out}/; drop --resume to start afresh")
@@ -77,6 +78,7 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
         if saved.get("fingerprint") != fp:
             raise DesignError(f"--resume: {out} holds the search of another scene or [design]; use another --out")
         history = saved["history"]
+        wall0 = float(saved.get("wall_time_s", 0.0))
         log(f"resume: carrying on after {len(history)} design(s)")
     details = {int(h["k"]): h.get("details") for h in history if "k" in h}
 
@@ -117,7 +119,7 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
         for k, h in enumerate(hist):
             h.setdefault("k", k)
             h.setdefault("details", details.get(k))
-        _write(state_path, {"fingerprint": fp, "history": hist})
+        _write(state_path, {"fingerprint": fp, "history": hist, "wall_time_s": wall0 + time.time() - t0})
         note = None
         if len(ran(hist)) >= 2 and bar.active:
             best = summarise(variables, hist, level=st["level"])["best"]
@@ -139,10 +141,12 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
             f"contrast R_net({a}) - R_net({b})",
             "settings": {**st, "variables": {n: [lo, hi] for n, lo, hi in st["variables"]}},
             **{k: res[k] for k in ("best", "region", "level", "region_fraction", "relevance", "slope_at_best", "failed")},
-            "simulated_time": float(sum(h["cost"] for h in res["history"])), "wall_time_s": time.time() - t0,
+            "simulated_time": float(sum(h["cost"] for h in res["history"])),
             "evaluations": res["history"], "modelling": modelling_choices(rcfg, build(rcfg)[2]), "versions": versions()}
-    _write(out / "design.json", body)
     plot_landscape(variables, res["history"], res["best"], out / "design.png")
+    body["wall_time_s"] = wall0 + time.time() - t0  # every process of the search, to here
+    _write(state_path, {"fingerprint": fp, "history": res["history"], "wall_time_s": body["wall_time_s"]})
+    _write(out / "design.json", body)
     return body
 
 
@@ -185,7 +189,7 @@ def plot_landscape(variables, history, best, path):
         fig.colorbar(cs, ax=ax, label="surrogate mean of the objective")
         ax.plot([h["design"][vi.name] for h in history], [h["design"][vj.name] for h in history], "w.", ms=5)
         ax.plot([h["design"][vi.name] for h in failed], [h["design"][vj.name] for h in failed], "rx", ms=6,
-                label="failed (the guard stopped a run)" if failed else None)
+                label="failed (a run stopped, or no root in the bracket)" if failed else None)
         ax.plot([best["design"][vi.name]], [best["design"][vj.name]], "r*", ms=12)
         if failed:
             ax.legend(loc="upper right", fontsize=7)
