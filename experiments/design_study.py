@@ -338,7 +338,7 @@ def chain_row(name, which, k):
             "chamber_counts": seg.get("profile_counts_mean"), "index_final": (seg.get("index") or [None])[-1],
             "R_net": {n: v["flow"].get("R_net") for n, v in summ.get("species", {}).items()},
             "R_net_err": {n: v["flow"].get("R_net_err") for n, v in summ.get("species", {}).items()},
-            "wall_time_s": summ.get("wall_time_s")}
+            "wall_time_s": summ.get("wall_time_s"), "status": summ.get("status"), "error": summ.get("error")}
 
 
 def shoulder_flows(name="mixture_design", k=4, seeds=3, tau=300.0):
@@ -530,6 +530,7 @@ def tables(out):
         for w, byk in r["chain"].items():
             for k, c in byk.items():
                 if c:
+                    w = w if c.get("status") in (None, "completed") else f"{w} (stopped at t = {c['time']:g})"
                     lines.append(f"| {name} | {w} | {k} | {c['frequency_hz']:.2f} | {c['N']} | {c['exits_up']} / "
                                  f"{c['exits_down']} | {_f(c['purity_up_fast'], '.2f')} | {_f(c['purity_down_slow'], '.2f')} | "
                                  f"{_f(c['recovery_up_fast'], '.2f')} | {_f(c['recovery_down_slow'], '.2f')} |")
