@@ -136,10 +136,14 @@ def test_every_law_equals_the_xla_pass(normal, damping, tangential, onset, clamp
     assert int(jnp.sum(jnp.any(b[0] != 0, axis=0))) > 20  # most grains touch a wall
 
 
+POLYGON_LAWS = [("hertz", "dashpot", "viscous", "touch", True), ("hertz", "dashpot", "history", "touch", True),
+                ("linear", "dashpot_e", "history", "step", False), ("hertz", "dashpot", "none", "step", False)]
+
+
 @pytest.mark.parametrize("wall_model,lever", [("flat", "contact"), ("virtual_grain", "contact"), ("virtual_grain", "radius")])
 @pytest.mark.parametrize("normal,damping,tangential,onset,clamp",
-                         [("hertz", "dashpot", "viscous", "touch", True), ("hertz", "dashpot", "history", "touch", True),
-                          ("linear", "dashpot_e", "history", "step", False), ("hertz", "dashpot", "none", "step", False)])
+                         [c if c[2] == "history" and c[3] == "touch" else pytest.param(*c, marks=pytest.mark.slow)
+                          for c in POLYGON_LAWS])
 def test_convex_polygons_equal_the_xla_pass_and_the_xla_path(normal, damping, tangential, onset, clamp, wall_model, lever):
     """The pentagon and the triangle in the kernel's one pass: the same as the XLA pass
     over them as its reference, and as the XLA path's wall pass, which runs each on its own
