@@ -134,16 +134,15 @@ def window(name, which, shoulders=False, fast=False):
     base = design_config({k: v for k, v in cfg.items() if k != "design"}, d)
     if shoulders:
         base["channel"]["shoulders"] = True
-    slow, other = slow_fast(name)
-    if fast:
-        slow = other
+    slow, fast_species = slow_fast(name)
+    species = fast_species if fast else slow
     if f is None or ("bracket_hz" in (cfg.get("critical") or {}) and not shoulders):  # the scene's own bracket
-        base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": slow}
+        base["critical"] = {**(cfg.get("critical") or {}), **WINDOW, "species": species}
     else:  # about the design's frequency, where the contrast was largest
         bracket = [max(2.0, f - HALF_BRACKET), f + HALF_BRACKET]
         if shoulders:
             bracket = SHOULDER_BRACKET.get(name, bracket)
-        base["critical"] = {**WINDOW, "species": slow, "bracket_hz": bracket}
+        base["critical"] = {**WINDOW, "species": species, "bracket_hz": bracket}
     from jaxdem.studies.critical.search import STATE, WALKERS, CriticalError
 
     again = (out / STATE).exists() and (out / WALKERS).exists()
@@ -479,18 +478,12 @@ def report(names, ks):
                "baseline_window": "baseline_shoulders" if scene(name)["channel"].get("shoulders") else "baseline",
                "chain": {w: {k: chain_row(name, w, k) for k in ks} for w in chain_tags(name)}}
         wb, wo = row["window"][row["baseline_window"]], row["window"]["best"]
-        if wb and wo and wb["window_hz"] is not None and wo["window_hz"] is not None:
-            z = 1.959963984540054
-            row["window_ratio"] = wo["window_hz"] / wb["window_hz"] if wb["window_hz"] else None
-            diff = wo["window_hz"] - wb["window_hz"]
-            se = math.hypot(wo["window_se_hz"], wb["window_se_hz"])
-            row["window_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
-        if wb and wo and "window_roots_hz" in wb and "window_roots_hz" in wo:  # W by the two roots, each design
-            z = 1.959963984540054
-            row["window_roots_ratio"] = wo["window_roots_hz"] / wb["window_roots_hz"]
-            diff = wo["window_roots_hz"] - wb["window_roots_hz"]
-            se = math.hypot(wo["window_roots_se_hz"], wb["window_roots_se_hz"])
-            row["window_roots_gain_hz"] = {"value": diff, "interval_95": [diff - z * se, diff + z * se]}
+        for est in ("window", "window_roots"):  # W by the paired contrast, and by the two roots
+            if wb and wo and wb.get(f"{est}_hz") is not None and wo.get(f"{est}_hz") is not None:
+                b, o = wb[f"{est}_hz"], wo[f"{est}_hz"]
+                z, se = 1.959963984540054, math.hypot(wo[f"{est}_se_hz"], wb[f"{est}_se_hz"])
+                row[f"{est}_ratio"] = o / b if b else None
+                row[f"{est}_gain_hz"] = {"value": o - b, "interval_95": [o - b - z * se, o - b + z * se]}
         for key, f in (("sensitivity", "sensitivity_best.json"), ("occupancy", "occupancy.json"),
                        ("shoulder_flows", "shoulder_flows.json"), ("feed_flows", "feed_flows.json"),
                        ("reanalysed", "reanalysed.json")):
@@ -530,8 +523,8 @@ def tables(out):
         for w, byk in r["chain"].items():
             for k, c in byk.items():
                 if c:
-                    w = w if c.get("status") in (None, "completed") else f"{w} (stopped at t = {c['time']:g})"
-                    lines.append(f"| {name} | {w} | {k} | {c['frequency_hz']:.2f} | {c['N']} | {c['exits_up']} / "
+                    label = w if c.get("status") in (None, "completed") else f"{w} (stopped at t = {c['time']:g})"
+                    lines.append(f"| {name} | {label} | {k} | {c['frequency_hz']:.2f} | {c['N']} | {c['exits_up']} / "
                                  f"{c['exits_down']} | {_f(c['purity_up_fast'], '.2f')} | {_f(c['purity_down_slow'], '.2f')} | "
                                  f"{_f(c['recovery_up_fast'], '.2f')} | {_f(c['recovery_down_slow'], '.2f')} |")
     for name, r in out.items():

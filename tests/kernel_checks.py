@@ -1,7 +1,12 @@
 """Checks shared by the fused kernels' tests (pair, wall, body): agreement relative to the
-reference's largest value, and counting the traces of a jitted function."""
+reference's largest value, counting the traces of a jitted function, and the benchmark
+scenes (experiments/bench/scenes.py) the tests step."""
 
 from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -23,3 +28,11 @@ def counting_traces(fn):
         return fn(*args)
 
     return jax.jit(traced), traces
+
+
+def bench_scenes():
+    """The module experiments/bench/scenes.py (the sorter, the beds, a squeezed start)."""
+    bench = str(Path(__file__).parents[1] / "experiments" / "bench")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    return importlib.import_module("scenes")

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from kernel_checks import close, counting_traces
+from kernel_checks import bench_scenes, close, counting_traces
 
 import jaxdem as jd
 from jaxdem.engine import pairs as pp
@@ -130,11 +130,7 @@ def test_spheres_of_one_clump_do_not_touch():
 
 @pytest.fixture(scope="module")
 def sorter():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.sorter(120, dt=8e-4, log=lambda *a: None)
     rng = np.random.default_rng(3)
@@ -188,11 +184,7 @@ def _squeezed(cfg, seed=0):
     """(spec (XLA pass), params, prepared state) of a scene file's scene, its grains on
     the pour lattice squeezed toward their centre (contacts from the first step) and
     moving at random (experiments/bench/scenes.squeezed)."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.squeezed(cfg, seed)
     assert spec.kernel == "fused"

@@ -6,13 +6,11 @@ out), inactive grains, a box too small for a cell list, a batch under vmap and f
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from kernel_checks import bench_scenes
 
 from jaxdem.engine import neighbors as nb
 from jaxdem.engine import step as stp
@@ -20,8 +18,6 @@ from jaxdem.engine.kernels import build as kb
 from jaxdem.engine.kernels import neighbor_kernel
 
 pytestmark = pytest.mark.skipif(kb.available() is not None, reason=f"fused kernels unavailable: {kb.available()}")
-
-sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
 
 
 def _both(spec, st, C=None, M=None, body=None, pos=None):
@@ -51,7 +47,7 @@ def _same(a, b):
 
 @pytest.fixture(scope="module")
 def sorter():
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.sorter(250, frequency_hz=10.0, dt=8e-4, log=lambda *a: None)
     return spec.replace(kernel="xla"), params, st
@@ -74,7 +70,7 @@ def test_sorter_lists_equal_the_xla_paths_when_flowing(sorter):
 
 
 def test_a_bed_and_a_box_too_small_for_cells():
-    import scenes
+    scenes = bench_scenes()
 
     spec, _, st = scenes.bed(2000, kernel="xla")
     _same(*_both(spec, st))

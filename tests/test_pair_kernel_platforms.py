@@ -18,6 +18,7 @@ import shutil
 
 import numpy as np
 import pytest
+from kernel_checks import bench_scenes
 
 from jaxdem.engine import pairs as pp
 from jaxdem.engine.kernels import build as kb
@@ -43,11 +44,7 @@ def test_the_cuda_kernels_compile_and_export_their_handlers(tmp_path):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_the_backend_s_kernel_agrees_with_the_xla_pass_on_the_sorter(dtype):
     """The poured sorter with random velocities and spins (every contact sliding)."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.sorter(120, dt=8e-4, dtype=dtype, log=lambda *a: None)
     rng = np.random.default_rng(3)

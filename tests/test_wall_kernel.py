@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from kernel_checks import close, counting_traces
+from kernel_checks import bench_scenes, close, counting_traces
 
 import jaxdem as jd
 from jaxdem.engine import step as stp
@@ -186,11 +186,7 @@ def test_near_wall_lists_with_padding(polygons):
 def test_sorter_steps_alike_on_both_paths():
     """The micro-sorter (virtual-grain rectangles and planes with near-wall lists, exits)
     for 1 000 steps: positions apart by round-off growth only, the same grains active."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.sorter(120, dt=8e-4, log=lambda *a: None)
     assert spec.virtual_grain and st.wall_lists is not None
@@ -296,11 +292,7 @@ def test_float32_smoke():
 def test_the_agreement_check_of_a_new_platform_passes_on_the_sorter():
     """wall_pass.fused_agreement, the check gpu_bench.py runs first on a GPU, on this
     backend's kernel: the sorter's walls (lists, virtual grains) agree to round-off."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "experiments" / "bench"))
-    import scenes
+    scenes = bench_scenes()
 
     spec, params, st = scenes.sorter(120, dt=8e-4, log=lambda *a: None)
     r = wp.fused_agreement(spec, params, st, repeats=1)

@@ -46,7 +46,8 @@ WallCopy<T> wall_inputs(ffi::Buffer<DT>& pos, ffi::Buffer<DT>& vel, ffi::Buffer<
   const int64_t WH = spring ? hist.element_count() / (nb * N * 3) : 0;  // the scene's walls
   const int64_t G = W > 0 ? geo.element_count() / (nb * W) : GEO;  // a row: GEO columns, then polygon vertices
   if (L.tangential > 2 || G < GEO || (G - GEO) % 3 != 0 || radius.element_count() != nb * N ||
-      start.element_count() != nb * (W + 1) || geo.element_count() != nb * W * G || table.element_count() != nb * M * M * NCOL || dt_.element_count() != nb ||
+      start.element_count() != nb * (W + 1) || geo.element_count() != nb * W * G ||
+      table.element_count() != nb * M * M * NCOL || dt_.element_count() != nb ||
       on_wall->element_count() != nb * W * 3 ||
       (spring && (hist.element_count() != nb * N * WH * 3 || hist_wall.element_count() != nb * W ||
                   hist_out->element_count() != nb * W * N * 3 || S != W * N)) ||

@@ -11,8 +11,8 @@ copies in one call.  The walls' geometry at time t (each wall's shifted origin, 
 rectangle's shifted vertex and unit edges, its velocity and, for a history spring's
 increment at the half step, its velocity then; a polygon's shifted vertices) is computed
 here, in XLA, as a (W, 25 + 3 V) table, V the most vertices of a polygon that is not a
-rectangle (0 without one): a few dozen numbers a step.  The history springs enter as the scene's (N, W_all, 3)
-and the walls' new ones come back as (W, N, 3).
+rectangle (0 without one): a few dozen numbers a step.  The history springs enter as the
+scene's (N, W_all, 3) and the walls' new ones come back as (W, N, 3).
 """
 
 from __future__ import annotations
@@ -45,7 +45,9 @@ def geometry(spec, params, t, order):
     the GEO columns (V: the most of any such polygon, zero padded)."""
     rows = []
     half = spec.history and spec.touch_onset
-    V = max([spec.walls[kw].n_vertices for kw in order if _general(spec.walls[kw])], default=0)
+    # the most vertices of a polygon that is not a rectangle (its foot point by the edge search)
+    V = max([ws.n_vertices for ws in (spec.walls[kw] for kw in order) if ws.kind == "polygon" and not ws.rectangle],
+            default=0)
     for kw in order:
         ws, wp = spec.walls[kw], params.walls[kw]
         dtype = wp.origin.dtype
@@ -72,11 +74,6 @@ def geometry(spec, params, t, order):
     return geo
 
 
-def _general(ws) -> bool:
-    """A polygon that is not a rectangle (its foot point by the edge search)."""
-    return ws.kind == "polygon" and not ws.rectangle
-
-
 def _slots(order, lists, N):
     """(each slot's grain (S,) uint32, each wall's first slot (W+1,) int32): every grain for
     a wall without a near-wall list, the listed grains for one with."""
@@ -89,8 +86,8 @@ def _slots(order, lists, N):
 def flat_walls(spec, params, st, pos, vel, omega, t, order, lists, whist=None):
     """(force (3,N), torque (3,N) or None, force on each wall (len(order),3), worst overlap
     (value, grain), the walls' new history springs (len(order), N, 3) or None) of the
-    walls ``order`` (planes, rectangles, convex polygons) on the grains at component-first pos, vel, omega
-    (3, N) at time t by the kernel; ``lists``: the near-wall lists (or None); ``whist``:
+    walls ``order`` (planes, rectangles, convex polygons) on the grains at component-first
+    pos, vel, omega (3, N) at time t by the kernel; ``lists``: the near-wall lists (or None); ``whist``:
     the scene's springs (N, W, 3) with a history law.  No derivative rule:
     :func:`jaxdem.engine.wall_pass.wall_pass` gives it one."""
     build.load_for(jax.default_backend())  # the CPU kernel, or on a GPU the CUDA one (walls.cu)

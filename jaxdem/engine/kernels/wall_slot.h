@@ -1,6 +1,6 @@
-// One slot of the walls' pass (planes, rectangles, convex polygons): the contact of wall a with the slot's
-// grain, shared by the CPU wall kernel (walls.cc, one loop over the slots) and the CUDA
-// one (walls.cu, one thread a slot).  It returns the force and torque on the grain (the
+// One slot of the walls' pass (planes, rectangles, convex polygons): the contact of wall
+// a with the slot's grain, shared by the CPU wall kernel (walls.cc, one loop over the
+// slots) and the CUDA one (walls.cu, one thread a slot).  It returns the force and torque on the grain (the
 // wall gets minus the force), whether the slot is in contact and its overlap ratio; the
 // history spring of the grain at the wall, which no other slot touches, is written in
 // place.  The physics is walls.cc's header's.

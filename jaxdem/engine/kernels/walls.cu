@@ -1,8 +1,8 @@
 // The walls' contact pass (planes, rectangles, convex polygons) as XLA FFI kernels for
-// CUDA: the same slot as the CPU kernel's (wall_slot.h), one thread a slot of every copy, its force and torque
-// added onto the grain and its force onto the wall atomically; then one block a copy finds
-// the copy's worst overlap (the largest, the lowest grain index on ties, as the CPU
-// kernel's scan).  The arguments, results and attributes are the CPU kernel's (walls.cc,
+// CUDA: the same slot as the CPU kernel's (wall_slot.h), one thread a slot of every copy,
+// its force and torque added onto the grain and its force onto the wall atomically; then
+// one block a copy finds the copy's worst overlap (the largest, the lowest grain index on
+// ties, as the CPU kernel's scan).  The arguments, results and attributes are the CPU kernel's (walls.cc,
 // kernels/wall_kernel.py), so one ffi_call serves both platforms.  The sums run in the
 // order the atomics land: a GPU run agrees with the CPU kernel to round-off, not bit for
 // bit.

@@ -115,11 +115,16 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
     bar = Progress(st["budget"], initial=min(spent0, st["budget"]), unit="time", desc="design", enabled=progress)
     t0 = time.time()
 
+    def save_state(hist):  # the history, and the wall time of every process of the search to now
+        wall = wall0 + time.time() - t0
+        _write(state_path, {"fingerprint": fp, "history": hist, "wall_time_s": wall})
+        return wall
+
     def saved_each(hist):
         for k, h in enumerate(hist):
             h.setdefault("k", k)
             h.setdefault("details", details.get(k))
-        _write(state_path, {"fingerprint": fp, "history": hist, "wall_time_s": wall0 + time.time() - t0})
+        save_state(hist)
         note = None
         if len(ran(hist)) >= 2 and bar.active:
             best = summarise(variables, hist, level=st["level"])["best"]
@@ -144,8 +149,7 @@ def run_design(cfg: dict, out_dir, resume=False, log=print, progress=True, evalu
             "simulated_time": float(sum(h["cost"] for h in res["history"])),
             "evaluations": res["history"], "modelling": modelling_choices(rcfg, build(rcfg)[2]), "versions": versions()}
     plot_landscape(variables, res["history"], res["best"], out / "design.png")
-    body["wall_time_s"] = wall0 + time.time() - t0  # every process of the search, to here
-    _write(state_path, {"fingerprint": fp, "history": res["history"], "wall_time_s": body["wall_time_s"]})
+    body["wall_time_s"] = save_state(res["history"])
     _write(out / "design.json", body)
     return body
 
