@@ -88,3 +88,23 @@ def test_the_version_has_one_source_and_the_cli_prints_it():
     assert line == version_line()
     assert line.startswith(f"jaxdem {jaxdem.__version__} (") and f"jax {version('jax')}" in line
     assert f"jax-md {version('jax-md')}" in line
+
+
+def _exit_with(code: int, env: dict):
+    prog = textwrap.dedent(f"""
+        import atexit
+        from jaxdem.engine.backend import exit_process
+        atexit.register(lambda: print("teardown ran", flush=True))
+        print("written", end="")  # no newline: only a flush puts it out
+        exit_process({code})
+    """)
+    return subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, env={**os.environ, **env})
+
+
+def test_a_command_exits_with_its_code_and_its_output_without_the_teardown():
+    """exit_process flushes stdout and leaves with the code, skipping the atexit hooks
+    (jax's teardown); JAXDEM_FAST_EXIT=0 exits the usual way, hooks included."""
+    fast = _exit_with(3, {"JAXDEM_FAST_EXIT": "1"})
+    assert fast.returncode == 3 and fast.stdout == "written", fast.stderr
+    usual = _exit_with(3, {"JAXDEM_FAST_EXIT": "0"})
+    assert usual.returncode == 3 and usual.stdout == "writtenteardown ran\n", usual.stderr

@@ -125,6 +125,27 @@ def test_batch_of_one_equals_the_single_run():
     np.testing.assert_array_equal(np.concatenate([r["flow"] for r in recs])[:, 0], r1["flow"])
 
 
+@pytest.mark.slow  # compile-bound; the default run stays within its time budget, CI runs it with the slow tests
+def test_a_batch_of_one_runs_with_the_unbatched_step_and_the_vmapped_steps_numbers():
+    """run_batch runs a batch of one copy with the unbatched step (_single_chunk_fn); the
+    step vmapped over the same copy (_batch_chunk_fn) gives the same records, the same
+    state layout and the same positions to round-off over 1000 steps."""
+    from jaxdem.studies.sweep.batch import _batch_chunk_fn, _single_chunk_fn
+
+    spec, plist, states = _batch([8.0])
+    pb = stack_trees(plist)
+    sb = sweep.prepare_batch(spec, pb, stack_trees(states), 8)
+    (a, ra), (b, rb) = (f()(spec, pb, sb, 2, 500) for f in (_single_chunk_fn, _batch_chunk_fn))
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    assert all(x.shape == y.shape for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+    scale = float(np.max(np.abs(np.asarray(b.pos))))
+    np.testing.assert_allclose(np.asarray(a.pos), np.asarray(b.pos), rtol=0, atol=1e3 * np.finfo(np.float64).eps * scale)
+    assert set(ra) == set(rb)
+    for k in ra:
+        np.testing.assert_allclose(np.asarray(ra[k]), np.asarray(rb[k]), rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(np.asarray(ra["flow"]), np.asarray(rb["flow"]))
+
+
 @pytest.mark.slow  # compile-bound (both variants); CI runs them with the slow tests
 @pytest.mark.parametrize("each", [True, False])
 def test_a_batch_rebuilds_only_the_copies_that_need_it(each):
@@ -333,6 +354,18 @@ def _fake_workers(tmp_path, monkeypatch):
         "    sys.exit(1)\n"
         "open(job['out'] + '/rows.json', 'w').write(json.dumps({'indices': job['points'], 'rows': [], 'groups': []}))\n")
     monkeypatch.setattr(sweep.workers, "WORKER_CMD", (sys.executable, str(fake)))
+
+
+def test_the_wait_for_the_workers_returns_when_the_last_one_ends(tmp_path):
+    """_wait returns once the last worker has ended, not at its next poll (an hour here)."""
+    import threading
+
+    procs = [subprocess.Popen([sys.executable, "-c", f"import time; time.sleep({s})"]) for s in (0.2, 0.6)]
+    bar = type("Bar", (), {"active": False})()
+    waiter = threading.Thread(target=sweep.workers._wait, args=(procs, bar, tmp_path, [[0], [1]]), kwargs={"poll": 3600})
+    waiter.start()
+    waiter.join(timeout=120)
+    assert not waiter.is_alive() and all(p.returncode == 0 for p in procs)
 
 
 def test_a_failed_worker_is_reported_and_the_others_results_are_kept(tmp_path, monkeypatch):

@@ -178,5 +178,13 @@ def main(argv=None) -> int:
         return 3
 
 
-__all__ = ["BUG_LINE", "build_parser", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main",
+def entry() -> None:
+    """The ``jaxdem`` console script and ``python -m jaxdem``: :func:`main`, then the exit
+    without the interpreter's teardown (:func:`jaxdem.engine.backend.exit_process`)."""
+    from jaxdem.engine.backend import exit_process
+
+    exit_process(main())
+
+
+__all__ = ["BUG_LINE", "build_parser", "entry", "cmd_keys", "cmd_run", "cmd_sweep", "cmd_validate", "default_config", "main",
            "auto_workers"]

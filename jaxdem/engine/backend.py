@@ -179,3 +179,28 @@ def custom_calls(lowered) -> list:
     import re
 
     return re.findall(r'(?:custom_call\s*@|call_target_name\s*=\s*")([A-Za-z0-9_.]+)', lowered.as_text())
+
+
+def exit_process(code: int):
+    """End a command-line process with ``code``, skipping the interpreter's teardown.
+
+    At exit jax frees every backend and compiled program (its ``atexit`` clean-up), which
+    took 0.5 s of a 4 s ``jaxdem run`` on the 2-core CPU of the benchmarks page.  A command
+    has written and closed its files by the time it returns, so this flushes stdout and
+    stderr and leaves with ``os._exit``.  It exits the usual way (``sys.exit``, every
+    ``atexit`` hook run) in a ``jax.distributed`` run, whose shutdown must reach the
+    coordinator; under a profiler, a tracer or coverage, which write their results at
+    exit; and with ``JAXDEM_FAST_EXIT=0``."""
+    import sys
+
+    jax = sys.modules.get("jax")
+    usual = (os.environ.get("JAXDEM_FAST_EXIT") == "0" or sys.getprofile() is not None or sys.gettrace() is not None
+             or "coverage" in sys.modules or (jax is not None and jax.distributed.is_initialized()))
+    if usual:
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``| head``) or a closed stream
+            pass
+    os._exit(code)

@@ -35,7 +35,7 @@ def rebuild(layout, pos, active, nbrs, capacity: int, overflow, body=None):
     dtype = p.dtype
     box = jnp.asarray(np.asarray(layout.box), dtype)
     cut = jnp.asarray([(layout.rc + layout.skin) ** 2], dtype)
-    bod = body.astype(jnp.int32) if body is not None else jnp.zeros((1,), jnp.int32)
+    bod = body.astype(jnp.int32) if body is not None else np.zeros((1,), np.int32)
     i32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.int32)  # noqa: E731
     target = "jaxdem_rebuild_f64" if dtype == jnp.float64 else "jaxdem_rebuild_f32"
     idx, occ, hi, hj, n_pairs = jax.ffi.ffi_call(

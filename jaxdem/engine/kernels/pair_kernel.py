@@ -35,10 +35,10 @@ def pair_pass(spec, params, g, pos, vel, omega, ps, hist=None, half=None, B: int
     N = pos.shape[1]
     tab = laws.table(spec, params, B, batched).astype(dtype)
     dt = jnp.broadcast_to(jnp.asarray(params.dt, dtype), (B,))
-    body = g.body.astype(jnp.int32) if g.body is not None else jnp.zeros((1,), jnp.int32)
+    body = g.body.astype(jnp.int32) if g.body is not None else np.zeros((1,), np.int32)
     C = ps.i.shape[0]
-    h = hist.astype(dtype) if spec.history else jnp.zeros((1, 3), dtype)
-    vh, wh = half if half is not None else (jnp.zeros((3, 1), dtype), jnp.zeros((3, 1), dtype))
+    h = hist.astype(dtype) if spec.history else np.zeros((1, 3), dtype)
+    vh, wh = half if half is not None else (np.zeros((3, 1), dtype),) * 2
     out = (jax.ShapeDtypeStruct((3, N), dtype), jax.ShapeDtypeStruct((3, N), dtype),
            jax.ShapeDtypeStruct((B,), dtype), jax.ShapeDtypeStruct((B,), jnp.int32),
            jax.ShapeDtypeStruct((C, 3) if spec.history else (1, 3), dtype))

@@ -104,9 +104,9 @@ def flat_walls(spec, params, st, pos, vel, omega, t, order, lists, whist=None):
         hist, hist_wall = whist.astype(dtype), jnp.asarray(np.asarray(order, np.int32))
         out_hist = jax.ShapeDtypeStruct((W, N, 3), dtype)
     else:
-        hist, hist_wall, out_hist = jnp.zeros((1, 3), dtype), jnp.zeros((1,), jnp.int32), jax.ShapeDtypeStruct((1, 3), dtype)
+        hist, hist_wall, out_hist = np.zeros((1, 3), dtype), np.zeros((1,), np.int32), jax.ShapeDtypeStruct((1, 3), dtype)
     half = spec.history and spec.touch_onset
-    vh, wh = (st.vel.T.astype(dtype), st.omega.T.astype(dtype)) if half else (jnp.zeros((3, 1), dtype),) * 2
+    vh, wh = (st.vel.T.astype(dtype), st.omega.T.astype(dtype)) if half else (np.zeros((3, 1), dtype),) * 2
     attrs = {k: np.int64(v) for k, v in laws.codes(spec).items()}
     attrs.update(virtual_grain=np.int64(spec.virtual_grain), lever_radius=np.int64(spec.wall_lever == "radius"),
                  n_materials=np.int64(spec.n_materials))

@@ -206,6 +206,35 @@ def _batch_chunk_fn():
     return run_batch_chunk
 
 
+@functools.cache
+def _single_chunk_fn():
+    """:func:`_batch_chunk_fn`'s chunk for a batch of one copy, run as one scene (the
+    unbatched step, :func:`jaxdem.engine.run.rollout`): the same records, the same state
+    layout.  On the CPU the micro-sorter's unbatched step is 5-10 % faster than the
+    step vmapped over one copy, and it traces in a third of the time, so the points of
+    ``jaxdem sweep --workers`` (one by one) run this way."""
+    import jax
+    from jax import lax
+
+    from jaxdem.engine.run import rollout
+
+    @functools.partial(jax.jit, static_argnums=(0, 3, 4))
+    def run_single_chunk(spec, params_b, st_b, n_rec, every):
+        TRACE_COUNT["batch_chunk"] += 1
+        first = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)  # noqa: E731
+        as_batch = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)  # noqa: E731
+        params = first(params_b)
+
+        def outer(s, _):
+            s = rollout(spec, params, s, every, blocks=True)
+            return s, _observe_b(as_batch(s))
+
+        st, recs = lax.scan(outer, first(st_b), None, length=n_rec)
+        return as_batch(st), recs
+
+    return run_single_chunk
+
+
 def multi_process() -> bool:
     """Is this one of several processes (``jax.distributed``)?"""
     import jax
@@ -267,9 +296,9 @@ def run_batch(spec, params_b, st_b, n_steps, every, chunk_steps, callback=None, 
     from jaxdem.engine import run as rn
     from jaxdem.engine.state import ERR_NONE, replace
 
-    fn = _batch_chunk_fn()
     B = st_b.pos.shape[0]
     multi = multi_process()
+    fn = _single_chunk_fn() if B == 1 and not multi else _batch_chunk_fn()
     if spec.check_every == "auto":  # one k for the batch: the fastest copy's
         ph, sh = to_host(params_b), to_host(st_b)
         one = lambda tree, b: jax.tree_util.tree_map(lambda x: x[b], tree)  # noqa: E731

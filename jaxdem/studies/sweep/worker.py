@@ -45,4 +45,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from jaxdem.engine.backend import exit_process
+
+    exit_process(main())

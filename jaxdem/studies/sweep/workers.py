@@ -68,16 +68,40 @@ def _plan(out, points, base, K, resume):
     return wdir
 
 
-def _wait(procs, bar, wdir, split):
-    """Wait for the workers, moving the bar; on Ctrl-C interrupt them and re-raise."""
+def _prefetch_outputs():
+    """Import what :func:`write_outputs` needs (scipy's special functions for the error
+    bars, matplotlib for the figures): run while a core is idle, when the first worker
+    has finished and the others are still running, these imports leave the last
+    worker's end and the outputs, 0.5 s on the 2-core CPU of the benchmarks page."""
+    import jaxdem.observe.flowstats  # noqa: F401
+    from jaxdem.output.io import agg_unless_notebook
+
+    agg_unless_notebook()
+    import matplotlib.pyplot  # noqa: F401
+
+
+def _wait(procs, bar, wdir, split, poll=0.5):
+    """Wait for the workers, moving the bar every ``poll`` seconds and returning as soon as
+    the last one ends; on Ctrl-C interrupt them and re-raise."""
     import signal
     import subprocess
 
+    fetched = False
     try:
-        while any(p is not None and p.poll() is None for p in procs):
+        while True:
+            live = [p for p in procs if p is not None and p.poll() is None]
+            if not live:
+                break
+            if not fetched and len(live) < sum(p is not None for p in procs):
+                _prefetch_outputs()
+                fetched = True
+                continue
+            try:
+                live[0].wait(timeout=poll)
+            except subprocess.TimeoutExpired:
+                pass
             if bar.active:
                 bar.update(_points_done(wdir, split))
-            time.sleep(0.5)
     except KeyboardInterrupt:
         for p in procs:
             if p is not None and p.poll() is None:
