@@ -324,6 +324,13 @@ def test_workers_split_the_grid_and_give_the_numbers_of_one_worker(tmp_path, mon
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", jax.config.jax_compilation_cache_dir)
     rows = sweep.run_workers(cfg, tmp_path / "two", 2, progress=False)
     assert rows == ref and len(rows) == 6
+    # workers started before their jobs were known (the command's pool) compute the same rows
+    from jaxdem.cli.sweep import start_pool
+
+    pool = start_pool(cfg, 2, "all", False)
+    assert len(pool) == 2
+    assert sweep.run_workers(cfg, tmp_path / "pool", 2, progress=False, pool=pool) == ref
+    assert all(p.returncode == 0 for p in pool)
     assert (tmp_path / "two" / "sweep.csv").read_text() == (tmp_path / "one" / "sweep.csv").read_text()
     assert (tmp_path / "two" / "R_net.png").exists()
     meta = json.loads((tmp_path / "two" / "sweep.json").read_text())
@@ -354,6 +361,42 @@ def _fake_workers(tmp_path, monkeypatch):
         "    sys.exit(1)\n"
         "open(job['out'] + '/rows.json', 'w').write(json.dumps({'indices': job['points'], 'rows': [], 'groups': []}))\n")
     monkeypatch.setattr(sweep.workers, "WORKER_CMD", (sys.executable, str(fake)))
+
+
+def test_the_pool_of_workers_starts_only_where_the_file_says_workers(monkeypatch):
+    """jaxdem sweep starts its workers before it checks the sweep where the file alone
+    says --workers K: K = min(--workers, points); without --workers, one a core on a
+    CPU-only host for N < SMALL_SCENE given in [channel]; none for --batch, an N or eta
+    axis, a single point or a malformed axis."""
+    import subprocess as sp
+
+    from jaxdem.cli.sweep import start_pool
+    from jaxdem.engine import backend
+
+    started = []
+    monkeypatch.setattr(sp, "Popen", lambda *a, **k: started.append(a) or object())
+    monkeypatch.setattr(backend, "has_accelerator_plugin", lambda: False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2}, raising=False)
+    cfg = {"channel": {"N": 250}, "sweep": {"frequency_hz": [4.0, 6.0, 8.0, 10.0]}}
+    assert len(start_pool(cfg, 2, "all", False)) == 2
+    assert len(start_pool(cfg, 8, "all", False)) == 4  # no more workers than points
+    assert len(start_pool(cfg, None, "all", False)) == 3  # one a core
+    assert start_pool(cfg, None, "all", True) == [] and start_pool(cfg, None, "2", False) == []
+    assert start_pool({**cfg, "channel": {"N": backend.SMALL_SCENE}}, None, "all", False) == []
+    assert start_pool({**cfg, "sweep": {"N": [100, 200]}}, None, "all", False) == []
+    assert start_pool({**cfg, "sweep": {"frequency_hz": [4.0]}}, None, "all", False) == []
+    assert start_pool({**cfg, "sweep": {"frequency_hz": 4.0}}, 2, "all", False) == []
+    monkeypatch.setattr(backend, "has_accelerator_plugin", lambda: True)
+    assert start_pool(cfg, None, "all", False) == [] and len(start_pool(cfg, 2, "all", False)) == 2
+    assert all(a[0][-1] == "--wait" for a in started)
+
+
+def test_a_waiting_worker_given_no_job_ends_quietly():
+    """A worker of the pool whose stdin closes before a job arrives exits 0."""
+    from jaxdem.cli.sweep import POOL_CMD
+
+    p = subprocess.run(POOL_CMD, input="", capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and p.stdout == "", p.stderr
 
 
 def test_the_wait_for_the_workers_returns_when_the_last_one_ends(tmp_path):

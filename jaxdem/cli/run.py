@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 from jaxdem.cli.common import apply_cores, err, guarded, load_general, output_dir, read_file, resolve_channel
-from jaxdem.engine.kernels.build import kernel_parts
 from jaxdem.output.io import versions
 from jaxdem.output.progress import Progress
 
@@ -111,6 +110,7 @@ def cmd_run(args) -> int:
     import jax
     import numpy as np
 
+    from jaxdem.engine.kernels.build import kernel_parts
     from jaxdem.output.io import save_trajectory, to_json
 
     out_dir = Path(args.out) if args.out else Path("runs") / dir_name(scene.name)

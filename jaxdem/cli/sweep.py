@@ -23,6 +23,24 @@ def cmd_sweep(args) -> int:
         err("--batch and --workers do not combine: --batch runs the grid as one vmapped batch in this process")
         return 2
     try:
+        cfg = apply_overrides(read_scene(args.config), args.set)
+    except (ConfigError, OSError) as e:
+        err(e)
+        return 2
+    pool = start_pool(cfg, getattr(args, "workers", None), args.cores, getattr(args, "batch", False))
+    try:
+        return _cmd_sweep(args, cfg, pool)
+    finally:
+        for p in pool:  # those given no job end (run_workers hands the others theirs)
+            if p.stdin is not None and not p.stdin.closed:
+                p.stdin.close()
+
+
+def _cmd_sweep(args, cfg, pool) -> int:
+    from jaxdem.scene import ConfigError
+
+    workers = getattr(args, "workers", None)
+    try:
         from jaxdem.studies import sweep
 
         distributed = sweep.distributed.requested()
@@ -31,7 +49,6 @@ def cmd_sweep(args) -> int:
                 "over the processes; drop --workers")
             return 2
         sweep.distributed.initialize()  # before the checks below, whose dt check starts the jax backend
-        cfg = apply_overrides(read_scene(args.config), args.set)
         if "sweep" not in cfg:
             raise ConfigError(f"{args.config} has no [sweep] section: run a scene file with `jaxdem run {args.config}`, "
                               "or add a [sweep] section (configs/README.md)")
@@ -54,7 +71,8 @@ def cmd_sweep(args) -> int:
 
     def job():
         if workers is not None:
-            rows.extend(sweep.run_workers(cfg, out_dir, workers, resume=args.resume, progress=not args.no_progress))
+            rows.extend(sweep.run_workers(cfg, out_dir, workers, resume=args.resume, progress=not args.no_progress,
+                                          pool=pool))
         else:
             rows.extend(sweep.run_sweep(cfg, out_dir, resume=args.resume, progress=not args.no_progress))
 
@@ -69,6 +87,43 @@ def cmd_sweep(args) -> int:
         return code
     print(f"jaxdem: sweep completed: {len(rows)} points; outputs in {out_dir}/")
     return 0
+
+
+#: a sweep worker started before its job is known (jaxdem.studies.sweep.worker --wait)
+POOL_CMD = (sys.executable, "-m", "jaxdem.studies.sweep.worker", "--wait")
+
+
+def start_pool(cfg, workers, cores, batch) -> list:
+    """Worker processes started at once where the file alone says that the sweep runs as
+    --workers K (given, or as :func:`auto_workers` chooses for a CPU-only host, a grid of
+    two or more points and a scene of N < SMALL_SCENE grains, N given in [channel]).
+    Each imports jax while this process imports it too and checks the sweep, then
+    waits for the job that run_workers hands it; a start that took 1.1 s before the
+    workers began (the 16-point sweep of the benchmarks page) now overlaps theirs.
+    Returns [] where the mode is not clear from the file, or not workers."""
+    import subprocess
+
+    from jaxdem.engine import backend
+
+    axes = cfg.get("sweep") if isinstance(cfg, dict) else None
+    if batch or not isinstance(axes, dict) or not axes or os.environ.get("JAXDEM_DISTRIBUTED") == "1":
+        return []
+    if not all(isinstance(v, list) and v for v in axes.values()):
+        return []
+    n_points = 1
+    for v in axes.values():
+        n_points *= len(v)
+    if workers is not None:
+        k = workers if isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1 else 0
+    else:
+        ch = cfg.get("channel")
+        n = ch.get("N") if isinstance(ch, dict) and not {"N", "eta"} & set(axes) else None
+        n_cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        small = isinstance(n, int) and not isinstance(n, bool) and 0 < n < backend.SMALL_SCENE
+        k = n_cores if cores == "all" and small and n_cores >= 2 and not backend.has_accelerator_plugin() else 0
+    k = min(k, n_points) if n_points >= (1 if workers is not None else 2) else 0
+    return [subprocess.Popen(POOL_CMD, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             text=True) for _ in range(k)]
 
 
 def auto_workers(cfg, log=None):

@@ -4,14 +4,16 @@ function and one entry here."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 from jaxdem.engine.contact import damping, normal, tangential
 from jaxdem.engine.contact.geometry import Constants, Contact
-from jaxdem.engine.spec import SceneSpec
+
+if TYPE_CHECKING:  # (engine.spec imports the laws' table through kernels.laws)
+    from jaxdem.engine.spec import SceneSpec
 
 
 class NormalLaw(NamedTuple):

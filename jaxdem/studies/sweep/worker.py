@@ -1,4 +1,5 @@
-"""One worker of ``jaxdem sweep --workers K``: ``python -m jaxdem.studies.sweep.worker JOB.json``.
+"""One worker of ``jaxdem sweep --workers K``: ``python -m jaxdem.studies.sweep.worker JOB.json``,
+or ``... worker --wait`` (started before its job is known: it reads the job's path from stdin).
 
 Started by :func:`jaxdem.studies.sweep.run_workers`.  The job file names the sweep config, the
 grid points to run, the output directory and the CPU core.  The worker pins itself to
@@ -13,9 +14,28 @@ import os
 import sys
 
 
+def _wait_for_job():
+    """``--wait``: import what a worker runs first, then read the job file's path from
+    stdin (None at end of input: the sweep needs this worker no more) and send stdout
+    and stderr to the log beside it, as a worker started with its job has them."""
+    import jaxdem.studies.sweep.command  # noqa: F401  (jax, the engine: the slow part of a start)
+
+    line = sys.stdin.readline().strip()
+    if not line:
+        return None
+    log = os.open(os.path.join(os.path.dirname(line), "log.txt"), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    for fd in (1, 2):
+        os.dup2(log, fd)
+    os.close(log)
+    return line
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    with open(argv[0]) as fh:
+    path = _wait_for_job() if argv[0] == "--wait" else argv[0]
+    if path is None:
+        return 0
+    with open(path) as fh:
         job = json.load(fh)
     if job.get("core") is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {int(job["core"])})

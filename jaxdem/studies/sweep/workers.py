@@ -132,7 +132,27 @@ def _failure(procs, wdir, split):
                        "(rerun with --resume to carry on)", 2 if rcs == {2} else 130 if rcs == {130} else 1)
 
 
-def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, log=print):
+def _hand_over(proc, job_path):
+    """Give a waiting worker of the pool its job file; returns the process."""
+    try:
+        proc.stdin.write(f"{job_path}\n")
+        proc.stdin.close()
+    except OSError:  # it ended before: _failure reports its exit code
+        pass
+    return proc
+
+
+def release(pool):
+    """End the pool's workers that were given no job (their stdin closes: they exit)."""
+    for p in pool or ():
+        if p.stdin is not None and not p.stdin.closed:
+            try:
+                p.stdin.close()
+            except OSError:
+                pass
+
+
+def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, log=print, pool=None):
     """The grid split over ``workers`` processes on this host, each pinned to one CPU core
     (``jaxdem sweep --workers K``); writes the same sweep.csv, sweep.json and figures as
     :func:`run_sweep` and returns the rows.
@@ -145,7 +165,10 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
     one scene (experiments/bench/README.md).  Point k goes to worker k mod K.  Each worker
     keeps its own checkpoint in DIR/workers/w<k>/ (its log is log.txt there); a failed or
     killed worker leaves the others' results, and ``resume`` carries on from them.
-    ``progress``: one bar on stderr over the points done (quiet off a terminal)."""
+    ``progress``: one bar on stderr over the points done (quiet off a terminal).
+    ``pool``: worker processes started earlier and waiting for their jobs
+    (``jaxdem.cli.sweep.start_pool``: they import jax while this process checks the
+    sweep); worker k takes pool[k]'s process, and a process given no job ends."""
     import subprocess
 
     from jaxdem.output.io import jsonable
@@ -174,8 +197,12 @@ def run_workers(cfg: dict, out_dir, workers: int, resume=False, progress=True, l
             continue
         job = {"cfg": cfg, "points": idx, "out": str(d), "resume": bool(resume), "core": core_of[k]}
         (d / "job.json").write_text(json.dumps(job, default=jsonable))
+        if pool and k < len(pool) and pool[k].poll() is None:
+            procs.append(_hand_over(pool[k], d / "job.json"))
+            continue
         with open(d / "log.txt", "a") as fh:
             procs.append(subprocess.Popen([*WORKER_CMD, str(d / "job.json")], stdout=fh, stderr=subprocess.STDOUT))
+    release(pool)
     with Progress(len(points), unit="points", desc=f"sweep, {K} workers", enabled=progress,
                   initial=_points_done(wdir, split)) as bar:
         _wait(procs, bar, wdir, split)
