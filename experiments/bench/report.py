@@ -254,7 +254,8 @@ def startup(m, st):
          "in a fresh process, seconds to its first step with a warm compile cache (the fused kernels' library "
          "included) and with a cold one (the kernels compiled by g++ and every program by XLA).", "",
          f"- warm: first step after {', '.join(f'{x:.2f}' for x in warm)} s, **median {statistics.median(warm):.2f} s**; "
-         f"`import jaxdem` {t['warm_median']['import']:.2f} s, the whole process {t['warm_median']['process']:.2f} s;",
+         f"`import jaxdem` {t['warm_median']['import']:.2f} s (jax and the engine load on first use, within the time to "
+         f"the first step), the whole process {t['warm_median']['process']:.2f} s;",
          f"- cold: first step after {t['cold']['first_step']:.1f} s, the whole process {t['cold']['process']:.1f} s.", ""]
     return L
 
