@@ -71,7 +71,7 @@ def stamped(cmd):
     return lines, time.perf_counter() - t0
 
 
-def phases(lines, total, T):
+def phases(lines, total):
     """The phases' seconds from the log: its thermo lines (``t <time>``) mark the chunks."""
     thermo = [(s, float(m.group(1))) for s, ln in lines if (m := re.match(r"jaxdem: t (\S+) ", ln))]
     pour = next(s for s, ln in lines if "pour:" in ln)
@@ -125,7 +125,7 @@ def main():
     runs = []
     for k in range(a.repeats):
         lines, total = stamped(cmd)
-        runs.append(phases(lines, total, a.time))
+        runs.append(phases(lines, total))
         print(f"run {k}: " + ", ".join(f"{key} {v:.3g}" for key, v in runs[-1].items()), flush=True)
     median = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
     parts, kernels = (None, None) if a.no_perf else perf_shares(cmd, work)

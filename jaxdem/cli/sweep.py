@@ -31,9 +31,10 @@ def cmd_sweep(args) -> int:
     try:
         return _cmd_sweep(args, cfg, pool)
     finally:
-        for p in pool:  # those given no job end (run_workers hands the others theirs)
-            if p.stdin is not None and not p.stdin.closed:
-                p.stdin.close()
+        if pool:  # those given no job end (run_workers hands the others theirs)
+            from jaxdem.studies.sweep.workers import release
+
+            release(pool)
 
 
 def _cmd_sweep(args, cfg, pool) -> int:
@@ -96,42 +97,55 @@ POOL_CMD = (sys.executable, "-m", "jaxdem.studies.sweep.worker", "--wait")
 def start_pool(cfg, workers, cores, batch) -> list:
     """Worker processes started at once where the file alone says that the sweep runs as
     --workers K (given, or as :func:`auto_workers` chooses for a CPU-only host, a grid of
-    two or more points and a scene of N < SMALL_SCENE grains, N given in [channel]).
+    two or more points and a scene of N < SMALL_SCENE grains, N given in [channel]:
+    :func:`auto_count`).
     Each imports jax while this process imports it too and checks the sweep, then
     waits for the job that run_workers hands it; a start that took 1.1 s before the
     workers began (the 16-point sweep of the benchmarks page) now overlaps theirs.
     Returns [] where the mode is not clear from the file, or not workers."""
+    import math
     import subprocess
-
-    from jaxdem.engine import backend
 
     axes = cfg.get("sweep") if isinstance(cfg, dict) else None
     if batch or not isinstance(axes, dict) or not axes or os.environ.get("JAXDEM_DISTRIBUTED") == "1":
         return []
     if not all(isinstance(v, list) and v for v in axes.values()):
         return []
-    n_points = 1
-    for v in axes.values():
-        n_points *= len(v)
+    n_points = math.prod(len(v) for v in axes.values())
     if workers is not None:
-        k = workers if isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1 else 0
+        k = min(workers, n_points) if isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1 else 0
     else:
         ch = cfg.get("channel")
         n = ch.get("N") if isinstance(ch, dict) and not {"N", "eta"} & set(axes) else None
-        n_cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        small = isinstance(n, int) and not isinstance(n, bool) and 0 < n < backend.SMALL_SCENE
-        k = n_cores if cores == "all" and small and n_cores >= 2 and not backend.has_accelerator_plugin() else 0
-    k = min(k, n_points) if n_points >= (1 if workers is not None else 2) else 0
+        known = isinstance(n, int) and not isinstance(n, bool) and n > 0
+        k = auto_count(n_points, [n]) if cores == "all" and known else 0
     return [subprocess.Popen(POOL_CMD, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              text=True) for _ in range(k)]
 
 
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def auto_count(n_points: int, ns) -> int:
+    """K for a sweep run without --workers or --batch (0: one vmapped batch): one worker
+    per core, at most one per point, on a CPU-only host with two or more cores, for two
+    or more points of scenes of known N (``ns``) under SMALL_SCENE grains."""
+    from jaxdem.engine import backend
+
+    ns = list(ns)
+    cores = _cores()
+    if n_points < 2 or cores < 2 or not ns or None in ns or max(ns) >= backend.SMALL_SCENE or backend.has_accelerator_plugin():
+        return 0
+    return min(cores, n_points)
+
+
 def auto_workers(cfg, log=None):
-    """The mode ``jaxdem sweep`` picks when neither --workers nor --batch is given: on a
-    CPU-only machine with several cores, a sweep of two or more points of small scenes
-    runs as one process per core (K = min(cores, points) workers; a vmapped batch costs
-    more per copy there: 2.9x slower than --workers 2 on the 2-core CPU of the README),
-    else as one vmapped batch (None).  The choice is printed on stderr."""
+    """The mode ``jaxdem sweep`` picks when neither --workers nor --batch is given
+    (:func:`auto_count`): on a CPU-only machine with several cores, a sweep of two or more
+    points of small scenes runs as one process per core (K = min(cores, points) workers;
+    a vmapped batch costs more per copy there: 2.9x slower than --workers 2 on the 2-core
+    CPU of the README), else as one vmapped batch (None).  The choice is printed on stderr."""
     from jaxdem.engine import backend
     from jaxdem.studies import sweep
 
@@ -141,13 +155,13 @@ def auto_workers(cfg, log=None):
         ns = [c["channel"].get("N_resolved", c["channel"].get("N")) for c in cfgs]
     except Exception:  # the run reports it
         return None
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    if len(pts) < 2 or cores < 2 or None in ns or max(ns) >= backend.SMALL_SCENE or backend.has_accelerator_plugin():
+    cores = _cores()
+    k = auto_count(len(pts), ns)
+    if not k:
         why = ("an accelerator" if backend.has_accelerator_plugin() else f"{cores} core(s)" if cores < 2
                else f"{len(pts)} point(s)" if len(pts) < 2 else f"scenes of up to {max(n or 0 for n in ns)} grains")
         say(f"jaxdem: mode: one vmapped batch in this process ({why}); --workers K for one process per core")
         return None
-    k = min(cores, len(pts))
     say(f"jaxdem: mode: {k} worker processes, one core each (a CPU-only host with {cores} cores and scenes under "
         f"{backend.SMALL_SCENE} grains, where a vmapped batch costs more per copy); --batch for one vmapped batch")
     return k
